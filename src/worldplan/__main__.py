@@ -1,0 +1,5 @@
+import sys
+
+from worldplan.cli import main
+
+sys.exit(main())

@@ -1,0 +1,150 @@
+"""The ``worldplan`` command line: one entry point, one thin function per subcommand.
+
+To add a subcommand, write ``_name_arguments(parser)`` and ``_name(args, cfg) -> exit code`` and
+append a :class:`Command` to :data:`COMMANDS`. Every subcommand gets ``--preset``, ``--config``
+and ``--set`` and receives the resolved :class:`~worldplan.config.Config`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from worldplan import __version__
+from worldplan.config import (POLICY_NAMES, START_MODES, Config, ConfigError, describe, load_config,
+                              preset_names)
+
+
+@dataclass(frozen=True)
+class Command:
+    name: str
+    help: str
+    add_arguments: Callable[[argparse.ArgumentParser], None]
+    run: Callable[[argparse.Namespace, Config], int]
+
+
+# ---------------------------------------------------------------------------------------------- collect
+
+
+def _collect_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--policy", choices=POLICY_NAMES + ("mixed",), help="sets collect.policy")
+    p.add_argument("--start", choices=START_MODES + ("mixed",), help="sets collect.start")
+    p.add_argument("--episodes", type=int, metavar="N", help="sets collect.episodes")
+    p.add_argument("--workers", type=int, metavar="K", help="sets collect.workers")
+    p.add_argument("--seed", type=int, help="sets collect.seed")
+    p.add_argument("--out", type=Path, metavar="DIR",
+                   help="dataset directory (default: data/<preset>-<policy>-seed<seed>); "
+                        "an existing one is resumed")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _collect(args: argparse.Namespace, cfg: Config) -> int:
+    from worldplan.data.collector import collect
+    from worldplan.data.dataset import Dataset, summary
+
+    out = args.out or Path("data") / f"{args.preset or 'default'}-{cfg.collect.policy}-seed{cfg.collect.seed}"
+    report = collect(cfg, out, progress=not args.no_progress)
+    for name in report.set_aside:
+        print(f"warning: {out / name} was damaged; kept as {name}.bad and collected again", file=sys.stderr)
+    rate = f", {report.steps / report.seconds:.0f} steps/s" if report.seconds else ""
+    print(f"{out}: {report.written} episodes written now ({report.steps} steps in {report.seconds:.1f} s"
+          f"{rate}), {report.present_before} were already there")
+    print(summary(Dataset([out])))
+    for task, message in report.failures:
+        print(f"error: episode {task.index} (seed {task.seed}, {task.policy}, start {task.start}): {message}",
+              file=sys.stderr)
+    if report.failures:
+        print(f"error: {len(report.failures)} episodes missing; run the same command again to retry them",
+              file=sys.stderr)
+    return 0 if report.complete else 1
+
+
+# ---------------------------------------------------------------------------------------------- inspect
+
+
+def _inspect_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("dirs", nargs="+", type=Path, metavar="DIR", help="dataset directories")
+    p.add_argument("--skip-bad", action="store_true", help="warn about bad files and go on without them")
+
+
+def _inspect(args: argparse.Namespace, cfg: Config) -> int:
+    from worldplan.data.dataset import Dataset, summary
+
+    dataset = Dataset(args.dirs, skip_bad=args.skip_bad)
+    bad = dataset.verify()
+    print(summary(dataset))
+    if dataset.skipped:
+        print(f"{len(dataset.skipped)} bad files skipped", file=sys.stderr)
+    return 0 if not bad else 1
+
+
+# ---------------------------------------------------------------------------------------------- config
+
+
+def _config_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--docs", action="store_true", help="list every key with its type and doc")
+
+
+def _config(args: argparse.Namespace, cfg: Config) -> int:
+    if not args.docs:
+        print(cfg.to_toml(), end="")
+        return 0
+    print(f"presets: {', '.join(preset_names())}")
+    for section, values in cfg.to_dict().items():
+        print(f"\n[{section}]")
+        for name, kind, _default, doc in describe(type(getattr(cfg, section))):
+            print(f"  {name} ({kind}) = {values[name]!r}\n      {doc}")
+    return 0
+
+
+COMMANDS = [
+    Command("collect", "collect driving episodes from the real game", _collect_arguments, _collect),
+    Command("inspect", "check a dataset file by file and print what it holds", _inspect_arguments, _inspect),
+    Command("config", "print the resolved configuration (or every key with --docs)", _config_arguments, _config),
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="worldplan", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"worldplan {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for command in COMMANDS:
+        p = sub.add_parser(command.name, help=command.help, description=command.help)
+        p.add_argument("--preset", help=f"named preset: {', '.join(preset_names())}")
+        p.add_argument("--config", type=Path, metavar="FILE", help="TOML file applied after the preset")
+        p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
+                       help="override one key, e.g. --set collect.max_steps=200 (repeatable)")
+        command.add_arguments(p)
+        p.set_defaults(run=command.run)
+    return parser
+
+
+_FLAG_KEYS = {"policy": "collect.policy", "start": "collect.start", "episodes": "collect.episodes",
+              "workers": "collect.workers", "seed": "collect.seed"}
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    flags = [f"{key}={getattr(args, name)!r}" if isinstance(getattr(args, name), str)
+             else f"{key}={getattr(args, name)}"
+             for name, key in _FLAG_KEYS.items() if getattr(args, name, None) is not None]
+    try:
+        cfg = load_config(args.preset, args.config, [*args.overrides, *flags])
+        return args.run(args, cfg)
+    except ConfigError as err:
+        print(f"worldplan {args.command}: config error: {err}", file=sys.stderr)
+        return 2
+    except (FileNotFoundError, ValueError) as err:
+        print(f"worldplan {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"\nworldplan {args.command}: interrupted; finished work is kept, run the same command "
+              f"to continue", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

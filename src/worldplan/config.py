@@ -1,0 +1,265 @@
+"""Typed configuration: one dataclass per component, presets, TOML files, dotted overrides.
+
+Resolution order (later wins): dataclass defaults < ``--preset NAME`` < ``--config FILE`` <
+``--set section.key=value``. Every field carries a one-line doc and, where it makes sense, a
+range or a set of choices; anything that does not fit raises :class:`ConfigError` whose message
+names the key. Nothing in the library reads a config file by itself: commands resolve a
+:class:`Config` once and hand the parts to the components they build.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+POLICY_NAMES = ("brownian", "expert", "noisy_expert", "passive")
+START_MODES = ("default", "random", "corner")
+
+
+class ConfigError(ValueError):
+    """A configuration problem; the message is one line and names the offending key."""
+
+
+def param(default: Any, doc: str, *, low: float | None = None, high: float | None = None,
+          choices: tuple[str, ...] | None = None, keys: tuple[str, ...] | None = None) -> Any:
+    """A config field with a one-line ``doc``, an optional inclusive range and allowed values.
+
+    ``keys`` restricts the keys of a ``dict[str, float]`` field.
+    """
+    meta = {"doc": doc, "low": low, "high": high, "choices": choices, "keys": keys}
+    if isinstance(default, (dict, list)):
+        return field(default_factory=lambda: type(default)(default), metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+@dataclass
+class EnvConfig:
+    """The CarRacing-v3 layer (SPEC part 1)."""
+
+    frame_size: int = param(64, "side of the square observation in pixels: 64 (resized) or 96 (raw)",
+                            choices=(64, 96))
+    zoom_frames: int = param(50, "no-op frames run inside reset() while the camera zooms in; "
+                                 "they count towards the score and the time limit", low=0, high=100)
+    time_limit: int = param(1000, "game frames per episode including the zoom frames (the game's own "
+                                  "limit is 1000)", low=1)
+    corner_turn: float = param(0.7, "heading change in radians over corner_span tiles that marks a corner",
+                               low=0.1, high=3.2)
+    corner_span: int = param(12, "tiles over which a corner's heading change is measured", low=2)
+    corner_lead: int = param(10, "a corner start puts the car this many tiles before the corner", low=1)
+
+
+@dataclass
+class BrownianConfig:
+    """Brownian random policy: ``a_{t+1} = clip(a_t + sqrt(dt) * N(0, 1))`` per component."""
+
+    dt: float = param(0.02, "time step of the Brownian motion (default: one game frame, 1/50 s); larger is jumpier",
+                      low=1e-6, high=10.0)
+    exclusive_gas_brake: bool = param(False, "one component in [-1, 1] drives gas (>0) or brake (<0), "
+                                             "never both")
+
+
+@dataclass
+class ExpertConfig:
+    """Expert driver on privileged state: pure pursuit plus a curvature speed profile."""
+
+    lookahead: float = param(6.0, "pure-pursuit look-ahead distance at standstill (world units)", low=0.5)
+    lookahead_per_speed: float = param(0.25, "extra look-ahead per unit of speed (seconds)", low=0.0)
+    steer_gain: float = param(1.0, "steering command per radian of pursuit angle", low=0.0)
+    max_speed: float = param(95.0, "target speed on straights (world units per second)", low=1.0)
+    lateral_accel: float = param(100.0, "lateral acceleration the speed profile allows in corners "
+                                        "(speed^2 * curvature)", low=1.0)
+    brake_accel: float = param(40.0, "deceleration the speed profile assumes when braking before a "
+                                     "corner (units/s^2)", low=1.0)
+    curvature_window: int = param(5, "tiles over which the curvature of the centre line is measured", low=1)
+    gas: float = param(0.6, "gas applied when below the target speed", low=0.0, high=1.0)
+    brake: float = param(0.7, "brake applied when well above the target speed", low=0.0, high=1.0)
+    steer_noise: float = param(0.25, "noisy_expert: std of the (smoothed) steering noise", low=0.0)
+    drift_prob: float = param(0.004, "noisy_expert: chance per step of starting a drift-out", low=0.0, high=1.0)
+    drift_steps: int = param(25, "noisy_expert: length of a drift-out (hard steer and full gas) in steps",
+                             low=1)
+
+
+@dataclass
+class CollectConfig:
+    """Data collection (SPEC part 2)."""
+
+    episodes: int = param(8, "number of episodes the dataset must hold", low=1)
+    workers: int = param(2, "worker processes", low=1, high=256)
+    seed: int = param(0, "base seed: episode i uses track seed seed + i", low=0)
+    max_steps: int = param(1000, "cap on recorded steps per episode", low=1)
+    policy: str = param("brownian", "collection policy, or 'mixed' to draw one per episode from mix",
+                        choices=POLICY_NAMES + ("mixed",))
+    start: str = param("default", "where episodes start: the game's start, a random road tile, a corner; "
+                                  "'mixed' draws from start_mix", choices=START_MODES + ("mixed",))
+    mix: dict = param({"expert": 0.2, "noisy_expert": 0.4, "brownian": 0.3, "passive": 0.1},
+                      "policy proportions for policy='mixed'", keys=POLICY_NAMES)
+    start_mix: dict = param({"default": 0.3, "random": 0.4, "corner": 0.3},
+                            "start proportions for start='mixed'", keys=START_MODES)
+
+
+@dataclass
+class Config:
+    """Everything a command may need; each command passes on only the parts it uses."""
+
+    env: EnvConfig = field(default_factory=EnvConfig)
+    brownian: BrownianConfig = field(default_factory=BrownianConfig)
+    expert: ExpertConfig = field(default_factory=ExpertConfig)
+    collect: CollectConfig = field(default_factory=CollectConfig)
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        return dataclasses.asdict(self)
+
+    def to_toml(self) -> str:
+        return tomli_w.dumps(self.to_dict())
+
+
+# ----------------------------------------------------------------------------------------------
+# Validation
+
+
+def _sections() -> dict[str, type]:
+    return {f.name: typing.get_type_hints(Config)[f.name] for f in dataclasses.fields(Config)}
+
+
+def _suggest(name: str, options: list[str]) -> str:
+    close = difflib.get_close_matches(name, options, n=1)
+    return f" (did you mean {close[0]}?)" if close else ""
+
+
+def _check_value(key: str, f: dataclasses.Field, kind: Any, value: Any) -> Any:
+    """Return ``value`` converted to the field's type, or raise ConfigError naming ``key``."""
+    meta = f.metadata
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key}: expected true or false, got {value!r}")
+    elif kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{key}: expected an integer, got {value!r}")
+    elif kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{key}: expected a number, got {value!r}")
+        value = float(value)
+    elif kind is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key}: expected a string, got {value!r}")
+    elif kind is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{key}: expected a table like {{a = 0.5, b = 0.5}}, got {value!r}")
+        out = {}
+        for k, v in value.items():
+            if meta["keys"] and k not in meta["keys"]:
+                raise ConfigError(f"{key}.{k}: unknown name; choose from {', '.join(meta['keys'])}")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0:
+                raise ConfigError(f"{key}.{k}: expected a non-negative number, got {v!r}")
+            out[k] = float(v)
+        if not out or sum(out.values()) <= 0:
+            raise ConfigError(f"{key}: proportions must not all be zero")
+        return out
+    else:  # pragma: no cover - a programming error, not a user error
+        raise TypeError(f"{key}: unsupported config type {kind}")
+    if meta["choices"] is not None and value not in meta["choices"]:
+        options = ", ".join(str(c) for c in meta["choices"])
+        raise ConfigError(f"{key}: {value!r} is not one of {options}")
+    if meta["low"] is not None and value < meta["low"]:
+        raise ConfigError(f"{key}: {value!r} is below the minimum {meta['low']}")
+    if meta["high"] is not None and value > meta["high"]:
+        raise ConfigError(f"{key}: {value!r} is above the maximum {meta['high']}")
+    return value
+
+
+def _apply(cfg: Config, key: str, value: Any) -> None:
+    section, _, name = key.partition(".")
+    sections = _sections()
+    if section not in sections:
+        raise ConfigError(f"unknown section {section!r} in {key!r}{_suggest(section, list(sections))}")
+    cls = sections[section]
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    if name not in fields:
+        full = [f"{section}.{n}" for n in fields]
+        raise ConfigError(f"unknown key {key!r}{_suggest(key, full)}")
+    kind = typing.get_type_hints(cls)[name]
+    setattr(getattr(cfg, section), name, _check_value(key, fields[name], kind, value))
+
+
+def apply_table(cfg: Config, table: dict[str, Any], source: str) -> None:
+    """Overlay a nested ``{section: {key: value}}`` table (a preset or a config file) onto ``cfg``."""
+    for section, values in table.items():
+        if not isinstance(values, dict):
+            raise ConfigError(f"{source}: {section!r} must be a table [{section}]")
+        for name, value in values.items():
+            try:
+                _apply(cfg, f"{section}.{name}", value)
+            except ConfigError as err:
+                raise ConfigError(f"{source}: {err}") from None
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``'collect.max_steps=200'`` -> ``('collect.max_steps', 200)``; values use TOML syntax and
+    a bare word is taken as a string."""
+    key, sep, raw = text.partition("=")
+    key = key.strip()
+    if not sep or "." not in key:
+        raise ConfigError(f"--set {text!r}: expected section.key=value")
+    raw = raw.strip()
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return key, value
+
+
+def preset_names() -> list[str]:
+    return sorted(p.name.removesuffix(".toml") for p in resources.files("worldplan.presets").iterdir()
+                  if p.name.endswith(".toml"))
+
+
+def _read_toml(text: str, source: str) -> dict[str, Any]:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{source}: not valid TOML ({err})") from None
+
+
+def load_config(preset: str | None = None, config_file: str | Path | None = None,
+                overrides: list[str] | tuple[str, ...] = ()) -> Config:
+    """Resolve a Config from defaults, a named preset, a TOML file and ``key=value`` overrides."""
+    cfg = Config()
+    if preset is not None:
+        if preset not in preset_names():
+            raise ConfigError(f"unknown preset {preset!r}; choose from {', '.join(preset_names())}")
+        text = resources.files("worldplan.presets").joinpath(f"{preset}.toml").read_text()
+        apply_table(cfg, _read_toml(text, f"preset {preset}"), f"preset {preset}")
+    if config_file is not None:
+        path = Path(config_file)
+        if not path.is_file():
+            raise ConfigError(f"config file {str(path)!r} does not exist")
+        apply_table(cfg, _read_toml(path.read_text(), str(path)), str(path))
+    for text in overrides:
+        key, value = parse_override(text)
+        _apply(cfg, key, value)
+    return cfg
+
+
+def config_from_toml(text: str, source: str) -> Config:
+    """Rebuild a Config written by :meth:`Config.to_toml` (e.g. a dataset's ``config.toml``)."""
+    cfg = Config()
+    apply_table(cfg, _read_toml(text, source), source)
+    return cfg
+
+
+def describe(cls: type) -> list[tuple[str, str, Any, str]]:
+    """``(name, type, default, doc)`` rows of one config section, for ``worldplan config``."""
+    rows = []
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        rows.append((f.name, hints[f.name].__name__, default, f.metadata.get("doc", "")))
+    return rows

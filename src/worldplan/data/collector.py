@@ -1,0 +1,319 @@
+"""Parallel, resumable data collection: nothing lost, nothing duplicated.
+
+Episode ``i`` of a dataset is fully determined by the config and ``i`` (track seed
+``collect.seed + i``, its policy and start mode drawn from ``(seed, i)``), so a run can stop at
+any moment and the same command continues where it stopped: finished episodes are kept, missing
+ones are made, and the result is byte-identical to an uninterrupted run.
+
+Workers write episode files themselves (atomically, see :mod:`worldplan.data.episode`) and send
+back only a one-line summary, so the parent's memory does not grow with the number of episodes.
+The parent alone appends to ``manifest.jsonl``; on start it reconciles the manifest with the
+files on disk, removes temporary files of killed writers and sets aside damaged files.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import signal
+import sys
+import time
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from worldplan.config import Config, ConfigError, config_from_toml
+from worldplan.data.episode import TMP_PREFIX, EpisodeFileError, read_meta, save_episode, write_atomic
+from worldplan.data.rollout import rollout
+
+MANIFEST = "manifest.jsonl"
+CONFIG_FILE = "config.toml"
+WORKER_RETRIES = 1  # a task whose worker process died is run again this many times
+_IGNORED_FOR_RESUME = ("episodes", "workers")
+
+
+def episode_file(index: int) -> str:
+    return f"ep_{index:06d}.npz"
+
+
+def episode_index(name: str) -> int | None:
+    """``'ep_000012.npz'`` -> 12; None for any other name."""
+    if name.startswith("ep_") and name.endswith(".npz") and name[3:-4].isdigit():
+        return int(name[3:-4])
+    return None
+
+
+@dataclass(frozen=True)
+class EpisodeTask:
+    """What episode ``index`` of a dataset is: its track seed, policy and start mode."""
+
+    index: int
+    seed: int
+    policy: str
+    start: str
+
+
+def _draw(rng: np.random.Generator, weights: dict[str, float]) -> str:
+    names = sorted(weights)
+    p = np.array([weights[n] for n in names])
+    return names[int(rng.choice(len(names), p=p / p.sum()))]
+
+
+def plan_episodes(cfg: Config) -> list[EpisodeTask]:
+    """The episodes of a dataset; episode ``i`` does not depend on how many there are."""
+    c = cfg.collect
+    tasks = []
+    for i in range(c.episodes):
+        rng = np.random.default_rng([c.seed, i])
+        policy = _draw(rng, c.mix) if c.policy == "mixed" else c.policy
+        start = _draw(rng, c.start_mix) if c.start == "mixed" else c.start
+        tasks.append(EpisodeTask(index=i, seed=c.seed + i, policy=policy, start=start))
+    return tasks
+
+
+# ----------------------------------------------------------------------------------------------
+# Worker side
+
+
+@dataclass
+class _Worker:
+    cfg: Config
+    env: Any
+    policies: dict[str, Any] = field(default_factory=dict)
+
+
+_worker: _Worker | None = None  # one per worker process, built by _init_worker
+_started: Any = None  # queue on which workers announce (pid, index) before running a task
+
+
+def _die_with_parent() -> None:
+    """Linux: have the kernel kill this worker if the collecting process dies (even by SIGKILL)."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+
+
+def _init_worker(cfg: Config, started: Any) -> None:
+    global _worker, _started
+    _die_with_parent()
+    from worldplan.env import make_env
+
+    _worker = _Worker(cfg=cfg, env=make_env(cfg.env))
+    _started = started
+
+
+def _run_task(task: EpisodeTask, out_dir: str) -> dict[str, Any]:
+    from worldplan.policies import make_policy
+
+    assert _worker is not None, "worker not initialised"
+    _started.put((os.getpid(), task.index))
+    if task.policy not in _worker.policies:
+        _worker.policies[task.policy] = make_policy(task.policy, _worker.cfg, _worker.env)
+    rng = np.random.default_rng([_worker.cfg.collect.seed, task.index, 1])
+    episode = rollout(_worker.env, _worker.policies[task.policy], task.seed, task.start,
+                      _worker.cfg.collect.max_steps, rng)
+    episode.meta["index"] = task.index
+    name = episode_file(task.index)
+    save_episode(episode, Path(out_dir) / name)
+    m = episode.meta
+    return {"index": task.index, "file": name, "seed": task.seed, "policy": task.policy,
+            "start": task.start, "start_tile": m["start_tile"], "length": len(episode),
+            "score": m["score"]}
+
+
+# ----------------------------------------------------------------------------------------------
+# Parent side
+
+
+@dataclass
+class CollectReport:
+    """What a collection run did; ``failures`` holds ``(task, message)`` pairs."""
+
+    out: Path
+    requested: int
+    present_before: int
+    written: int = 0
+    steps: int = 0
+    seconds: float = 0.0
+    failures: list[tuple[EpisodeTask, str]] = field(default_factory=list)
+    set_aside: list[str] = field(default_factory=list)
+
+    @property
+    def complete(self) -> bool:
+        return not self.failures and self.present_before + self.written >= self.requested
+
+
+def _check_and_write_config(out: Path, cfg: Config) -> None:
+    path = out / CONFIG_FILE
+    if path.exists():
+        old = config_from_toml(path.read_text(), str(path)).to_dict()
+        new = cfg.to_dict()
+        for section in ("env", "brownian", "expert", "collect"):
+            for key, value in new[section].items():
+                if section == "collect" and key in _IGNORED_FOR_RESUME:
+                    continue
+                if old[section][key] != value:
+                    raise ConfigError(
+                        f"{out} holds episodes made with {section}.{key} = {old[section][key]!r}, not "
+                        f"{value!r}; use another --out, or the same settings to resume")
+    write_atomic(path, cfg.to_toml().encode())
+
+
+def _read_manifest(path: Path) -> dict[int, dict]:
+    entries: dict[int, dict] = {}
+    if not path.exists():
+        return entries
+    for line in path.read_text().splitlines():
+        try:
+            entry = json.loads(line)
+            entries[int(entry["index"])] = entry
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+            continue  # a line cut short by a kill; the file check below restores it
+    return entries
+
+
+def reconcile(out: Path) -> tuple[dict[int, dict], list[str]]:
+    """Bring ``manifest.jsonl`` in line with the episode files in ``out``.
+
+    Removes temporary files of interrupted writers, adds complete files the manifest missed,
+    drops entries whose file is gone, and renames damaged files to ``*.bad`` (kept, never
+    deleted) so that they are collected again. Returns (entries by index, names set aside).
+    """
+    for tmp in out.glob(f"{TMP_PREFIX}*"):
+        tmp.unlink(missing_ok=True)
+    listed = _read_manifest(out / MANIFEST)
+    entries: dict[int, dict] = {}
+    set_aside = []
+    for path in sorted(out.glob("ep_*.npz")):
+        index = episode_index(path.name)
+        if index is None:
+            continue
+        try:
+            meta = read_meta(path)
+        except EpisodeFileError:
+            path.rename(path.with_name(path.name + ".bad"))
+            set_aside.append(path.name)
+            continue
+        entries[index] = listed.get(index) or {
+            "index": index, "file": path.name, "seed": meta.get("seed"), "policy": meta.get("policy"),
+            "start": meta.get("start"), "start_tile": meta.get("start_tile"), "length": meta["length"],
+            "score": meta.get("score")}
+    if entries != listed:
+        text = "".join(json.dumps(entries[i]) + "\n" for i in sorted(entries))
+        write_atomic(out / MANIFEST, text.encode())
+    return entries, set_aside
+
+
+class _Manifest:
+    """Append-only writer of manifest lines, each flushed and fsynced before the next."""
+
+    def __init__(self, path: Path):
+        self._handle = open(path, "a")
+
+    def add(self, entry: dict) -> None:
+        self._handle.write(json.dumps(entry) + "\n")
+        self._handle.flush()
+        os.fsync(self._handle.fileno())
+
+    def close(self) -> None:
+        self._handle.close()
+
+
+def _drain(queue: Any) -> list[tuple[int, int]]:
+    items = []
+    while not queue.empty():
+        items.append(queue.get())
+    return items
+
+
+def collect(cfg: Config, out: Path, progress: bool = True) -> CollectReport:
+    """Make ``out`` hold episodes ``0 .. collect.episodes - 1``, running only the missing ones."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    _check_and_write_config(out, cfg)
+    present, set_aside = reconcile(out)
+    tasks = [t for t in plan_episodes(cfg) if t.index not in present]
+    report = CollectReport(out=out, requested=cfg.collect.episodes,
+                           present_before=sum(i < cfg.collect.episodes for i in present),
+                           set_aside=set_aside)
+    if not tasks:
+        return report
+    manifest = _Manifest(out / MANIFEST)
+    bar = tqdm(total=len(tasks), unit="ep", desc="collect", disable=not progress, dynamic_ncols=True)
+    start = time.perf_counter()
+    attempts: dict[int, int] = {}
+    try:
+        while tasks:
+            tasks = _run_pool(cfg, out, tasks, manifest, report, attempts, bar, start)
+    finally:
+        report.seconds = time.perf_counter() - start
+        bar.close()
+        manifest.close()
+    return report
+
+
+def _run_pool(cfg: Config, out: Path, tasks: list[EpisodeTask], manifest: _Manifest,
+              report: CollectReport, attempts: dict[int, int], bar: tqdm, start: float) -> list[EpisodeTask]:
+    """Run ``tasks`` on one process pool; return the tasks to run again on a fresh pool (those
+    lost when a worker process died)."""
+    ctx = mp.get_context("spawn")
+    started = ctx.SimpleQueue()
+    workers = min(cfg.collect.workers, len(tasks))
+    pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=(cfg, started))
+    futures: dict[Future, EpisodeTask] = {pool.submit(_run_task, t, str(out)): t for t in tasks}
+    done_indices: set[int] = set()
+    started_indices: set[int] = set()
+    broken = False
+    try:
+        pending = set(futures)
+        while pending:
+            finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+            started_indices.update(index for _, index in _drain(started))  # keep the pipe empty
+            for future in finished:
+                task = futures[future]
+                error = future.exception()
+                if error is None:
+                    entry = future.result()
+                    manifest.add(entry)
+                    done_indices.add(task.index)
+                    report.written += 1
+                    report.steps += entry["length"]
+                    bar.update(1)
+                    bar.set_postfix(steps_per_s=f"{report.steps / (time.perf_counter() - start):.0f}")
+                elif isinstance(error, BrokenProcessPool):
+                    broken = True
+                else:
+                    done_indices.add(task.index)
+                    report.failures.append((task, f"{type(error).__name__}: {error}"))
+                    bar.write(f"episode {task.index} (seed {task.seed}, {task.policy}) failed: "
+                              f"{type(error).__name__}: {error}")
+    except KeyboardInterrupt:
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
+    if not broken:
+        return []
+    started_indices.update(index for _, index in _drain(started))
+    in_flight = started_indices - done_indices
+    retry = []
+    for task in tasks:
+        if task.index in done_indices:
+            continue
+        if task.index in in_flight:
+            attempts[task.index] = attempts.get(task.index, 0) + 1
+            message = f"worker process died while running episode {task.index} (seed {task.seed}, {task.policy})"
+            if attempts[task.index] > WORKER_RETRIES:
+                report.failures.append((task, message))
+                bar.write(f"{message}; giving up after {attempts[task.index]} attempts")
+                continue
+            bar.write(f"{message}; running it again")
+        retry.append(task)
+    return retry

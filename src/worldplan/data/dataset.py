@@ -1,0 +1,114 @@
+"""Reading datasets: one or more collection directories, checked before they are used.
+
+Opening a :class:`Dataset` checks every episode file's archive directory, format tag and
+metadata (cheap); :meth:`Dataset.load` and :meth:`Dataset.verify` also check CRCs, dtypes and
+shapes. A bad file raises :class:`~worldplan.data.episode.EpisodeFileError` naming it, or with
+``skip_bad=True`` is reported through ``warn`` and left out, so training never meets it later.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from worldplan.data.collector import episode_index
+from worldplan.data.episode import Episode, EpisodeFileError, load_episode, read_meta
+
+
+def _stderr(message: str) -> None:
+    print(f"warning: {message}", file=sys.stderr)
+
+
+@dataclass(frozen=True)
+class EpisodeRef:
+    path: Path
+    meta: dict[str, Any]
+
+    @property
+    def length(self) -> int:
+        return int(self.meta["length"])
+
+
+class Dataset:
+    """The episodes of one or more dataset directories, in directory then index order."""
+
+    def __init__(self, dirs: Sequence[Path | str], skip_bad: bool = False,
+                 warn: Callable[[str], None] = _stderr):
+        if not dirs:
+            raise ValueError("no dataset directory given")
+        self.skip_bad = skip_bad
+        self._warn = warn
+        self.skipped: list[EpisodeFileError] = []
+        self.episodes: list[EpisodeRef] = []
+        for directory in map(Path, dirs):
+            if not directory.is_dir():
+                raise FileNotFoundError(f"dataset directory {directory} does not exist")
+            files = sorted(p for p in directory.glob("ep_*.npz") if episode_index(p.name) is not None)
+            if not files:
+                raise FileNotFoundError(f"{directory} holds no episode files (ep_*.npz)")
+            for path in files:
+                try:
+                    self.episodes.append(EpisodeRef(path, read_meta(path)))
+                except EpisodeFileError as err:
+                    self._bad(err)
+
+    def _bad(self, err: EpisodeFileError) -> None:
+        if not self.skip_bad:
+            raise err
+        self.skipped.append(err)
+        self._warn(f"skipping {err}")
+
+    def __len__(self) -> int:
+        return len(self.episodes)
+
+    @property
+    def total_steps(self) -> int:
+        return sum(ref.length for ref in self.episodes)
+
+    def load(self, i: int) -> Episode:
+        """Episode ``i``, fully checked; raises EpisodeFileError for a bad file."""
+        return load_episode(self.episodes[i].path)
+
+    def __iter__(self) -> Iterator[Episode]:
+        """Every good episode; with ``skip_bad`` a bad one is reported and passed over."""
+        for ref in list(self.episodes):
+            try:
+                yield load_episode(ref.path)
+            except EpisodeFileError as err:
+                self._bad(err)
+
+    def verify(self) -> list[EpisodeFileError]:
+        """Fully read every file; drop the bad ones from the dataset (or raise without skip_bad)."""
+        good, bad = [], []
+        for ref in self.episodes:
+            try:
+                load_episode(ref.path)
+                good.append(ref)
+            except EpisodeFileError as err:
+                self._bad(err)
+                bad.append(err)
+        self.episodes = good
+        return bad
+
+
+def summary(dataset: Dataset) -> str:
+    """A few lines a person reads after collecting: counts, frames, scores by policy, disk size."""
+    by_policy: dict[str, list[EpisodeRef]] = {}
+    for ref in dataset.episodes:
+        by_policy.setdefault(str(ref.meta.get("policy")), []).append(ref)
+    size = sum(ref.path.stat().st_size for ref in dataset.episodes)
+    lines = [f"{len(dataset)} episodes, {dataset.total_steps} steps, {size / 2**20:.1f} MiB on disk"]
+    lines.append(f"  {'policy':<14}{'episodes':>9}{'steps':>9}{'mean score':>12}{'min':>9}{'max':>9}")
+    for policy in sorted(by_policy):
+        refs = by_policy[policy]
+        scores = [float(r.meta.get("score", 0.0)) for r in refs]
+        lines.append(f"  {policy:<14}{len(refs):>9}{sum(r.length for r in refs):>9}"
+                     f"{sum(scores) / len(scores):>12.1f}{min(scores):>9.1f}{max(scores):>9.1f}")
+    starts: dict[str, int] = {}
+    for ref in dataset.episodes:
+        starts[str(ref.meta.get("start"))] = starts.get(str(ref.meta.get("start")), 0) + 1
+    lines.append("  starts: " + ", ".join(f"{k} {v}" for k, v in sorted(starts.items())))
+    return "\n".join(lines)

@@ -1,0 +1,182 @@
+"""One episode on disk: a compressed, self-checking, byte-reproducible file.
+
+The file is a zip archive (readable by ``numpy.load`` too) holding ``frames.npy``,
+``actions.npy``, ``rewards.npy``, ``terminated.npy``, ``truncated.npy`` and ``meta.json``. Members
+carry a fixed timestamp, so the same episode always gives the same bytes; zip's CRC-32 per member
+catches corruption, the central directory at the end catches truncation, and ``meta.json``'s
+``format`` tag tells a foreign file from ours. Files are written under a temporary name, fsynced
+and renamed into place, so a file with the final name is always complete.
+
+Layout: ``frames[0]`` is the first settled frame; ``frames[t + 1]`` is what the game showed after
+``actions[t]``, which earned ``rewards[t]`` and set ``terminated[t]`` / ``truncated[t]``.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import zipfile
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+FORMAT = "worldplan-episode"
+VERSION = 1
+_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+_ARRAYS = {  # name -> (dtype, trailing shape given the frame size)
+    "frames": (np.uint8, lambda s: (s, s, 3)),
+    "actions": (np.float32, lambda s: (3,)),
+    "rewards": (np.float32, lambda s: ()),
+    "terminated": (np.bool_, lambda s: ()),
+    "truncated": (np.bool_, lambda s: ()),
+}
+TMP_PREFIX = ".tmp-"
+
+
+class EpisodeFileError(ValueError):
+    """An episode file that cannot be used; the message names the file and what is wrong."""
+
+    def __init__(self, path: Path | str, reason: str):
+        super().__init__(f"{path}: {reason}")
+        self.path = Path(path)
+        self.reason = reason
+
+
+@dataclass
+class Episode:
+    """One recorded episode; T is the number of steps."""
+
+    frames: np.ndarray  # (T + 1, S, S, 3) uint8
+    actions: np.ndarray  # (T, 3) float32: steer, gas, brake
+    rewards: np.ndarray  # (T,) float32
+    terminated: np.ndarray  # (T,) bool
+    truncated: np.ndarray  # (T,) bool
+    meta: dict[str, Any] = field(default_factory=dict)  # seed, policy, start_tile, score, length, ...
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {name: getattr(self, name) for name in _ARRAYS}
+
+
+def _npy_bytes(array: np.ndarray) -> bytes:
+    buffer = io.BytesIO()
+    np.lib.format.write_array(buffer, np.ascontiguousarray(array), allow_pickle=False)
+    return buffer.getvalue()
+
+
+def episode_bytes(episode: Episode) -> bytes:
+    """The file content of ``episode``; identical episodes give identical bytes."""
+    meta = dict(episode.meta, format=FORMAT, version=VERSION, length=len(episode))
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w") as archive:
+        for name, array in episode.arrays().items():
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=_ZIP_TIME)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            archive.writestr(info, _npy_bytes(array))
+        info = zipfile.ZipInfo("meta.json", date_time=_ZIP_TIME)
+        archive.writestr(info, json.dumps(meta, sort_keys=True, indent=1))
+    return buffer.getvalue()
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` so that ``path`` is either absent or complete, never partial."""
+    tmp = path.with_name(f"{TMP_PREFIX}{path.name}.{os.getpid()}")
+    with open(tmp, "wb") as handle:
+        handle.write(data)
+        handle.flush()
+        os.fsync(handle.fileno())
+    os.replace(tmp, path)
+    directory = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(directory)
+    finally:
+        os.close(directory)
+
+
+def save_episode(episode: Episode, path: Path) -> None:
+    validate(episode, path)
+    write_atomic(path, episode_bytes(episode))
+
+
+def _open(path: Path) -> zipfile.ZipFile:
+    try:
+        archive = zipfile.ZipFile(path)
+    except FileNotFoundError:
+        raise EpisodeFileError(path, "file does not exist") from None
+    except (zipfile.BadZipFile, OSError) as err:
+        raise EpisodeFileError(path, f"not a complete episode file (truncated, corrupt or foreign: {err})") from None
+    names = set(archive.namelist())
+    if "meta.json" not in names:
+        archive.close()
+        raise EpisodeFileError(path, "not a worldplan episode (no meta.json)")
+    return archive
+
+
+def _read_member(archive: zipfile.ZipFile, path: Path, name: str) -> bytes:
+    try:
+        return archive.read(name)
+    except KeyError:
+        raise EpisodeFileError(path, f"member {name} is missing") from None
+    except (zipfile.BadZipFile, zlib.error, OSError, EOFError, ValueError) as err:
+        raise EpisodeFileError(path, f"member {name} is corrupt ({err})") from None
+
+
+def _parse_meta(archive: zipfile.ZipFile, path: Path) -> dict[str, Any]:
+    try:
+        meta = json.loads(_read_member(archive, path, "meta.json"))
+    except json.JSONDecodeError as err:
+        raise EpisodeFileError(path, f"meta.json is not valid JSON ({err})") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise EpisodeFileError(path, f"not a worldplan episode (format tag {meta.get('format') if isinstance(meta, dict) else None!r})")
+    if meta.get("version") != VERSION:
+        raise EpisodeFileError(path, f"episode format version {meta.get('version')!r}, this reader knows {VERSION}")
+    if not isinstance(meta.get("length"), int) or meta["length"] < 1:
+        raise EpisodeFileError(path, f"meta.json has a bad length {meta.get('length')!r}")
+    return meta
+
+
+def read_meta(path: Path | str) -> dict[str, Any]:
+    """The metadata of an episode file, checking the archive's directory and the format tag
+    (cheap: the frames are not decompressed)."""
+    path = Path(path)
+    with _open(path) as archive:
+        return _parse_meta(archive, path)
+
+
+def validate(episode: Episode, path: Path | str) -> None:
+    """Check dtypes and shapes against each other and the metadata; raise EpisodeFileError."""
+    length = len(episode.actions)
+    if episode.frames.ndim != 4:
+        raise EpisodeFileError(path, f"frames have shape {episode.frames.shape}, expected (T+1, S, S, 3)")
+    size = episode.frames.shape[1]
+    for name, (dtype, trailing) in _ARRAYS.items():
+        array = getattr(episode, name)
+        expected = (length + (name == "frames"),) + trailing(size)
+        if array.dtype != dtype or array.shape != expected:
+            raise EpisodeFileError(path, f"{name} is {array.dtype}{list(array.shape)}, expected "
+                                         f"{np.dtype(dtype)}{list(expected)}")
+    if "length" in episode.meta and episode.meta["length"] != length:
+        raise EpisodeFileError(path, f"meta.json says {episode.meta['length']} steps, the arrays hold {length}")
+
+
+def load_episode(path: Path | str) -> Episode:
+    """Read and fully check one episode file (CRCs, format, shapes); raise EpisodeFileError."""
+    path = Path(path)
+    with _open(path) as archive:
+        meta = _parse_meta(archive, path)
+        arrays = {}
+        for name in _ARRAYS:
+            raw = _read_member(archive, path, f"{name}.npy")
+            try:
+                arrays[name] = np.lib.format.read_array(io.BytesIO(raw), allow_pickle=False)
+            except (ValueError, EOFError) as err:
+                raise EpisodeFileError(path, f"member {name}.npy is not a valid array ({err})") from None
+    episode = Episode(meta=meta, **arrays)
+    validate(episode, path)
+    return episode

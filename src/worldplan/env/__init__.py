@@ -1,0 +1,5 @@
+"""The CarRacing-v3 layer (SPEC part 1). Privileged state lives in ``worldplan.env.privileged``."""
+
+from worldplan.env.car_racing import ACTION_HIGH, ACTION_LOW, NO_OP, CarRacingEnv, make_env
+
+__all__ = ["ACTION_HIGH", "ACTION_LOW", "NO_OP", "CarRacingEnv", "make_env"]

@@ -1,0 +1,88 @@
+"""Read-only privileged simulator state: track geometry and car pose.
+
+Only the expert driver (``worldplan.policies.expert``) and scenario tests may import this module;
+the agent's own code (``worldplan.planning``, ``worldplan.models``, ``worldplan.training``) must
+not, and ``tests/test_architecture.py`` fails if it does. Everything returned is a frozen
+snapshot whose arrays are marked read-only, so reading state can never change the game.
+
+Angles follow the game's convention: heading ``theta`` means the car's nose points along
+``(-sin theta, cos theta)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from worldplan.env.car_racing import CarRacingEnv, StartableCarRacing
+
+TRACK_HALF_WIDTH = 40 / 6.0  # gymnasium's TRACK_WIDTH (40 / SCALE): centre line to road edge
+
+
+def _frozen(array: np.ndarray) -> np.ndarray:
+    array = np.array(array)
+    array.flags.writeable = False
+    return array
+
+
+@dataclass(frozen=True)
+class TrackGeometry:
+    """The track of the current episode, tile 0 being the start tile."""
+
+    centre: np.ndarray  # (N, 2) centre-line points, one per tile, in driving order
+    heading: np.ndarray  # (N,) direction of travel at each point (radians, game convention)
+    half_width: float  # distance from the centre line to the road edge
+
+    @property
+    def n_tiles(self) -> int:
+        return len(self.centre)
+
+
+@dataclass(frozen=True)
+class CarState:
+    """The car at the current step."""
+
+    position: np.ndarray  # (2,) world coordinates of the hull
+    heading: float  # radians, game convention
+    velocity: np.ndarray  # (2,) world units per second
+    speed: float  # |velocity|
+    angular_velocity: float  # radians per second, counter-clockwise positive
+    wheels_on_grass: np.ndarray  # (4,) bool: front-left, front-right, rear-left, rear-right
+    tiles_visited: np.ndarray  # (N,) bool, indexed like TrackGeometry.centre
+
+    @property
+    def forward(self) -> np.ndarray:
+        """(2,) unit vector along the car's nose."""
+        return np.array([-np.sin(self.heading), np.cos(self.heading)])
+
+
+class PrivilegedView:
+    """Reads the simulator behind a :class:`CarRacingEnv`; holds no state of its own."""
+
+    def __init__(self, env: CarRacingEnv):
+        game = env.unwrapped
+        if not isinstance(game, StartableCarRacing):
+            raise TypeError(f"expected a worldplan CarRacingEnv, got {type(env).__name__}")
+        self._game = game
+
+    def track(self) -> TrackGeometry:
+        points = self._game.track  # list of (alpha, beta, x, y)
+        return TrackGeometry(
+            centre=_frozen([(p[2], p[3]) for p in points]),
+            heading=_frozen([p[1] for p in points]),
+            half_width=TRACK_HALF_WIDTH,
+        )
+
+    def car(self) -> CarState:
+        car = self._game.car
+        velocity = np.array(car.hull.linearVelocity, dtype=np.float64)
+        return CarState(
+            position=_frozen(np.array(car.hull.position, dtype=np.float64)),
+            heading=float(car.hull.angle),
+            velocity=_frozen(velocity),
+            speed=float(np.linalg.norm(velocity)),
+            angular_velocity=float(car.hull.angularVelocity),
+            wheels_on_grass=_frozen([len(w.tiles) == 0 for w in car.wheels]),
+            tiles_visited=_frozen([t.road_visited for t in self._game.road]),
+        )

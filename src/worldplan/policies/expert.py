@@ -1,0 +1,101 @@
+"""Expert driver on privileged simulator state (it exists only to make data).
+
+Steering is pure pursuit: aim at the centre-line point ``lookahead + lookahead_per_speed * speed``
+ahead of the car and steer in proportion to the angle to it. Speed follows a profile from the
+curvature ahead: each centre-line point ``j`` at distance ``d_j`` allows ``v_j =
+sqrt(lateral_accel / curvature_j)``; to be able to slow to it in time, the car may go at most
+``min_j sqrt(v_j^2 + 2 * brake_accel * d_j)`` now, so it brakes before corners, not in them.
+
+The noisy variant adds smoothed steering noise and, now and then, a drift-out (hard steer at
+full gas for ``drift_steps`` steps) after which the same controller recovers: the data then shows
+mistakes and recoveries, not only perfect driving.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from worldplan.config import ExpertConfig
+from worldplan.env.privileged import PrivilegedView
+
+_NEAREST_BEHIND, _NEAREST_AHEAD = 5, 40  # tiles searched around the last known position
+
+
+def _wrap(angle: np.ndarray | float) -> np.ndarray | float:
+    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
+
+
+class ExpertDriver:
+    """Pure pursuit with a curvature speed profile; ``noisy=True`` adds mistakes and recoveries."""
+
+    def __init__(self, view: PrivilegedView, cfg: ExpertConfig, noisy: bool = False):
+        self.view = view
+        self.cfg = cfg
+        self.noisy = noisy
+        self.name = "noisy_expert" if noisy else "expert"
+        self._rng = np.random.default_rng(0)
+
+    def reset(self, rng: np.random.Generator) -> None:
+        self._rng = rng
+        track = self.view.track()
+        self._centre = track.centre
+        self._half_width = track.half_width
+        n = track.n_tiles
+        gaps = np.linalg.norm(np.roll(track.centre, -1, axis=0) - track.centre, axis=1)
+        self._spacing = float(gaps.mean())
+        w = self.cfg.curvature_window
+        turn = np.abs(_wrap(np.roll(track.heading, -w) - np.roll(track.heading, w)))
+        curvature = turn / (2 * w * self._spacing)  # (N,) 1 / radius, centred on each point
+        self._corner_speed = np.minimum(self.cfg.max_speed,
+                                        np.sqrt(self.cfg.lateral_accel / np.maximum(curvature, 1e-6)))
+        self._n = n
+        self._index = 0
+        self._noise = 0.0
+        self._drift_left = 0
+        self._drift_steer = 0.0
+
+    def _nearest(self, position: np.ndarray) -> int:
+        window = (self._index + np.arange(-_NEAREST_BEHIND, _NEAREST_AHEAD)) % self._n
+        dist = np.linalg.norm(self._centre[window] - position, axis=1)
+        if dist.min() < 3 * self._half_width:
+            return int(window[np.argmin(dist)])
+        return int(np.argmin(np.linalg.norm(self._centre - position, axis=1)))  # far off: search all
+
+    def _target_speed(self, index: int, speed: float) -> float:
+        reach = speed * speed / (2 * self.cfg.brake_accel) + 2 * self._spacing
+        ahead = np.arange(1, int(reach / self._spacing) + 2)
+        distance = ahead * self._spacing
+        allowed = np.sqrt(self._corner_speed[(index + ahead) % self._n] ** 2
+                          + 2 * self.cfg.brake_accel * distance)
+        return float(min(allowed.min(), self._corner_speed[index]))
+
+    def clean_action(self) -> np.ndarray:
+        """The expert's action for the current state, without noise: (3,) float32."""
+        car = self.view.car()
+        self._index = self._nearest(car.position)
+        lookahead = self.cfg.lookahead + self.cfg.lookahead_per_speed * car.speed
+        target = self._centre[(self._index + max(1, round(lookahead / self._spacing))) % self._n]
+        dx, dy = target - car.position
+        alpha = float(_wrap(np.arctan2(-dx, dy) - car.heading))  # > 0: target is to the left
+        steer = float(np.clip(-self.cfg.steer_gain * alpha, -1.0, 1.0))
+        target_speed = self._target_speed(self._index, car.speed)
+        gas = brake = 0.0
+        if car.speed < target_speed:
+            gas = self.cfg.gas * (1.0 - 0.5 * abs(steer))  # rear-wheel drive: less gas when turning
+        elif car.speed > target_speed + 2.0:
+            brake = self.cfg.brake
+        return np.array([steer, gas, brake], dtype=np.float32)
+
+    def act(self, frame: np.ndarray) -> np.ndarray:
+        action = self.clean_action()
+        if not self.noisy:
+            return action
+        if self._drift_left == 0 and self._rng.random() < self.cfg.drift_prob:
+            self._drift_left = self.cfg.drift_steps
+            self._drift_steer = float(self._rng.choice([-1.0, 1.0]) * self._rng.uniform(0.6, 1.0))
+        if self._drift_left > 0:
+            self._drift_left -= 1
+            return np.array([self._drift_steer, 1.0, 0.0], dtype=np.float32)
+        self._noise = 0.9 * self._noise + np.sqrt(1 - 0.9 ** 2) * self.cfg.steer_noise * self._rng.standard_normal()
+        action[0] = np.clip(action[0] + self._noise, -1.0, 1.0)
+        return action
