@@ -73,17 +73,20 @@ class ExpertConfig:
     lookahead: float = param(6.0, "pure-pursuit look-ahead distance at standstill (world units)", low=0.5)
     lookahead_per_speed: float = param(0.25, "extra look-ahead per unit of speed (seconds)", low=0.0)
     steer_gain: float = param(1.0, "steering command per radian of pursuit angle", low=0.0)
+    yaw_damping: float = param(0.1, "seconds of the car's turn rate subtracted from the pursuit angle "
+                                    "(damps spins and overshoot)", low=0.0)
     max_speed: float = param(95.0, "target speed on straights (world units per second)", low=1.0)
     lateral_accel: float = param(100.0, "lateral acceleration the speed profile allows in corners "
                                         "(speed^2 * curvature)", low=1.0)
     brake_accel: float = param(40.0, "deceleration the speed profile assumes when braking before a "
                                      "corner (units/s^2)", low=1.0)
     curvature_window: int = param(5, "tiles over which the curvature of the centre line is measured", low=1)
+    recovery_speed: float = param(30.0, "target speed while off the road or facing away from it", low=1.0)
     gas: float = param(0.6, "gas applied when below the target speed", low=0.0, high=1.0)
     brake: float = param(0.7, "brake applied when well above the target speed", low=0.0, high=1.0)
-    steer_noise: float = param(0.25, "noisy_expert: std of the (smoothed) steering noise", low=0.0)
+    steer_noise: float = param(0.1, "noisy_expert: std of the (smoothed) steering noise", low=0.0)
     drift_prob: float = param(0.004, "noisy_expert: chance per step of starting a drift-out", low=0.0, high=1.0)
-    drift_steps: int = param(25, "noisy_expert: length of a drift-out (hard steer and full gas) in steps",
+    drift_steps: int = param(15, "noisy_expert: length of a drift-out (hard steer and full gas) in steps",
                              low=1)
 
 

@@ -19,6 +19,7 @@ import os
 import signal
 import sys
 import time
+from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
@@ -110,11 +111,17 @@ def _init_worker(cfg: Config, started: Any) -> None:
     _started = started
 
 
-def _run_task(task: EpisodeTask, out_dir: str) -> dict[str, Any]:
+def announce_start(task: EpisodeTask) -> None:
+    """Tell the parent that this worker process now runs ``task`` (so a crash can be pinned on it)."""
+    _started.put((os.getpid(), task.index))
+
+
+def run_episode_task(task: EpisodeTask, out_dir: str) -> dict[str, Any]:
+    """Worker side: play episode ``task`` and write its file; return its manifest entry."""
     from worldplan.policies import make_policy
 
     assert _worker is not None, "worker not initialised"
-    _started.put((os.getpid(), task.index))
+    announce_start(task)
     if task.policy not in _worker.policies:
         _worker.policies[task.policy] = make_policy(task.policy, _worker.cfg, _worker.env)
     rng = np.random.default_rng([_worker.cfg.collect.seed, task.index, 1])
@@ -234,8 +241,15 @@ def _drain(queue: Any) -> list[tuple[int, int]]:
     return items
 
 
-def collect(cfg: Config, out: Path, progress: bool = True) -> CollectReport:
-    """Make ``out`` hold episodes ``0 .. collect.episodes - 1``, running only the missing ones."""
+TaskFn = Callable[[EpisodeTask, str], dict[str, Any]]
+
+
+def collect(cfg: Config, out: Path, progress: bool = True, run_task: TaskFn | None = None) -> CollectReport:
+    """Make ``out`` hold episodes ``0 .. collect.episodes - 1``, running only the missing ones.
+
+    ``run_task(task, out_dir) -> manifest entry`` runs in the worker processes (default: play the
+    episode and write its file); it must be a module-level function so it can be pickled.
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     _check_and_write_config(out, cfg)
@@ -252,7 +266,8 @@ def collect(cfg: Config, out: Path, progress: bool = True) -> CollectReport:
     attempts: dict[int, int] = {}
     try:
         while tasks:
-            tasks = _run_pool(cfg, out, tasks, manifest, report, attempts, bar, start)
+            tasks = _run_pool(cfg, out, tasks, run_task or run_episode_task, manifest, report, attempts,
+                              bar, start)
     finally:
         report.seconds = time.perf_counter() - start
         bar.close()
@@ -260,7 +275,7 @@ def collect(cfg: Config, out: Path, progress: bool = True) -> CollectReport:
     return report
 
 
-def _run_pool(cfg: Config, out: Path, tasks: list[EpisodeTask], manifest: _Manifest,
+def _run_pool(cfg: Config, out: Path, tasks: list[EpisodeTask], run_task: TaskFn, manifest: _Manifest,
               report: CollectReport, attempts: dict[int, int], bar: tqdm, start: float) -> list[EpisodeTask]:
     """Run ``tasks`` on one process pool; return the tasks to run again on a fresh pool (those
     lost when a worker process died)."""
@@ -268,7 +283,7 @@ def _run_pool(cfg: Config, out: Path, tasks: list[EpisodeTask], manifest: _Manif
     started = ctx.SimpleQueue()
     workers = min(cfg.collect.workers, len(tasks))
     pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=(cfg, started))
-    futures: dict[Future, EpisodeTask] = {pool.submit(_run_task, t, str(out)): t for t in tasks}
+    futures: dict[Future, EpisodeTask] = {pool.submit(run_task, t, str(out)): t for t in tasks}
     done_indices: set[int] = set()
     started_indices: set[int] = set()
     broken = False

@@ -5,6 +5,7 @@ ahead of the car and steer in proportion to the angle to it. Speed follows a pro
 curvature ahead: each centre-line point ``j`` at distance ``d_j`` allows ``v_j =
 sqrt(lateral_accel / curvature_j)``; to be able to slow to it in time, the car may go at most
 ``min_j sqrt(v_j^2 + 2 * brake_accel * d_j)`` now, so it brakes before corners, not in them.
+Off the road or badly misaligned it slows to ``recovery_speed`` until it is back.
 
 The noisy variant adds smoothed steering noise and, now and then, a drift-out (hard steer at
 full gas for ``drift_steps`` steps) after which the same controller recovers: the data then shows
@@ -53,6 +54,7 @@ class ExpertDriver:
         self._noise = 0.0
         self._drift_left = 0
         self._drift_steer = 0.0
+        self._lost = False
 
     def _nearest(self, position: np.ndarray) -> int:
         window = (self._index + np.arange(-_NEAREST_BEHIND, _NEAREST_AHEAD)) % self._n
@@ -73,12 +75,19 @@ class ExpertDriver:
         """The expert's action for the current state, without noise: (3,) float32."""
         car = self.view.car()
         self._index = self._nearest(car.position)
-        lookahead = self.cfg.lookahead + self.cfg.lookahead_per_speed * car.speed
+        off_centre = float(np.linalg.norm(self._centre[self._index] - car.position))
+        # aim further ahead when far from the road, so the way back is a gentle arc, not an orbit
+        lookahead = self.cfg.lookahead + self.cfg.lookahead_per_speed * car.speed + off_centre
         target = self._centre[(self._index + max(1, round(lookahead / self._spacing))) % self._n]
         dx, dy = target - car.position
         alpha = float(_wrap(np.arctan2(-dx, dy) - car.heading))  # > 0: target is to the left
-        steer = float(np.clip(-self.cfg.steer_gain * alpha, -1.0, 1.0))
+        # steer on the angle expected a moment from now, which damps spins and overshoot
+        steer = float(np.clip(-self.cfg.steer_gain * (alpha - self.cfg.yaw_damping * car.angular_velocity),
+                              -1.0, 1.0))
         target_speed = self._target_speed(self._index, car.speed)
+        self._lost = off_centre > self._half_width or abs(alpha) > 0.6
+        if self._lost:  # slow down until back on the road and aligned
+            target_speed = min(target_speed, self.cfg.recovery_speed)
         gas = brake = 0.0
         if car.speed < target_speed:
             gas = self.cfg.gas * (1.0 - 0.5 * abs(steer))  # rear-wheel drive: less gas when turning
@@ -90,7 +99,7 @@ class ExpertDriver:
         action = self.clean_action()
         if not self.noisy:
             return action
-        if self._drift_left == 0 and self._rng.random() < self.cfg.drift_prob:
+        if self._drift_left == 0 and not self._lost and self._rng.random() < self.cfg.drift_prob:
             self._drift_left = self.cfg.drift_steps
             self._drift_steer = float(self._rng.choice([-1.0, 1.0]) * self._rng.uniform(0.6, 1.0))
         if self._drift_left > 0:

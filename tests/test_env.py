@@ -1,0 +1,153 @@
+import numpy as np
+import pytest
+
+from worldplan.config import EnvConfig, load_config
+from worldplan.env import make_env
+from worldplan.env.car_racing import corner_tiles
+from worldplan.env.privileged import PrivilegedView
+from worldplan.policies import make_policy
+
+
+def _drive(env, actions):
+    out = []
+    for a in actions:
+        frame, reward, term, trunc, _ = env.step(a)
+        out.append((frame, reward, term, trunc))
+    return out
+
+
+def test_same_seed_same_frames_and_rewards(env):
+    actions = [np.array([0.3 * np.sin(t / 7), 0.5, 0.0]) for t in range(40)]
+    first, _ = env.reset(seed=7, options={"start": "random"})
+    run1 = _drive(env, actions)
+    again, _ = env.reset(seed=7, options={"start": "random"})
+    run2 = _drive(env, actions)
+    assert np.array_equal(first, again)
+    for (f1, r1, *_), (f2, r2, *_) in zip(run1, run2):
+        assert np.array_equal(f1, f2) and r1 == r2
+    other, _ = env.reset(seed=8)
+    assert not np.array_equal(first, other)
+
+
+def test_frames_are_64_or_raw_96():
+    small = make_env(EnvConfig())
+    frame, _ = small.reset(seed=1)
+    assert frame.shape == (64, 64, 3) and frame.dtype == np.uint8
+    assert small.raw_frame.shape == (96, 96, 3)
+    raw = make_env(EnvConfig(frame_size=96))
+    frame96, _ = raw.reset(seed=1)
+    assert frame96.shape == (96, 96, 3)
+    assert np.array_equal(frame96, raw.raw_frame)
+
+
+def test_zoom_frames_run_inside_reset_and_count_towards_score_and_time_limit():
+    env = make_env(EnvConfig(zoom_frames=50, time_limit=60))
+    _, info = env.reset(seed=3)
+    assert env.frames == 50
+    # -0.1 per zoom frame, plus the start tiles the car stands on (+1000/N each)
+    visited, total = env.tiles
+    assert info["zoom_reward"] == pytest.approx(-5.0 + visited * 1000 / total, abs=1e-6)
+    steps = 0
+    while True:
+        *_, term, trunc, _ = env.step(np.zeros(3))
+        steps += 1
+        if term or trunc:
+            break
+    assert trunc and steps == 10  # 60-frame limit includes the 50 zoom frames
+
+
+def test_settled_frame_differs_from_unsettled():
+    zoomed = make_env(EnvConfig(zoom_frames=0))
+    settled = make_env(EnvConfig(zoom_frames=50))
+    early, _ = zoomed.reset(seed=2)
+    late, _ = settled.reset(seed=2)
+    # the first frame of the zoom shows the track from far away, the settled one up close
+    assert np.abs(early.astype(int) - late.astype(int)).mean() > 10
+
+
+@pytest.mark.parametrize("seed", [0, 5, 11])
+def test_random_start_lands_on_road_and_tiles_are_counted(seed):
+    env = make_env(EnvConfig())
+    view = PrivilegedView(env)
+    _, info = env.reset(seed=seed, options={"start": "random"})
+    track, car = view.track(), view.car()
+    n = track.n_tiles
+    assert 0 <= info["start_tile"] < n
+    # the car stands on the (rotated) tile 0, on the road, facing along the track
+    assert np.linalg.norm(car.position - track.centre[0]) < 1.0
+    assert not car.wheels_on_grass.any()
+    assert abs(np.angle(np.exp(1j * (car.heading - track.heading[0])))) < 0.05
+    game = env.unwrapped
+    assert [t.idx for t in game.road] == list(range(n))
+    # driving on: each new tile pays 1000/N and is counted once, in track order from the start
+    policy = make_policy("expert", load_config(), env)
+    policy.reset(np.random.default_rng(0))
+    frame = None
+    visited_before, _ = env.tiles
+    total_reward = 0.0
+    for _ in range(120):
+        frame, reward, term, trunc, _ = env.step(policy.act(frame))
+        total_reward += reward
+    visited_after, _ = env.tiles
+    gained = visited_after - visited_before
+    assert gained > 20
+    assert total_reward == pytest.approx(gained * 1000 / n - 0.1 * 120, abs=1e-3)
+    visited = view.car().tiles_visited
+    assert visited[: visited_after - 2].all()  # a contiguous stretch from the start tile
+    assert not visited[n // 2]
+
+
+def test_expert_completes_a_lap_from_a_random_start():
+    env = make_env(EnvConfig(time_limit=1500))  # room to finish: this tests the lap rule, not speed
+    policy = make_policy("expert", load_config(), env)
+    _, info = env.reset(seed=21, options={"start": "random"})
+    assert info["start_tile"] > 0
+    policy.reset(np.random.default_rng(0))
+    frame, term, trunc, last_info = None, False, False, {}
+    while not (term or trunc):
+        frame, _, term, trunc, last_info = env.step(policy.act(frame))
+    visited, total = env.tiles
+    assert term and last_info.get("lap_finished") is True  # the lap rule works from any start
+    assert visited / total > 0.95
+    assert env.frames < 1500
+
+
+def test_corner_start_is_before_a_corner():
+    cfg = EnvConfig()
+    env = make_env(cfg)
+    view = PrivilegedView(env)
+    for seed in range(4):
+        env.reset(seed=seed, options={"start": "corner"})
+        heading = view.track().heading
+        corners = corner_tiles(heading, cfg.corner_turn, cfg.corner_span)
+        assert cfg.corner_lead in corners  # start tile 0 lies corner_lead tiles before a corner
+        assert cfg.corner_lead - 1 not in corners
+
+
+def test_explicit_start_tile_and_bad_start():
+    env = make_env(EnvConfig())
+    _, info = env.reset(seed=4, options={"start": 42})
+    assert info["start_tile"] == 42
+    with pytest.raises(ValueError, match="start must be"):
+        env.reset(seed=4, options={"start": "grass"})
+
+
+def test_actions_are_checked_and_clipped(env):
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="3 finite numbers"):
+        env.step([0.0, 1.0])
+    with pytest.raises(ValueError, match="3 finite numbers"):
+        env.step([np.nan, 0.0, 0.0])
+    env.step([5.0, 2.0, -1.0])  # out of bounds: clipped, not an error
+
+
+def test_privileged_state_is_read_only(env):
+    env.reset(seed=0)
+    view = PrivilegedView(env)
+    car, track = view.car(), view.track()
+    with pytest.raises(ValueError):
+        car.position[0] = 0.0
+    with pytest.raises(ValueError):
+        track.centre[0, 0] = 0.0
+    with pytest.raises(AttributeError):
+        car.speed = 3.0

@@ -1,0 +1,112 @@
+import numpy as np
+import pytest
+
+from worldplan.data.dataset import Dataset
+from worldplan.data.episode import Episode, EpisodeFileError, episode_bytes, load_episode, save_episode
+
+
+def make_episode(length=12, seed=0):
+    rng = np.random.default_rng(seed)
+    return Episode(
+        frames=rng.integers(0, 256, (length + 1, 64, 64, 3), dtype=np.uint8),
+        actions=rng.uniform(-1, 1, (length, 3)).astype(np.float32),
+        rewards=rng.normal(size=length).astype(np.float32),
+        terminated=np.arange(length) == length - 1,
+        truncated=np.zeros(length, bool),
+        meta={"seed": seed, "policy": "brownian", "start": "default", "start_tile": 0, "score": 1.5},
+    )
+
+
+def test_round_trip(tmp_path):
+    episode = make_episode()
+    save_episode(episode, tmp_path / "ep_000000.npz")
+    loaded = load_episode(tmp_path / "ep_000000.npz")
+    for name, array in episode.arrays().items():
+        assert np.array_equal(getattr(loaded, name), array) and getattr(loaded, name).dtype == array.dtype
+    assert loaded.meta["seed"] == 0 and loaded.meta["length"] == 12
+    # still a plain .npz for anyone with numpy
+    assert np.load(tmp_path / "ep_000000.npz")["frames"].shape == (13, 64, 64, 3)
+    assert not list(tmp_path.glob(".tmp-*"))
+
+
+def test_same_episode_same_bytes():
+    assert episode_bytes(make_episode(seed=1)) == episode_bytes(make_episode(seed=1))
+    assert episode_bytes(make_episode(seed=1)) != episode_bytes(make_episode(seed=2))
+
+
+@pytest.fixture
+def saved(tmp_path):
+    path = tmp_path / "ep_000000.npz"
+    save_episode(make_episode(), path)
+    return path
+
+
+def test_truncated_file_is_detected(saved):
+    data = saved.read_bytes()
+    for cut in (len(data) // 3, len(data) - 10):
+        saved.write_bytes(data[:cut])
+        with pytest.raises(EpisodeFileError, match="ep_000000.npz") as err:
+            load_episode(saved)
+        assert "truncated" in str(err.value) or "corrupt" in str(err.value)
+
+
+def test_flipped_byte_is_detected(saved):
+    data = bytearray(saved.read_bytes())
+    data[len(data) // 4] ^= 0xFF  # inside the compressed frames
+    saved.write_bytes(bytes(data))
+    with pytest.raises(EpisodeFileError, match="ep_000000.npz.*corrupt"):
+        load_episode(saved)
+
+
+def test_foreign_files_are_refused(tmp_path):
+    text = tmp_path / "ep_000001.npz"
+    text.write_text("hello")
+    with pytest.raises(EpisodeFileError, match="ep_000001.npz"):
+        load_episode(text)
+    other = tmp_path / "ep_000002.npz"
+    np.savez(other, frames=np.zeros(3))
+    with pytest.raises(EpisodeFileError, match="not a worldplan episode"):
+        load_episode(other)
+
+
+def test_inconsistent_shapes_are_refused(tmp_path):
+    episode = make_episode()
+    episode.rewards = episode.rewards[:-1]
+    with pytest.raises(EpisodeFileError, match="rewards"):
+        save_episode(episode, tmp_path / "ep_000000.npz")
+    assert not (tmp_path / "ep_000000.npz").exists()
+
+
+def test_dataset_names_bad_file_or_skips_it(tmp_path):
+    for i in range(3):
+        save_episode(make_episode(seed=i), tmp_path / f"ep_{i:06d}.npz")
+    bad = tmp_path / "ep_000001.npz"
+    bad.write_bytes(bad.read_bytes()[:100])
+    with pytest.raises(EpisodeFileError, match="ep_000001.npz"):
+        Dataset([tmp_path])
+    warnings = []
+    dataset = Dataset([tmp_path], skip_bad=True, warn=warnings.append)
+    assert len(dataset) == 2 and len(warnings) == 1 and "ep_000001.npz" in warnings[0]
+    assert [e.meta["seed"] for e in dataset] == [0, 2]
+
+
+def test_dataset_verify_catches_corruption_the_directory_check_cannot(tmp_path):
+    for i in range(2):
+        save_episode(make_episode(seed=i), tmp_path / f"ep_{i:06d}.npz")
+    path = tmp_path / "ep_000000.npz"
+    data = bytearray(path.read_bytes())
+    data[len(data) // 4] ^= 0xFF
+    path.write_bytes(bytes(data))
+    dataset = Dataset([tmp_path], skip_bad=True, warn=lambda m: None)
+    assert len(dataset) == 2  # the zip directory is intact
+    bad = dataset.verify()
+    assert len(bad) == 1 and bad[0].path == path and len(dataset) == 1
+    with pytest.raises(EpisodeFileError, match="ep_000000.npz"):
+        Dataset([tmp_path]).verify()
+
+
+def test_missing_or_empty_directory(tmp_path):
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        Dataset([tmp_path / "nope"])
+    with pytest.raises(FileNotFoundError, match="no episode files"):
+        Dataset([tmp_path])

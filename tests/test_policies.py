@@ -1,0 +1,94 @@
+import numpy as np
+import pytest
+
+from worldplan.config import BrownianConfig, load_config
+from worldplan.env import ACTION_HIGH, ACTION_LOW
+from worldplan.env.privileged import PrivilegedView
+from worldplan.policies import make_policy
+from worldplan.policies.brownian import BrownianPolicy
+
+FRAME = np.zeros((64, 64, 3), np.uint8)
+
+
+def _actions(policy, n, seed=0):
+    policy.reset(np.random.default_rng(seed))
+    return np.array([policy.act(FRAME) for _ in range(n)])
+
+
+@pytest.mark.parametrize("exclusive", [False, True])
+def test_brownian_stays_in_bounds_and_is_autocorrelated(exclusive):
+    actions = _actions(BrownianPolicy(BrownianConfig(dt=0.05, exclusive_gas_brake=exclusive)), 5000)
+    assert (actions >= ACTION_LOW).all() and (actions <= ACTION_HIGH).all()
+    steer = actions[:, 0]
+    lag1 = np.corrcoef(steer[:-1], steer[1:])[0, 1]
+    assert lag1 > 0.9  # a random walk: each action is close to the previous one
+    steps = np.abs(np.diff(steer))
+    assert np.median(steps) < 0.3  # sqrt(0.05) ~ 0.22 per step before clipping
+    assert steer.std() > 0.2  # and it does wander over the range
+
+
+def test_brownian_step_size_follows_dt():
+    small = np.abs(np.diff(_actions(BrownianPolicy(BrownianConfig(dt=0.001)), 2000)[:, 0])).mean()
+    large = np.abs(np.diff(_actions(BrownianPolicy(BrownianConfig(dt=0.1)), 2000)[:, 0])).mean()
+    assert large > 5 * small
+
+
+def test_exclusive_gas_brake_never_presses_both():
+    actions = _actions(BrownianPolicy(BrownianConfig(dt=0.1, exclusive_gas_brake=True)), 5000)
+    assert not ((actions[:, 1] > 0) & (actions[:, 2] > 0)).any()
+    assert (actions[:, 1] > 0).any() and (actions[:, 2] > 0).any()
+    both = _actions(BrownianPolicy(BrownianConfig(dt=0.1, exclusive_gas_brake=False)), 5000)
+    assert ((both[:, 1] > 0) & (both[:, 2] > 0)).any()
+
+
+def test_same_rng_same_actions():
+    policy = BrownianPolicy(BrownianConfig())
+    assert np.array_equal(_actions(policy, 100, seed=3), _actions(policy, 100, seed=3))
+    assert not np.array_equal(_actions(policy, 100, seed=3), _actions(policy, 100, seed=4))
+
+
+def _drive(env, name, seed, steps, start="default"):
+    policy = make_policy(name, load_config(), env)
+    view = PrivilegedView(env)
+    frame, _ = env.reset(seed=seed, options={"start": start})
+    policy.reset(np.random.default_rng(seed))
+    off_road, speeds = 0, []
+    for _ in range(steps):
+        frame, *_ = env.step(policy.act(frame))
+        car = view.car()
+        off_road += bool(car.wheels_on_grass.any())
+        speeds.append(car.speed)
+    return off_road, np.array(speeds)
+
+
+@pytest.mark.parametrize("start", ["default", "corner"])
+def test_expert_drives_a_segment_without_leaving_the_road(env, start):
+    off_road, speeds = _drive(env, "expert", seed=31, steps=250, start=start)
+    assert off_road == 0
+    assert speeds.max() > 40  # it really drives, not creeps
+
+
+def test_noisy_expert_makes_mistakes_and_recovers():
+    cfg = load_config(overrides=["expert.drift_prob=0.01"])
+    from worldplan.env import make_env
+
+    env = make_env(cfg.env)
+    policy = make_policy("noisy_expert", cfg, env)
+    view = PrivilegedView(env)
+    frame, _ = env.reset(seed=12)
+    policy.reset(np.random.default_rng(1))
+    on_grass = []
+    for _ in range(600):
+        frame, *_ = env.step(policy.act(frame))
+        on_grass.append(bool(view.car().wheels_on_grass.all()))
+    on_grass = np.array(on_grass)
+    first_off = int(np.argmax(on_grass))
+    assert on_grass.any()  # it makes mistakes ...
+    back_on_road = np.convolve(~on_grass[first_off:], np.ones(50), "valid") == 50
+    assert back_on_road.any()  # ... and recovers: 50 steps in a row on the road after leaving it
+    assert env.tiles[0] > 80
+
+
+def test_passive_stands_still(env):
+    off_road, speeds = _drive(env, "passive", seed=0, steps=50)
+    assert speeds.max() < 1e-3
