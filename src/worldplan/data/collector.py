@@ -60,6 +60,9 @@ class EpisodeTask:
     start: str
 
 
+TaskFn = Callable[[EpisodeTask, str], dict[str, Any]]  # (task, out_dir) -> manifest entry
+
+
 def _draw(rng: np.random.Generator, weights: dict[str, float]) -> str:
     names = sorted(weights)
     p = np.array([weights[n] for n in names])
@@ -93,27 +96,31 @@ _worker: _Worker | None = None  # one per worker process, built by _init_worker
 _started: Any = None  # queue on which workers announce (pid, index) before running a task
 
 
-def _die_with_parent() -> None:
-    """Linux: have the kernel kill this worker if the collecting process dies (even by SIGKILL)."""
+def _die_with_parent(parent_pid: int) -> None:
+    """Linux: have the kernel kill this worker if the collecting process dies (even by SIGKILL);
+    if it died already, before this worker got here, exit now."""
     if sys.platform.startswith("linux"):
         import ctypes
 
         libc = ctypes.CDLL("libc.so.6", use_errno=True)
         libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    if os.getppid() != parent_pid:
+        os._exit(1)
 
 
-def _init_worker(cfg: Config, started: Any) -> None:
+def _init_worker(cfg: Config, started: Any, parent_pid: int) -> None:
     global _worker, _started
-    _die_with_parent()
+    _die_with_parent(parent_pid)
     from worldplan.env import make_env
 
     _worker = _Worker(cfg=cfg, env=make_env(cfg.env))
     _started = started
 
 
-def announce_start(task: EpisodeTask) -> None:
-    """Tell the parent that this worker process now runs ``task`` (so a crash can be pinned on it)."""
+def _announce_and_run(run_task: TaskFn, task: EpisodeTask, out_dir: str) -> dict[str, Any]:
+    """Tell the parent this worker now runs ``task`` (so a crash can be pinned on it), then run it."""
     _started.put((os.getpid(), task.index))
+    return run_task(task, out_dir)
 
 
 def run_episode_task(task: EpisodeTask, out_dir: str) -> dict[str, Any]:
@@ -121,7 +128,6 @@ def run_episode_task(task: EpisodeTask, out_dir: str) -> dict[str, Any]:
     from worldplan.policies import make_policy
 
     assert _worker is not None, "worker not initialised"
-    announce_start(task)
     if task.policy not in _worker.policies:
         _worker.policies[task.policy] = make_policy(task.policy, _worker.cfg, _worker.env)
     rng = np.random.default_rng([_worker.cfg.collect.seed, task.index, 1])
@@ -241,9 +247,6 @@ def _drain(queue: Any) -> list[tuple[int, int]]:
     return items
 
 
-TaskFn = Callable[[EpisodeTask, str], dict[str, Any]]
-
-
 def collect(cfg: Config, out: Path, progress: bool = True, run_task: TaskFn | None = None) -> CollectReport:
     """Make ``out`` hold episodes ``0 .. collect.episodes - 1``, running only the missing ones.
 
@@ -260,75 +263,109 @@ def collect(cfg: Config, out: Path, progress: bool = True, run_task: TaskFn | No
                            set_aside=set_aside)
     if not tasks:
         return report
-    manifest = _Manifest(out / MANIFEST)
-    bar = tqdm(total=len(tasks), unit="ep", desc="collect", disable=not progress, dynamic_ncols=True)
-    start = time.perf_counter()
-    attempts: dict[int, int] = {}
+    run = _Run(cfg, out, run_task or run_episode_task, report, progress)
     try:
-        while tasks:
-            tasks = _run_pool(cfg, out, tasks, run_task or run_episode_task, manifest, report, attempts,
-                              bar, start)
+        run.all(tasks)
     finally:
-        report.seconds = time.perf_counter() - start
-        bar.close()
-        manifest.close()
+        run.close()
     return report
 
 
-def _run_pool(cfg: Config, out: Path, tasks: list[EpisodeTask], run_task: TaskFn, manifest: _Manifest,
-              report: CollectReport, attempts: dict[int, int], bar: tqdm, start: float) -> list[EpisodeTask]:
-    """Run ``tasks`` on one process pool; return the tasks to run again on a fresh pool (those
-    lost when a worker process died)."""
-    ctx = mp.get_context("spawn")
-    started = ctx.SimpleQueue()
-    workers = min(cfg.collect.workers, len(tasks))
-    pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=(cfg, started))
-    futures: dict[Future, EpisodeTask] = {pool.submit(run_task, t, str(out)): t for t in tasks}
-    done_indices: set[int] = set()
-    started_indices: set[int] = set()
-    broken = False
-    try:
-        pending = set(futures)
-        while pending:
-            finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-            started_indices.update(index for _, index in _drain(started))  # keep the pipe empty
-            for future in finished:
-                task = futures[future]
-                error = future.exception()
-                if error is None:
-                    entry = future.result()
-                    manifest.add(entry)
-                    done_indices.add(task.index)
-                    report.written += 1
-                    report.steps += entry["length"]
-                    bar.update(1)
-                    bar.set_postfix(steps_per_s=f"{report.steps / (time.perf_counter() - start):.0f}")
-                elif isinstance(error, BrokenProcessPool):
-                    broken = True
-                else:
-                    done_indices.add(task.index)
-                    report.failures.append((task, f"{type(error).__name__}: {error}"))
-                    bar.write(f"episode {task.index} (seed {task.seed}, {task.policy}) failed: "
-                              f"{type(error).__name__}: {error}")
-    except KeyboardInterrupt:
-        pool.shutdown(wait=False, cancel_futures=True)
-        raise
-    pool.shutdown(wait=True)
-    if not broken:
-        return []
-    started_indices.update(index for _, index in _drain(started))
-    in_flight = started_indices - done_indices
-    retry = []
-    for task in tasks:
-        if task.index in done_indices:
-            continue
-        if task.index in in_flight:
-            attempts[task.index] = attempts.get(task.index, 0) + 1
-            message = f"worker process died while running episode {task.index} (seed {task.seed}, {task.policy})"
-            if attempts[task.index] > WORKER_RETRIES:
-                report.failures.append((task, message))
-                bar.write(f"{message}; giving up after {attempts[task.index]} attempts")
-                continue
-            bar.write(f"{message}; running it again")
-        retry.append(task)
-    return retry
+def _describe(task: EpisodeTask) -> str:
+    return f"episode {task.index} (seed {task.seed}, {task.policy}, start {task.start})"
+
+
+class _Run:
+    """One collection run: process pools, the manifest, the progress bar and the report.
+
+    Worker deaths. When a worker process dies, the pool breaks and every episode then in flight
+    is lost, the culprit and the innocent alike. Those episodes are run again one at a time, each
+    alone on a pool of one worker: an episode that kills its worker while alone is the culprit,
+    and after ``WORKER_RETRIES`` more tries it is reported as failed; the others simply complete.
+    """
+
+    def __init__(self, cfg: Config, out: Path, run_task: TaskFn, report: CollectReport, progress: bool):
+        self.cfg, self.out, self.run_task, self.report = cfg, out, run_task, report
+        self.manifest = _Manifest(out / MANIFEST)
+        self.bar = tqdm(total=report.requested - report.present_before, unit="ep", desc="collect",
+                        disable=not progress, dynamic_ncols=True)
+        self.start = time.perf_counter()
+
+    def close(self) -> None:
+        self.report.seconds = time.perf_counter() - self.start
+        self.bar.close()
+        self.manifest.close()
+
+    def all(self, tasks: list[EpisodeTask]) -> None:
+        lost = self.pool(tasks, self.cfg.collect.workers)
+        if lost:
+            self.bar.write(f"a worker process died while running {', '.join(map(_describe, lost))}; "
+                           f"running {'them' if len(lost) > 1 else 'it'} again one at a time")
+        for task in lost:
+            for attempt in range(1, WORKER_RETRIES + 2):
+                if not self.pool([task], 1):
+                    break
+                message = f"worker process died while running {_describe(task)}, alone, {attempt} time(s)"
+                if attempt > WORKER_RETRIES:
+                    self.report.failures.append((task, message))
+                    self.bar.write(f"{message}; giving up on it")
+
+    def pool(self, tasks: list[EpisodeTask], workers: int) -> list[EpisodeTask]:
+        """Run ``tasks``, on a fresh pool after each worker death; return the episodes that were
+        in flight when a worker died (not run again here)."""
+        lost: list[EpisodeTask] = []
+        while tasks:
+            in_flight, tasks = self._pool_once(tasks, workers)
+            lost += in_flight
+        return lost
+
+    def _pool_once(self, tasks: list[EpisodeTask], workers: int) -> tuple[list[EpisodeTask], list[EpisodeTask]]:
+        """One pool: returns (episodes lost in flight, episodes not started) if a worker died."""
+        ctx = mp.get_context("spawn")
+        started = ctx.SimpleQueue()
+        pool = ProcessPoolExecutor(min(workers, len(tasks)), mp_context=ctx, initializer=_init_worker,
+                                   initargs=(self.cfg, started, os.getpid()))
+        futures: dict[Future, EpisodeTask] = {
+            pool.submit(_announce_and_run, self.run_task, t, str(self.out)): t for t in tasks}
+        done: set[int] = set()
+        started_indices: set[int] = set()
+        broken = False
+        try:
+            pending = set(futures)
+            while pending:
+                finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+                started_indices.update(index for _, index in _drain(started))  # keep the pipe empty
+                for future in finished:
+                    task, error = futures[future], future.exception()
+                    if isinstance(error, BrokenProcessPool):
+                        broken = True
+                        continue
+                    done.add(task.index)
+                    if error is None:
+                        self._finished(future.result())
+                    else:
+                        message = f"{type(error).__name__}: {error}"
+                        self.report.failures.append((task, message))
+                        self.bar.write(f"{_describe(task)} failed: {message}")
+        except KeyboardInterrupt:
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown(wait=True)
+        if not broken:
+            return [], []
+        started_indices.update(index for _, index in _drain(started))
+        unfinished = [t for t in tasks if t.index not in done]
+        in_flight = [t for t in unfinished if t.index in started_indices]
+        if not in_flight:  # the workers died before running anything: starting them up fails
+            for task in unfinished:
+                self.report.failures.append((task, "worker processes died while starting up"))
+            self.bar.write("worker processes died while starting up; no episode could run")
+            return [], []
+        return in_flight, [t for t in unfinished if t.index not in started_indices]
+
+    def _finished(self, entry: dict[str, Any]) -> None:
+        self.manifest.add(entry)
+        self.report.written += 1
+        self.report.steps += entry["length"]
+        self.bar.update(1)
+        self.bar.set_postfix(steps_per_s=f"{self.report.steps / (time.perf_counter() - self.start):.0f}")
