@@ -1,0 +1,45 @@
+"""Import boundaries: privileged simulator state stays out of the agent's code path."""
+
+import ast
+from pathlib import Path
+
+import worldplan
+
+PACKAGE = Path(worldplan.__file__).parent
+# the only modules that may read privileged state (ARCHITECTURE.md): the module itself, the
+# expert driver and the policy factory that hands it over, and evaluation scenarios
+ALLOWED = {"env/privileged.py", "policies/expert.py", "policies/__init__.py"}
+ALLOWED_PREFIXES = ("evaluation/",)
+
+
+def imported_modules(path: Path) -> set[str]:
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names |= {alias.name for alias in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names.add(node.module)
+            names |= {f"{node.module}.{alias.name}" for alias in node.names}
+    return names
+
+
+def test_only_the_expert_and_scenarios_import_privileged_state():
+    offenders = []
+    for path in PACKAGE.rglob("*.py"):
+        rel = path.relative_to(PACKAGE).as_posix()
+        if rel in ALLOWED or rel.startswith(ALLOWED_PREFIXES):
+            continue
+        if any(m == "worldplan.env.privileged" or m.startswith("gymnasium.envs.box2d")
+               for m in imported_modules(path)) and rel != "env/car_racing.py":
+            offenders.append(rel)
+    assert not offenders, f"privileged simulator state imported by {offenders}"
+
+
+def test_the_checker_sees_imports():
+    assert "worldplan.env.privileged.PrivilegedView" in imported_modules(PACKAGE / "policies/__init__.py")
+
+
+def test_nothing_imports_the_cli():
+    for path in PACKAGE.rglob("*.py"):
+        if path.name not in ("cli.py", "__main__.py"):
+            assert "worldplan.cli" not in imported_modules(path), path

@@ -1,0 +1,88 @@
+import subprocess
+import sys
+
+import pytest
+
+from worldplan.cli import COMMANDS, main
+from worldplan.config import Config, ConfigError, config_from_toml, describe, load_config, preset_names
+
+
+def test_presets_exist_and_resolve():
+    assert {"tiny", "thesis"} <= set(preset_names())
+    assert load_config("tiny").collect.max_steps < load_config("thesis").collect.max_steps
+    assert load_config("thesis").collect.episodes == 10000
+
+
+def test_overrides_apply_in_order_and_parse_toml_values(tmp_path):
+    path = tmp_path / "mine.toml"
+    path.write_text("[collect]\nmax_steps = 300\nseed = 9\n")
+    cfg = load_config("tiny", path, ["collect.max_steps=200", "collect.policy=expert",
+                                     "brownian.exclusive_gas_brake=true", "brownian.dt=1",
+                                     "collect.mix={expert = 1, passive = 3}"])
+    assert cfg.collect.max_steps == 200 and cfg.collect.seed == 9 and cfg.collect.policy == "expert"
+    assert cfg.brownian.exclusive_gas_brake is True and cfg.brownian.dt == 1.0
+    assert cfg.collect.mix == {"expert": 1.0, "passive": 3.0}
+
+
+@pytest.mark.parametrize("override, message", [
+    ("collect.max_step=3", "unknown key 'collect.max_step' (did you mean collect.max_steps?)"),
+    ("colect.seed=3", "unknown section 'colect'"),
+    ("collect.max_steps=abc", "collect.max_steps: expected an integer, got 'abc'"),
+    ("collect.max_steps=2.5", "collect.max_steps: expected an integer"),
+    ("collect.max_steps=0", "collect.max_steps: 0 is below the minimum 1"),
+    ("expert.gas=1.5", "expert.gas: 1.5 is above the maximum 1.0"),
+    ("collect.policy=random", "collect.policy: 'random' is not one of"),
+    ("env.frame_size=32", "env.frame_size: 32 is not one of 64, 96"),
+    ("brownian.exclusive_gas_brake=1", "brownian.exclusive_gas_brake: expected true or false"),
+    ("collect.mix={car = 1}", "collect.mix.car: unknown name"),
+    ("collect.mix={expert = 0}", "collect.mix: proportions must not all be zero"),
+    ("collect.seed", "expected section.key=value"),
+])
+def test_bad_values_are_one_line_errors_naming_the_key(override, message):
+    with pytest.raises(ConfigError) as err:
+        load_config("tiny", overrides=[override])
+    assert message in str(err.value) and "\n" not in str(err.value)
+
+
+def test_bad_files_and_presets_name_the_source(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[collect]\nmax_steps = 'many'\n")
+    with pytest.raises(ConfigError, match="bad.toml: collect.max_steps: expected an integer"):
+        load_config(config_file=bad)
+    broken = tmp_path / "broken.toml"
+    broken.write_text("[collect\n")
+    with pytest.raises(ConfigError, match="broken.toml: not valid TOML"):
+        load_config(config_file=broken)
+    with pytest.raises(ConfigError, match="unknown preset 'huge'"):
+        load_config("huge")
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_config(config_file=tmp_path / "none.toml")
+
+
+def test_written_config_round_trips():
+    cfg = load_config("tiny", overrides=["collect.seed=5"])
+    assert config_from_toml(cfg.to_toml(), "x") == cfg
+
+
+def test_every_field_has_a_doc():
+    for section in Config().to_dict():
+        for name, _kind, _default, doc in describe(type(getattr(Config(), section))):
+            assert doc, f"{section}.{name} has no doc"
+
+
+def test_cli_config_error_is_one_line_without_traceback():
+    result = subprocess.run([sys.executable, "-m", "worldplan", "collect", "--preset", "tiny",
+                             "--set", "collect.max_steps=-5"], capture_output=True, text=True)
+    assert result.returncode == 2
+    assert result.stderr.strip() == ("worldplan collect: config error: collect.max_steps: -5 is below "
+                                     "the minimum 1")
+    assert "Traceback" not in result.stderr
+
+
+@pytest.mark.parametrize("command", [c.name for c in COMMANDS])
+def test_every_subcommand_has_help(command, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main([command, "--help"])
+    assert exit_.value.code == 0
+    out = capsys.readouterr().out
+    assert "--preset" in out and "--set" in out
