@@ -35,6 +35,17 @@ def test_only_the_expert_and_scenarios_import_privileged_state():
     assert not offenders, f"privileged simulator state imported by {offenders}"
 
 
+AGENT_PACKAGES = ("planning/", "models/", "training/")
+
+
+def test_agent_code_never_unwraps_the_environment():
+    for path in PACKAGE.rglob("*.py"):
+        rel = path.relative_to(PACKAGE).as_posix()
+        if rel.startswith(AGENT_PACKAGES):
+            names = {n.attr for n in ast.walk(ast.parse(path.read_text())) if isinstance(n, ast.Attribute)}
+            assert "unwrapped" not in names, f"{rel} reaches into the simulator"
+
+
 def test_the_checker_sees_imports():
     assert "worldplan.env.privileged.PrivilegedView" in imported_modules(PACKAGE / "policies/__init__.py")
 

@@ -23,7 +23,7 @@ def test_same_seed_same_frames_and_rewards(env):
     again, _ = env.reset(seed=7, options={"start": "random"})
     run2 = _drive(env, actions)
     assert np.array_equal(first, again)
-    for (f1, r1, *_), (f2, r2, *_) in zip(run1, run2):
+    for (f1, r1, *_), (f2, r2, *_) in zip(run1, run2, strict=False):
         assert np.array_equal(f1, f2) and r1 == r2
     other, _ = env.reset(seed=8)
     assert not np.array_equal(first, other)

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from worldplan import __version__
-from worldplan.config import (POLICY_NAMES, START_MODES, Config, ConfigError, describe, load_config,
-                              preset_names)
+from worldplan.config import POLICY_NAMES, START_MODES, Config, ConfigError, describe, load_config, preset_names
+from worldplan.data.episode import EpisodeFileError
 
 
 @dataclass(frozen=True)
@@ -137,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as err:
         print(f"worldplan {args.command}: config error: {err}", file=sys.stderr)
         return 2
-    except (FileNotFoundError, ValueError) as err:
+    except (FileNotFoundError, EpisodeFileError) as err:
         print(f"worldplan {args.command}: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

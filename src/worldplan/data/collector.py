@@ -30,24 +30,21 @@ import numpy as np
 from tqdm import tqdm
 
 from worldplan.config import Config, ConfigError, config_from_toml
-from worldplan.data.episode import TMP_PREFIX, EpisodeFileError, read_meta, save_episode, write_atomic
+from worldplan.data.episode import (
+    TMP_PREFIX,
+    EpisodeFileError,
+    episode_file,
+    episode_index,
+    read_meta,
+    save_episode,
+    write_atomic,
+)
 from worldplan.data.rollout import rollout
 
 MANIFEST = "manifest.jsonl"
 CONFIG_FILE = "config.toml"
 WORKER_RETRIES = 1  # a task whose worker process died is run again this many times
 _IGNORED_FOR_RESUME = ("episodes", "workers")
-
-
-def episode_file(index: int) -> str:
-    return f"ep_{index:06d}.npz"
-
-
-def episode_index(name: str) -> int | None:
-    """``'ep_000012.npz'`` -> 12; None for any other name."""
-    if name.startswith("ep_") and name.endswith(".npz") and name[3:-4].isdigit():
-        return int(name[3:-4])
-    return None
 
 
 @dataclass(frozen=True)

@@ -14,8 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from worldplan.data.collector import episode_index
-from worldplan.data.episode import Episode, EpisodeFileError, load_episode, read_meta
+from worldplan.data.episode import Episode, EpisodeFileError, episode_index, load_episode, read_meta
 
 
 def _stderr(message: str) -> None:

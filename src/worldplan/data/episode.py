@@ -37,6 +37,18 @@ _ARRAYS = {  # name -> (dtype, trailing shape given the frame size)
 TMP_PREFIX = ".tmp-"
 
 
+def episode_file(index: int) -> str:
+    """The file name of episode ``index`` in a dataset directory."""
+    return f"ep_{index:06d}.npz"
+
+
+def episode_index(name: str) -> int | None:
+    """``'ep_000012.npz'`` -> 12; None for any other name."""
+    if name.startswith("ep_") and name.endswith(".npz") and name[3:-4].isdigit():
+        return int(name[3:-4])
+    return None
+
+
 class EpisodeFileError(ValueError):
     """An episode file that cannot be used; the message names the file and what is wrong."""
 
@@ -132,8 +144,9 @@ def _parse_meta(archive: zipfile.ZipFile, path: Path) -> dict[str, Any]:
         meta = json.loads(_read_member(archive, path, "meta.json"))
     except json.JSONDecodeError as err:
         raise EpisodeFileError(path, f"meta.json is not valid JSON ({err})") from None
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise EpisodeFileError(path, f"not a worldplan episode (format tag {meta.get('format') if isinstance(meta, dict) else None!r})")
+    tag = meta.get("format") if isinstance(meta, dict) else None
+    if tag != FORMAT:
+        raise EpisodeFileError(path, f"not a worldplan episode (format tag {tag!r})")
     if meta.get("version") != VERSION:
         raise EpisodeFileError(path, f"episode format version {meta.get('version')!r}, this reader knows {VERSION}")
     if not isinstance(meta.get("length"), int) or meta["length"] < 1:

@@ -42,12 +42,15 @@ def resize_frame(raw: np.ndarray, size: int) -> np.ndarray:
     return np.asarray(Image.fromarray(raw).resize((size, size), Image.Resampling.BILINEAR))
 
 
+def heading_change(headings: np.ndarray, span: int) -> np.ndarray:
+    """(N,) absolute change of direction (radians) from each tile to the tile ``span`` ahead."""
+    return np.abs(np.angle(np.exp(1j * (np.roll(headings, -span) - headings))))
+
+
 def corner_tiles(headings: np.ndarray, turn: float, span: int) -> np.ndarray:
     """Indices where a corner begins: the heading changes by more than ``turn`` radians over the
     next ``span`` tiles, and did not already from the tile before. ``headings``: (N,) radians."""
-    ahead = np.roll(headings, -span)
-    change = np.abs(np.angle(np.exp(1j * (ahead - headings))))
-    sharp = change > turn
+    sharp = heading_change(headings, span) > turn
     return np.flatnonzero(sharp & ~np.roll(sharp, 1))
 
 
@@ -87,8 +90,7 @@ class StartableCarRacing(CarRacing):
             headings = np.array([t[1] for t in self.track])
             corners = corner_tiles(headings, self.corner_turn, self.corner_span)
             if corners.size == 0:  # no corner as sharp as asked: take the sharpest there is
-                ahead = np.roll(headings, -self.corner_span)
-                corners = np.array([int(np.argmax(np.abs(np.angle(np.exp(1j * (ahead - headings))))))])
+                corners = np.array([int(np.argmax(heading_change(headings, self.corner_span)))])
             corner = int(corners[self.np_random.integers(corners.size)])
             return (corner - self.corner_lead) % n_tiles
         return 0
