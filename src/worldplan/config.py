@@ -20,6 +20,8 @@ from typing import Any
 
 import tomli_w
 
+from worldplan.files import write_atomic
+
 POLICY_NAMES = ("brownian", "expert", "noisy_expert", "passive")
 START_MODES = ("default", "random", "corner")
 
@@ -109,6 +111,47 @@ class CollectConfig:
 
 
 @dataclass
+class VaeConfig:
+    """ConvVAE (SPEC part 3)."""
+
+    n_z: int = param(32, "latent size N_z", choices=(32, 64))
+    kl_weight: float = param(1.0, "weight of the KL term against the per-image summed MSE", low=0.0)
+
+
+@dataclass
+class MdrnnConfig:
+    """MDRNN (SPEC part 4)."""
+
+    hidden: int = param(256, "LSTM units (thesis: 256, 512 or 1024)", low=4, high=4096)
+    gaussians: int = param(5, "mixture components K", low=1, high=64)
+    log_sigma_min: float = param(-6.0, "lower clamp of the mixture's log sigma (guards collapsing components)")
+    log_sigma_max: float = param(2.0, "upper clamp of the mixture's log sigma")
+    gmm_weight: float = param(1.0, "loss weight of the GMM negative log-likelihood (per latent dim)", low=0.0)
+    reward_weight: float = param(1.0, "loss weight of the reward MSE", low=0.0)
+    terminal_weight: float = param(1.0, "loss weight of the terminal BCE", low=0.0)
+    temperature: float = param(1.0, "sampling temperature of imagined rollouts (0: most likely mean)", low=0.0)
+
+
+@dataclass
+class TrainConfig:
+    """One trainer (``train_vae`` or ``train_mdrnn``)."""
+
+    epochs: int = param(10, "maximum number of epochs", low=1)
+    batch_size: int = param(32, "images (VAE) or sequences (MDRNN) per batch", low=1)
+    lr: float = param(1e-3, "Adam learning rate", low=1e-8, high=1.0)
+    lr_patience: int = param(2, "epochs without a better test loss before the learning rate is halved", low=0)
+    early_stop: int = param(5, "epochs without a better test loss before training stops", low=1)
+    grad_clip: float = param(1.0, "clip the gradient norm to this (0: no clipping)", low=0.0)
+    test_fraction: float = param(0.1, "share of episodes held out for testing (split by episode)",
+                                 low=0.0, high=0.9)
+    seed: int = param(0, "seed of the split, the batches and the latent samples", low=0)
+    max_bad_steps: int = param(20, "consecutive NaN/inf losses tolerated (each step is skipped) before the "
+                                    "run stops", low=1)
+    seq_len: int = param(64, "MDRNN only: training sequence length (thesis: 64 or 500)", low=1)
+    batches_per_epoch: int = param(0, "cap on batches per epoch (0: one pass over the training data)", low=0)
+
+
+@dataclass
 class Config:
     """Everything a command may need; each command passes on only the parts it uses."""
 
@@ -116,6 +159,10 @@ class Config:
     brownian: BrownianConfig = field(default_factory=BrownianConfig)
     expert: ExpertConfig = field(default_factory=ExpertConfig)
     collect: CollectConfig = field(default_factory=CollectConfig)
+    vae: VaeConfig = field(default_factory=VaeConfig)
+    mdrnn: MdrnnConfig = field(default_factory=MdrnnConfig)
+    train_vae: TrainConfig = field(default_factory=TrainConfig)
+    train_mdrnn: TrainConfig = field(default_factory=lambda: TrainConfig(batch_size=16, lr=1e-3))
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
         return dataclasses.asdict(self)
@@ -266,3 +313,22 @@ def describe(cls: type) -> list[tuple[str, str, Any, str]]:
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
         rows.append((f.name, hints[f.name].__name__, default, f.metadata.get("doc", "")))
     return rows
+
+
+def check_and_write_run_config(directory: Path, cfg: Config, sections: tuple[str, ...],
+                               resumable: tuple[str, ...] = ()) -> None:
+    """Refuse to resume work in ``directory`` under other settings; then write ``config.toml``.
+
+    Only ``sections`` are compared; dotted keys in ``resumable`` (e.g. ``collect.episodes``) may
+    change between runs. Raises ConfigError naming the first differing key."""
+    path = Path(directory) / "config.toml"
+    if path.exists():
+        old = config_from_toml(path.read_text(), str(path)).to_dict()
+        new = cfg.to_dict()
+        for section in sections:
+            for key, value in new[section].items():
+                if f"{section}.{key}" not in resumable and old[section][key] != value:
+                    raise ConfigError(
+                        f"{directory} holds work made with {section}.{key} = {old[section][key]!r}, not "
+                        f"{value!r}; use another --out, or the same settings to resume")
+    write_atomic(path, cfg.to_toml().encode())

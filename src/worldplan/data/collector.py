@@ -29,22 +29,13 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from worldplan.config import Config, ConfigError, config_from_toml
-from worldplan.data.episode import (
-    TMP_PREFIX,
-    EpisodeFileError,
-    episode_file,
-    episode_index,
-    read_meta,
-    save_episode,
-    write_atomic,
-)
+from worldplan.config import Config, check_and_write_run_config
+from worldplan.data.episode import EpisodeFileError, episode_file, episode_index, read_meta, save_episode
 from worldplan.data.rollout import rollout
+from worldplan.files import TMP_PREFIX, write_atomic
 
 MANIFEST = "manifest.jsonl"
-CONFIG_FILE = "config.toml"
 WORKER_RETRIES = 1  # a task whose worker process died is run again this many times
-_IGNORED_FOR_RESUME = ("episodes", "workers")
 
 
 @dataclass(frozen=True)
@@ -161,22 +152,6 @@ class CollectReport:
         return not self.failures and self.present_before + self.written >= self.requested
 
 
-def _check_and_write_config(out: Path, cfg: Config) -> None:
-    path = out / CONFIG_FILE
-    if path.exists():
-        old = config_from_toml(path.read_text(), str(path)).to_dict()
-        new = cfg.to_dict()
-        for section in ("env", "brownian", "expert", "collect"):
-            for key, value in new[section].items():
-                if section == "collect" and key in _IGNORED_FOR_RESUME:
-                    continue
-                if old[section][key] != value:
-                    raise ConfigError(
-                        f"{out} holds episodes made with {section}.{key} = {old[section][key]!r}, not "
-                        f"{value!r}; use another --out, or the same settings to resume")
-    write_atomic(path, cfg.to_toml().encode())
-
-
 def _read_manifest(path: Path) -> dict[int, dict]:
     entries: dict[int, dict] = {}
     if not path.exists():
@@ -252,7 +227,8 @@ def collect(cfg: Config, out: Path, progress: bool = True, run_task: TaskFn | No
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    _check_and_write_config(out, cfg)
+    check_and_write_run_config(out, cfg, ("env", "brownian", "expert", "collect"),
+                               resumable=("collect.episodes", "collect.workers"))
     present, set_aside = reconcile(out)
     tasks = [t for t in plan_episodes(cfg) if t.index not in present]
     report = CollectReport(out=out, requested=cfg.collect.episodes,

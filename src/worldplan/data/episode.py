@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import io
 import json
-import os
 import zipfile
 import zlib
 from dataclasses import dataclass, field
@@ -23,6 +22,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from worldplan.files import write_atomic
 
 FORMAT = "worldplan-episode"
 VERSION = 1
@@ -34,7 +35,6 @@ _ARRAYS = {  # name -> (dtype, trailing shape given the frame size)
     "terminated": (np.bool_, lambda s: ()),
     "truncated": (np.bool_, lambda s: ()),
 }
-TMP_PREFIX = ".tmp-"
 
 
 def episode_file(index: int) -> str:
@@ -94,21 +94,6 @@ def episode_bytes(episode: Episode) -> bytes:
         info = zipfile.ZipInfo("meta.json", date_time=_ZIP_TIME)
         archive.writestr(info, json.dumps(meta, sort_keys=True, indent=1))
     return buffer.getvalue()
-
-
-def write_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` so that ``path`` is either absent or complete, never partial."""
-    tmp = path.with_name(f"{TMP_PREFIX}{path.name}.{os.getpid()}")
-    with open(tmp, "wb") as handle:
-        handle.write(data)
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
-    directory = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(directory)
-    finally:
-        os.close(directory)
 
 
 def save_episode(episode: Episode, path: Path) -> None:

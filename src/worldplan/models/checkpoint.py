@@ -1,0 +1,85 @@
+"""Self-describing checkpoints: the file carries the architecture, loading needs only the path.
+
+A checkpoint is a plain dict of tensors and primitives (``kind``, ``arch``, ``state_dict``,
+``config``, ``meta``), loaded with ``torch.load(weights_only=True)``, so opening a file never runs
+code from it.
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from worldplan.files import write_atomic
+from worldplan.models.mdrnn import MDRNN
+from worldplan.models.vae import ConvVAE
+
+FORMAT = "worldplan-checkpoint"
+KINDS: dict[str, type[nn.Module]] = {"vae": ConvVAE, "mdrnn": MDRNN}
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be used; the message names the file and the problem."""
+
+
+def kind_of(model: nn.Module) -> str:
+    for kind, cls in KINDS.items():
+        if isinstance(model, cls):
+            return kind
+    raise TypeError(f"no checkpoint kind for {type(model).__name__}")
+
+
+def save_model(path: Path | str, model: nn.Module, config: dict | None = None, meta: dict | None = None) -> None:
+    """Write ``model`` with its architecture (atomically: a crash never leaves half a file)."""
+    buffer = io.BytesIO()
+    torch.save({"format": FORMAT, "kind": kind_of(model), "arch": model.arch(),
+                "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+                "config": config or {}, "meta": meta or {}}, buffer)
+    write_atomic(Path(path), buffer.getvalue())
+
+
+def read_checkpoint(path: Path | str) -> dict[str, Any]:
+    """The raw checkpoint dict, checked for format; raises CheckpointError."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: checkpoint does not exist")
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # torch raises many types for a bad file: unpickling, zip, EOF
+        raise CheckpointError(f"{path}: not a readable checkpoint ({type(err).__name__}: {err})") from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise CheckpointError(f"{path}: not a worldplan checkpoint")
+    return data
+
+
+def load_model(path: Path | str, kind: str | None = None, **expect: Any) -> nn.Module:
+    """Rebuild the model stored at ``path`` from its own architecture, in eval mode.
+
+    ``kind`` ('vae' or 'mdrnn') and ``expect`` (e.g. ``n_z=64``) are checked against the file, so
+    a checkpoint of another architecture is refused with an error that names the difference."""
+    data = read_checkpoint(path)
+    if kind is not None and data["kind"] != kind:
+        raise CheckpointError(f"{path}: holds a {data['kind']} model, expected a {kind}")
+    for key, value in expect.items():
+        if data["arch"].get(key) != value:
+            raise CheckpointError(f"{path}: architecture mismatch: {key} is {data['arch'].get(key)!r} "
+                                  f"in the file, {value!r} expected")
+    model = KINDS[data["kind"]](**data["arch"])
+    try:
+        model.load_state_dict(data["state_dict"])
+    except RuntimeError as err:
+        first = str(err).strip().splitlines()
+        raise CheckpointError(f"{path}: weights do not fit architecture {data['arch']}: "
+                              f"{' '.join(line.strip() for line in first[:3])}") from None
+    return model.eval()
+
+
+def load_world_model(vae_path: Path | str, mdrnn_path: Path | str) -> tuple[ConvVAE, MDRNN]:
+    """A VAE and an MDRNN that fit together (same N_z), or a CheckpointError saying why not."""
+    vae = load_model(vae_path, "vae")
+    mdrnn = load_model(mdrnn_path, "mdrnn", n_z=vae.n_z)
+    return vae, mdrnn

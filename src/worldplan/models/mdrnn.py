@@ -1,0 +1,91 @@
+"""MDRNN (thesis 4.4.2): an LSTM over [z_t, a_t] with a mixture-density head over z_{t+1}, an
+expected-reward head and a terminal logit.
+
+One set of weights serves training and planning: :meth:`MDRNN.forward` runs the ``nn.LSTM`` over
+whole sequences (teacher forcing), :meth:`MDRNN.step` advances one step with the very same LSTM
+parameters, for any batch of trajectories.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from worldplan.models.gmm import gmm_nll
+
+ACTION_SIZE = 3
+
+
+@dataclass
+class MDRNNOutput:
+    """Predictions for the next step; leading dims (B, T) for sequences, (B,) for one step."""
+
+    mu: torch.Tensor  # (..., K, N_z)
+    log_sigma: torch.Tensor  # (..., K, N_z), clamped
+    log_pi: torch.Tensor  # (..., K), log-softmax normalised
+    reward: torch.Tensor  # (...,) expected reward of the step
+    terminal_logit: torch.Tensor  # (...,)
+
+
+class MDRNN(nn.Module):
+    def __init__(self, n_z: int, hidden: int = 256, gaussians: int = 5, log_sigma_min: float = -6.0,
+                 log_sigma_max: float = 2.0):
+        super().__init__()
+        self.n_z, self.hidden, self.gaussians = n_z, hidden, gaussians
+        self.log_sigma_min, self.log_sigma_max = log_sigma_min, log_sigma_max
+        self.lstm = nn.LSTM(n_z + ACTION_SIZE, hidden, batch_first=True)
+        self.head = nn.Linear(hidden, gaussians * (2 * n_z + 1) + 2)
+
+    def arch(self) -> dict:
+        return {"n_z": self.n_z, "hidden": self.hidden, "gaussians": self.gaussians,
+                "log_sigma_min": self.log_sigma_min, "log_sigma_max": self.log_sigma_max}
+
+    def _split(self, out: torch.Tensor) -> MDRNNOutput:
+        k, n = self.gaussians, self.n_z
+        lead = out.shape[:-1]
+        mu = out[..., : k * n].reshape(*lead, k, n)
+        log_sigma = out[..., k * n: 2 * k * n].reshape(*lead, k, n)
+        log_sigma = log_sigma.clamp(self.log_sigma_min, self.log_sigma_max)
+        log_pi = F.log_softmax(out[..., 2 * k * n: 2 * k * n + k], dim=-1)
+        return MDRNNOutput(mu, log_sigma, log_pi, out[..., -2], out[..., -1])
+
+    def initial_state(self, batch: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Zero (h, c), each (B, hidden)."""
+        zeros = torch.zeros(batch, self.hidden, dtype=self.head.weight.dtype, device=self.head.weight.device)
+        return zeros, zeros.clone()
+
+    def forward(self, z: torch.Tensor, actions: torch.Tensor,
+                state: tuple[torch.Tensor, torch.Tensor] | None = None) -> tuple[MDRNNOutput, tuple]:
+        """Sequences: z (B, T, N_z), actions (B, T, 3) -> predictions for steps 1..T, final (h, c)."""
+        if state is not None:
+            state = (state[0].unsqueeze(0), state[1].unsqueeze(0))
+        out, (h, c) = self.lstm(torch.cat([z, actions], dim=-1), state)
+        return self._split(self.head(out)), (h.squeeze(0), c.squeeze(0))
+
+    def step(self, z: torch.Tensor, action: torch.Tensor,
+             state: tuple[torch.Tensor, torch.Tensor]) -> tuple[MDRNNOutput, tuple]:
+        """One step for a batch: z (B, N_z), action (B, 3), (h, c) each (B, hidden).
+
+        The LSTM cell written out with the sequence module's own weights (gate order i, f, g, o)."""
+        h, c = state
+        gates = (F.linear(torch.cat([z, action], dim=-1), self.lstm.weight_ih_l0, self.lstm.bias_ih_l0)
+                 + F.linear(h, self.lstm.weight_hh_l0, self.lstm.bias_hh_l0))
+        i, f, g, o = gates.chunk(4, dim=-1)
+        c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
+        h = torch.sigmoid(o) * torch.tanh(c)
+        return self._split(self.head(h)), (h, c)
+
+
+def mdrnn_loss(pred: MDRNNOutput, z_next: torch.Tensor, reward: torch.Tensor, terminal: torch.Tensor,
+               gmm_weight: float = 1.0, reward_weight: float = 1.0, terminal_weight: float = 1.0) -> dict:
+    """Weighted GMM NLL (per latent dimension) + reward MSE + terminal BCE.
+
+    z_next: (B, T, N_z); reward, terminal: (B, T). Returns {"loss", "gmm", "reward", "terminal"}."""
+    gmm = gmm_nll(z_next, pred.mu, pred.log_sigma, pred.log_pi)
+    reward_mse = F.mse_loss(pred.reward, reward)
+    terminal_bce = F.binary_cross_entropy_with_logits(pred.terminal_logit, terminal.float())
+    loss = gmm_weight * gmm + reward_weight * reward_mse + terminal_weight * terminal_bce
+    return {"loss": loss, "gmm": gmm, "reward": reward_mse, "terminal": terminal_bce}

@@ -1,0 +1,104 @@
+"""Training data: episode-level train/test split, frames for the VAE, sequences for the MDRNN."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from worldplan.data.dataset import Dataset
+from worldplan.data.episode import Episode
+from worldplan.models.vae import ConvVAE
+
+
+def split_episodes(n: int, test_fraction: float, seed: int) -> tuple[list[int], list[int]]:
+    """Indices of train and test episodes; whole episodes go to one side only. With two or more
+    episodes and ``test_fraction > 0`` both sides are non-empty."""
+    order = np.random.default_rng([seed, 7]).permutation(n)
+    n_test = math.ceil(test_fraction * n) if test_fraction > 0 else 0
+    if n >= 2:
+        n_test = min(max(n_test, 1 if test_fraction > 0 else 0), n - 1)
+    return sorted(order[n_test:].tolist()), sorted(order[:n_test].tolist())
+
+
+def load_split(dataset: Dataset, test_fraction: float, seed: int) -> tuple[list[Episode], list[Episode]]:
+    """Load every episode (fully checked) and split them by episode."""
+    if len(dataset) < 2:
+        raise ValueError(f"need at least 2 episodes to hold some out for testing, the dataset has {len(dataset)}")
+    episodes = list(dataset)
+    train, test = split_episodes(len(episodes), test_fraction, seed)
+    return [episodes[i] for i in train], [episodes[i] for i in test]
+
+
+def stack_frames(episodes: list[Episode]) -> torch.Tensor:
+    """Every frame of ``episodes``: (F, 64, 64, 3) uint8."""
+    return torch.from_numpy(np.concatenate([e.frames for e in episodes]))
+
+
+@dataclass
+class EncodedEpisode:
+    """An episode as the MDRNN sees it: the VAE posterior of every frame and what happened."""
+
+    mu: torch.Tensor  # (T + 1, N_z)
+    logvar: torch.Tensor  # (T + 1, N_z)
+    actions: torch.Tensor  # (T, 3)
+    rewards: torch.Tensor  # (T,)
+    terminals: torch.Tensor  # (T,) float: 1 where the game ended the episode
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+
+def encode_episodes(vae: ConvVAE, episodes: list[Episode]) -> list[EncodedEpisode]:
+    out = []
+    for episode in episodes:
+        mu, logvar = vae.encode_frames(torch.from_numpy(episode.frames))
+        out.append(EncodedEpisode(mu, logvar, torch.from_numpy(episode.actions),
+                                  torch.from_numpy(episode.rewards), torch.from_numpy(episode.terminated).float()))
+    return out
+
+
+@dataclass
+class SequenceBatch:
+    z: torch.Tensor  # (B, L, N_z) inputs, sampled from the posterior
+    actions: torch.Tensor  # (B, L, 3)
+    z_next: torch.Tensor  # (B, L, N_z) targets, sampled from the posterior
+    rewards: torch.Tensor  # (B, L)
+    terminals: torch.Tensor  # (B, L)
+
+
+class SequenceSampler:
+    """Windows of ``seq_len`` steps drawn from episodes, with z re-sampled from the VAE posterior
+    ``N(mu, sigma)`` for every batch (SPEC part 4), never a fixed encoding."""
+
+    def __init__(self, episodes: list[EncodedEpisode], seq_len: int):
+        self.seq_len = seq_len
+        self.episodes = [e for e in episodes if len(e) >= seq_len]
+        self.dropped = len(episodes) - len(self.episodes)
+        if not self.episodes:
+            longest = max((len(e) for e in episodes), default=0)
+            raise ValueError(f"no episode is as long as train_mdrnn.seq_len={seq_len} (longest: {longest} steps)")
+
+    def windows(self, rng: np.random.Generator) -> list[tuple[int, int]]:
+        """(episode, start) pairs covering each episode about once, at random offsets, shuffled."""
+        pairs = []
+        for i, episode in enumerate(self.episodes):
+            count = max(1, len(episode) // self.seq_len)
+            pairs += [(i, int(s)) for s in rng.integers(0, len(episode) - self.seq_len + 1, size=count)]
+        return [pairs[j] for j in rng.permutation(len(pairs))]
+
+    def batch(self, windows: list[tuple[int, int]], generator: torch.Generator) -> SequenceBatch:
+        L = self.seq_len
+        mus, logvars, acts, rews, terms = [], [], [], [], []
+        for i, s in windows:
+            e = self.episodes[i]
+            mus.append(e.mu[s:s + L + 1])
+            logvars.append(e.logvar[s:s + L + 1])
+            acts.append(e.actions[s:s + L])
+            rews.append(e.rewards[s:s + L])
+            terms.append(e.terminals[s:s + L])
+        mu, logvar = torch.stack(mus), torch.stack(logvars)
+        z = mu + torch.randn(mu.shape, generator=generator) * torch.exp(0.5 * logvar)
+        return SequenceBatch(z[:, :-1], torch.stack(acts), z[:, 1:], torch.stack(rews), torch.stack(terms))
