@@ -16,6 +16,8 @@ from pathlib import Path
 from worldplan import __version__
 from worldplan.config import POLICY_NAMES, START_MODES, Config, ConfigError, describe, load_config, preset_names
 from worldplan.data.episode import EpisodeFileError
+from worldplan.models.checkpoint import CheckpointError
+from worldplan.training.loop import TrainingError
 
 
 @dataclass(frozen=True)
@@ -81,6 +83,113 @@ def _inspect(args: argparse.Namespace, cfg: Config) -> int:
     return 0 if not bad else 1
 
 
+# ---------------------------------------------------------------------------------------------- training
+
+
+def _data_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("data", nargs="+", type=Path, metavar="DATA", help="dataset directories")
+    p.add_argument("--skip-bad", action="store_true", help="warn about bad episode files and go on without them")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def _train_vae_arguments(p: argparse.ArgumentParser) -> None:
+    _data_arguments(p)
+    p.add_argument("--out", type=Path, metavar="DIR",
+                   help="run directory (default: runs/vae-<preset>-seed<seed>); an existing one is resumed")
+
+
+def _train_vae(args: argparse.Namespace, cfg: Config) -> int:
+    from worldplan.training.vae import train_vae
+
+    out = args.out or Path("runs") / f"vae-{args.preset or 'default'}-seed{cfg.train_vae.seed}"
+    result = train_vae(cfg, args.data, out, skip_bad=args.skip_bad, progress=not args.no_progress)
+    print(f"{out}/model.pt: VAE test MSE {result['vae']['test_mse']:.5f} per pixel; figures "
+          f"{out}/reconstructions.png, {out}/loss_curves.png; metrics {out}/eval.json")
+    return 0
+
+
+def _train_mdrnn_arguments(p: argparse.ArgumentParser) -> None:
+    _data_arguments(p)
+    p.add_argument("--vae", type=Path, required=True, metavar="PATH", help="VAE checkpoint (model.pt)")
+    p.add_argument("--out", type=Path, metavar="DIR",
+                   help="run directory (default: runs/mdrnn-<preset>-seed<seed>); an existing one is resumed")
+
+
+def _print_world_model_report(result: dict) -> None:
+    m, b = result["mdrnn"], result["baselines"]
+    print(f"  {'test metric':<22}{'MDRNN':>10}{'baseline':>10}  baseline")
+    print(f"  {'NLL per latent dim':<22}{m['nll_per_dim']:>10.4f}{b['next_z_equals_z']['nll_per_dim']:>10.4f}"
+          f"  next z = current z")
+    print(f"  {'reward MSE':<22}{m['reward_mse']:>10.4f}{b['reward_equals_training_mean']['reward_mse']:>10.4f}"
+          f"  reward = training mean")
+    print(f"  {'reward correlation':<22}{m['reward_corr']:>10.3f}{0.0:>10.3f}  reward = training mean")
+    print(f"  {'terminal accuracy':<22}{m['terminal_accuracy']:>10.4f}"
+          f"{b['majority_terminal']['terminal_accuracy']:>10.4f}  majority class")
+    print(f"  VAE test MSE per pixel {result['vae']['test_mse']:.5f}")
+
+
+def _train_mdrnn(args: argparse.Namespace, cfg: Config) -> int:
+    from worldplan.training.mdrnn import train_mdrnn
+
+    out = args.out or Path("runs") / f"mdrnn-{args.preset or 'default'}-seed{cfg.train_mdrnn.seed}"
+    result = train_mdrnn(cfg, args.data, args.vae, out, skip_bad=args.skip_bad, progress=not args.no_progress)
+    print(f"{out}/model.pt trained; figures {out}/imagined.png, {out}/loss_curves.png; metrics {out}/eval.json")
+    _print_world_model_report(result)
+    return 0
+
+
+def _eval_model_arguments(p: argparse.ArgumentParser) -> None:
+    _data_arguments(p)
+    p.add_argument("--vae", type=Path, required=True, metavar="PATH", help="VAE checkpoint")
+    p.add_argument("--mdrnn", type=Path, required=True, metavar="PATH", help="MDRNN checkpoint")
+    p.add_argument("--out", type=Path, metavar="FILE", help="write the evaluation JSON here")
+
+
+def _eval_model(args: argparse.Namespace, cfg: Config) -> int:
+    import json
+
+    from worldplan.models.checkpoint import load_world_model
+    from worldplan.training.mdrnn import evaluate_world_model
+
+    vae, mdrnn = load_world_model(args.vae, args.mdrnn)
+    result = evaluate_world_model(vae, mdrnn, cfg, args.data, skip_bad=args.skip_bad)
+    if args.out:
+        args.out.write_text(json.dumps(result, indent=2))
+        print(f"wrote {args.out}")
+    _print_world_model_report(result)
+    return 0
+
+
+def _dream_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--vae", type=Path, required=True, metavar="PATH", help="VAE checkpoint")
+    p.add_argument("--mdrnn", type=Path, required=True, metavar="PATH", help="MDRNN checkpoint")
+    p.add_argument("--actions", default="straight",
+                   help="straight, left, right, slalom, brake, or a JSON file of [steer, gas, brake] triples")
+    p.add_argument("--steps", type=int, default=100, help="dream length in steps")
+    p.add_argument("--seed", type=int, default=0, help="track whose first settled frame starts the dream")
+    p.add_argument("--out", type=Path, default=Path("dream.gif"), metavar="FILE", help=".gif or .mp4")
+
+
+def _dream(args: argparse.Namespace, cfg: Config) -> int:
+    import torch
+
+    from worldplan.env import make_env
+    from worldplan.evaluation.dream import annotate, dream, scripted_actions, write_video
+    from worldplan.models.checkpoint import load_world_model
+
+    vae, mdrnn = load_world_model(args.vae, args.mdrnn)
+    env = make_env(cfg.env)
+    first, _ = env.reset(seed=args.seed)
+    env.close()
+    actions = scripted_actions(args.actions, args.steps)
+    frames, rewards = dream(vae, mdrnn, first, actions, cfg.mdrnn.temperature,
+                            torch.Generator().manual_seed(args.seed))
+    write_video(annotate(frames, rewards, actions), args.out)
+    print(f"{args.out}: {len(frames)} dreamed steps, predicted return {rewards.sum():+.2f} "
+          f"(temperature {cfg.mdrnn.temperature})")
+    return 0
+
+
 # ---------------------------------------------------------------------------------------------- config
 
 
@@ -103,6 +212,12 @@ def _config(args: argparse.Namespace, cfg: Config) -> int:
 COMMANDS = [
     Command("collect", "collect driving episodes from the real game", _collect_arguments, _collect),
     Command("inspect", "check a dataset file by file and print what it holds", _inspect_arguments, _inspect),
+    Command("train-vae", "train the ConvVAE on collected episodes", _train_vae_arguments, _train_vae),
+    Command("train-mdrnn", "train the MDRNN on episodes encoded by a trained VAE", _train_mdrnn_arguments,
+            _train_mdrnn),
+    Command("eval-model", "evaluate a VAE + MDRNN on held-out episodes against two baselines",
+            _eval_model_arguments, _eval_model),
+    Command("dream", "drive inside the learned model only and write a video", _dream_arguments, _dream),
     Command("config", "print the resolved configuration (or every key with --docs)", _config_arguments, _config),
 ]
 
@@ -137,7 +252,7 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as err:
         print(f"worldplan {args.command}: config error: {err}", file=sys.stderr)
         return 2
-    except (FileNotFoundError, EpisodeFileError) as err:
+    except (FileNotFoundError, EpisodeFileError, CheckpointError, TrainingError) as err:
         print(f"worldplan {args.command}: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -39,7 +39,7 @@ def resize_frame(raw: np.ndarray, size: int) -> np.ndarray:
     """(96, 96, 3) uint8 render -> (size, size, 3) uint8 observation (bilinear, antialiased)."""
     if raw.shape[0] == size:
         return raw
-    return np.asarray(Image.fromarray(raw).resize((size, size), Image.Resampling.BILINEAR))
+    return np.array(Image.fromarray(raw).resize((size, size), Image.Resampling.BILINEAR))
 
 
 def heading_change(headings: np.ndarray, span: int) -> np.ndarray:

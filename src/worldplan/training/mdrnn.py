@@ -1,0 +1,236 @@
+"""Training and evaluating the MDRNN on VAE-encoded episodes, against two baselines."""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from worldplan.config import Config, MdrnnConfig, check_and_write_run_config
+from worldplan.data.dataset import Dataset
+from worldplan.data.episode import Episode
+from worldplan.models.checkpoint import load_model
+from worldplan.models.gmm import gmm_sample
+from worldplan.models.mdrnn import MDRNN, mdrnn_loss
+from worldplan.models.vae import ConvVAE, to_input
+from worldplan.training.data import (
+    EncodedEpisode,
+    SequenceBatch,
+    SequenceSampler,
+    encode_episodes,
+    load_split,
+    stack_frames,
+)
+from worldplan.training.figures import image_rows, loss_curves
+from worldplan.training.logging import open_writer
+from worldplan.training.loop import MODEL_FILE, Trainer
+from worldplan.training.vae import data_id, evaluate_vae
+
+EVAL_SEED = 12345  # fixed windows and latent samples for every evaluation
+
+
+def _weights(cfg: MdrnnConfig) -> dict:
+    return {"gmm_weight": cfg.gmm_weight, "reward_weight": cfg.reward_weight, "terminal_weight": cfg.terminal_weight}
+
+
+class MdrnnTask:
+    def __init__(self, train: SequenceSampler, test: SequenceSampler, batch_size: int, cfg: MdrnnConfig,
+                 batches_per_epoch: int = 0):
+        self.train, self.test, self.batch_size, self.cfg, self.cap = train, test, batch_size, cfg, batches_per_epoch
+        self._n = math.ceil(len(train.windows(np.random.default_rng(0))) / batch_size)
+
+    def n_batches(self) -> int:
+        return min(self._n, self.cap) if self.cap else self._n
+
+    def batches(self, rng: np.random.Generator, generator: torch.Generator) -> Iterator[SequenceBatch]:
+        windows = self.train.windows(rng)
+        for b in range(self.n_batches()):
+            yield self.train.batch(windows[b * self.batch_size:(b + 1) * self.batch_size], generator)
+
+    def frames(self, batch: SequenceBatch) -> int:
+        return batch.actions.shape[0] * batch.actions.shape[1]
+
+    def loss(self, model: MDRNN, batch: SequenceBatch) -> dict[str, torch.Tensor]:
+        pred, _ = model(batch.z, batch.actions)
+        return mdrnn_loss(pred, batch.z_next, batch.rewards, batch.terminals, **_weights(self.cfg))
+
+    @torch.no_grad()
+    def evaluate(self, model: MDRNN) -> dict[str, float]:
+        return evaluate_mdrnn(model, self.test, self.cfg, self.batch_size)
+
+
+def _eval_batches(sampler: SequenceSampler, batch_size: int) -> Iterator[SequenceBatch]:
+    rng, generator = np.random.default_rng(EVAL_SEED), torch.Generator().manual_seed(EVAL_SEED)
+    windows = sampler.windows(rng)
+    for b in range(0, len(windows), batch_size):
+        yield sampler.batch(windows[b:b + batch_size], generator)
+
+
+@torch.no_grad()
+def evaluate_mdrnn(model: MDRNN, sampler: SequenceSampler, cfg: MdrnnConfig, batch_size: int = 16) -> dict:
+    """Loss parts, reward correlation and terminal accuracy on fixed windows of ``sampler``."""
+    sums: dict[str, float] = {}
+    count = 0
+    rewards, predicted, terminal_hits, steps = [], [], 0, 0
+    for batch in _eval_batches(sampler, batch_size):
+        pred, _ = model(batch.z, batch.actions)
+        losses = mdrnn_loss(pred, batch.z_next, batch.rewards, batch.terminals, **_weights(cfg))
+        n = len(batch.z)
+        for key, value in losses.items():
+            sums[key] = sums.get(key, 0.0) + float(value) * n
+        count += n
+        rewards.append(batch.rewards.flatten())
+        predicted.append(pred.reward.flatten())
+        terminal_hits += int(((pred.terminal_logit > 0).float() == batch.terminals).sum())
+        steps += batch.terminals.numel()
+    out = {key: value / count for key, value in sums.items()}
+    real, guess = torch.cat(rewards), torch.cat(predicted)
+    out["reward_corr"] = _corr(real, guess)
+    out["terminal_accuracy"] = terminal_hits / steps
+    return out
+
+
+def _corr(a: torch.Tensor, b: torch.Tensor) -> float:
+    if a.std() == 0 or b.std() == 0:
+        return 0.0
+    return float(torch.corrcoef(torch.stack([a, b]))[0, 1])
+
+
+@torch.no_grad()
+def baselines(train: SequenceSampler, test: SequenceSampler, batch_size: int = 16) -> dict:
+    """Two models a learned MDRNN must beat, fitted on the training side only.
+
+    ``copy_z``: z_{t+1} ~ N(z_t, sigma^2) per dimension, sigma fitted to the training steps; its NLL
+    per latent dimension. ``mean_reward``: the training mean reward, its test MSE; plus the test
+    accuracy of always predicting the more common terminal value."""
+    deltas, train_rewards, train_terminals = [], [], []
+    for batch in _eval_batches(train, batch_size):
+        deltas.append((batch.z_next - batch.z).reshape(-1, batch.z.shape[-1]))
+        train_rewards.append(batch.rewards.flatten())
+        train_terminals.append(batch.terminals.flatten())
+    sigma = torch.cat(deltas).pow(2).mean(0).sqrt().clamp_min(1e-6)  # (N_z,)
+    mean_reward = float(torch.cat(train_rewards).mean())
+    majority = float(torch.cat(train_terminals).mean() > 0.5)
+    nll, mse, hits, steps = 0.0, 0.0, 0, 0
+    for batch in _eval_batches(test, batch_size):
+        diff = (batch.z_next - batch.z) / sigma
+        nll += float((0.5 * diff.pow(2) + sigma.log() + 0.5 * math.log(2 * math.pi)).mean()) * batch.z.numel()
+        mse += float((batch.rewards - mean_reward).pow(2).sum())
+        hits += int((batch.terminals == majority).sum())
+        steps += batch.rewards.numel()
+    n_z = test.episodes[0].mu.shape[-1]
+    return {"copy_z": {"gmm": nll / (steps * n_z)},
+            "mean_reward": {"reward": mse / steps, "reward_corr": 0.0, "value": mean_reward},
+            "majority_terminal": {"terminal_accuracy": hits / steps}}
+
+
+@torch.no_grad()
+def imagine(vae: ConvVAE, mdrnn: MDRNN, episode: Episode, context: int, horizon: int, temperature: float,
+            generator: torch.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Sync the MDRNN on the first ``context`` real frames, then dream ``horizon`` steps with the
+    episode's own actions. Returns (real future frames, imagined frames (H, 64, 64, 3) uint8,
+    real rewards (H,), predicted rewards (H,))."""
+    frames = torch.from_numpy(episode.frames)
+    actions = torch.from_numpy(episode.actions)
+    mu, _ = vae.encode(to_input(frames[: context + 1]))
+    state = mdrnn.initial_state(1)
+    for t in range(context):
+        _, state = mdrnn.step(mu[t:t + 1], actions[t:t + 1], state)
+    z = mu[context:context + 1]
+    imagined, rewards = [], []
+    for t in range(context, context + horizon):
+        pred, state = mdrnn.step(z, actions[t:t + 1], state)
+        z = gmm_sample(pred.mu, pred.log_sigma, pred.log_pi, temperature, generator)
+        imagined.append(z)
+        rewards.append(float(pred.reward))
+    decoded = vae.decode(torch.cat(imagined)).permute(0, 2, 3, 1).clamp(0, 1).mul(255).round().byte().numpy()
+    real = episode.frames[context + 1: context + 1 + horizon]
+    return real, decoded, episode.rewards[context:context + horizon], np.array(rewards)
+
+
+def imagination_figure(vae: ConvVAE, mdrnn: MDRNN, episode: Episode, path: Path, temperature: float,
+                       context: int = 10, horizon: int = 12) -> Path:
+    context = min(context, max(1, len(episode) // 3))
+    horizon = max(1, min(horizon, len(episode) - context))
+    real, dreamed, real_r, pred_r = imagine(vae, mdrnn, episode, context, horizon, temperature,
+                                            torch.Generator().manual_seed(EVAL_SEED))
+    titles = [f"t+{i + 1}\nr {a:+.2f} / {b:+.2f}" for i, (a, b) in enumerate(zip(real_r, pred_r, strict=True))]
+    return image_rows([real, dreamed], ["real", "imagined"], path, titles=titles,
+                      suptitle=f"held-out episode (seed {episode.meta.get('seed')}): {context} real steps, "
+                               f"then imagined with the real actions (reward real / predicted)")
+
+
+def _samplers(vae: ConvVAE, train_eps: list[Episode], test_eps: list[Episode], seq_len: int,
+              log) -> tuple[SequenceSampler, SequenceSampler, list[EncodedEpisode]]:
+    encoded_train, encoded_test = encode_episodes(vae, train_eps), encode_episodes(vae, test_eps)
+    train, test = SequenceSampler(encoded_train, seq_len), SequenceSampler(encoded_test, seq_len)
+    if train.dropped or test.dropped:
+        log(f"warning: {train.dropped + test.dropped} episodes shorter than seq_len={seq_len} are not used")
+    return train, test, encoded_test
+
+
+def evaluate_world_model(vae: ConvVAE, mdrnn: MDRNN, cfg: Config, data_dirs: list[Path], skip_bad: bool = False,
+                         log=print) -> dict:
+    """``worldplan eval-model``: the report of :func:`world_model_report` on the held-out episodes of
+    ``data_dirs`` (the split the MDRNN trainer makes with the same config)."""
+    dataset = Dataset(data_dirs, skip_bad=skip_bad)
+    train_eps, test_eps = load_split(dataset, cfg.train_mdrnn.test_fraction, cfg.train_mdrnn.seed)
+    train, test, _ = _samplers(vae, train_eps, test_eps, cfg.train_mdrnn.seq_len, log)
+    return world_model_report(vae, mdrnn, cfg, train, test, test_eps)
+
+
+def world_model_report(vae: ConvVAE, mdrnn: MDRNN, cfg: Config, train: SequenceSampler, test: SequenceSampler,
+                       test_eps: list[Episode]) -> dict:
+    """The evaluation JSON: VAE test MSE, MDRNN test metrics, the baselines and the margins."""
+    model = evaluate_mdrnn(mdrnn, test, cfg.mdrnn, cfg.train_mdrnn.batch_size)
+    base = baselines(train, test, cfg.train_mdrnn.batch_size)
+    return {
+        "vae": {"test_mse": evaluate_vae(vae, stack_frames(test_eps), cfg.vae.kl_weight)["mse"]},
+        "mdrnn": {"nll_per_dim": model["gmm"], "reward_mse": model["reward"], "reward_corr": model["reward_corr"],
+                  "terminal_accuracy": model["terminal_accuracy"], "terminal_bce": model["terminal"]},
+        "baselines": {"next_z_equals_z": {"nll_per_dim": base["copy_z"]["gmm"]},
+                      "reward_equals_training_mean": {"reward_mse": base["mean_reward"]["reward"],
+                                                      "reward_corr": 0.0, "mean": base["mean_reward"]["value"]},
+                      "majority_terminal": base["majority_terminal"]},
+        "margins": {"nll_per_dim_below_copy_z": base["copy_z"]["gmm"] - model["gmm"],
+                    "reward_mse_ratio_to_mean": model["reward"] / base["mean_reward"]["reward"]
+                    if base["mean_reward"]["reward"] > 0 else None},
+        "test_episodes": len(test_eps), "test_windows": len(test.windows(np.random.default_rng(EVAL_SEED))),
+        "seq_len": cfg.train_mdrnn.seq_len,
+    }
+
+
+def train_mdrnn(cfg: Config, data_dirs: list[Path], vae_path: Path, out: Path, skip_bad: bool = False,
+                progress: bool = True, log=print) -> dict:
+    """Train (or resume) an MDRNN on ``data_dirs`` encoded by the VAE at ``vae_path``; write the
+    figures and ``eval.json`` into ``out`` and return the evaluation."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    check_and_write_run_config(out, cfg, ("mdrnn", "train_mdrnn"), resumable=("train_mdrnn.epochs",))
+    vae = load_model(vae_path, "vae")
+    dataset = Dataset(data_dirs, skip_bad=skip_bad)
+    train_eps, test_eps = load_split(dataset, cfg.train_mdrnn.test_fraction, cfg.train_mdrnn.seed)
+    train, test, _ = _samplers(vae, train_eps, test_eps, cfg.train_mdrnn.seq_len, log)
+    log(f"MDRNN: {len(train.episodes)} training and {len(test.episodes)} test episodes, "
+        f"sequences of {cfg.train_mdrnn.seq_len} steps, z resampled from the posterior of {vae_path}")
+    torch.manual_seed(cfg.train_mdrnn.seed)
+    m = cfg.mdrnn
+    model = MDRNN(vae.n_z, m.hidden, m.gaussians, m.log_sigma_min, m.log_sigma_max)
+    task = MdrnnTask(train, test, cfg.train_mdrnn.batch_size, m, cfg.train_mdrnn.batches_per_epoch)
+    ident = data_id(dataset) + [str(Path(vae_path).resolve())]
+    with open_writer(out) as writer:
+        history = Trainer(model, task, cfg.train_mdrnn, out, cfg.to_dict(), writer=writer, progress=progress,
+                          log=log, data_id=ident).run()
+        best = load_model(out / MODEL_FILE, "mdrnn", n_z=vae.n_z)
+        result = world_model_report(vae, best, cfg, train, test, test_eps)
+        for key, value in result["mdrnn"].items():
+            writer.add_scalar(f"eval/final_{key}", value, len(history))
+    loss_curves(history, out / "loss_curves.png", "MDRNN")
+    longest = max(test_eps, key=len)
+    imagination_figure(vae, best, longest, out / "imagined.png", m.temperature)
+    (out / "eval.json").write_text(json.dumps(result, indent=2))
+    return result

@@ -1,0 +1,110 @@
+"""Training the ConvVAE on the frames of collected episodes."""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from worldplan.config import Config, check_and_write_run_config
+from worldplan.data.dataset import Dataset
+from worldplan.models.checkpoint import load_model
+from worldplan.models.vae import ConvVAE, to_input, vae_loss
+from worldplan.training.data import load_split, stack_frames
+from worldplan.training.figures import image_rows, loss_curves
+from worldplan.training.logging import open_writer
+from worldplan.training.loop import MODEL_FILE, Trainer
+
+PIXELS = 64 * 64 * 3
+
+
+class VaeTask:
+    """Batches of frames; the loss is the per-image MSE + KL objective."""
+
+    def __init__(self, train: torch.Tensor, test: torch.Tensor, batch_size: int, kl_weight: float,
+                 batches_per_epoch: int = 0):
+        if len(train) == 0 or len(test) == 0:
+            raise ValueError("the VAE needs frames on both sides of the train/test split")
+        self.train, self.test = train, test
+        self.batch_size, self.kl_weight, self.cap = batch_size, kl_weight, batches_per_epoch
+
+    def n_batches(self) -> int:
+        n = math.ceil(len(self.train) / self.batch_size)
+        return min(n, self.cap) if self.cap else n
+
+    def batches(self, rng: np.random.Generator, generator: torch.Generator) -> Iterator:
+        order = rng.permutation(len(self.train))
+        for b in range(self.n_batches()):
+            index = torch.from_numpy(order[b * self.batch_size:(b + 1) * self.batch_size])
+            yield to_input(self.train[index]), generator
+
+    def frames(self, batch) -> int:
+        return len(batch[0])
+
+    def loss(self, model: ConvVAE, batch) -> dict[str, torch.Tensor]:
+        x, generator = batch
+        recon, mu, logvar = model(x, generator=generator)
+        loss, mse, kl = vae_loss(recon, x, mu, logvar, self.kl_weight)
+        return {"loss": loss, "mse": mse / PIXELS, "kl": kl}
+
+    @torch.no_grad()
+    def evaluate(self, model: ConvVAE) -> dict[str, float]:
+        return evaluate_vae(model, self.test, self.kl_weight)
+
+
+@torch.no_grad()
+def evaluate_vae(model: ConvVAE, frames: torch.Tensor, kl_weight: float = 1.0, batch_size: int = 256) -> dict:
+    """Test metrics with the posterior mean: per-pixel MSE (frames in [0, 1]), KL and the loss."""
+    sums = {"loss": 0.0, "mse": 0.0, "kl": 0.0}
+    for start in range(0, len(frames), batch_size):
+        x = to_input(frames[start:start + batch_size])
+        mu, logvar = model.encode(x)
+        loss, mse, kl = vae_loss(model.decode(mu), x, mu, logvar, kl_weight)
+        for key, value in (("loss", loss), ("mse", mse / PIXELS), ("kl", kl)):
+            sums[key] += float(value) * len(x)
+    return {k: v / len(frames) for k, v in sums.items()}
+
+
+@torch.no_grad()
+def reconstruction_figure(model: ConvVAE, frames: torch.Tensor, path: Path, n: int = 10) -> Path:
+    picks = torch.linspace(0, len(frames) - 1, min(n, len(frames))).long()
+    real = frames[picks]
+    recon = model.decode(model.encode(to_input(real))[0])
+    recon = (recon.permute(0, 2, 3, 1).clamp(0, 1) * 255).round().byte().numpy()
+    return image_rows([real.numpy(), recon], ["real", "VAE"], path, suptitle="test frames and reconstructions")
+
+
+def data_id(dataset: Dataset) -> list:
+    """What a run was trained on, so a resume with other data is refused."""
+    return sorted({str(ref.path.parent.resolve()) for ref in dataset.episodes}) + [len(dataset)]
+
+
+def train_vae(cfg: Config, data_dirs: list[Path], out: Path, skip_bad: bool = False, progress: bool = True,
+              log=print) -> dict:
+    """Train (or resume training) a ConvVAE in ``out``; returns the evaluation dict it wrote."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    check_and_write_run_config(out, cfg, ("vae", "train_vae"), resumable=("train_vae.epochs",))
+    dataset = Dataset(data_dirs, skip_bad=skip_bad)
+    train_eps, test_eps = load_split(dataset, cfg.train_vae.test_fraction, cfg.train_vae.seed)
+    train, test = stack_frames(train_eps), stack_frames(test_eps)
+    log(f"VAE: {len(train)} training frames from {len(train_eps)} episodes, {len(test)} test frames from "
+        f"{len(test_eps)} episodes")
+    torch.manual_seed(cfg.train_vae.seed)
+    model = ConvVAE(cfg.vae.n_z)
+    task = VaeTask(train, test, cfg.train_vae.batch_size, cfg.vae.kl_weight, cfg.train_vae.batches_per_epoch)
+    with open_writer(out) as writer:
+        history = Trainer(model, task, cfg.train_vae, out, cfg.to_dict(), writer=writer, progress=progress,
+                          log=log, data_id=data_id(dataset)).run()
+    best = load_model(out / MODEL_FILE, "vae")
+    metrics = evaluate_vae(best, test, cfg.vae.kl_weight)
+    result = {"vae": {"test_mse": metrics["mse"], "test_kl": metrics["kl"], "test_loss": metrics["loss"],
+                      "epochs": len(history), "train_frames": len(train), "test_frames": len(test)}}
+    reconstruction_figure(best, test, out / "reconstructions.png")
+    loss_curves(history, out / "loss_curves.png", "ConvVAE")
+    (out / "eval.json").write_text(json.dumps(result, indent=2))
+    return result

@@ -1,0 +1,136 @@
+import math
+
+import pytest
+import torch
+from torch.distributions import Categorical, Independent, MixtureSameFamily, Normal
+
+from worldplan.models.checkpoint import CheckpointError, load_model, load_world_model, save_model
+from worldplan.models.gmm import gmm_log_prob, gmm_nll, gmm_sample
+from worldplan.models.mdrnn import MDRNN, mdrnn_loss
+from worldplan.models.vae import ConvVAE, to_input, vae_loss
+
+
+@pytest.mark.parametrize("n_z", [32, 64])
+def test_vae_shapes_and_loss(n_z):
+    vae = ConvVAE(n_z)
+    x = torch.rand(5, 3, 64, 64)
+    recon, mu, logvar = vae(x, generator=torch.Generator().manual_seed(0))
+    assert recon.shape == x.shape and mu.shape == logvar.shape == (5, n_z)
+    assert 0 <= recon.min() and recon.max() <= 1
+    loss, mse, kl = vae_loss(recon, x, mu, logvar)
+    assert loss.ndim == 0 and torch.isclose(loss, mse + kl)
+    frames = torch.randint(0, 256, (300, 64, 64, 3), dtype=torch.uint8)
+    mu_all, _ = vae.encode_frames(frames, batch_size=128)
+    assert mu_all.shape == (300, n_z)
+    assert torch.allclose(mu_all[:4], vae.encode(to_input(frames[:4]))[0], atol=1e-5)
+
+
+def test_vae_kl_is_zero_for_the_prior():
+    zeros = torch.zeros(3, 8)
+    x = torch.rand(3, 3, 64, 64)
+    _, _, kl = vae_loss(x, x, zeros, zeros)
+    assert float(kl) == 0.0
+
+
+def _random_mixture(batch=(4, 6), k=5, n=8, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    mu = torch.randn(*batch, k, n, generator=g)
+    log_sigma = torch.randn(*batch, k, n, generator=g) * 0.5
+    log_pi = torch.log_softmax(torch.randn(*batch, k, generator=g), -1)
+    z = torch.randn(*batch, n, generator=g)
+    return z, mu, log_sigma, log_pi
+
+
+def test_gmm_log_prob_equals_torch_distributions():
+    z, mu, log_sigma, log_pi = _random_mixture()
+    reference = MixtureSameFamily(Categorical(logits=log_pi), Independent(Normal(mu, log_sigma.exp()), 1))
+    assert torch.allclose(gmm_log_prob(z, mu, log_sigma, log_pi), reference.log_prob(z), atol=1e-5)
+    assert math.isclose(float(gmm_nll(z, mu, log_sigma, log_pi)), float(-reference.log_prob(z).mean() / 8),
+                        rel_tol=1e-5)
+
+
+def test_gmm_stays_finite_for_extreme_inputs():
+    z, mu, log_sigma, log_pi = _random_mixture()
+    far = z + 1e4
+    tiny_sigma = torch.full_like(log_sigma, -6.0)
+    one_hot = torch.log_softmax(torch.tensor([100.0, -100, -100, -100, -100]).expand_as(log_pi), -1)
+    value = gmm_nll(far, mu, tiny_sigma, one_hot)
+    assert torch.isfinite(value)
+    mu.requires_grad_(True)
+    gmm_nll(far, mu, tiny_sigma, one_hot).backward()
+    assert torch.isfinite(mu.grad).all()
+
+
+def test_temperature_zero_returns_the_most_likely_mean_and_sampling_follows_weights():
+    mu = torch.tensor([[[0.0, 0.0], [5.0, 5.0]]])
+    log_sigma = torch.zeros(1, 2, 2)
+    log_pi = torch.log(torch.tensor([[0.3, 0.7]]))
+    assert torch.equal(gmm_sample(mu, log_sigma, log_pi, 0.0), torch.tensor([[5.0, 5.0]]))
+    g = torch.Generator().manual_seed(0)
+    near_zero = gmm_sample(mu.expand(2000, 2, 2), log_sigma.expand(2000, 2, 2), log_pi.expand(2000, 2), 1e-4, g)
+    assert (near_zero - 5.0).abs().max() < 0.1  # low temperature: the dominant component, tight
+    draws = gmm_sample(mu.expand(4000, 2, 2), log_sigma.expand(4000, 2, 2), log_pi.expand(4000, 2), 1.0, g)
+    share = float((draws[:, 0] > 2.5).float().mean())
+    assert 0.66 < share < 0.74
+
+
+def test_mdrnn_step_reproduces_the_sequence_module():
+    torch.manual_seed(0)
+    model = MDRNN(n_z=16, hidden=24, gaussians=3)
+    z, a = torch.randn(3, 9, 16), torch.randn(3, 9, 3)
+    seq, (h_seq, c_seq) = model(z, a)
+    state = model.initial_state(3)
+    for t in range(9):
+        out, state = model.step(z[:, t], a[:, t], state)
+        for name in ("mu", "log_sigma", "log_pi", "reward", "terminal_logit"):
+            assert torch.allclose(getattr(out, name), getattr(seq, name)[:, t], atol=1e-5), name
+    assert torch.allclose(state[0], h_seq, atol=1e-6) and torch.allclose(state[1], c_seq, atol=1e-6)
+    # and continuing a sequence from a saved state equals one long pass
+    first, mid = model(z[:, :4], a[:, :4])
+    rest, _ = model(z[:, 4:], a[:, 4:], mid)
+    assert torch.allclose(rest.mu, seq.mu[:, 4:], atol=1e-5)
+
+
+def test_mdrnn_shapes_clamp_and_loss_parts():
+    model = MDRNN(n_z=8, hidden=16, gaussians=5, log_sigma_min=-2.0, log_sigma_max=1.0)
+    with torch.no_grad():
+        model.head.bias.fill_(50.0)
+    pred, _ = model(torch.randn(2, 4, 8), torch.randn(2, 4, 3))
+    assert pred.mu.shape == (2, 4, 5, 8) and pred.log_pi.shape == (2, 4, 5) and pred.reward.shape == (2, 4)
+    assert pred.log_sigma.max() <= 1.0
+    assert torch.allclose(pred.log_pi.exp().sum(-1), torch.ones(2, 4))
+    losses = mdrnn_loss(pred, torch.randn(2, 4, 8), torch.zeros(2, 4), torch.zeros(2, 4), reward_weight=0.0)
+    assert torch.isclose(losses["loss"], losses["gmm"] + losses["terminal"])
+
+
+def test_checkpoint_round_trip_rebuilds_an_identical_model(tmp_path):
+    torch.manual_seed(1)
+    model = MDRNN(n_z=32, hidden=20, gaussians=4)
+    save_model(tmp_path / "m.pt", model, config={"mdrnn": {"hidden": 20}})
+    loaded = load_model(tmp_path / "m.pt")
+    assert isinstance(loaded, MDRNN) and loaded.arch() == model.arch()
+    for (k1, v1), (k2, v2) in zip(model.state_dict().items(), loaded.state_dict().items(), strict=True):
+        assert k1 == k2 and torch.equal(v1, v2)
+    vae = ConvVAE(32)
+    save_model(tmp_path / "v.pt", vae)
+    assert load_world_model(tmp_path / "v.pt", tmp_path / "m.pt")[1].hidden == 20
+
+
+def test_mismatched_checkpoints_are_refused_clearly(tmp_path):
+    save_model(tmp_path / "v64.pt", ConvVAE(64))
+    save_model(tmp_path / "m32.pt", MDRNN(n_z=32, hidden=8))
+    with pytest.raises(CheckpointError, match="holds a vae model, expected a mdrnn"):
+        load_model(tmp_path / "v64.pt", "mdrnn")
+    with pytest.raises(CheckpointError, match="n_z is 32 in the file, 64 expected"):
+        load_world_model(tmp_path / "v64.pt", tmp_path / "m32.pt")
+    # weights that do not fit the architecture the file claims
+    data = torch.load(tmp_path / "m32.pt", weights_only=True)
+    data["arch"]["hidden"] = 9
+    torch.save(data, tmp_path / "lying.pt")
+    with pytest.raises(CheckpointError, match="weights do not fit"):
+        load_model(tmp_path / "lying.pt")
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="junk.pt: not a readable checkpoint"):
+        load_model(tmp_path / "junk.pt")
+    with pytest.raises(CheckpointError, match="does not exist"):
+        load_model(tmp_path / "none.pt")

@@ -1,0 +1,177 @@
+"""The world-model trainers end to end on the tiny preset, resume, NaN guard, baselines."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import torch
+
+from worldplan.cli import main
+from worldplan.config import ConfigError, load_config
+from worldplan.data.collector import collect
+from worldplan.data.episode import load_episode, save_episode
+from worldplan.models.checkpoint import load_model
+from worldplan.training.data import EncodedEpisode, SequenceSampler, split_episodes
+from worldplan.training.loop import STATE_FILE, TrainingError
+from worldplan.training.mdrnn import train_mdrnn
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory):
+    """A tiny dataset and a VAE + MDRNN trained on it with the CLI, as a user would."""
+    root = tmp_path_factory.mktemp("world")
+    data = root / "data"
+    assert collect(load_config("tiny"), data, progress=False).complete
+    assert main(["train-vae", "--preset", "tiny", str(data), "--out", str(root / "vae"), "--no-progress"]) == 0
+    assert main(["train-mdrnn", "--preset", "tiny", str(data), "--vae", str(root / "vae/model.pt"),
+                 "--out", str(root / "mdrnn"), "--no-progress"]) == 0
+    return root
+
+
+def test_runs_write_models_figures_metrics_and_tensorboard(world):
+    for run in ("vae", "mdrnn"):
+        for name in ("model.pt", "train_state.pt", "config.toml", "eval.json", "loss_curves.png"):
+            assert (world / run / name).is_file(), f"{run}/{name}"
+        assert list((world / run / "tb").glob("events.out.tfevents.*"))
+    assert (world / "vae/reconstructions.png").stat().st_size > 10_000
+    assert (world / "mdrnn/imagined.png").stat().st_size > 10_000
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(world / "mdrnn/tb")).Reload()
+    tags = set(events.Tags()["scalars"])
+    assert {"loss/train_loss", "loss/test", "eval/gmm", "perf/frames_per_s"} <= tags
+
+
+def test_mdrnn_beats_both_baselines_on_test_data(world):
+    result = json.loads((world / "mdrnn/eval.json").read_text())
+    m, b = result["mdrnn"], result["baselines"]
+    assert m["nll_per_dim"] < b["next_z_equals_z"]["nll_per_dim"]
+    assert m["reward_mse"] < b["reward_equals_training_mean"]["reward_mse"]
+    assert m["terminal_accuracy"] >= b["majority_terminal"]["terminal_accuracy"]
+    assert result["vae"]["test_mse"] < 0.02
+
+
+def test_training_reduces_the_loss(world):
+    for run in ("vae", "mdrnn"):
+        history = torch.load(world / run / STATE_FILE, weights_only=True)["history"]
+        assert history[-1]["train"]["loss"] < history[0]["train"]["loss"]
+        assert min(h["test"]["loss"] for h in history) < history[0]["test"]["loss"]
+
+
+def test_eval_model_and_dream_commands(world, tmp_path, capsys):
+    out = tmp_path / "eval.json"
+    assert main(["eval-model", "--preset", "tiny", str(world / "data"), "--vae", str(world / "vae/model.pt"),
+                 "--mdrnn", str(world / "mdrnn/model.pt"), "--out", str(out)]) == 0
+    assert json.loads(out.read_text())["mdrnn"] == json.loads((world / "mdrnn/eval.json").read_text())["mdrnn"]
+    assert "next z = current z" in capsys.readouterr().out
+    for name, actions in (("dream.gif", "slalom"), ("dream.mp4", "left")):
+        assert main(["dream", "--preset", "tiny", "--vae", str(world / "vae/model.pt"), "--mdrnn",
+                     str(world / "mdrnn/model.pt"), "--steps", "12", "--actions", actions,
+                     "--out", str(tmp_path / name)]) == 0
+        assert (tmp_path / name).stat().st_size > 1000
+    assert main(["eval-model", str(world / "data"), "--vae", str(world / "vae/model.pt"),
+                 "--mdrnn", str(world / "vae/model.pt")]) == 2  # a VAE is no MDRNN: refused clearly
+
+
+def _weights(path):
+    return load_model(path).state_dict()
+
+
+def test_mdrnn_resume_gives_the_same_model_as_a_straight_run(world, tmp_path):
+    cfg = load_config("tiny", overrides=["train_mdrnn.epochs=6", "train_mdrnn.early_stop=6"])
+    short = load_config("tiny", overrides=["train_mdrnn.epochs=3", "train_mdrnn.early_stop=6"])
+    vae = world / "vae/model.pt"
+    train_mdrnn(short, [world / "data"], vae, tmp_path / "resumed", progress=False, log=lambda m: None)
+    train_mdrnn(cfg, [world / "data"], vae, tmp_path / "resumed", progress=False, log=lambda m: None)
+    train_mdrnn(cfg, [world / "data"], vae, tmp_path / "straight", progress=False, log=lambda m: None)
+    a, b = _weights(tmp_path / "resumed/model.pt"), _weights(tmp_path / "straight/model.pt")
+    for key in a:
+        assert torch.allclose(a[key], b[key], atol=1e-6), key
+    history = torch.load(tmp_path / "resumed" / STATE_FILE, weights_only=True)["history"]
+    assert [h["epoch"] for h in history] == [1, 2, 3, 4, 5, 6]
+
+
+def test_sigkill_during_vae_training_then_rerun_matches_an_uninterrupted_run(world, tmp_path):
+    out = tmp_path / "vae"
+    cmd = [sys.executable, "-m", "worldplan", "train-vae", "--preset", "tiny", str(world / "data"),
+           "--out", str(out), "--no-progress"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while not (out / STATE_FILE).exists():
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    interrupted_at = torch.load(out / STATE_FILE, weights_only=True)["epoch"]
+    assert 1 <= interrupted_at < 5
+    assert main(["train-vae", "--preset", "tiny", str(world / "data"), "--out", str(out), "--no-progress"]) == 0
+    a, b = _weights(out / "model.pt"), _weights(world / "vae/model.pt")
+    for key in a:
+        assert torch.allclose(a[key], b[key], atol=1e-5), key
+
+
+def test_resuming_with_other_settings_is_refused(world, tmp_path):
+    cfg = load_config("tiny", overrides=["train_mdrnn.epochs=1"])
+    train_mdrnn(cfg, [world / "data"], world / "vae/model.pt", tmp_path, progress=False, log=lambda m: None)
+    other = load_config("tiny", overrides=["train_mdrnn.epochs=1", "mdrnn.hidden=40"])
+    with pytest.raises(ConfigError, match="mdrnn.hidden"):
+        train_mdrnn(other, [world / "data"], world / "vae/model.pt", tmp_path, progress=False, log=lambda m: None)
+
+
+def _with_nan_rewards(src, dst, which):
+    dst.mkdir()
+    for i, path in enumerate(sorted(src.glob("ep_*.npz"))):
+        episode = load_episode(path)
+        if i in which:
+            episode.rewards[:] = np.nan
+        save_episode(episode, dst / path.name)
+
+
+def test_nan_losses_are_skipped_counted_and_stop_the_run_when_persistent(world, tmp_path):
+    vae = world / "vae/model.pt"
+    some = tmp_path / "some_nan"
+    _with_nan_rewards(world / "data", some, which={0, 1, 2})
+    cfg = load_config("tiny", overrides=["train_mdrnn.epochs=2", "train_mdrnn.max_bad_steps=50"])
+    train_mdrnn(cfg, [some], vae, tmp_path / "some", progress=False, log=lambda m: None)
+    history = torch.load(tmp_path / "some" / STATE_FILE, weights_only=True)["history"]
+    assert history[0]["skipped_steps"] > 0
+    assert all(torch.isfinite(v).all() for v in _weights(tmp_path / "some/model.pt").values())
+    every = tmp_path / "all_nan"
+    _with_nan_rewards(world / "data", every, which=set(range(100)))
+    cfg = load_config("tiny", overrides=["train_mdrnn.max_bad_steps=3"])
+    with pytest.raises(TrainingError, match="3 NaN/inf losses or gradients in a row"):
+        train_mdrnn(cfg, [every], vae, tmp_path / "all", progress=False, log=lambda m: None)
+    assert not (tmp_path / "all/model.pt").exists()  # nothing bad was saved
+
+
+def test_split_is_by_episode_and_deterministic():
+    train, test = split_episodes(20, 0.25, seed=3)
+    assert sorted(train + test) == list(range(20)) and not set(train) & set(test) and len(test) == 5
+    assert split_episodes(20, 0.25, seed=3) == (train, test)
+    assert split_episodes(20, 0.25, seed=4) != (train, test)
+    assert all(split_episodes(n, 0.1, 0)[1] for n in range(2, 12))  # always something to test on
+
+
+@pytest.mark.parametrize("seq_len", [64, 500])
+def test_sequences_of_64_and_500_steps(seq_len):
+    length = 600
+    episode = EncodedEpisode(torch.randn(length + 1, 8), torch.full((length + 1, 8), -4.0), torch.rand(length, 3),
+                             torch.randn(length), torch.zeros(length))
+    short = EncodedEpisode(episode.mu[:31], episode.logvar[:31], episode.actions[:30], episode.rewards[:30],
+                           episode.terminals[:30])
+    sampler = SequenceSampler([episode, short], seq_len)
+    assert sampler.dropped == 1
+    windows = sampler.windows(np.random.default_rng(0))
+    assert len(windows) == length // seq_len
+    batch = sampler.batch(windows[:1] * 2, torch.Generator().manual_seed(0))
+    assert batch.z.shape == batch.z_next.shape == (2, seq_len, 8) and batch.rewards.shape == (2, seq_len)
+    assert not torch.equal(batch.z[0], batch.z[1])  # the same window, two posterior samples
+    i, s = windows[0]
+    assert torch.equal(batch.actions[0], episode.actions[s:s + seq_len])
+    # z is resampled from the posterior: close to mu (sigma = e^-2), never equal to it
+    assert 0 < (batch.z[0] - episode.mu[s:s + seq_len]).abs().max() < 1.0
+    assert torch.allclose(batch.z[0, 1:], batch.z_next[0, :-1])
