@@ -165,6 +165,8 @@ def _dream_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mdrnn", type=Path, required=True, metavar="PATH", help="MDRNN checkpoint")
     p.add_argument("--actions", default="straight",
                    help="straight, left, right, slalom, brake, or a JSON file of [steer, gas, brake] triples")
+    p.add_argument("--keyboard", action="store_true",
+                   help="drive with the keyboard in a window (needs a display); --steps caps the length")
     p.add_argument("--steps", type=int, default=100, help="dream length in steps")
     p.add_argument("--seed", type=int, default=0, help="track whose first settled frame starts the dream")
     p.add_argument("--out", type=Path, default=Path("dream.gif"), metavar="FILE", help=".gif or .mp4")
@@ -174,16 +176,35 @@ def _dream(args: argparse.Namespace, cfg: Config) -> int:
     import torch
 
     from worldplan.env import make_env
-    from worldplan.evaluation.dream import annotate, dream, scripted_actions, write_video
+    from worldplan.evaluation.dream import (
+        KEY_HELP,
+        annotate,
+        dream,
+        has_display,
+        keyboard_dream,
+        scripted_actions,
+        write_video,
+    )
     from worldplan.models.checkpoint import load_world_model
 
     vae, mdrnn = load_world_model(args.vae, args.mdrnn)
     env = make_env(cfg.env)
     first, _ = env.reset(seed=args.seed)
     env.close()
-    actions = scripted_actions(args.actions, args.steps)
-    frames, rewards = dream(vae, mdrnn, first, actions, cfg.mdrnn.temperature,
-                            torch.Generator().manual_seed(args.seed))
+    generator = torch.Generator().manual_seed(args.seed)
+    if args.keyboard:
+        if not has_display():
+            print("worldplan dream: error: --keyboard needs a display (DISPLAY is not set); use --actions",
+                  file=sys.stderr)
+            return 2
+        print(KEY_HELP)
+        frames, rewards, actions = keyboard_dream(vae, mdrnn, first, cfg.mdrnn.temperature, generator, args.steps)
+        if len(frames) == 0:
+            print("no step driven; nothing written")
+            return 0
+    else:
+        actions = scripted_actions(args.actions, args.steps)
+        frames, rewards = dream(vae, mdrnn, first, actions, cfg.mdrnn.temperature, generator)
     write_video(annotate(frames, rewards, actions), args.out)
     print(f"{args.out}: {len(frames)} dreamed steps, predicted return {rewards.sum():+.2f} "
           f"(temperature {cfg.mdrnn.temperature})")

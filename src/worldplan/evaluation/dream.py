@@ -1,8 +1,10 @@
-"""Driving inside the learned model only: a scripted action sequence, decoded to a video."""
+"""Driving inside the learned model only: a scripted action sequence or the keyboard, decoded
+to a video. The real game provides only the first frame."""
 
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -44,7 +46,7 @@ def dream(vae: ConvVAE, mdrnn: MDRNN, first_frame: np.ndarray, actions: np.ndarr
     """Encode one real frame, then step the MDRNN on its own samples with ``actions`` (T, 3).
 
     Returns decoded frames (T, 64, 64, 3) uint8 and predicted rewards (T,)."""
-    z = vae.encode(to_input(torch.from_numpy(first_frame[None])))[0]
+    z = vae.encode(to_input(torch.from_numpy(first_frame[None].copy())))[0]
     state = mdrnn.initial_state(1)
     latents, rewards = [], []
     for action in torch.from_numpy(actions):
@@ -85,3 +87,55 @@ def write_video(frames: list[np.ndarray], path: Path, fps: int = 25) -> Path:
     else:
         raise ValueError(f"{path}: choose a .gif or .mp4 file name")
     return path
+
+
+KEY_HELP = "arrows: steer left/right, up: gas, down: brake, Esc or closing the window: stop"
+
+
+def has_display() -> bool:
+    """True where a window can be opened (an X/Wayland display, or an SDL video driver set)."""
+    return any(os.environ.get(name) for name in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER"))
+
+
+@torch.no_grad()
+def keyboard_dream(vae: ConvVAE, mdrnn: MDRNN, first_frame: np.ndarray, temperature: float,
+                   generator: torch.Generator, max_steps: int, fps: int = 25, scale: int = 4
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Drive inside the model with the keyboard in a pygame window (see KEY_HELP).
+
+    Returns the decoded frames (T, 64, 64, 3) uint8, predicted rewards (T,) and actions (T, 3)."""
+    import pygame
+
+    pygame.init()
+    try:
+        screen = pygame.display.set_mode((64 * scale, 64 * scale))
+        pygame.display.set_caption("worldplan dream: " + KEY_HELP)
+        clock = pygame.time.Clock()
+        keys = {pygame.K_LEFT: False, pygame.K_RIGHT: False, pygame.K_UP: False, pygame.K_DOWN: False}
+        z = vae.encode(to_input(torch.from_numpy(first_frame[None].copy())))[0]
+        state = mdrnn.initial_state(1)
+        frames, rewards, actions = [], [], []
+        for _ in range(max_steps):
+            stop = False
+            for event in pygame.event.get():
+                if event.type == pygame.QUIT or (event.type == pygame.KEYDOWN and event.key == pygame.K_ESCAPE):
+                    stop = True
+                elif event.type in (pygame.KEYDOWN, pygame.KEYUP) and event.key in keys:
+                    keys[event.key] = event.type == pygame.KEYDOWN
+            if stop:
+                break
+            action = np.array([keys[pygame.K_RIGHT] - keys[pygame.K_LEFT], 0.5 * keys[pygame.K_UP],
+                               0.8 * keys[pygame.K_DOWN]], dtype=np.float32)
+            pred, state = mdrnn.step(z, torch.from_numpy(action)[None], state)
+            z = gmm_sample(pred.mu, pred.log_sigma, pred.log_pi, temperature, generator)
+            frame = vae.decode(z)[0].permute(1, 2, 0).clamp(0, 1).mul(255).round().byte().numpy()
+            frames.append(frame)
+            rewards.append(float(pred.reward))
+            actions.append(action)
+            shown = annotate(frame[None], np.array(rewards[-1:]), action[None], scale)[0]
+            screen.blit(pygame.surfarray.make_surface(shown.swapaxes(0, 1)), (0, 0))
+            pygame.display.flip()
+            clock.tick(fps)
+    finally:
+        pygame.quit()
+    return np.array(frames), np.array(rewards), np.array(actions)
