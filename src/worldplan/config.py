@@ -151,6 +151,46 @@ class TrainConfig:
     batches_per_epoch: int = param(0, "cap on batches per epoch (0: one pass over the training data)", low=0)
 
 
+PLANNERS = ("rhea", "rmhc", "random_shooting", "cem", "mcts", "random", "nothing")
+
+
+@dataclass
+class PlannerConfig:
+    """Planning in the learned model (SPEC part 6); the defaults are the thesis's best RHEA."""
+
+    name: str = param("rhea", "planner", choices=PLANNERS)
+    horizon: int = param(10, "plan length in (macro) actions", low=1, high=500)
+    generations: int = param(15, "RHEA/RMHC generations (CEM: iterations) per decision", low=1)
+    population: int = param(8, "individuals per generation (RMHC: always 1; random shooting: plans = "
+                                "population x generations)", low=1)
+    elitism: int = param(1, "best individuals carried unchanged into the next generation", low=0)
+    fitness: str = param("total", "sum of predicted rewards, or discounted with gamma", choices=("total", "discounted"))
+    gamma: float = param(0.95, "discount for fitness='discounted'", low=0.0, high=1.0)
+    mutation: str = param("uniform_subset", "which genes a mutation resamples",
+                          choices=("uniform_1", "uniform_all", "uniform_subset"))
+    genetic_operator: str = param("both", "how children are made", choices=("crossover", "mutation", "both"))
+    selection: str = param("tournament", "how parents are picked",
+                           choices=("uniform", "tournament", "rank", "roulette"))
+    crossover: str = param("one_point", "crossover of two parents", choices=("uniform", "one_point", "two_point"))
+    shift_buffer: bool = param(False, "keep the evolved population for the next step: drop each plan's first "
+                                      "action, append a random one")
+    exclusive_gas_brake: bool = param(True, "one gene in [-1, 1] gives gas (>0) or brake (<0), never both")
+    gas_cap: float = param(0.3, "largest gas a plan may use (thesis benchmarks: 0.3)", low=0.0, high=1.0)
+    action_repeat: int = param(1, "model steps each planned action is held for (macro actions)", low=1)
+    mc_rollouts: int = param(0, "random rollouts past the horizon added to each plan's fitness (0: none)", low=0)
+    mc_length: int = param(5, "length of each Monte Carlo rollout past the horizon", low=1)
+    temperature: float = param(0.0, "sampling temperature of z in the plans (0: most likely mean, deterministic)",
+                               low=0.0)
+    precision: str = param("int8", "precision of the LSTM matmul in planning steps (the bulk of the cost)",
+                           choices=("float32", "bfloat16", "int8"))
+    cem_elites: int = param(4, "CEM: plans the next sampling distribution is fitted to", low=1)
+    mcts_actions: int = param(3, "MCTS: steering values of the discrete action set (times 2 pedal values)",
+                              low=2, high=9)
+    mcts_iterations: int = param(60, "MCTS: simulations per decision", low=1)
+    mcts_exploration: float = param(1.4, "MCTS: UCB exploration constant", low=0.0)
+    seed: int = param(0, "seed of the planner's random generator", low=0)
+
+
 @dataclass
 class Config:
     """Everything a command may need; each command passes on only the parts it uses."""
@@ -163,6 +203,7 @@ class Config:
     mdrnn: MdrnnConfig = field(default_factory=MdrnnConfig)
     train_vae: TrainConfig = field(default_factory=TrainConfig)
     train_mdrnn: TrainConfig = field(default_factory=lambda: TrainConfig(batch_size=16, lr=1e-3))
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
         return dataclasses.asdict(self)

@@ -1,0 +1,132 @@
+"""Evolutionary operators over plans, chosen by name (NTBEA sweeps these names).
+
+A genome is an (H, G) float array in [-1, 1]: H time steps ("genes"), G = 2 numbers per step
+(steer, pedal) with exclusive gas/brake, else 3 (steer, gas, brake). :func:`decode` turns
+genomes into actions the game accepts. Every function takes the random generator it uses.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+
+def random_genomes(rng: np.random.Generator, n: int, horizon: int, genes: int) -> np.ndarray:
+    """(n, H, G) uniform in [-1, 1]."""
+    return rng.uniform(-1.0, 1.0, (n, horizon, genes))
+
+
+def decode(genomes: np.ndarray, gas_cap: float, exclusive: bool) -> np.ndarray:
+    """(..., H, G) genomes -> (..., H, 3) float32 actions (steer, gas, brake).
+
+    Exclusive: pedal > 0 is gas (scaled to at most ``gas_cap``), pedal < 0 is brake; otherwise gas
+    and brake map [-1, 1] onto [0, gas_cap] and [0, 1]."""
+    steer = genomes[..., 0]
+    if exclusive:
+        pedal = genomes[..., 1]
+        gas, brake = np.maximum(pedal, 0.0) * gas_cap, np.maximum(-pedal, 0.0)
+    else:
+        gas, brake = (genomes[..., 1] + 1) / 2 * gas_cap, (genomes[..., 2] + 1) / 2
+    return np.stack([steer, gas, brake], -1).astype(np.float32)
+
+
+# Every operator works on a batch: genomes (n, H, G) -> children (n, H, G), parents and fitness
+# as arrays, so a whole generation is a handful of numpy calls.
+
+# -- mutation: which genes (time steps) are resampled ------------------------------------------
+
+
+def _resample(genomes: np.ndarray, mask: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Replace the genes where ``mask`` (n, H) is true with fresh uniform values."""
+    fresh = rng.uniform(-1.0, 1.0, genomes.shape)
+    return np.where(mask[..., None], fresh, genomes)
+
+
+def mutate_uniform_1(genomes: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Resample exactly one gene of each genome."""
+    n, h = genomes.shape[:2]
+    return _resample(genomes, np.arange(h)[None] == rng.integers(h, size=(n, 1)), rng)
+
+
+def mutate_uniform_all(genomes: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Resample each gene with probability 1 / H."""
+    n, h = genomes.shape[:2]
+    return _resample(genomes, rng.random((n, h)) < 1.0 / h, rng)
+
+
+def mutate_uniform_subset(genomes: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Resample a random subset of 1 .. H genes of each genome."""
+    n, h = genomes.shape[:2]
+    ranks = np.argsort(rng.random((n, h)), axis=1).argsort(axis=1)  # a random permutation per row
+    return _resample(genomes, ranks < rng.integers(1, h + 1, size=(n, 1)), rng)
+
+
+# -- crossover: child i from parents a[i] and b[i] ---------------------------------------------
+
+
+def crossover_uniform(a: np.ndarray, b: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Each gene from either parent with equal chance."""
+    return np.where((rng.random(a.shape[:2]) < 0.5)[..., None], a, b)
+
+
+def crossover_one_point(a: np.ndarray, b: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """A prefix of ``a`` and the rest of ``b`` (cut in 1 .. H-1)."""
+    n, h = a.shape[:2]
+    if h < 2:
+        return a.copy()
+    cut = rng.integers(1, h, size=(n, 1))
+    return np.where((np.arange(h)[None] < cut)[..., None], a, b)
+
+
+def crossover_two_point(a: np.ndarray, b: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """``a`` with the stretch between two distinct cuts (in 1 .. H-1) taken from ``b``."""
+    n, h = a.shape[:2]
+    if h < 3:
+        return crossover_one_point(a, b, rng)
+    cuts = np.sort(np.argsort(rng.random((n, h - 1)), axis=1)[:, :2] + 1, axis=1)
+    genes = np.arange(h)[None]
+    inside = (genes >= cuts[:, :1]) & (genes < cuts[:, 1:])
+    return np.where(inside[..., None], b, a)
+
+
+# -- selection: indices of n parents, given the population's fitness (P,) ----------------------
+
+
+def select_uniform(fitness: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    return rng.integers(len(fitness), size=n)
+
+
+def select_tournament(fitness: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Each parent is the fittest of a random half of the population (at least 2)."""
+    size = min(len(fitness), max(2, len(fitness) // 2))
+    entrants = np.argsort(rng.random((n, len(fitness))), axis=1)[:, :size]
+    return entrants[np.arange(n), np.argmax(fitness[entrants], axis=1)]
+
+
+def select_rank(fitness: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Probability proportional to rank (the worst has rank 1)."""
+    ranks = np.empty(len(fitness))
+    ranks[np.argsort(fitness, kind="stable")] = np.arange(1, len(fitness) + 1)
+    return rng.choice(len(fitness), size=n, p=ranks / ranks.sum())
+
+
+def select_roulette(fitness: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Probability proportional to fitness shifted to be non-negative, plus 0.01 (so that
+    all-negative or all-equal fitness still works)."""
+    weights = fitness - fitness.min() + 0.01
+    return rng.choice(len(fitness), size=n, p=weights / weights.sum())
+
+
+MUTATIONS: dict[str, Callable] = {"uniform_1": mutate_uniform_1, "uniform_all": mutate_uniform_all,
+                                  "uniform_subset": mutate_uniform_subset}
+CROSSOVERS: dict[str, Callable] = {"uniform": crossover_uniform, "one_point": crossover_one_point,
+                                   "two_point": crossover_two_point}
+SELECTIONS: dict[str, Callable] = {"uniform": select_uniform, "tournament": select_tournament,
+                                   "rank": select_rank, "roulette": select_roulette}
+
+
+def shift(genomes: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Shift buffer: drop each plan's first gene and append a random one. (P, H, G) -> (P, H, G)."""
+    fresh = rng.uniform(-1.0, 1.0, (genomes.shape[0], 1, genomes.shape[2]))
+    return np.concatenate([genomes[:, 1:], fresh], axis=1)

@@ -1,0 +1,212 @@
+"""Planners on a toy model whose optimum is known, the operators, and the fast model step."""
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+import pytest
+import torch
+
+from worldplan.config import PlannerConfig
+from worldplan.models.mdrnn import MDRNN
+from worldplan.planning import operators as ops
+from worldplan.planning.factory import make_planner
+from worldplan.planning.simulated_env import LatentState, SimulatedEnv
+
+TARGET = torch.tensor([[0.5, 0.3, 0.0], [-0.5, 0.0, 0.6], [0.2, 0.15, 0.0]])  # a* per step, cycling
+
+
+@dataclass
+class ToyState:
+    t: torch.Tensor  # (B,) time step
+
+    def __len__(self):
+        return len(self.t)
+
+    def repeat(self, batch):
+        return ToyState(self.t.expand(batch).clone())
+
+    def rows(self, index):
+        return ToyState(self.t[index])
+
+
+class ToyModel:
+    """Reward -|a - a*_t|^2 per step: the best plan is known, its return is 0."""
+
+    def step(self, actions, state):
+        target = TARGET[state.t % len(TARGET)]
+        return ToyState(state.t + 1), -((actions - target) ** 2).sum(1), torch.zeros(len(state))
+
+
+def toy_cfg(**kw):
+    base = PlannerConfig(horizon=3, generations=40, population=16, elitism=2, exclusive_gas_brake=True,
+                         gas_cap=0.3, precision="float32")
+    return replace(base, **kw)
+
+
+def best_return(planner, cfg):
+    planner.act(ToyState(torch.zeros(1, dtype=torch.long)))
+    plan = torch.from_numpy(planner.last_plan)
+    return float(-((plan - TARGET[: len(plan)]) ** 2).sum())
+
+
+@pytest.mark.parametrize("name, tolerance", [("rhea", 0.2), ("rmhc", 0.3), ("cem", 0.1),
+                                              ("random_shooting", 0.4)])
+def test_planners_find_the_known_optimum(name, tolerance):
+    cfg = toy_cfg(name=name, generations=200 if name == "rmhc" else 40)
+    planner = make_planner(cfg, ToyModel(), np.random.default_rng(0))
+    assert best_return(planner, cfg) > -tolerance
+    planner.reset()  # CEM warm-starts from the shifted plan; start afresh at the same step
+    first = planner.act(ToyState(torch.zeros(1, dtype=torch.long)))
+    assert np.abs(first - TARGET[0].numpy()).max() < 0.3
+
+
+def test_rhea_beats_random_shooting_at_the_same_budget():
+    wins = 0
+    for seed in range(10):
+        # the same budget: 8 x (30 + 1) plans scored
+        rhea = best_return(make_planner(toy_cfg(name="rhea", generations=30, population=8),
+                                        ToyModel(), np.random.default_rng(seed)), None)
+        shooting = best_return(make_planner(toy_cfg(name="random_shooting", generations=30, population=8),
+                                            ToyModel(), np.random.default_rng(seed)), None)
+        wins += rhea > shooting
+    assert wins >= 7
+
+
+def test_mcts_and_simple_agents_act_in_bounds():
+    for name in ("mcts", "random", "nothing"):
+        planner = make_planner(toy_cfg(name=name, mcts_iterations=30), ToyModel(), np.random.default_rng(0))
+        action = planner.act(ToyState(torch.zeros(1, dtype=torch.long)))
+        assert action.shape == (3,) and -1 <= action[0] <= 1 and 0 <= action[1] <= 0.3 and 0 <= action[2] <= 1
+    assert np.all(make_planner(toy_cfg(name="nothing"), ToyModel()).act(None) == 0)
+    mcts = make_planner(toy_cfg(name="mcts", mcts_iterations=400, mcts_actions=5), ToyModel(),
+                        np.random.default_rng(0))
+    action = mcts.act(ToyState(torch.zeros(1, dtype=torch.long)))
+    assert action[0] == 0.5 and action[1] == 0.3  # the discrete action closest to a*_0
+
+
+def test_same_seed_same_plan():
+    a = make_planner(toy_cfg(name="rhea"), ToyModel(), np.random.default_rng(5))
+    b = make_planner(toy_cfg(name="rhea"), ToyModel(), np.random.default_rng(5))
+    start = ToyState(torch.zeros(1, dtype=torch.long))
+    assert np.array_equal(a.act(start), b.act(start)) and np.array_equal(a.last_plans, b.last_plans)
+
+
+# -- operators ---------------------------------------------------------------------------------
+
+RNG = np.random.default_rng(0)
+PARENTS = RNG.uniform(-1, 1, (2, 200, 10, 2))
+
+
+@pytest.mark.parametrize("name", list(ops.MUTATIONS))
+def test_mutations_stay_in_bounds_and_change_what_their_name_says(name):
+    child = ops.MUTATIONS[name](PARENTS[0], np.random.default_rng(1))
+    assert child.shape == PARENTS[0].shape and np.abs(child).max() <= 1
+    changed = (child != PARENTS[0]).any(-1).sum(1)  # genes changed per genome
+    if name == "uniform_1":
+        assert (changed == 1).all()
+    elif name == "uniform_subset":
+        assert changed.min() >= 1 and changed.max() <= 10 and len(set(changed)) > 5
+    else:  # each gene with p = 1/H: about one per genome on average, sometimes none
+        assert 0.7 < changed.mean() < 1.3 and (changed == 0).any()
+
+
+def test_crossovers_take_genes_from_the_parents_as_named():
+    a, b = PARENTS
+    rng = np.random.default_rng(2)
+    one = ops.crossover_one_point(a, b, rng)
+    for child, pa, pb in zip(one, a, b, strict=True):
+        from_a = (child == pa).all(-1)
+        cut = int(np.argmin(from_a))
+        assert 1 <= cut <= 9 and from_a[:cut].all() and (child[cut:] == pb[cut:]).all()
+    two = ops.crossover_two_point(a, b, rng)
+    for child, pa, pb in zip(two, a, b, strict=True):
+        from_b = (child == pb).all(-1)
+        stretch = np.flatnonzero(from_b)
+        assert len(stretch) >= 1 and (np.diff(stretch) == 1).all() and from_b[0] == False  # noqa: E712
+        assert ((child == pa).all(-1) | from_b).all()
+    uniform = ops.crossover_uniform(a, b, rng)
+    assert (((uniform == a).all(-1)) | ((uniform == b).all(-1))).all()
+
+
+def test_selections():
+    fitness = np.array([-5.0, -3.0, -100.0, -1.0])  # all negative
+    rng = np.random.default_rng(3)
+    for name, select in ops.SELECTIONS.items():
+        picks = select(fitness, 4000, rng)
+        assert picks.min() >= 0 and picks.max() < 4, name
+        share = np.bincount(picks, minlength=4) / 4000
+        if name != "uniform":
+            assert share[3] > share[0] > share[2], (name, share)  # fitter is picked more often
+    tournament = ops.select_tournament(fitness, 1000, rng)
+    assert not (tournament == 2).any()  # the worst never wins a tournament of two or more
+    roulette = np.bincount(ops.select_roulette(np.full(4, -7.0), 4000, rng), minlength=4) / 4000
+    assert np.allclose(roulette, 0.25, atol=0.04)  # all equal, all negative: uniform, no error
+
+
+def test_shift_buffer_shifts_and_appends():
+    genomes = PARENTS[0][:3]
+    shifted = ops.shift(genomes, np.random.default_rng(0))
+    assert np.array_equal(shifted[:, :-1], genomes[:, 1:]) and np.abs(shifted[:, -1]).max() <= 1
+    planner = make_planner(toy_cfg(name="rhea", shift_buffer=True), ToyModel(), np.random.default_rng(0))
+    planner.act(ToyState(torch.zeros(1, dtype=torch.long)))
+    kept = planner.genomes.copy()
+    generations0 = replace(planner.cfg, generations=0)
+    planner.cfg, planner.evaluate.cfg = generations0, generations0
+    planner.act(ToyState(torch.ones(1, dtype=torch.long)))
+    assert {tuple(g[:-1].ravel()) for g in planner.genomes} == {tuple(g[1:].ravel()) for g in kept}
+
+
+def test_decode_caps_gas_and_keeps_gas_and_brake_exclusive():
+    genomes = np.random.default_rng(0).uniform(-1, 1, (100, 5, 2))
+    actions = ops.decode(genomes, 0.3, exclusive=True)
+    assert actions[..., 1].max() <= 0.3 and not ((actions[..., 1] > 0) & (actions[..., 2] > 0)).any()
+    both = ops.decode(np.random.default_rng(0).uniform(-1, 1, (100, 5, 3)), 0.3, exclusive=False)
+    assert both[..., 1].max() <= 0.3 and both[..., 2].max() <= 1 and both.min() >= -1
+
+
+# -- the fast model step -----------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def mdrnn():
+    torch.manual_seed(0)
+    return MDRNN(32, 64, 5).eval()
+
+
+def test_float32_step_equals_the_mdrnn_module(mdrnn):
+    env = SimulatedEnv(mdrnn, 0.0, "float32")
+    z, a = torch.randn(6, 32), torch.rand(6, 3)
+    state = env.initial_state(z)
+    state = LatentState(z, torch.randn(6, 64) * 0.3, torch.randn(6, 64) * 0.3)
+    nxt, reward, terminal = env.step(a, state)
+    with torch.no_grad():
+        pred, (h, c) = mdrnn.step(z, a, (state.h, state.c))
+    mode = pred.mu[torch.arange(6), pred.log_pi.argmax(-1)]
+    assert torch.allclose(nxt.h, h, atol=1e-6) and torch.allclose(nxt.c, c, atol=1e-6)
+    assert torch.allclose(nxt.z, mode, atol=1e-5) and torch.allclose(reward, pred.reward, atol=1e-6)
+    assert torch.allclose(terminal, pred.terminal_logit, atol=1e-6)
+
+
+@pytest.mark.parametrize("precision", ["bfloat16", "int8"])
+def test_low_precision_plans_rank_like_float32(mdrnn, precision):
+    """Fitness of 64 random 10-step plans: low precision keeps the ranking (Spearman > 0.95)."""
+    cfg = PlannerConfig(precision="float32")
+    genomes = np.random.default_rng(0).uniform(-1, 1, (64, 10, 2))
+    start = LatentState(torch.randn(1, 32), *mdrnn.initial_state(1))
+    scores = {}
+    for p in ("float32", precision):
+        planner = make_planner(replace(cfg, precision=p), SimulatedEnv(mdrnn, 0.0, p))
+        scores[p] = planner.evaluate(genomes, start)
+    ranks = [np.argsort(np.argsort(scores[p])) for p in scores]
+    assert np.corrcoef(*ranks)[0, 1] > 0.95
+
+
+def test_sampling_temperature_in_the_fast_step(mdrnn):
+    g = torch.Generator().manual_seed(0)
+    env = SimulatedEnv(mdrnn, 1.0, "float32", generator=g)
+    state = env.initial_state(torch.randn(1, 32)).repeat(200)
+    a = torch.zeros(200, 3)
+    nxt, _, _ = env.step(a, state)
+    assert nxt.z.std(0).mean() > 1e-3  # samples differ
+    mode, _, _ = SimulatedEnv(mdrnn, 0.0, "float32").step(a, state)
+    assert (mode.z.std(0) < 1e-6).all()
