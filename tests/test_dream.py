@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 import torch
 
-from worldplan.evaluation.dream import dream, keyboard_dream, scripted_actions, write_video
+from worldplan.evaluation.dream import dream, keyboard_dream, scripted_actions
+from worldplan.evaluation.video import write_video
 from worldplan.models.mdrnn import MDRNN
 from worldplan.models.vae import ConvVAE
 

@@ -10,11 +10,20 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from worldplan import __version__
-from worldplan.config import POLICY_NAMES, START_MODES, Config, ConfigError, describe, load_config, preset_names
+from worldplan.config import (
+    PLANNERS,
+    POLICY_NAMES,
+    START_MODES,
+    Config,
+    ConfigError,
+    describe,
+    load_config,
+    preset_names,
+)
 from worldplan.data.episode import EpisodeFileError
 from worldplan.models.checkpoint import CheckpointError
 from worldplan.training.loop import TrainingError
@@ -26,6 +35,7 @@ class Command:
     help: str
     add_arguments: Callable[[argparse.ArgumentParser], None]
     run: Callable[[argparse.Namespace, Config], int]
+    flags: dict[str, str] = field(default_factory=dict)  # argument name -> the config key it sets
 
 
 # ---------------------------------------------------------------------------------------------- collect
@@ -176,15 +186,8 @@ def _dream(args: argparse.Namespace, cfg: Config) -> int:
     import torch
 
     from worldplan.env import make_env
-    from worldplan.evaluation.dream import (
-        KEY_HELP,
-        annotate,
-        dream,
-        has_display,
-        keyboard_dream,
-        scripted_actions,
-        write_video,
-    )
+    from worldplan.evaluation.dream import KEY_HELP, annotate, dream, has_display, keyboard_dream, scripted_actions
+    from worldplan.evaluation.video import write_video
     from worldplan.models.checkpoint import load_world_model
 
     vae, mdrnn = load_world_model(args.vae, args.mdrnn)
@@ -211,6 +214,70 @@ def _dream(args: argparse.Namespace, cfg: Config) -> int:
     return 0
 
 
+# ---------------------------------------------------------------------------------------------- planning
+
+
+def _agent_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--vae", type=Path, required=True, metavar="PATH", help="VAE checkpoint")
+    p.add_argument("--mdrnn", type=Path, required=True, metavar="PATH", help="MDRNN checkpoint")
+    p.add_argument("--planner", choices=PLANNERS, help="sets planner.name")
+
+
+def _play_arguments(p: argparse.ArgumentParser) -> None:
+    _agent_arguments(p)
+    p.add_argument("--seed", type=int, default=0, help="track seed")
+    p.add_argument("--steps", type=int, help="stop after this many steps (default: when the game ends)")
+    p.add_argument("--no-video", action="store_true", help="skip the video (faster)")
+    p.add_argument("--out", type=Path, metavar="DIR", help="default: runs/play-<planner>-seed<seed>")
+
+
+def _play(args: argparse.Namespace, cfg: Config) -> int:
+    from worldplan.evaluation.play import play
+
+    out = args.out or Path("runs") / f"play-{cfg.planner.name}-seed{args.seed}"
+    result = play(cfg, args.vae, args.mdrnn, args.seed, out, args.steps, video=not args.no_video)
+    print(f"{cfg.planner.name} on track seed {args.seed}: score {result['score']:.1f} in {result['steps']} steps, "
+          f"{result['tiles_visited']}/{result['track_tiles']} tiles, {result['ms_per_decision_p50']:.1f} ms per "
+          f"decision (median)")
+    print(f"wrote {', '.join(str(result[k]) for k in ('video', 'trajectory') if k in result)}, {out}/result.json")
+    return 0
+
+
+def _benchmark_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--replay", type=Path, metavar="FILE", help="reprint and replot a saved trials.jsonl")
+    p.add_argument("--vae", type=Path, metavar="PATH", help="VAE checkpoint")
+    p.add_argument("--mdrnn", type=Path, metavar="PATH", help="MDRNN checkpoint")
+    p.add_argument("--planner", choices=PLANNERS, help="sets planner.name")
+    p.add_argument("--trials", type=int, default=10)
+    p.add_argument("--tracks", choices=("random", "simple"), default="random",
+                   help="random tracks (seeds first-seed + i) or the simple track every time")
+    p.add_argument("--first-seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--out", type=Path, metavar="DIR",
+                   help="default: runs/benchmark-<planner>-<tracks>; an existing one is resumed")
+    p.add_argument("--no-progress", action="store_true")
+
+
+def _benchmark(args: argparse.Namespace, cfg: Config) -> int:
+    from worldplan.evaluation.benchmark import benchmark, describe, plot, read_trials
+
+    if args.replay:
+        results = read_trials(args.replay)
+        if not results:
+            raise FileNotFoundError(f"{args.replay} holds no trials")
+        print(describe(results))
+        print(f"wrote {plot(results, args.replay.with_name('scores.png'))}")
+        return 0
+    if args.vae is None or args.mdrnn is None:
+        raise ConfigError("--vae and --mdrnn are required (or --replay FILE)")
+    out = args.out or Path("runs") / f"benchmark-{cfg.planner.name}-{args.tracks}"
+    results = benchmark(cfg, args.vae, args.mdrnn, out, args.trials, args.tracks, args.workers, args.first_seed,
+                        progress=not args.no_progress)
+    print(describe(results))
+    print(f"wrote {out}/trials.jsonl, {out}/scores.png")
+    return 0
+
+
 # ---------------------------------------------------------------------------------------------- config
 
 
@@ -231,7 +298,9 @@ def _config(args: argparse.Namespace, cfg: Config) -> int:
 
 
 COMMANDS = [
-    Command("collect", "collect driving episodes from the real game", _collect_arguments, _collect),
+    Command("collect", "collect driving episodes from the real game", _collect_arguments, _collect,
+            {"policy": "collect.policy", "start": "collect.start", "episodes": "collect.episodes",
+             "workers": "collect.workers", "seed": "collect.seed"}),
     Command("inspect", "check a dataset file by file and print what it holds", _inspect_arguments, _inspect),
     Command("train-vae", "train the ConvVAE on collected episodes", _train_vae_arguments, _train_vae),
     Command("train-mdrnn", "train the MDRNN on episodes encoded by a trained VAE", _train_mdrnn_arguments,
@@ -239,6 +308,10 @@ COMMANDS = [
     Command("eval-model", "evaluate a VAE + MDRNN on held-out episodes against two baselines",
             _eval_model_arguments, _eval_model),
     Command("dream", "drive inside the learned model only and write a video", _dream_arguments, _dream),
+    Command("play", "drive one real track with a planning agent; video and track map", _play_arguments, _play,
+            {"planner": "planner.name"}),
+    Command("benchmark", "drive many real tracks in parallel; JSON lines, plots, mean +- std", _benchmark_arguments,
+            _benchmark, {"planner": "planner.name"}),
     Command("config", "print the resolved configuration (or every key with --docs)", _config_arguments, _config),
 ]
 
@@ -254,19 +327,17 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
                        help="override one key, e.g. --set collect.max_steps=200 (repeatable)")
         command.add_arguments(p)
-        p.set_defaults(run=command.run)
+        p.set_defaults(run=command.run, flags=command.flags)
     return parser
 
 
-_FLAG_KEYS = {"policy": "collect.policy", "start": "collect.start", "episodes": "collect.episodes",
-              "workers": "collect.workers", "seed": "collect.seed"}
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     flags = [f"{key}={getattr(args, name)!r}" if isinstance(getattr(args, name), str)
              else f"{key}={getattr(args, name)}"
-             for name, key in _FLAG_KEYS.items() if getattr(args, name, None) is not None]
+             for name, key in args.flags.items() if getattr(args, name, None) is not None]
     try:
         cfg = load_config(args.preset, args.config, [*args.overrides, *flags])
         return args.run(args, cfg)

@@ -12,6 +12,7 @@ import time
 import numpy as np
 import torch
 
+from worldplan.config import PlannerConfig
 from worldplan.models.mdrnn import MDRNN
 from worldplan.models.vae import ConvVAE, to_input
 from worldplan.planning.base import Planner
@@ -19,6 +20,8 @@ from worldplan.planning.simulated_env import LatentState, SimulatedEnv
 
 
 class Agent:
+    """``act(frame) -> action``; ``decision_ms`` holds the wall time of each decision."""
+
     def __init__(self, vae: ConvVAE, mdrnn: MDRNN, model: SimulatedEnv, planner: Planner):
         self.vae, self.mdrnn, self.model, self.planner = vae, mdrnn, model, planner
         self.reset()
@@ -28,15 +31,37 @@ class Agent:
         self.h, self.c = self.mdrnn.initial_state(1)
         self.decision_ms: list[float] = []
         self.z: torch.Tensor | None = None
+        self.planned_from: LatentState | None = None  # the state of the last decision
+
+    @torch.no_grad()
+    def imagine(self, plan: np.ndarray) -> np.ndarray:
+        """Decode what the model expects along ``plan`` (H, 3) from the last decision's state:
+        (H, 64, 64, 3) uint8."""
+        state, latents = self.planned_from, []
+        for action in torch.from_numpy(np.asarray(plan, dtype=np.float32)):
+            state, _, _ = self.model.step(action[None], state)
+            latents.append(state.z)
+        frames = self.vae.decode(torch.cat(latents))
+        return frames.permute(0, 2, 3, 1).clamp(0, 1).mul(255).round().byte().numpy()
 
     @torch.no_grad()
     def act(self, frame: np.ndarray) -> np.ndarray:
         """frame (64, 64, 3) uint8 -> action (3,) float32."""
         start = time.perf_counter()
         self.z = self.vae.encode(to_input(torch.from_numpy(np.ascontiguousarray(frame)[None])))[0]
-        state = LatentState(self.z, self.h, self.c)
+        state = self.planned_from = LatentState(self.z, self.h, self.c)
         action = np.asarray(self.planner.act(state), dtype=np.float32)
         synced = self.model.advance(state, torch.from_numpy(action)[None])
         self.h, self.c = synced.h, synced.c
         self.decision_ms.append((time.perf_counter() - start) * 1e3)
         return action
+
+
+def load_agent(vae_path, mdrnn_path, cfg: PlannerConfig) -> Agent:
+    """An agent from two checkpoints and a planner config (seeded by ``cfg.seed``)."""
+    from worldplan.models.checkpoint import load_world_model
+    from worldplan.planning.factory import make_planner
+
+    vae, mdrnn = load_world_model(vae_path, mdrnn_path)
+    model = SimulatedEnv(mdrnn, cfg.temperature, cfg.precision, torch.Generator().manual_seed(cfg.seed))
+    return Agent(vae, mdrnn, model, make_planner(cfg, model))

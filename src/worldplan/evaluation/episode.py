@@ -1,0 +1,51 @@
+"""One real episode driven by an agent, and the tracks benchmarks use."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from worldplan.env.car_racing import CarRacingEnv
+from worldplan.planning.agent import Agent
+
+# The "simple" track: of the tracks of seeds 0-59, the one whose sharpest turn is the mildest
+# (largest heading change over 12 tiles: 1.52 rad; the median track has about 2.4).
+SIMPLE_TRACK_SEED = 10
+
+
+@dataclass
+class EpisodeResult:
+    seed: int
+    score: float
+    steps: int
+    tiles_visited: int
+    track_tiles: int
+    decision_ms: list[float] = field(default_factory=list)
+
+    def summary(self) -> dict:
+        ms = np.array(self.decision_ms) if self.decision_ms else np.zeros(1)
+        return {"seed": self.seed, "score": round(self.score, 3), "steps": self.steps,
+                "tiles_visited": self.tiles_visited, "track_tiles": self.track_tiles,
+                "ms_per_decision_p50": round(float(np.median(ms)), 3),
+                "ms_per_decision_p95": round(float(np.percentile(ms, 95)), 3)}
+
+
+def run_episode(env: CarRacingEnv, agent: Agent, seed: int, max_steps: int | None = None, start: str = "default",
+                on_step: Callable[[int, np.ndarray, np.ndarray], None] | None = None) -> EpisodeResult:
+    """Drive the track of ``seed`` until the game ends it (or ``max_steps``); ``on_step(t, frame,
+    action)`` sees every decision, e.g. to record a video."""
+    frame, _ = env.reset(seed=seed, options={"start": start})
+    agent.reset()
+    steps = 0
+    while max_steps is None or steps < max_steps:
+        action = agent.act(frame)
+        if on_step is not None:
+            on_step(steps, frame, action)
+        frame, _, terminated, truncated, _ = env.step(action)
+        steps += 1
+        if terminated or truncated:
+            break
+    visited, total = env.tiles
+    return EpisodeResult(seed, env.score, steps, visited, total, list(agent.decision_ms))

@@ -1,0 +1,124 @@
+"""``worldplan play``: one real track driven by a planning agent, with a video and a track map.
+
+The video shows the real frame beside the VAE's view of it, and under them the decoded frames the
+model imagines along the plan the agent chose. The map shows the car's path on the track and, every
+few steps, the plans of the final population dead-reckoned from the car's pose (the model predicts
+no positions; the best plan is red), like thesis figure 5.16. Privileged state is read here for
+these plots only, never by the agent.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from PIL import Image, ImageDraw
+
+from worldplan.config import Config
+from worldplan.env import make_env
+from worldplan.env.privileged import PrivilegedView
+from worldplan.evaluation.episode import EpisodeResult, run_episode
+from worldplan.evaluation.video import write_video
+from worldplan.planning.agent import Agent, load_agent
+
+PLAN_EVERY = 10  # steps between the plans drawn on the map
+DT = 1 / 50
+
+
+def dead_reckon(plan: np.ndarray, position: np.ndarray, heading: float, speed: float) -> np.ndarray:
+    """A rough kinematic path of ``plan`` (H, 3) from a pose, for drawing only: (H + 1, 2)."""
+    points, pos, theta, v = [position.copy()], position.astype(float).copy(), heading, speed
+    for steer, gas, brake in plan:
+        v = max(0.0, v + (60.0 * gas - 80.0 * brake) * DT)
+        theta -= steer * 0.1 * v * DT
+        pos = pos + v * DT * np.array([-np.sin(theta), np.cos(theta)])
+        points.append(pos)
+    return np.array(points)
+
+
+class Recorder:
+    """Collects video frames and map data during an episode."""
+
+    def __init__(self, agent: Agent, view: PrivilegedView, env, video: bool):
+        self.agent, self.view, self.env, self.video = agent, view, env, video
+        self.frames: list[np.ndarray] = []
+        self.path: list[np.ndarray] = []
+        self.plans: list[np.ndarray] = []  # dead-reckoned paths (P, H+1, 2), the chosen plan first
+
+    def __call__(self, t: int, frame: np.ndarray, action: np.ndarray) -> None:
+        car = self.view.car()
+        self.path.append(car.position.copy())
+        planner = self.agent.planner
+        if t % PLAN_EVERY == 0 and planner.last_plans is not None:
+            paths = np.stack([dead_reckon(p, car.position, car.heading, car.speed) for p in planner.last_plans])
+            self.plans.append(paths)
+        if self.video:
+            self.frames.append(self._compose(t, action))
+
+    def _compose(self, t: int, action: np.ndarray) -> np.ndarray:
+        real = Image.fromarray(self.env.raw_frame).resize((288, 288), Image.Resampling.NEAREST)
+        seen = self.agent.vae.decode(self.agent.z).permute(0, 2, 3, 1)[0].clamp(0, 1).mul(255).byte().numpy()
+        canvas = Image.new("RGB", (576, 288 + 80), (0, 0, 0))
+        canvas.paste(real, (0, 0))
+        canvas.paste(Image.fromarray(seen).resize((288, 288), Image.Resampling.NEAREST), (288, 0))
+        plan = self.agent.planner.last_plan
+        if plan is not None and len(plan):
+            imagined = self.agent.imagine(plan)
+            width = 576 // len(imagined)
+            for i, f in enumerate(imagined):
+                canvas.paste(Image.fromarray(f).resize((width, min(width, 64)), Image.Resampling.NEAREST),
+                             (i * width, 288 + 14))
+        draw = ImageDraw.Draw(canvas)
+        draw.text((4, 4), f"real  t {t}  score {self.env.score:.1f}", fill=(255, 255, 255))
+        draw.text((292, 4), "VAE view", fill=(255, 255, 255))
+        draw.text((4, 290), f"imagined along the chosen plan   action steer {action[0]:+.2f} gas {action[1]:.2f} "
+                            f"brake {action[2]:.2f}", fill=(255, 255, 255))
+        return np.asarray(canvas)
+
+
+def track_map(view: PrivilegedView, recorder: Recorder, result: EpisodeResult, path: Path, title: str) -> Path:
+    track = view.track()
+    fig = Figure(figsize=(7, 7))
+    ax = fig.add_subplot(1, 1, 1)
+    centre = np.vstack([track.centre, track.centre[:1]])
+    ax.plot(centre[:, 0], centre[:, 1], color="0.6", lw=7, solid_capstyle="round", label="road")
+    for paths in recorder.plans:
+        for p in paths[1:]:
+            ax.plot(p[:, 0], p[:, 1], color="tab:blue", lw=0.6, alpha=0.35)
+        ax.plot(paths[0][:, 0], paths[0][:, 1], color="red", lw=1.2)
+    car = np.array(recorder.path)
+    ax.plot(car[:, 0], car[:, 1], color="black", lw=1.2, label="car")
+    ax.plot([], [], color="tab:blue", lw=0.6, label="plans (dead-reckoned)")
+    ax.plot([], [], color="red", lw=1.2, label="chosen plan")
+    ax.scatter(*car[0], color="green", zorder=5, label="start")
+    ax.set_aspect("equal")
+    ax.set_title(f"{title}\nscore {result.score:.1f}, {result.tiles_visited}/{result.track_tiles} tiles, "
+                 f"{result.steps} steps")
+    ax.legend(loc="upper right", fontsize=7)
+    FigureCanvasAgg(fig)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    return path
+
+
+def play(cfg: Config, vae_path: Path, mdrnn_path: Path, seed: int, out: Path, max_steps: int | None = None,
+         video: bool = True) -> dict:
+    """Drive the track of ``seed``; write ``play.mp4``, ``trajectory.png`` and ``result.json`` in ``out``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    agent = load_agent(vae_path, mdrnn_path, cfg.planner)
+    env = make_env(cfg.env)
+    view = PrivilegedView(env)
+    recorder = Recorder(agent, view, env, video)
+    result = run_episode(env, agent, seed, max_steps, on_step=recorder)
+    summary = result.summary() | {"planner": cfg.planner.name}
+    if video and recorder.frames:
+        write_video(recorder.frames, out / "play.mp4", fps=25)
+        summary["video"] = str(out / "play.mp4")
+    summary["trajectory"] = str(track_map(view, recorder, result, out / "trajectory.png",
+                                          f"{cfg.planner.name} on track seed {seed}"))
+    (out / "result.json").write_text(json.dumps(summary | {"config": cfg.to_dict()}, indent=2))
+    env.close()
+    return summary
