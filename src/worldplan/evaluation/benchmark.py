@@ -113,7 +113,7 @@ def plot(results: list[dict], path: Path) -> Path:
     hist.hist(scores, bins=min(20, max(5, len(scores) // 3)), color="tab:blue")
     hist.set_xlabel("score")
     hist.set_ylabel("trials")
-    box.boxplot(scores, vert=False)
+    box.boxplot(scores, orientation="horizontal")
     box.set_xlabel("score")
     box.set_yticks([])
     fig.suptitle(describe(results).split(";")[0], fontsize=9)

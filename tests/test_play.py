@@ -1,0 +1,67 @@
+"""A tiny-model agent on real tracks: play and benchmark end to end."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from worldplan.cli import main
+from worldplan.config import EnvConfig, PlannerConfig
+from worldplan.env import make_env
+from worldplan.evaluation.benchmark import TRIALS, read_trials
+from worldplan.evaluation.episode import run_episode
+from worldplan.models.checkpoint import save_model
+from worldplan.models.mdrnn import MDRNN
+from worldplan.models.vae import ConvVAE
+from worldplan.planning.agent import load_agent
+
+
+@pytest.fixture(scope="module")
+def checkpoints(tmp_path_factory):
+    root = tmp_path_factory.mktemp("agent")
+    torch.manual_seed(0)
+    save_model(root / "vae.pt", ConvVAE(32))
+    save_model(root / "mdrnn.pt", MDRNN(32, 16, 3))
+    return root / "vae.pt", root / "mdrnn.pt"
+
+
+@pytest.mark.parametrize("planner", ["rhea", "rmhc", "random_shooting", "cem", "mcts", "random", "nothing"])
+def test_a_tiny_model_agent_drives_a_real_track_for_50_steps(checkpoints, planner):
+    cfg = PlannerConfig(name=planner, horizon=4, generations=3, population=4, mcts_iterations=8)
+    agent = load_agent(*checkpoints, cfg)
+    env = make_env(EnvConfig())
+    result = run_episode(env, agent, seed=3, max_steps=50)
+    assert result.steps == 50 and len(result.decision_ms) == 50
+    assert np.isfinite(result.score)
+    again = run_episode(env, load_agent(*checkpoints, cfg), seed=3, max_steps=50)
+    assert again.score == result.score  # same seeds, same episode
+
+
+def test_play_writes_video_map_and_result(checkpoints, tmp_path, capsys):
+    vae, mdrnn = checkpoints
+    assert main(["play", "--vae", str(vae), "--mdrnn", str(mdrnn), "--steps", "30", "--seed", "2",
+                 "--out", str(tmp_path), "--set", "planner.generations=2", "--set", "planner.population=4"]) == 0
+    assert "score" in capsys.readouterr().out
+    for name in ("play.mp4", "trajectory.png", "result.json"):
+        assert (tmp_path / name).stat().st_size > 1000
+    result = json.loads((tmp_path / "result.json").read_text())
+    assert result["steps"] == 30 and result["config"]["planner"]["population"] == 4
+
+
+def test_benchmark_is_resumable_and_replays(checkpoints, tmp_path, capsys):
+    vae, mdrnn = checkpoints
+    args = ["benchmark", "--vae", str(vae), "--mdrnn", str(mdrnn), "--trials", "2", "--out", str(tmp_path),
+            "--no-progress", "--set", "env.time_limit=70", "--set", "planner.generations=2",
+            "--set", "planner.population=4", "--planner", "random_shooting"]
+    assert main(args) == 0
+    first = sorted(read_trials(tmp_path / TRIALS), key=lambda t: t["trial"])  # lines in finishing order
+    assert [t["seed"] for t in first] == [0, 1] and all(t["steps"] == 20 for t in first)
+    assert {"score", "tiles_visited", "ms_per_decision_p50", "ms_per_decision_p95", "git", "config"} <= set(first[0])
+    assert main([*args[:6], "3", *args[7:]]) == 0  # one more trial: only that one runs
+    trials = sorted(read_trials(tmp_path / TRIALS), key=lambda t: t["trial"])
+    assert len(trials) == 3 and trials[:2] == first
+    assert (tmp_path / "scores.png").is_file()
+    capsys.readouterr()
+    assert main(["benchmark", "--replay", str(tmp_path / TRIALS)]) == 0
+    assert "random_shooting on 3 random tracks: mean" in capsys.readouterr().out
