@@ -210,3 +210,47 @@ def test_sampling_temperature_in_the_fast_step(mdrnn):
     assert nxt.z.std(0).mean() > 1e-3  # samples differ
     mode, _, _ = SimulatedEnv(mdrnn, 0.0, "float32").step(a, state)
     assert (mode.z.std(0) < 1e-6).all()
+
+
+class CountingModel(ToyModel):
+    def __init__(self):
+        self.steps = 0
+
+    def step(self, actions, state):
+        self.steps += 1
+        return super().step(actions, state)
+
+
+def test_fitness_options_action_repeat_and_monte_carlo():
+    from worldplan.planning.base import PlanEvaluator
+
+    genomes = np.random.default_rng(0).uniform(-1, 1, (5, 3, 2))
+    start = ToyState(torch.zeros(1, dtype=torch.long))
+    model = CountingModel()
+    total = PlanEvaluator(toy_cfg(), model, np.random.default_rng(0))(genomes, start)
+    assert model.steps == 3
+    # discounted: step t's reward weighs gamma^t
+    rewards = []
+    actions = torch.from_numpy(PlanEvaluator(toy_cfg(), model, np.random.default_rng(0)).actions(genomes))
+    s = start.repeat(5)
+    for t in range(3):
+        s, r, _ = ToyModel().step(actions[:, t], s)
+        rewards.append(r)
+    discounted_cfg = toy_cfg(fitness="discounted", gamma=0.5)
+    discounted = PlanEvaluator(discounted_cfg, model, np.random.default_rng(0))(genomes, start)
+    expected = rewards[0] + 0.5 * rewards[1] + 0.25 * rewards[2]
+    assert np.allclose(discounted, expected.numpy(), atol=1e-5) and np.allclose(total, sum(rewards).numpy(), atol=1e-5)
+    model.steps = 0
+    PlanEvaluator(toy_cfg(action_repeat=2), model, np.random.default_rng(0))(genomes, start)
+    assert model.steps == 6  # each planned action held for two model steps
+    model.steps = 0
+    with_mc = PlanEvaluator(toy_cfg(mc_rollouts=4, mc_length=2), model, np.random.default_rng(0))(genomes, start)
+    assert model.steps == 5 and (with_mc < total).all()  # random continuations only add (negative) reward
+
+
+def test_every_scored_plan_is_kept_for_plots():
+    cfg = toy_cfg(name="rhea", generations=5, population=8, elitism=2)
+    planner = make_planner(cfg, ToyModel(), np.random.default_rng(0))
+    planner.act(ToyState(torch.zeros(1, dtype=torch.long)))
+    assert planner.last_evaluated.shape == (8 + 5 * 6, 3, 3)  # initial population + children
+    assert planner.last_plans.shape == (8, 3, 3) and np.array_equal(planner.last_plan, planner.last_plans[0])

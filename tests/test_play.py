@@ -40,7 +40,7 @@ def test_a_tiny_model_agent_drives_a_real_track_for_50_steps(checkpoints, planne
 
 def test_play_writes_video_map_and_result(checkpoints, tmp_path, capsys):
     vae, mdrnn = checkpoints
-    assert main(["play", "--vae", str(vae), "--mdrnn", str(mdrnn), "--steps", "30", "--seed", "2",
+    assert main(["play", "--vae", str(vae), "--mdrnn", str(mdrnn), "--steps", "30", "--seed", "2", "--live",
                  "--out", str(tmp_path), "--set", "planner.generations=2", "--set", "planner.population=4"]) == 0
     assert "score" in capsys.readouterr().out
     for name in ("play.mp4", "trajectory.png", "result.json"):

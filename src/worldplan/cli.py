@@ -228,14 +228,19 @@ def _play_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="track seed")
     p.add_argument("--steps", type=int, help="stop after this many steps (default: when the game ends)")
     p.add_argument("--no-video", action="store_true", help="skip the video (faster)")
+    p.add_argument("--live", action="store_true", help="show the drive in a window (needs a display)")
     p.add_argument("--out", type=Path, metavar="DIR", help="default: runs/play-<planner>-seed<seed>")
 
 
 def _play(args: argparse.Namespace, cfg: Config) -> int:
+    from worldplan.evaluation.dream import has_display
     from worldplan.evaluation.play import play
 
+    if args.live and not has_display():
+        print("worldplan play: error: --live needs a display (DISPLAY is not set)", file=sys.stderr)
+        return 2
     out = args.out or Path("runs") / f"play-{cfg.planner.name}-seed{args.seed}"
-    result = play(cfg, args.vae, args.mdrnn, args.seed, out, args.steps, video=not args.no_video)
+    result = play(cfg, args.vae, args.mdrnn, args.seed, out, args.steps, video=not args.no_video, live=args.live)
     print(f"{cfg.planner.name} on track seed {args.seed}: score {result['score']:.1f} in {result['steps']} steps, "
           f"{result['tiles_visited']}/{result['track_tiles']} tiles, {result['ms_per_decision_p50']:.1f} ms per "
           f"decision (median)")

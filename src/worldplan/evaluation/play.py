@@ -42,8 +42,8 @@ def dead_reckon(plan: np.ndarray, position: np.ndarray, heading: float, speed: f
 class Recorder:
     """Collects video frames and map data during an episode."""
 
-    def __init__(self, agent: Agent, view: PrivilegedView, env, video: bool):
-        self.agent, self.view, self.env, self.video = agent, view, env, video
+    def __init__(self, agent: Agent, view: PrivilegedView, env, video: bool, window=None):
+        self.agent, self.view, self.env, self.video, self.window = agent, view, env, video, window
         self.frames: list[np.ndarray] = []
         self.path: list[np.ndarray] = []
         self.plans: list[np.ndarray] = []  # dead-reckoned paths (P, H+1, 2), the chosen plan first
@@ -55,8 +55,12 @@ class Recorder:
         if t % PLAN_EVERY == 0 and planner.last_plans is not None:
             paths = np.stack([dead_reckon(p, car.position, car.heading, car.speed) for p in planner.last_plans])
             self.plans.append(paths)
-        if self.video:
-            self.frames.append(self._compose(t, action))
+        if self.video or self.window is not None:
+            frame = self._compose(t, action)
+            if self.video:
+                self.frames.append(frame)
+            if self.window is not None:
+                self.window(frame)
 
     def _compose(self, t: int, action: np.ndarray) -> np.ndarray:
         real = Image.fromarray(self.env.raw_frame).resize((288, 288), Image.Resampling.NEAREST)
@@ -103,16 +107,45 @@ def track_map(view: PrivilegedView, recorder: Recorder, result: EpisodeResult, p
     return path
 
 
+class LiveWindow:
+    """Shows each composed frame in a pygame window (where a display exists)."""
+
+    def __init__(self):
+        import pygame
+
+        self.pygame = pygame
+        pygame.init()
+        self.screen = None
+
+    def __call__(self, frame: np.ndarray) -> None:
+        pg = self.pygame
+        if self.screen is None:
+            self.screen = pg.display.set_mode((frame.shape[1], frame.shape[0]))
+            pg.display.set_caption("worldplan play")
+        pg.event.pump()
+        self.screen.blit(pg.surfarray.make_surface(frame.swapaxes(0, 1)), (0, 0))
+        pg.display.flip()
+
+    def close(self) -> None:
+        self.pygame.quit()
+
+
 def play(cfg: Config, vae_path: Path, mdrnn_path: Path, seed: int, out: Path, max_steps: int | None = None,
-         video: bool = True) -> dict:
-    """Drive the track of ``seed``; write ``play.mp4``, ``trajectory.png`` and ``result.json`` in ``out``."""
+         video: bool = True, live: bool = False) -> dict:
+    """Drive the track of ``seed``; write ``play.mp4``, ``trajectory.png`` and ``result.json`` in
+    ``out``; with ``live``, also show the video as it is made in a window."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     agent = load_agent(vae_path, mdrnn_path, cfg.planner)
     env = make_env(cfg.env)
     view = PrivilegedView(env)
-    recorder = Recorder(agent, view, env, video)
-    result = run_episode(env, agent, seed, max_steps, on_step=recorder)
+    window = LiveWindow() if live else None
+    recorder = Recorder(agent, view, env, video, window)
+    try:
+        result = run_episode(env, agent, seed, max_steps, on_step=recorder)
+    finally:
+        if window is not None:
+            window.close()
     summary = result.summary() | {"planner": cfg.planner.name}
     if video and recorder.frames:
         write_video(recorder.frames, out / "play.mp4", fps=25)

@@ -35,6 +35,7 @@ class Planner(Protocol):
     last_plan: np.ndarray | None  # (H, 3) the plan whose first action was played
     last_plans: np.ndarray | None  # (P, H, 3) every plan of the final population / sample
     last_fitness: np.ndarray | None  # (P,)
+    last_evaluated: np.ndarray | None  # (N, H, 3) every plan scored for the last decision
 
     def reset(self) -> None: ...
 
@@ -48,6 +49,14 @@ class PlanEvaluator:
         self.cfg, self.model, self.rng = cfg, model, rng
         self.genes = 2 if cfg.exclusive_gas_brake else 3
         self.steps = 0  # model steps taken, for the speed figures
+        self.scored: list[np.ndarray] = []  # genomes scored since the last clear(), for plots
+
+    def clear(self) -> None:
+        self.scored = []
+
+    def scored_plans(self) -> np.ndarray:
+        """(N, H, 3) actions of every plan scored since the last clear()."""
+        return decode(np.concatenate(self.scored), self.cfg.gas_cap, self.cfg.exclusive_gas_brake)
 
     def actions(self, genomes: np.ndarray) -> np.ndarray:
         """(B, H, G) -> (B, H * action_repeat, 3) actions as played in the model."""
@@ -57,6 +66,7 @@ class PlanEvaluator:
     @torch.no_grad()
     def __call__(self, genomes: np.ndarray, state: Any) -> np.ndarray:
         """(B, H, G) genomes from one state -> fitness (B,)."""
+        self.scored.append(genomes)
         actions = torch.from_numpy(self.actions(genomes))
         batch, length = actions.shape[:2]
         s = state.repeat(batch)

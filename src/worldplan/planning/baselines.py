@@ -23,15 +23,17 @@ class RandomShooting:
         self.reset()
 
     def reset(self) -> None:
-        self.last_plan = self.last_plans = self.last_fitness = None
+        self.last_plan = self.last_plans = self.last_fitness = self.last_evaluated = None
 
     def act(self, state: Any) -> np.ndarray:
+        self.evaluate.clear()
         n = self.cfg.population * (self.cfg.generations + 1)
         genomes = random_genomes(self.rng, n, self.cfg.horizon, self.evaluate.genes)
         fitness = self.evaluate(genomes, state)
         order = np.argsort(-fitness, kind="stable")
         plans = decode(genomes[order], self.cfg.gas_cap, self.cfg.exclusive_gas_brake)
         self.last_plans, self.last_fitness, self.last_plan = plans, fitness[order], plans[0]
+        self.last_evaluated = plans
         return plans[0, 0]
 
 
@@ -48,9 +50,10 @@ class CEM:
     def reset(self) -> None:
         shape = (self.cfg.horizon, self.evaluate.genes)
         self.mean, self.std = np.zeros(shape), np.ones(shape)
-        self.last_plan = self.last_plans = self.last_fitness = None
+        self.last_plan = self.last_plans = self.last_fitness = self.last_evaluated = None
 
     def act(self, state: Any) -> np.ndarray:
+        self.evaluate.clear()
         elites = min(self.cfg.cem_elites, self.cfg.population)
         mean, std = self.mean, self.std
         for _ in range(self.cfg.generations):
@@ -64,6 +67,7 @@ class CEM:
         plans = decode(genomes[order], self.cfg.gas_cap, self.cfg.exclusive_gas_brake)
         self.last_plans, self.last_fitness = plans, fitness[order]
         self.last_plan = decode(mean[None], self.cfg.gas_cap, self.cfg.exclusive_gas_brake)[0]
+        self.last_evaluated = self.evaluate.scored_plans()
         return self.last_plan[0]
 
 
@@ -89,7 +93,7 @@ class MCTS:
         self.reset()
 
     def reset(self) -> None:
-        self.last_plan = self.last_plans = self.last_fitness = None
+        self.last_plan = self.last_plans = self.last_fitness = self.last_evaluated = None
 
     @torch.no_grad()
     def _step(self, state: Any, action: int) -> tuple[Any, float]:
@@ -141,7 +145,7 @@ class RandomAgent:
         self.reset()
 
     def reset(self) -> None:
-        self.last_plan = self.last_plans = self.last_fitness = None
+        self.last_plan = self.last_plans = self.last_fitness = self.last_evaluated = None
 
     def act(self, state: Any) -> np.ndarray:
         genes = 2 if self.cfg.exclusive_gas_brake else 3
@@ -155,7 +159,7 @@ class DoNothing:
         self.reset()
 
     def reset(self) -> None:
-        self.last_plan = self.last_plans = self.last_fitness = None
+        self.last_plan = self.last_plans = self.last_fitness = self.last_evaluated = None
 
     def act(self, state: Any) -> np.ndarray:
         return np.zeros(3, dtype=np.float32)

@@ -28,7 +28,7 @@ class RHEA:
 
     def reset(self) -> None:
         self.genomes: np.ndarray | None = None
-        self.last_plan = self.last_plans = self.last_fitness = None
+        self.last_plan = self.last_plans = self.last_fitness = self.last_evaluated = None
 
     def _initial(self) -> np.ndarray:
         if self.cfg.shift_buffer and self.genomes is not None:
@@ -47,6 +47,7 @@ class RHEA:
         return children
 
     def act(self, state: Any) -> np.ndarray:
+        self.evaluate.clear()
         genomes = self._initial()
         fitness = self.evaluate(genomes, state)
         for _ in range(self.cfg.generations):
@@ -65,4 +66,5 @@ class RHEA:
         self.genomes = genomes[order]
         plans = decode(self.genomes, self.cfg.gas_cap, self.cfg.exclusive_gas_brake)
         self.last_plans, self.last_fitness, self.last_plan = plans, fitness[order], plans[0]
+        self.last_evaluated = self.evaluate.scored_plans()
         return decode(genomes[best], self.cfg.gas_cap, self.cfg.exclusive_gas_brake)[0]
