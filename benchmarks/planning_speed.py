@@ -67,20 +67,17 @@ def main() -> None:
     print(f"{'setting':<48}{'model step':>12}{'ms/decision p50':>17}{'p95':>8}{'latent steps/s':>16}")
     for label, cfg in settings:
         times: dict[str, list[float]] = {name: [] for name in models}
-        steps: dict[str, int] = {}
         planners = {name: make_planner(cfg, model, np.random.default_rng(0)) for name, model in models.items()}
         for planner in planners.values():
             time_decisions(planner, state, 3)  # warm-up
-            planner.evaluate.steps = 0
+            planner.evaluate.latent_steps = 0
         for _ in range(args.decisions // 5):  # interleaved blocks of 5 decisions
             for name, planner in planners.items():
                 times[name] += time_decisions(planner, state, 5)
         for name, planner in planners.items():
-            steps[name] = planner.evaluate.steps
             t = np.array(times[name])
-            per_decision = steps[name] / len(t) * cfg.population  # latent steps (rows x steps) per decision
-            print(f"{label:<48}{name:>12}{np.median(t):>17.1f}{np.percentile(t, 95):>8.1f}"
-                  f"{per_decision / (t.mean() / 1e3):>16.0f}")
+            rate = planner.evaluate.latent_steps / (t.sum() / 1e3)  # trajectories x steps per second
+            print(f"{label:<48}{name:>12}{np.median(t):>17.1f}{np.percentile(t, 95):>8.1f}{rate:>16.0f}")
     # whole episode: agent (thesis setting, int8) vs the game alone, same steps and actions count
     env = make_env(EnvConfig())
     frame, _ = env.reset(seed=0)
