@@ -283,6 +283,34 @@ def _benchmark(args: argparse.Namespace, cfg: Config) -> int:
     return 0
 
 
+# ---------------------------------------------------------------------------------------------- model tests
+
+
+def _test_model_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--vae", type=Path, required=True, metavar="PATH", help="VAE checkpoint")
+    p.add_argument("--mdrnn", type=Path, required=True, metavar="PATH", help="MDRNN checkpoint")
+    p.add_argument("--steps", type=int, default=150, help="steps per scenario")
+    p.add_argument("--out", type=Path, metavar="DIR", help="default: the MDRNN checkpoint's directory/model_test")
+
+
+def _test_model(args: argparse.Namespace, cfg: Config) -> int:
+    from worldplan.evaluation.model_test import test_model
+    from worldplan.models.checkpoint import load_world_model
+
+    vae, mdrnn = load_world_model(args.vae, args.mdrnn)
+    out = args.out or args.mdrnn.parent / "model_test"
+    result = test_model(cfg, vae, mdrnn, out, args.steps)
+    print(f"  {'scenario':<18}{'real':>9}{'predicted':>11}")
+    for name, r in result["scenarios"].items():
+        print(f"  {name:<18}{r['real']:>9.1f}{r['predicted']:>11.2f}")
+    for line in result["rank_orders"]:
+        print(f"  {line}")
+    print(f"kept {result['kept']} of {result['of']} rank orders; wrote {out}/model_test.json, {out}/model_test.png")
+    if not result["real_rank_orders_hold"]:
+        print("warning: the real rewards themselves break a rank order; the scenarios need attention", file=sys.stderr)
+    return 0 if result["passed"] else 1
+
+
 # ---------------------------------------------------------------------------------------------- config
 
 
@@ -317,6 +345,8 @@ COMMANDS = [
             {"planner": "planner.name"}),
     Command("benchmark", "drive many real tracks in parallel; JSON lines, plots, mean +- std", _benchmark_arguments,
             _benchmark, {"planner": "planner.name"}),
+    Command("test-model", "the 13 scripted scenarios in the real game and in the model; rank-order checks",
+            _test_model_arguments, _test_model),
     Command("config", "print the resolved configuration (or every key with --docs)", _config_arguments, _config),
 ]
 

@@ -1,0 +1,114 @@
+"""``worldplan test-model``: the 13 scripted scenarios of thesis 5.1 in the real game and in the model.
+
+Each scenario plays a fixed action sequence from a fixed start, once in the real game and once in
+the model (encode the first real frame, then step the MDRNN with the same actions, most likely
+next z, no real frames). A good model keeps the real rank order of the total rewards: fast >
+medium > slow > still, road > grass, and perfect > failed for each kind of turn.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from worldplan.config import Config
+from worldplan.env import make_env
+from worldplan.evaluation.scenarios import expert_actions, find_starts, play_actions, scripted
+from worldplan.models.mdrnn import MDRNN
+from worldplan.models.vae import ConvVAE, to_input
+from worldplan.planning.simulated_env import SimulatedEnv
+from worldplan.training.figures import image_rows
+
+TURNS = ("left", "right", "u", "s")
+# name -> (start kind, actions: a script name or "expert")
+SCENARIOS = {"forward_slow": ("straight", "slow"), "forward_medium": ("straight", "medium"),
+             "forward_fast": ("straight", "fast"), "grass": ("straight", "grass"), "still": ("straight", "still")}
+SCENARIOS |= {f"perfect_{t}": (t, "expert") for t in TURNS} | {f"failed_{t}": (t, "failed") for t in TURNS}
+RANK_ORDERS = [("forward_fast", "forward_medium"), ("forward_medium", "forward_slow"), ("forward_slow", "still"),
+               ("forward_medium", "grass")] + [(f"perfect_{t}", f"failed_{t}") for t in TURNS]
+
+
+@dataclass
+class Check:
+    better: str
+    worse: str
+    holds: bool
+
+    def __str__(self) -> str:
+        return f"{self.better} > {self.worse}: {'kept' if self.holds else 'BROKEN'}"
+
+
+def rank_checks(totals: dict[str, float]) -> list[Check]:
+    """The thesis's rank orders on a ``{scenario: total reward}`` table."""
+    return [Check(a, b, totals[a] > totals[b]) for a, b in RANK_ORDERS]
+
+
+@torch.no_grad()
+def imagine_rewards(vae: ConvVAE, mdrnn: MDRNN, first: np.ndarray, actions: np.ndarray,
+                    every: int) -> tuple[float, np.ndarray]:
+    """Predicted total reward of ``actions`` (T, 3) from the real frame ``first``, and the decoded
+    imagined frames of every ``every``-th step."""
+    model = SimulatedEnv(mdrnn, 0.0, "float32")
+    state = model.initial_state(vae.encode(to_input(torch.from_numpy(first[None].copy())))[0])
+    total, latents = 0.0, []
+    for t, action in enumerate(torch.from_numpy(actions)):
+        state, reward, _ = model.step(action[None], state)
+        total += float(reward[0])
+        if t % every == every - 1:
+            latents.append(state.z)
+    frames = vae.decode(torch.cat(latents)).permute(0, 2, 3, 1).clamp(0, 1).mul(255).round().byte().numpy()
+    return total, frames
+
+
+def bar_chart(results: dict[str, dict], path: Path, kept: str) -> Path:
+    names = list(results)
+    x = np.arange(len(names))
+    fig = Figure(figsize=(11, 4))
+    ax = fig.add_subplot(1, 1, 1)
+    ax.bar(x - 0.2, [results[n]["real"] for n in names], 0.4, label="real game")
+    ax.bar(x + 0.2, [results[n]["predicted"] for n in names], 0.4, label="model (predicted)")
+    ax.set_xticks(x, names, rotation=40, ha="right", fontsize=8)
+    ax.set_ylabel("total reward")
+    ax.axhline(0, color="0.5", lw=0.6)
+    ax.set_title(f"scripted scenarios: real vs predicted total reward ({kept})")
+    ax.legend()
+    FigureCanvasAgg(fig)
+    fig.savefig(path, dpi=100, bbox_inches="tight")
+    return path
+
+
+def test_model(cfg: Config, vae: ConvVAE, mdrnn: MDRNN, out: Path, steps: int = 150, every: int = 15) -> dict:
+    """Run all scenarios; write ``model_test.json``, ``model_test.png`` and one frame strip per
+    scenario into ``out``; return the JSON dict (``passed`` is True when every rank order holds
+    in the model's predictions)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    starts = find_starts(cfg.env)
+    env = make_env(cfg.env)
+    results: dict[str, dict] = {}
+    for name, (kind, script) in SCENARIOS.items():
+        start = starts[kind]
+        actions = expert_actions(cfg, start, steps) if script == "expert" else scripted(script, steps)
+        real, first, frames = play_actions(env, start, actions)
+        predicted, imagined = imagine_rewards(vae, mdrnn, first, actions[: len(frames)], every)
+        image_rows([frames[every - 1::every], imagined], ["real", "imagined"], out / f"scenario_{name}.png",
+                   titles=[f"t={t}" for t in range(every, len(frames) + 1, every)],
+                   suptitle=f"{name}: real {real:.1f}, predicted {predicted:.1f}")
+        results[name] = {"real": real, "predicted": predicted, "seed": start.seed, "start_tile": start.tile,
+                         "steps": len(frames)}
+    env.close()
+    model_checks = rank_checks({n: r["predicted"] for n, r in results.items()})
+    real_checks = rank_checks({n: r["real"] for n, r in results.items()})
+    kept = sum(c.holds for c in model_checks)
+    summary = {"scenarios": results, "rank_orders": [str(c) for c in model_checks],
+               "kept": kept, "of": len(model_checks), "passed": kept == len(model_checks),
+               "real_rank_orders_hold": all(c.holds for c in real_checks), "steps": steps}
+    bar_chart(results, out / "model_test.png", f"model kept {kept} of {len(model_checks)} rank orders")
+    (out / "model_test.json").write_text(json.dumps(summary, indent=2))
+    return summary

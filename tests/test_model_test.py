@@ -1,0 +1,48 @@
+import json
+
+import torch
+
+from worldplan.cli import main
+from worldplan.config import EnvConfig
+from worldplan.env import make_env
+from worldplan.evaluation.model_test import RANK_ORDERS, SCENARIOS, rank_checks
+from worldplan.evaluation.scenarios import find_starts, play_actions, scripted
+from worldplan.models.checkpoint import save_model
+from worldplan.models.mdrnn import MDRNN
+from worldplan.models.vae import ConvVAE
+
+
+def test_thirteen_scenarios_and_eight_rank_orders():
+    assert len(SCENARIOS) == 13 and len(RANK_ORDERS) == 8
+
+
+def test_rank_checks_on_hand_made_numbers():
+    totals = {name: 0.0 for name in SCENARIOS}
+    totals |= {"forward_fast": 30, "forward_medium": 20, "forward_slow": 10, "still": -5, "grass": 1}
+    totals |= {"perfect_left": 5, "failed_left": 1, "perfect_right": 2, "failed_right": 3,
+               "perfect_u": 1, "failed_u": 1, "perfect_s": 4, "failed_s": -2}
+    checks = {(c.better, c.worse): c.holds for c in rank_checks(totals)}
+    assert checks[("forward_fast", "forward_medium")] and checks[("forward_medium", "grass")]
+    assert not checks[("perfect_right", "failed_right")]
+    assert not checks[("perfect_u", "failed_u")]  # a tie is not "better"
+    assert sum(checks.values()) == 6
+
+
+def test_starts_are_fixed_and_the_real_game_keeps_the_forward_orders():
+    starts = find_starts(EnvConfig())
+    assert starts == find_starts(EnvConfig())
+    env = make_env(EnvConfig())
+    real = {k: play_actions(env, starts["straight"], scripted(k, 100))[0] for k in ("still", "slow", "fast", "grass")}
+    assert real["fast"] > real["slow"] > real["still"] and real["slow"] > real["grass"] - 10
+
+
+def test_test_model_command_writes_results_and_gates_by_exit_code(tmp_path):
+    torch.manual_seed(0)
+    save_model(tmp_path / "vae.pt", ConvVAE(32))
+    save_model(tmp_path / "mdrnn.pt", MDRNN(32, 16, 3))
+    code = main(["test-model", "--vae", str(tmp_path / "vae.pt"), "--mdrnn", str(tmp_path / "mdrnn.pt"),
+                 "--steps", "30", "--out", str(tmp_path / "mt")])
+    result = json.loads((tmp_path / "mt/model_test.json").read_text())
+    assert set(result["scenarios"]) == set(SCENARIOS) and result["of"] == 8
+    assert code == (0 if result["passed"] else 1)
+    assert (tmp_path / "mt/model_test.png").is_file() and (tmp_path / "mt/scenario_perfect_u.png").is_file()
