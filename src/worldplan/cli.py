@@ -294,12 +294,12 @@ def _test_model_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _test_model(args: argparse.Namespace, cfg: Config) -> int:
-    from worldplan.evaluation.model_test import test_model
+    from worldplan.evaluation.model_test import run_model_tests
     from worldplan.models.checkpoint import load_world_model
 
     vae, mdrnn = load_world_model(args.vae, args.mdrnn)
     out = args.out or args.mdrnn.parent / "model_test"
-    result = test_model(cfg, vae, mdrnn, out, args.steps)
+    result = run_model_tests(cfg, vae, mdrnn, out, args.steps)
     print(f"  {'scenario':<18}{'real':>9}{'predicted':>11}")
     for name, r in result["scenarios"].items():
         print(f"  {name:<18}{r['real']:>9.1f}{r['predicted']:>11.2f}")
@@ -309,6 +309,28 @@ def _test_model(args: argparse.Namespace, cfg: Config) -> int:
     if not result["real_rank_orders_hold"]:
         print("warning: the real rewards themselves break a rank order; the scenarios need attention", file=sys.stderr)
     return 0 if result["passed"] else 1
+
+
+def _test_planner_arguments(p: argparse.ArgumentParser) -> None:
+    _agent_arguments(p)
+    p.add_argument("--steps", type=int, default=100, help="real steps per case")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--expert", action="store_true", help="also report the expert driver's sum on the same cases")
+
+
+def _test_planner(args: argparse.Namespace, cfg: Config) -> int:
+    from worldplan.evaluation.planner_test import expert_reference, run_planner_tests
+    from worldplan.evaluation.scenarios import find_starts
+
+    result = run_planner_tests(cfg, args.vae, args.mdrnn, args.steps, args.workers)
+    for case in result["cases"]:
+        print(f"  {case['case']:<9} reward {case['reward']:8.1f}  tiles {case['tiles']:4d}  "
+              f"{case['ms_per_decision_p50']:.1f} ms/decision")
+    line = f"{cfg.planner.name}: summed reward {result['total']:.1f} over 5 cases of {args.steps} steps"
+    if args.expert:
+        line += f" (expert: {expert_reference(cfg, find_starts(cfg.env), args.steps):.1f})"
+    print(line)
+    return 0
 
 
 # ---------------------------------------------------------------------------------------------- config
@@ -347,6 +369,8 @@ COMMANDS = [
             _benchmark, {"planner": "planner.name"}),
     Command("test-model", "the 13 scripted scenarios in the real game and in the model; rank-order checks",
             _test_model_arguments, _test_model),
+    Command("test-planner", "a planner from the forward, left, right, U- and S-turn starts; summed reward",
+            _test_planner_arguments, _test_planner, {"planner": "planner.name"}),
     Command("config", "print the resolved configuration (or every key with --docs)", _config_arguments, _config),
 ]
 

@@ -18,7 +18,8 @@ SIMPLE_TRACK_SEED = 10
 @dataclass
 class EpisodeResult:
     seed: int
-    score: float
+    score: float  # the game's score, zoom frames included
+    reward: float  # the rewards of the agent's own steps only
     steps: int
     tiles_visited: int
     track_tiles: int
@@ -26,26 +27,27 @@ class EpisodeResult:
 
     def summary(self) -> dict:
         ms = np.array(self.decision_ms) if self.decision_ms else np.zeros(1)
-        return {"seed": self.seed, "score": round(self.score, 3), "steps": self.steps,
+        return {"seed": self.seed, "score": round(self.score, 3), "reward": round(self.reward, 3), "steps": self.steps,
                 "tiles_visited": self.tiles_visited, "track_tiles": self.track_tiles,
                 "ms_per_decision_p50": round(float(np.median(ms)), 3),
                 "ms_per_decision_p95": round(float(np.percentile(ms, 95)), 3)}
 
 
-def run_episode(env: CarRacingEnv, agent: Agent, seed: int, max_steps: int | None = None, start: str = "default",
+def run_episode(env: CarRacingEnv, agent: Agent, seed: int, max_steps: int | None = None, start: str | int = "default",
                 on_step: Callable[[int, np.ndarray, np.ndarray], None] | None = None) -> EpisodeResult:
     """Drive the track of ``seed`` until the game ends it (or ``max_steps``); ``on_step(t, frame,
     action)`` sees every decision, e.g. to record a video."""
     frame, _ = env.reset(seed=seed, options={"start": start})
     agent.reset()
-    steps = 0
+    steps, total = 0, 0.0
     while max_steps is None or steps < max_steps:
         action = agent.act(frame)
         if on_step is not None:
             on_step(steps, frame, action)
-        frame, _, terminated, truncated, _ = env.step(action)
+        frame, reward, terminated, truncated, _ = env.step(action)
         steps += 1
+        total += reward
         if terminated or truncated:
             break
-    visited, total = env.tiles
-    return EpisodeResult(seed, env.score, steps, visited, total, list(agent.decision_ms))
+    visited, n_tiles = env.tiles
+    return EpisodeResult(seed, env.score, total, steps, visited, n_tiles, list(agent.decision_ms))

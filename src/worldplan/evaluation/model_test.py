@@ -83,7 +83,7 @@ def bar_chart(results: dict[str, dict], path: Path, kept: str) -> Path:
     return path
 
 
-def test_model(cfg: Config, vae: ConvVAE, mdrnn: MDRNN, out: Path, steps: int = 150, every: int = 15) -> dict:
+def run_model_tests(cfg: Config, vae: ConvVAE, mdrnn: MDRNN, out: Path, steps: int = 150, every: int = 15) -> dict:
     """Run all scenarios; write ``model_test.json``, ``model_test.png`` and one frame strip per
     scenario into ``out``; return the JSON dict (``passed`` is True when every rank order holds
     in the model's predictions)."""

@@ -1,0 +1,54 @@
+"""Search spaces: named, typed dimensions over planner config fields (thesis table 5.3)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from worldplan.config import PlannerConfig
+
+Point = tuple[int, ...]  # one value index per dimension
+
+
+@dataclass(frozen=True)
+class Dimension:
+    name: str  # a PlannerConfig field
+    values: tuple[Any, ...]
+
+
+@dataclass(frozen=True)
+class SearchSpace:
+    dims: tuple[Dimension, ...]
+
+    @property
+    def sizes(self) -> tuple[int, ...]:
+        return tuple(len(d.values) for d in self.dims)
+
+    def random_point(self, rng: np.random.Generator) -> Point:
+        return tuple(int(rng.integers(n)) for n in self.sizes)
+
+    def values(self, point: Point) -> dict[str, Any]:
+        return {d.name: d.values[i] for d, i in zip(self.dims, point, strict=True)}
+
+    def apply(self, point: Point, cfg: PlannerConfig) -> PlannerConfig:
+        return replace(cfg, **self.values(point))
+
+    def point_of(self, values: dict[str, Any]) -> Point:
+        return tuple(d.values.index(values[d.name]) for d in self.dims)
+
+
+_COMMON = (Dimension("horizon", (5, 10, 15, 20)), Dimension("generations", (1, 5, 10, 15, 20)),
+           Dimension("shift_buffer", (True, False)), Dimension("fitness", ("total",)),
+           Dimension("mutation", ("uniform_1", "uniform_all", "uniform_subset")))
+_RHEA = (Dimension("population", (1, 2, 4, 8, 16)), Dimension("genetic_operator", ("crossover", "mutation", "both")),
+         Dimension("selection", ("uniform", "tournament", "rank", "roulette")),
+         Dimension("crossover", ("uniform", "one_point", "two_point")))
+
+
+def thesis_space(planner: str) -> SearchSpace:
+    """Table 5.3: RMHC gets the first five dimensions, RHEA all nine."""
+    if planner not in ("rhea", "rmhc"):
+        raise ValueError(f"the thesis search space is for rhea or rmhc, not {planner!r}")
+    return SearchSpace(_COMMON + (_RHEA if planner == "rhea" else ()))
