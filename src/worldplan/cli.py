@@ -333,6 +333,26 @@ def _test_planner(args: argparse.Namespace, cfg: Config) -> int:
     return 0
 
 
+def _tune_arguments(p: argparse.ArgumentParser) -> None:
+    _agent_arguments(p)
+    p.add_argument("--evals", type=int, help="sets tune.evals")
+    p.add_argument("--tuner", choices=("ntbea", "optuna"), help="sets tune.tuner")
+    p.add_argument("--workers", type=int, default=2, help="processes running the planner test cases")
+    p.add_argument("--out", type=Path, metavar="DIR", help="default: runs/tune-<tuner>-<planner>; resumed if it exists")
+    p.add_argument("--no-progress", action="store_true")
+
+
+def _tune(args: argparse.Namespace, cfg: Config) -> int:
+    from worldplan.tuning.tune import tune
+
+    out = args.out or Path("runs") / f"tune-{cfg.tune.tuner}-{cfg.planner.name}"
+    result = tune(cfg, args.vae, args.mdrnn, out, args.workers, progress=not args.no_progress)
+    print(f"{cfg.tune.tuner}: {result['evals']} evaluations, best seen {result['best_fitness_seen']:.1f}")
+    print("recommended: " + ", ".join(f"{k}={v}" for k, v in result["best"].items()))
+    print(f"wrote {result['best_toml']} (use it with --config), {result['curve']}, {out}/evals.jsonl")
+    return 0
+
+
 # ---------------------------------------------------------------------------------------------- config
 
 
@@ -371,6 +391,8 @@ COMMANDS = [
             _test_model_arguments, _test_model),
     Command("test-planner", "a planner from the forward, left, right, U- and S-turn starts; summed reward",
             _test_planner_arguments, _test_planner, {"planner": "planner.name"}),
+    Command("tune", "tune RHEA / RMHC with NTBEA (or Optuna) on the planner test cases", _tune_arguments, _tune,
+            {"planner": "planner.name", "evals": "tune.evals", "tuner": "tune.tuner"}),
     Command("config", "print the resolved configuration (or every key with --docs)", _config_arguments, _config),
 ]
 

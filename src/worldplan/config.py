@@ -192,6 +192,20 @@ class PlannerConfig:
 
 
 @dataclass
+class TuneConfig:
+    """Tuning planner parameters on the planner scenario suite (SPEC part 8; thesis 5.2)."""
+
+    tuner: str = param("ntbea", "ntbea (ours) or optuna (TPE)", choices=("ntbea", "optuna"))
+    evals: int = param(100, "evaluations (each one run of the five planner test cases)", low=1)
+    k: float = param(2.0, "NTBEA exploration factor", low=0.0)
+    epsilon: float = param(0.5, "NTBEA: added to counts in the exploration term", low=1e-6)
+    neighbours: int = param(50, "NTBEA neighbours considered per step", low=1)
+    mutation_p: float = param(0.5, "NTBEA: chance that a neighbour changes each dimension", low=0.0, high=1.0)
+    steps: int = param(100, "real steps per planner test case", low=1)
+    seed: int = param(0, "seed of the tuner", low=0)
+
+
+@dataclass
 class Config:
     """Everything a command may need; each command passes on only the parts it uses."""
 
@@ -204,6 +218,7 @@ class Config:
     train_vae: TrainConfig = field(default_factory=TrainConfig)
     train_mdrnn: TrainConfig = field(default_factory=lambda: TrainConfig(batch_size=16, lr=1e-3))
     planner: PlannerConfig = field(default_factory=PlannerConfig)
+    tune: TuneConfig = field(default_factory=TuneConfig)
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
         return dataclasses.asdict(self)

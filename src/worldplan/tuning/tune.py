@@ -1,0 +1,112 @@
+"""``worldplan tune``: NTBEA (or Optuna) over the thesis's search space, with the planner
+scenario suite as fitness.
+
+Every evaluation is one JSON line in ``DIR/evals.jsonl``, written as it finishes. A rerun replays
+the log into a fresh tuner with the same seed (which proposes the same points again) and goes on
+from there, so a killed run loses at most the evaluation in flight. The recommendation is written
+as ``DIR/best.toml``, a config file that ``play`` and ``benchmark`` take with ``--config``.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+import tomli_w
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from tqdm import tqdm
+
+from worldplan.config import Config, check_and_write_run_config
+from worldplan.evaluation.planner_test import run_planner_tests
+from worldplan.files import write_atomic
+from worldplan.tuning.ntbea import NTBEA
+from worldplan.tuning.optuna_tuner import OptunaTuner
+from worldplan.tuning.space import thesis_space
+
+EVALS = "evals.jsonl"
+
+
+def make_tuner(cfg: Config, sizes):
+    t = cfg.tune
+    if t.tuner == "optuna":
+        return OptunaTuner(sizes, t.seed)
+    return NTBEA(sizes, np.random.default_rng(t.seed), k=t.k, epsilon=t.epsilon, neighbours=t.neighbours,
+                 mutation_p=t.mutation_p)
+
+
+def read_evals(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    out = []
+    for line in path.read_text().splitlines():
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue  # cut short by a kill: that evaluation is run again
+    return out
+
+
+def curve(evals: list[dict], path: Path, title: str) -> Path:
+    fitness = [e["fitness"] for e in evals]
+    fig = Figure(figsize=(6, 3.2))
+    ax = fig.add_subplot(1, 1, 1)
+    ax.plot(range(1, len(fitness) + 1), fitness, ".", color="0.6", label="evaluation")
+    ax.plot(range(1, len(fitness) + 1), np.maximum.accumulate(fitness), "-", label="best so far")
+    ax.set_xlabel("evaluations")
+    ax.set_ylabel("planner test reward")
+    ax.set_title(title)
+    ax.legend()
+    FigureCanvasAgg(fig)
+    fig.savefig(path, dpi=100, bbox_inches="tight")
+    return path
+
+
+def tune(cfg: Config, vae: Path, mdrnn: Path, out: Path, workers: int = 2, progress: bool = True, log=print) -> dict:
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    check_and_write_run_config(out, cfg, ("env", "planner", "tune"), resumable=("tune.evals",))
+    space = thesis_space(cfg.planner.name)
+    tuner = make_tuner(cfg, space.sizes)
+    done = read_evals(out / EVALS)[: cfg.tune.evals]
+    for entry in done:  # replay: the same seed proposes the same points
+        proposed, logged = tuner.ask(), space.point_of(entry["values"])
+        if proposed != logged:
+            log(f"warning: evaluation {entry['eval']} differs from what the tuner proposes now; using the log")
+        tuner.tell(logged, entry["fitness"])
+    if len(done) < cfg.tune.evals:
+        pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"))
+        bar = tqdm(total=cfg.tune.evals, initial=len(done), unit="eval", disable=not progress)
+        try:
+            with open(out / EVALS, "a") as handle:
+                for index in range(len(done), cfg.tune.evals):
+                    point = tuner.ask()
+                    start = time.perf_counter()
+                    trial_cfg = replace(cfg, planner=space.apply(point, cfg.planner))
+                    result = run_planner_tests(trial_cfg, vae, mdrnn, cfg.tune.steps, pool=pool)
+                    tuner.tell(point, result["total"])
+                    entry = {"eval": index, "values": space.values(point), "fitness": result["total"],
+                             "cases": {c["case"]: c["reward"] for c in result["cases"]},
+                             "seconds": round(time.perf_counter() - start, 2), "tuner": cfg.tune.tuner}
+                    handle.write(json.dumps(entry) + "\n")
+                    handle.flush()
+                    os.fsync(handle.fileno())
+                    done.append(entry)
+                    bar.update(1)
+                    bar.set_postfix(best=f"{max(e['fitness'] for e in done):.1f}")
+        finally:
+            bar.close()
+            pool.shutdown()
+    best = tuner.best()
+    best_planner = space.apply(best, cfg.planner)
+    write_atomic(out / "best.toml", ("# best planner configuration found by worldplan tune\n"
+                                     + tomli_w.dumps({"planner": asdict(best_planner)})).encode())
+    curve(done, out / "curve.png", f"{cfg.tune.tuner} on {cfg.planner.name}: {len(done)} evaluations")
+    return {"best": space.values(best), "evals": len(done), "best_fitness_seen": max(e["fitness"] for e in done),
+            "best_toml": str(out / "best.toml"), "curve": str(out / "curve.png")}
