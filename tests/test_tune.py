@@ -36,6 +36,8 @@ def test_tune_logs_each_evaluation_resumes_and_writes_a_usable_best_config(check
     assert best.horizon in (5, 10, 15, 20) and best.generations in (1, 5, 10, 15, 20)
     assert (tmp_path / "curve.png").is_file()
     assert "recommended:" in capsys.readouterr().out
+    assert main(["tune", "--compare", str(tmp_path), "--out", str(tmp_path / "cmp.png")]) == 0
+    assert f"{tuner} (" in capsys.readouterr().out and (tmp_path / "cmp.png").is_file()
 
 
 def test_test_planner_sums_five_cases(checkpoints, capsys):

@@ -334,17 +334,30 @@ def _test_planner(args: argparse.Namespace, cfg: Config) -> int:
 
 
 def _tune_arguments(p: argparse.ArgumentParser) -> None:
-    _agent_arguments(p)
+    p.add_argument("--compare", nargs="+", type=Path, metavar="DIR",
+                   help="print and plot the best-so-far curves of finished tuning runs (no tuning)")
+    p.add_argument("--vae", type=Path, metavar="PATH", help="VAE checkpoint")
+    p.add_argument("--mdrnn", type=Path, metavar="PATH", help="MDRNN checkpoint")
+    p.add_argument("--planner", choices=PLANNERS, help="sets planner.name (rhea or rmhc)")
     p.add_argument("--evals", type=int, help="sets tune.evals")
     p.add_argument("--tuner", choices=("ntbea", "optuna"), help="sets tune.tuner")
     p.add_argument("--workers", type=int, default=2, help="processes running the planner test cases")
-    p.add_argument("--out", type=Path, metavar="DIR", help="default: runs/tune-<tuner>-<planner>; resumed if it exists")
+    p.add_argument("--out", type=Path, metavar="DIR",
+                   help="default: runs/tune-<tuner>-<planner>; resumed if it exists (with --compare: the PNG file)")
     p.add_argument("--no-progress", action="store_true")
 
 
 def _tune(args: argparse.Namespace, cfg: Config) -> int:
-    from worldplan.tuning.tune import tune
+    from worldplan.tuning.tune import compare, tune
 
+    if args.compare:
+        path = args.out or Path("tuner_comparison.png")
+        for line in compare(args.compare, path):
+            print(line)
+        print(f"wrote {path}")
+        return 0
+    if args.vae is None or args.mdrnn is None:
+        raise ConfigError("--vae and --mdrnn are required (or --compare DIR ...)")
     out = args.out or Path("runs") / f"tune-{cfg.tune.tuner}-{cfg.planner.name}"
     result = tune(cfg, args.vae, args.mdrnn, out, args.workers, progress=not args.no_progress)
     print(f"{cfg.tune.tuner}: {result['evals']} evaluations, best seen {result['best_fitness_seen']:.1f}")

@@ -110,3 +110,25 @@ def tune(cfg: Config, vae: Path, mdrnn: Path, out: Path, workers: int = 2, progr
     curve(done, out / "curve.png", f"{cfg.tune.tuner} on {cfg.planner.name}: {len(done)} evaluations")
     return {"best": space.values(best), "evals": len(done), "best_fitness_seen": max(e["fitness"] for e in done),
             "best_toml": str(out / "best.toml"), "curve": str(out / "curve.png")}
+
+
+def compare(dirs: list[Path], path: Path) -> list[str]:
+    """Best-so-far curves of several tuning runs in one plot; returns the lines of a text table."""
+    runs = {str(d): read_evals(Path(d) / EVALS) for d in dirs}
+    fig = Figure(figsize=(6, 3.5))
+    ax = fig.add_subplot(1, 1, 1)
+    lines = []
+    for name, evals in runs.items():
+        if not evals:
+            raise FileNotFoundError(f"{name} holds no {EVALS}")
+        best = np.maximum.accumulate([e["fitness"] for e in evals])
+        label = f"{evals[0].get('tuner', '?')} ({name})"
+        ax.plot(range(1, len(best) + 1), best, "-", label=label)
+        marks = sorted({1, len(best) // 4, len(best) // 2, len(best)} - {0})
+        lines.append(f"{label}: best so far " + ", ".join(f"@{m} {best[m - 1]:.1f}" for m in marks))
+    ax.set_xlabel("evaluations")
+    ax.set_ylabel("best planner test reward so far")
+    ax.legend(fontsize=7)
+    FigureCanvasAgg(fig)
+    fig.savefig(path, dpi=100, bbox_inches="tight")
+    return lines
