@@ -366,6 +366,25 @@ def _tune(args: argparse.Namespace, cfg: Config) -> int:
     return 0
 
 
+def _iterate_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--iterations", type=int, help="sets iterate.iterations")
+    p.add_argument("--out", type=Path, metavar="DIR", help="default: runs/iterate-<preset>; resumed if it exists")
+    p.add_argument("--no-progress", action="store_true")
+
+
+def _iterate(args: argparse.Namespace, cfg: Config) -> int:
+    from worldplan.iterate import iterate
+
+    out = args.out or Path("runs") / f"iterate-{args.preset or 'default'}"
+    rounds = iterate(cfg, out, progress=not args.no_progress)
+    print(f"  {'round':<7}{'frames':>8}{'score':>16}{'model tests':>13}{'reward MSE':>12}")
+    for r in rounds:
+        print(f"  {r['round']:<7}{r['frames']:>8}{r['score_mean']:>9.1f} +-{r['score_std']:>5.1f}"
+              f"{r['model_tests_kept']:>9} of {r['model_tests_of']}{r['reward_mse']:>12.4f}")
+    print(f"wrote {out}/rounds.jsonl and TensorBoard scalars in {out}/tb")
+    return 0
+
+
 # ---------------------------------------------------------------------------------------------- config
 
 
@@ -406,6 +425,8 @@ COMMANDS = [
             _test_planner_arguments, _test_planner, {"planner": "planner.name"}),
     Command("tune", "tune RHEA / RMHC with NTBEA (or Optuna) on the planner test cases", _tune_arguments, _tune,
             {"planner": "planner.name", "evals": "tune.evals", "tuner": "tune.tuner"}),
+    Command("iterate", "from random data alone: plan with the model, collect, retrain, repeat", _iterate_arguments,
+            _iterate, {"iterations": "iterate.iterations"}),
     Command("config", "print the resolved configuration (or every key with --docs)", _config_arguments, _config),
 ]
 

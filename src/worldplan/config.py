@@ -22,7 +22,7 @@ import tomli_w
 
 from worldplan.files import write_atomic
 
-POLICY_NAMES = ("brownian", "expert", "noisy_expert", "passive")
+POLICY_NAMES = ("brownian", "expert", "noisy_expert", "passive", "agent")
 START_MODES = ("default", "random", "corner")
 
 
@@ -108,6 +108,10 @@ class CollectConfig:
                       "policy proportions for policy='mixed'", keys=POLICY_NAMES)
     start_mix: dict = param({"default": 0.3, "random": 0.4, "corner": 0.3},
                             "start proportions for start='mixed'", keys=START_MODES)
+    agent_vae: str = param("", "policy 'agent': the VAE checkpoint of the planning agent that drives")
+    agent_mdrnn: str = param("", "policy 'agent': the MDRNN checkpoint of the planning agent that drives")
+    agent_noise: float = param(0.1, "policy 'agent': std of the Gaussian exploration noise added to its actions",
+                               low=0.0)
 
 
 @dataclass
@@ -206,6 +210,19 @@ class TuneConfig:
 
 
 @dataclass
+class IterateConfig:
+    """The iterative trainer (SPEC part 10): plan with the current model, collect, retrain, repeat."""
+
+    iterations: int = param(3, "rounds of collect-with-the-agent and retrain", low=1)
+    initial_episodes: int = param(50, "Brownian episodes the first model is trained on", low=2)
+    episodes_per_iteration: int = param(20, "episodes the agent collects after each round", low=1)
+    fine_tune: bool = param(True, "start each round's models from the previous round's weights")
+    benchmark_trials: int = param(4, "random tracks of the small benchmark after each round", low=1)
+    model_test_steps: int = param(150, "steps per scripted scenario in the model tests", low=1)
+    workers: int = param(2, "processes for collection and the benchmark", low=1)
+
+
+@dataclass
 class Config:
     """Everything a command may need; each command passes on only the parts it uses."""
 
@@ -219,6 +236,7 @@ class Config:
     train_mdrnn: TrainConfig = field(default_factory=lambda: TrainConfig(batch_size=16, lr=1e-3))
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     tune: TuneConfig = field(default_factory=TuneConfig)
+    iterate: IterateConfig = field(default_factory=IterateConfig)
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
         return dataclasses.asdict(self)
@@ -351,7 +369,15 @@ def load_config(preset: str | None = None, config_file: str | Path | None = None
     for text in overrides:
         key, value = parse_override(text)
         _apply(cfg, key, value)
+    _check_cross_field(cfg)
     return cfg
+
+
+def _check_cross_field(cfg: Config) -> None:
+    c = cfg.collect
+    uses_agent = c.policy == "agent" or (c.policy == "mixed" and c.mix.get("agent", 0) > 0)
+    if uses_agent and not (c.agent_vae and c.agent_mdrnn):
+        raise ConfigError("collect.agent_vae and collect.agent_mdrnn must name checkpoints for the 'agent' policy")
 
 
 def config_from_toml(text: str, source: str) -> Config:

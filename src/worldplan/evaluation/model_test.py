@@ -62,6 +62,8 @@ def imagine_rewards(vae: ConvVAE, mdrnn: MDRNN, first: np.ndarray, actions: np.n
         total += float(reward[0])
         if t % every == every - 1:
             latents.append(state.z)
+    if not latents:  # shorter than one strip interval: show where it ended
+        latents.append(state.z)
     frames = vae.decode(torch.cat(latents)).permute(0, 2, 3, 1).clamp(0, 1).mul(255).round().byte().numpy()
     return total, frames
 
@@ -89,6 +91,7 @@ def run_model_tests(cfg: Config, vae: ConvVAE, mdrnn: MDRNN, out: Path, steps: i
     in the model's predictions)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    every = max(1, min(every, steps))
     starts = find_starts(cfg.env)
     env = make_env(cfg.env)
     results: dict[str, dict] = {}

@@ -20,6 +20,11 @@ def make_policy(name: str, cfg: Config, env: CarRacingEnv) -> Policy:
         from worldplan.policies.expert import ExpertDriver
 
         return ExpertDriver(PrivilegedView(env), cfg.expert, noisy=name == "noisy_expert")
+    if name == "agent":
+        from worldplan.planning.agent import AgentPolicy
+
+        c = cfg.collect
+        return AgentPolicy(c.agent_vae, c.agent_mdrnn, cfg.planner, c.agent_noise)
     raise ValueError(f"unknown policy {name!r}")
 
 

@@ -205,9 +205,10 @@ def world_model_report(vae: ConvVAE, mdrnn: MDRNN, cfg: Config, train: SequenceS
 
 
 def train_mdrnn(cfg: Config, data_dirs: list[Path], vae_path: Path, out: Path, skip_bad: bool = False,
-                progress: bool = True, log=print) -> dict:
+                progress: bool = True, log=print, init: Path | None = None) -> dict:
     """Train (or resume) an MDRNN on ``data_dirs`` encoded by the VAE at ``vae_path``; write the
-    figures and ``eval.json`` into ``out`` and return the evaluation."""
+    figures and ``eval.json`` into ``out`` and return the evaluation. ``init``: an MDRNN
+    checkpoint of the same architecture to start from (fine-tuning)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     check_and_write_run_config(out, cfg, ("mdrnn", "train_mdrnn"), resumable=("train_mdrnn.epochs",))
@@ -220,6 +221,9 @@ def train_mdrnn(cfg: Config, data_dirs: list[Path], vae_path: Path, out: Path, s
     torch.manual_seed(cfg.train_mdrnn.seed)
     m = cfg.mdrnn
     model = MDRNN(vae.n_z, m.hidden, m.gaussians, m.log_sigma_min, m.log_sigma_max)
+    if init is not None:
+        start = load_model(init, "mdrnn", n_z=vae.n_z, hidden=m.hidden, gaussians=m.gaussians)
+        model.load_state_dict(start.state_dict())
     task = MdrnnTask(train, test, cfg.train_mdrnn.batch_size, m, cfg.train_mdrnn.batches_per_epoch)
     ident = data_id(dataset) + [str(Path(vae_path).resolve())]
     with open_writer(out) as writer:

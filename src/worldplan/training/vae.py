@@ -84,8 +84,9 @@ def data_id(dataset: Dataset) -> list:
 
 
 def train_vae(cfg: Config, data_dirs: list[Path], out: Path, skip_bad: bool = False, progress: bool = True,
-              log=print) -> dict:
-    """Train (or resume training) a ConvVAE in ``out``; returns the evaluation dict it wrote."""
+              log=print, init: Path | None = None) -> dict:
+    """Train (or resume training) a ConvVAE in ``out``; returns the evaluation dict it wrote.
+    ``init``: a VAE checkpoint to start from (fine-tuning) instead of random weights."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     check_and_write_run_config(out, cfg, ("vae", "train_vae"), resumable=("train_vae.epochs",))
@@ -96,6 +97,8 @@ def train_vae(cfg: Config, data_dirs: list[Path], out: Path, skip_bad: bool = Fa
         f"{len(test_eps)} episodes")
     torch.manual_seed(cfg.train_vae.seed)
     model = ConvVAE(cfg.vae.n_z)
+    if init is not None:
+        model.load_state_dict(load_model(init, "vae", n_z=cfg.vae.n_z).state_dict())
     task = VaeTask(train, test, cfg.train_vae.batch_size, cfg.vae.kl_weight, cfg.train_vae.batches_per_epoch)
     with open_writer(out) as writer:
         history = Trainer(model, task, cfg.train_vae, out, cfg.to_dict(), writer=writer, progress=progress,
