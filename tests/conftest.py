@@ -19,3 +19,19 @@ def env(cfg):
     env = make_env(cfg.env)
     yield env
     env.close()
+
+
+@pytest.fixture(scope="session")
+def tiny_checkpoints(tmp_path_factory):
+    """A tiny random-weight VAE and MDRNN on disk: (vae path, mdrnn path), for agent smoke tests."""
+    import torch
+
+    from worldplan.models.checkpoint import save_model
+    from worldplan.models.mdrnn import MDRNN
+    from worldplan.models.vae import ConvVAE
+
+    root = tmp_path_factory.mktemp("tiny_checkpoints")
+    torch.manual_seed(0)
+    save_model(root / "vae.pt", ConvVAE(32))
+    save_model(root / "mdrnn.pt", MDRNN(32, 16, 3))
+    return root / "vae.pt", root / "mdrnn.pt"

@@ -4,26 +4,18 @@ import json
 
 import numpy as np
 import pytest
-import torch
 
 from worldplan.cli import main
 from worldplan.config import EnvConfig, PlannerConfig
 from worldplan.env import make_env
 from worldplan.evaluation.benchmark import TRIALS, read_trials
 from worldplan.evaluation.episode import run_episode
-from worldplan.models.checkpoint import save_model
-from worldplan.models.mdrnn import MDRNN
-from worldplan.models.vae import ConvVAE
 from worldplan.planning.agent import load_agent
 
 
-@pytest.fixture(scope="module")
-def checkpoints(tmp_path_factory):
-    root = tmp_path_factory.mktemp("agent")
-    torch.manual_seed(0)
-    save_model(root / "vae.pt", ConvVAE(32))
-    save_model(root / "mdrnn.pt", MDRNN(32, 16, 3))
-    return root / "vae.pt", root / "mdrnn.pt"
+@pytest.fixture
+def checkpoints(tiny_checkpoints):
+    return tiny_checkpoints
 
 
 @pytest.mark.parametrize("planner", ["rhea", "rmhc", "random_shooting", "cem", "mcts", "random", "nothing"])

@@ -2,23 +2,15 @@
 
 
 import pytest
-import torch
 
 from worldplan.cli import main
 from worldplan.config import load_config
-from worldplan.models.checkpoint import save_model
-from worldplan.models.mdrnn import MDRNN
-from worldplan.models.vae import ConvVAE
 from worldplan.tuning.tune import EVALS, read_evals
 
 
-@pytest.fixture(scope="module")
-def checkpoints(tmp_path_factory):
-    root = tmp_path_factory.mktemp("tune")
-    torch.manual_seed(0)
-    save_model(root / "vae.pt", ConvVAE(32))
-    save_model(root / "mdrnn.pt", MDRNN(32, 16, 3))
-    return str(root / "vae.pt"), str(root / "mdrnn.pt")
+@pytest.fixture
+def checkpoints(tiny_checkpoints):
+    return tuple(map(str, tiny_checkpoints))
 
 
 @pytest.mark.parametrize("tuner", ["ntbea", "optuna"])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
@@ -23,3 +24,40 @@ def write_atomic(path: Path, data: bytes) -> None:
         os.fsync(directory)
     finally:
         os.close(directory)
+
+
+def read_json_lines(path: Path) -> list[dict]:
+    """The records of a JSON-lines file written one line at a time; a line cut short by a kill
+    (the only way one can be incomplete) is skipped. A missing file has no records."""
+    path = Path(path)
+    if not path.exists():
+        return []
+    out = []
+    for line in path.read_text().splitlines():
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return out
+
+
+class JsonLinesWriter:
+    """Appends one JSON record per line, flushed and fsynced before the next, so a kill loses at
+    most the line being written (which :func:`read_json_lines` then skips)."""
+
+    def __init__(self, path: Path):
+        self._handle = open(path, "a")
+
+    def add(self, record: dict) -> None:
+        self._handle.write(json.dumps(record) + "\n")
+        self._handle.flush()
+        os.fsync(self._handle.fileno())
+
+    def close(self) -> None:
+        self._handle.close()
+
+    def __enter__(self) -> JsonLinesWriter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -12,8 +12,6 @@ round is not redone, so the same command continues after any interruption.
 
 from __future__ import annotations
 
-import json
-import os
 from dataclasses import replace
 from pathlib import Path
 
@@ -23,6 +21,7 @@ from worldplan.config import Config, check_and_write_run_config
 from worldplan.data.collector import collect
 from worldplan.evaluation.benchmark import benchmark
 from worldplan.evaluation.model_test import run_model_tests
+from worldplan.files import JsonLinesWriter, read_json_lines
 from worldplan.models.checkpoint import load_world_model
 from worldplan.training.logging import open_writer
 from worldplan.training.mdrnn import train_mdrnn
@@ -32,16 +31,7 @@ ROUNDS = "rounds.jsonl"
 
 
 def _read_rounds(path: Path) -> dict[int, dict]:
-    if not path.exists():
-        return {}
-    rounds = {}
-    for line in path.read_text().splitlines():
-        try:
-            entry = json.loads(line)
-            rounds[entry["round"]] = entry
-        except (json.JSONDecodeError, KeyError):
-            continue
-    return rounds
+    return {entry["round"]: entry for entry in read_json_lines(path) if "round" in entry}
 
 
 def _collect(cfg: Config, out: Path, episodes: int, seed: int, progress: bool, **collect_fields) -> Path:
@@ -61,7 +51,7 @@ def iterate(cfg: Config, out: Path, progress: bool = True, log=print) -> list[di
     data = [_collect(cfg, out / "data/round_00", it.initial_episodes, cfg.collect.seed, progress,
                      policy="brownian", start="random")]
     done = _read_rounds(out / ROUNDS)
-    with open_writer(out) as writer, open(out / ROUNDS, "a") as handle:
+    with open_writer(out) as writer, JsonLinesWriter(out / ROUNDS) as rounds_log:
         for r in range(it.iterations):
             run = out / f"round_{r:02d}"
             previous = out / f"round_{r - 1:02d}" if r > 0 and it.fine_tune else None
@@ -80,9 +70,7 @@ def iterate(cfg: Config, out: Path, progress: bool = True, log=print) -> list[di
                          "model_tests_kept": tests["kept"], "model_tests_of": tests["of"],
                          "reward_mse": metrics["mdrnn"]["reward_mse"], "nll_per_dim": metrics["mdrnn"]["nll_per_dim"],
                          "datasets": len(data), "frames": sum(_frames(d) for d in data)}
-                handle.write(json.dumps(entry) + "\n")
-                handle.flush()
-                os.fsync(handle.fileno())
+                rounds_log.add(entry)
                 done[r] = entry
                 for key in ("score_mean", "model_tests_kept", "reward_mse", "nll_per_dim", "frames"):
                     writer.add_scalar(f"iterate/{key}", entry[key], r)
@@ -97,4 +85,4 @@ def iterate(cfg: Config, out: Path, progress: bool = True, log=print) -> list[di
 
 
 def _frames(directory: Path) -> int:
-    return sum(json.loads(line)["length"] for line in (directory / "manifest.jsonl").read_text().splitlines())
+    return sum(entry["length"] for entry in read_json_lines(directory / "manifest.jsonl"))

@@ -32,7 +32,7 @@ from tqdm import tqdm
 from worldplan.config import Config, check_and_write_run_config
 from worldplan.data.episode import EpisodeFileError, episode_file, episode_index, read_meta, save_episode
 from worldplan.data.rollout import rollout
-from worldplan.files import TMP_PREFIX, write_atomic
+from worldplan.files import TMP_PREFIX, JsonLinesWriter, write_atomic
 
 MANIFEST = "manifest.jsonl"
 WORKER_RETRIES = 1  # a task whose worker process died is run again this many times
@@ -197,21 +197,6 @@ def reconcile(out: Path) -> tuple[dict[int, dict], list[str]]:
     return entries, set_aside
 
 
-class _Manifest:
-    """Append-only writer of manifest lines, each flushed and fsynced before the next."""
-
-    def __init__(self, path: Path):
-        self._handle = open(path, "a")
-
-    def add(self, entry: dict) -> None:
-        self._handle.write(json.dumps(entry) + "\n")
-        self._handle.flush()
-        os.fsync(self._handle.fileno())
-
-    def close(self) -> None:
-        self._handle.close()
-
-
 def _drain(queue: Any) -> list[tuple[int, int]]:
     items = []
     while not queue.empty():
@@ -259,7 +244,7 @@ class _Run:
 
     def __init__(self, cfg: Config, out: Path, run_task: TaskFn, report: CollectReport, progress: bool):
         self.cfg, self.out, self.run_task, self.report = cfg, out, run_task, report
-        self.manifest = _Manifest(out / MANIFEST)
+        self.manifest = JsonLinesWriter(out / MANIFEST)
         self.bar = tqdm(total=report.requested - report.present_before, unit="ep", desc="collect",
                         disable=not progress, dynamic_ncols=True)
         self.start = time.perf_counter()

@@ -8,9 +8,7 @@ once each and plan with one thread each.
 
 from __future__ import annotations
 
-import json
 import multiprocessing as mp
-import os
 import subprocess
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
@@ -23,6 +21,7 @@ from tqdm import tqdm
 
 from worldplan.config import Config, check_and_write_run_config
 from worldplan.evaluation.episode import SIMPLE_TRACK_SEED
+from worldplan.files import JsonLinesWriter, read_json_lines
 
 TRIALS = "trials.jsonl"
 _worker: dict[str, Any] = {}
@@ -62,15 +61,7 @@ def _trial(index: int, seed: int) -> dict:
 
 
 def read_trials(path: Path) -> list[dict]:
-    if not path.exists():
-        return []
-    out = []
-    for line in path.read_text().splitlines():
-        try:
-            out.append(json.loads(line))
-        except json.JSONDecodeError:
-            continue  # a line cut short by a kill
-    return out
+    return read_json_lines(path)
 
 
 def benchmark(cfg: Config, vae: Path, mdrnn: Path, out: Path, trials: int, tracks: str, workers: int,
@@ -86,12 +77,10 @@ def benchmark(cfg: Config, vae: Path, mdrnn: Path, out: Path, trials: int, track
         ctx = mp.get_context("spawn")
         with ProcessPoolExecutor(min(workers, len(todo)), mp_context=ctx, initializer=_init,
                                  initargs=(cfg, str(vae), str(mdrnn))) as pool, \
-                open(out / TRIALS, "a") as handle:
+                JsonLinesWriter(out / TRIALS) as log:
             futures = [pool.submit(_trial, i, s) for i, s in todo]
             for future in tqdm(as_completed(futures), total=len(futures), unit="trial", disable=not progress):
-                handle.write(json.dumps(future.result() | extra) + "\n")
-                handle.flush()
-                os.fsync(handle.fileno())
+                log.add(future.result() | extra)
     results = sorted(read_trials(out / TRIALS), key=lambda t: t["trial"])[:trials]
     plot(results, out / "scores.png")
     return results

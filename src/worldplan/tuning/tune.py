@@ -9,9 +9,7 @@ as ``DIR/best.toml``, a config file that ``play`` and ``benchmark`` take with ``
 
 from __future__ import annotations
 
-import json
 import multiprocessing as mp
-import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, replace
@@ -25,7 +23,7 @@ from tqdm import tqdm
 
 from worldplan.config import Config, check_and_write_run_config
 from worldplan.evaluation.planner_test import run_planner_tests
-from worldplan.files import write_atomic
+from worldplan.files import JsonLinesWriter, read_json_lines, write_atomic
 from worldplan.tuning.ntbea import NTBEA
 from worldplan.tuning.optuna_tuner import OptunaTuner
 from worldplan.tuning.space import thesis_space
@@ -42,15 +40,7 @@ def make_tuner(cfg: Config, sizes):
 
 
 def read_evals(path: Path) -> list[dict]:
-    if not path.exists():
-        return []
-    out = []
-    for line in path.read_text().splitlines():
-        try:
-            out.append(json.loads(line))
-        except json.JSONDecodeError:
-            continue  # cut short by a kill: that evaluation is run again
-    return out
+    return read_json_lines(path)
 
 
 def curve(evals: list[dict], path: Path, title: str) -> Path:
@@ -84,7 +74,7 @@ def tune(cfg: Config, vae: Path, mdrnn: Path, out: Path, workers: int = 2, progr
         pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"))
         bar = tqdm(total=cfg.tune.evals, initial=len(done), unit="eval", disable=not progress)
         try:
-            with open(out / EVALS, "a") as handle:
+            with JsonLinesWriter(out / EVALS) as evals_log:
                 for index in range(len(done), cfg.tune.evals):
                     point = tuner.ask()
                     start = time.perf_counter()
@@ -94,9 +84,7 @@ def tune(cfg: Config, vae: Path, mdrnn: Path, out: Path, workers: int = 2, progr
                     entry = {"eval": index, "values": space.values(point), "fitness": result["total"],
                              "cases": {c["case"]: c["reward"] for c in result["cases"]},
                              "seconds": round(time.perf_counter() - start, 2), "tuner": cfg.tune.tuner}
-                    handle.write(json.dumps(entry) + "\n")
-                    handle.flush()
-                    os.fsync(handle.fileno())
+                    evals_log.add(entry)
                     done.append(entry)
                     bar.update(1)
                     bar.set_postfix(best=f"{max(e['fitness'] for e in done):.1f}")
