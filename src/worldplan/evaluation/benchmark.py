@@ -41,22 +41,33 @@ def trial_seeds(tracks: str, trials: int, first_seed: int) -> list[int]:
 
 
 def _init(cfg: Config, vae: str, mdrnn: str) -> None:
+    """Once per worker process: the game, and the models loaded from disk."""
     import torch
 
     from worldplan.env import make_env
+    from worldplan.models.checkpoint import load_world_model
+    from worldplan.planning.simulated_env import SimulatedEnv
 
     torch.set_num_threads(1)
-    _worker.update(cfg=cfg, env=make_env(cfg.env), vae=vae, mdrnn=mdrnn)
+    vae_model, mdrnn_model = load_world_model(vae, mdrnn)
+    model = SimulatedEnv(mdrnn_model, cfg.planner.temperature, cfg.planner.precision)
+    _worker.update(cfg=cfg, env=make_env(cfg.env), vae=vae_model, mdrnn=mdrnn_model, model=model)
 
 
 def _trial(index: int, seed: int) -> dict:
+    """One trial: a fresh agent (planner seeded by planner.seed + trial index) on track ``seed``."""
     from dataclasses import replace
 
-    from worldplan.evaluation.episode import run_episode
-    from worldplan.planning.agent import load_agent
+    import torch
 
-    cfg = _worker["cfg"]
-    agent = load_agent(_worker["vae"], _worker["mdrnn"], replace(cfg.planner, seed=cfg.planner.seed + index))
+    from worldplan.evaluation.episode import run_episode
+    from worldplan.planning.agent import Agent
+    from worldplan.planning.factory import make_planner
+
+    cfg, model = _worker["cfg"], _worker["model"]
+    planner_cfg = replace(cfg.planner, seed=cfg.planner.seed + index)
+    model.generator = torch.Generator().manual_seed(planner_cfg.seed)
+    agent = Agent(_worker["vae"], _worker["mdrnn"], model, make_planner(planner_cfg, model))
     return {"trial": index} | run_episode(_worker["env"], agent, seed).summary()
 
 

@@ -48,8 +48,7 @@ class PlanEvaluator:
     def __init__(self, cfg: PlannerConfig, model: ForwardModel, rng: np.random.Generator):
         self.cfg, self.model, self.rng = cfg, model, rng
         self.genes = 2 if cfg.exclusive_gas_brake else 3
-        self.steps = 0  # batched model steps taken, for the speed figures
-        self.latent_steps = 0  # of those, trajectories x steps
+        self.latent_steps = 0  # trajectories x model steps taken, for the speed figures
         self.scored: list[np.ndarray] = []  # genomes scored since the last clear(), for plots
 
     def clear(self) -> None:
@@ -75,7 +74,6 @@ class PlanEvaluator:
         for t in range(length):
             s, reward, _ = self.model.step(actions[:, t], s)
             rewards.append(reward)
-        self.steps += length
         self.latent_steps += batch * length
         fitness = torch.stack(rewards, 1) @ self._discounts(length)
         if self.cfg.mc_rollouts:
@@ -97,6 +95,5 @@ class PlanEvaluator:
         for t in range(actions.shape[1]):
             s, reward, _ = self.model.step(actions[:, t], s)
             rewards.append(reward)
-        self.steps += actions.shape[1]
         self.latent_steps += batch * m * actions.shape[1]
         return (torch.stack(rewards, 1) @ self._discounts(actions.shape[1])).view(batch, m).mean(1)
