@@ -58,16 +58,12 @@ def _trial(index: int, seed: int) -> dict:
     """One trial: a fresh agent (planner seeded by planner.seed + trial index) on track ``seed``."""
     from dataclasses import replace
 
-    import torch
-
     from worldplan.evaluation.episode import run_episode
-    from worldplan.planning.agent import Agent
-    from worldplan.planning.factory import make_planner
+    from worldplan.planning.agent import seeded_agent
 
-    cfg, model = _worker["cfg"], _worker["model"]
-    planner_cfg = replace(cfg.planner, seed=cfg.planner.seed + index)
-    model.generator = torch.Generator().manual_seed(planner_cfg.seed)
-    agent = Agent(_worker["vae"], _worker["mdrnn"], model, make_planner(planner_cfg, model))
+    cfg = _worker["cfg"]
+    agent = seeded_agent(_worker["vae"], _worker["mdrnn"], _worker["model"],
+                         replace(cfg.planner, seed=cfg.planner.seed + index))
     return {"trial": index} | run_episode(_worker["env"], agent, seed).summary()
 
 

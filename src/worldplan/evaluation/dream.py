@@ -12,8 +12,8 @@ import torch
 from PIL import Image, ImageDraw
 
 from worldplan.models.gmm import gmm_sample
-from worldplan.models.mdrnn import MDRNN
-from worldplan.models.vae import ConvVAE, to_input
+from worldplan.models.mdrnn import MDRNN, dream_latents
+from worldplan.models.vae import ConvVAE
 
 
 def scripted_actions(name: str, steps: int) -> np.ndarray:
@@ -46,16 +46,9 @@ def dream(vae: ConvVAE, mdrnn: MDRNN, first_frame: np.ndarray, actions: np.ndarr
     """Encode one real frame, then step the MDRNN on its own samples with ``actions`` (T, 3).
 
     Returns decoded frames (T, 64, 64, 3) uint8 and predicted rewards (T,)."""
-    z = vae.encode(to_input(torch.from_numpy(first_frame[None].copy())))[0]
-    state = mdrnn.initial_state(1)
-    latents, rewards = [], []
-    for action in torch.from_numpy(actions):
-        pred, state = mdrnn.step(z, action[None], state)
-        z = gmm_sample(pred.mu, pred.log_sigma, pred.log_pi, temperature, generator)
-        latents.append(z)
-        rewards.append(float(pred.reward))
-    frames = vae.decode(torch.cat(latents)).permute(0, 2, 3, 1).clamp(0, 1).mul(255).round().byte().numpy()
-    return frames, np.array(rewards)
+    latents, rewards = dream_latents(mdrnn, vae.encode_frame(first_frame), torch.from_numpy(actions),
+                                     mdrnn.initial_state(1), temperature, generator)
+    return vae.decode_frames(latents), rewards
 
 
 def annotate(frames: np.ndarray, rewards: np.ndarray, actions: np.ndarray, scale: int = 4) -> list[np.ndarray]:
@@ -95,7 +88,7 @@ def keyboard_dream(vae: ConvVAE, mdrnn: MDRNN, first_frame: np.ndarray, temperat
         pygame.display.set_caption("worldplan dream: " + KEY_HELP)
         clock = pygame.time.Clock()
         keys = {pygame.K_LEFT: False, pygame.K_RIGHT: False, pygame.K_UP: False, pygame.K_DOWN: False}
-        z = vae.encode(to_input(torch.from_numpy(first_frame[None].copy())))[0]
+        z = vae.encode_frame(first_frame)
         state = mdrnn.initial_state(1)
         frames, rewards, actions = [], [], []
         for _ in range(max_steps):
@@ -111,7 +104,7 @@ def keyboard_dream(vae: ConvVAE, mdrnn: MDRNN, first_frame: np.ndarray, temperat
                                0.8 * keys[pygame.K_DOWN]], dtype=np.float32)
             pred, state = mdrnn.step(z, torch.from_numpy(action)[None], state)
             z = gmm_sample(pred.mu, pred.log_sigma, pred.log_pi, temperature, generator)
-            frame = vae.decode(z)[0].permute(1, 2, 0).clamp(0, 1).mul(255).round().byte().numpy()
+            frame = vae.decode_frames(z)[0]
             frames.append(frame)
             rewards.append(float(pred.reward))
             actions.append(action)

@@ -21,7 +21,7 @@ from worldplan.config import Config
 from worldplan.env import make_env
 from worldplan.evaluation.scenarios import expert_actions, find_starts, play_actions, scripted
 from worldplan.models.mdrnn import MDRNN
-from worldplan.models.vae import ConvVAE, to_input
+from worldplan.models.vae import ConvVAE
 from worldplan.planning.simulated_env import SimulatedEnv
 from worldplan.training.figures import image_rows
 
@@ -55,7 +55,7 @@ def imagine_rewards(vae: ConvVAE, mdrnn: MDRNN, first: np.ndarray, actions: np.n
     """Predicted total reward of ``actions`` (T, 3) from the real frame ``first``, and the decoded
     imagined frames of every ``every``-th step."""
     model = SimulatedEnv(mdrnn, 0.0, "float32")
-    state = model.initial_state(vae.encode(to_input(torch.from_numpy(first[None].copy())))[0])
+    state = model.initial_state(vae.encode_frame(first))
     total, latents = 0.0, []
     for t, action in enumerate(torch.from_numpy(actions)):
         state, reward, _ = model.step(action[None], state)
@@ -64,8 +64,7 @@ def imagine_rewards(vae: ConvVAE, mdrnn: MDRNN, first: np.ndarray, actions: np.n
             latents.append(state.z)
     if not latents:  # shorter than one strip interval: show where it ended
         latents.append(state.z)
-    frames = vae.decode(torch.cat(latents)).permute(0, 2, 3, 1).clamp(0, 1).mul(255).round().byte().numpy()
-    return total, frames
+    return total, vae.decode_frames(torch.cat(latents))
 
 
 def bar_chart(results: dict[str, dict], path: Path, kept: str) -> Path:

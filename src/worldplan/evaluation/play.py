@@ -64,7 +64,7 @@ class Recorder:
 
     def _compose(self, t: int, action: np.ndarray) -> np.ndarray:
         real = Image.fromarray(self.env.raw_frame).resize((288, 288), Image.Resampling.NEAREST)
-        seen = self.agent.vae.decode(self.agent.z).permute(0, 2, 3, 1)[0].clamp(0, 1).mul(255).byte().numpy()
+        seen = self.agent.vae.decode_frames(self.agent.z)[0]
         canvas = Image.new("RGB", (576, 288 + 80), (0, 0, 0))
         canvas.paste(real, (0, 0))
         canvas.paste(Image.fromarray(seen).resize((288, 288), Image.Resampling.NEAREST), (288, 0))

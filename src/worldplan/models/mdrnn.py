@@ -10,11 +10,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from worldplan.models.gmm import gmm_nll
+from worldplan.models.gmm import gmm_nll, gmm_sample
 
 ACTION_SIZE = 3
 
@@ -77,6 +78,21 @@ class MDRNN(nn.Module):
         c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
         h = torch.sigmoid(o) * torch.tanh(c)
         return self._split(self.head(h)), (h, c)
+
+
+@torch.no_grad()
+def dream_latents(mdrnn: MDRNN, z: torch.Tensor, actions: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor],
+                  temperature: float, generator: torch.Generator | None = None) -> tuple[torch.Tensor, np.ndarray]:
+    """Step the MDRNN on its own samples from z (1, N_z) and LSTM ``state`` with ``actions`` (T, 3).
+
+    Returns the dreamed latents (T, N_z) and the predicted rewards (T,)."""
+    latents, rewards = [], []
+    for action in actions:
+        pred, state = mdrnn.step(z, action[None], state)
+        z = gmm_sample(pred.mu, pred.log_sigma, pred.log_pi, temperature, generator)
+        latents.append(z)
+        rewards.append(float(pred.reward))
+    return torch.cat(latents), np.array(rewards)
 
 
 def mdrnn_loss(pred: MDRNNOutput, z_next: torch.Tensor, reward: torch.Tensor, terminal: torch.Tensor,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -48,6 +49,16 @@ class ConvVAE(nn.Module):
         mu, logvar = self.encode(x)
         eps = torch.randn(mu.shape, generator=generator, dtype=mu.dtype, device=mu.device)
         return self.decode(mu + eps * torch.exp(0.5 * logvar)), mu, logvar
+
+    @torch.no_grad()
+    def encode_frame(self, frame: np.ndarray) -> torch.Tensor:
+        """One (64, 64, 3) uint8 frame -> its posterior mean (1, N_z)."""
+        return self.encode(to_input(torch.from_numpy(np.ascontiguousarray(frame)[None].copy())))[0]
+
+    @torch.no_grad()
+    def decode_frames(self, z: torch.Tensor) -> np.ndarray:
+        """z (B, N_z) -> decoded frames (B, 64, 64, 3) uint8."""
+        return self.decode(z).permute(0, 2, 3, 1).clamp(0, 1).mul(255).round().byte().numpy()
 
     @torch.no_grad()
     def encode_frames(self, frames: torch.Tensor, batch_size: int = 256) -> tuple[torch.Tensor, torch.Tensor]:

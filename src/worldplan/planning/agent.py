@@ -14,7 +14,7 @@ import torch
 
 from worldplan.config import PlannerConfig
 from worldplan.models.mdrnn import MDRNN
-from worldplan.models.vae import ConvVAE, to_input
+from worldplan.models.vae import ConvVAE
 from worldplan.planning.base import Planner
 from worldplan.planning.factory import make_planner
 from worldplan.planning.simulated_env import LatentState, SimulatedEnv
@@ -42,14 +42,13 @@ class Agent:
         for action in torch.from_numpy(np.asarray(plan, dtype=np.float32)):
             state, _, _ = self.model.step(action[None], state)
             latents.append(state.z)
-        frames = self.vae.decode(torch.cat(latents))
-        return frames.permute(0, 2, 3, 1).clamp(0, 1).mul(255).round().byte().numpy()
+        return self.vae.decode_frames(torch.cat(latents))
 
     @torch.no_grad()
     def act(self, frame: np.ndarray) -> np.ndarray:
         """frame (64, 64, 3) uint8 -> action (3,) float32."""
         start = time.perf_counter()
-        self.z = self.vae.encode(to_input(torch.from_numpy(np.ascontiguousarray(frame)[None])))[0]
+        self.z = self.vae.encode_frame(frame)
         state = self.planned_from = LatentState(self.z, self.h, self.c)
         action = np.asarray(self.planner.act(state), dtype=np.float32)
         synced = self.model.advance(state, torch.from_numpy(action)[None])
@@ -58,13 +57,18 @@ class Agent:
         return action
 
 
+def seeded_agent(vae: ConvVAE, mdrnn: MDRNN, model: SimulatedEnv, cfg: PlannerConfig) -> Agent:
+    """An agent whose planner and model sampling are seeded by ``cfg.seed``."""
+    model.generator = torch.Generator().manual_seed(cfg.seed)
+    return Agent(vae, mdrnn, model, make_planner(cfg, model, np.random.default_rng(cfg.seed)))
+
+
 def load_agent(vae_path, mdrnn_path, cfg: PlannerConfig) -> Agent:
     """An agent from two checkpoints and a planner config (seeded by ``cfg.seed``)."""
     from worldplan.models.checkpoint import load_world_model
 
     vae, mdrnn = load_world_model(vae_path, mdrnn_path)
-    model = SimulatedEnv(mdrnn, cfg.temperature, cfg.precision, torch.Generator().manual_seed(cfg.seed))
-    return Agent(vae, mdrnn, model, make_planner(cfg, model, np.random.default_rng(cfg.seed)))
+    return seeded_agent(vae, mdrnn, SimulatedEnv(mdrnn, cfg.temperature, cfg.precision), cfg)
 
 
 class AgentPolicy:

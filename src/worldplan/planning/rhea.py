@@ -61,10 +61,9 @@ class RHEA:
             children = self._children(genomes, fitness, len(genomes) - len(elites))
             genomes = np.concatenate([genomes[elites], children])
             fitness = np.concatenate([fitness[elites], self.evaluate(children, state)])
-        best = int(np.argmax(fitness))
-        order = np.argsort(-fitness, kind="stable")
+        order = np.argsort(-fitness, kind="stable")  # the fittest first
         self.genomes = genomes[order]
         plans = decode(self.genomes, self.cfg.gas_cap, self.cfg.exclusive_gas_brake)
         self.last_plans, self.last_fitness, self.last_plan = plans, fitness[order], plans[0]
         self.last_evaluated = self.evaluate.scored_plans()
-        return decode(genomes[best], self.cfg.gas_cap, self.cfg.exclusive_gas_brake)[0]
+        return plans[0, 0]

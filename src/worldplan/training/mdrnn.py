@@ -14,8 +14,7 @@ from worldplan.config import Config, MdrnnConfig, check_and_write_run_config
 from worldplan.data.dataset import Dataset
 from worldplan.data.episode import Episode
 from worldplan.models.checkpoint import load_model
-from worldplan.models.gmm import gmm_sample
-from worldplan.models.mdrnn import MDRNN, mdrnn_loss
+from worldplan.models.mdrnn import MDRNN, dream_latents, mdrnn_loss
 from worldplan.models.vae import ConvVAE, to_input
 from worldplan.training.data import (
     EncodedEpisode,
@@ -140,16 +139,10 @@ def imagine(vae: ConvVAE, mdrnn: MDRNN, episode: Episode, context: int, horizon:
     state = mdrnn.initial_state(1)
     for t in range(context):
         _, state = mdrnn.step(mu[t:t + 1], actions[t:t + 1], state)
-    z = mu[context:context + 1]
-    imagined, rewards = [], []
-    for t in range(context, context + horizon):
-        pred, state = mdrnn.step(z, actions[t:t + 1], state)
-        z = gmm_sample(pred.mu, pred.log_sigma, pred.log_pi, temperature, generator)
-        imagined.append(z)
-        rewards.append(float(pred.reward))
-    decoded = vae.decode(torch.cat(imagined)).permute(0, 2, 3, 1).clamp(0, 1).mul(255).round().byte().numpy()
+    latents, rewards = dream_latents(mdrnn, mu[context:context + 1], actions[context:context + horizon], state,
+                                     temperature, generator)
     real = episode.frames[context + 1: context + 1 + horizon]
-    return real, decoded, episode.rewards[context:context + horizon], np.array(rewards)
+    return real, vae.decode_frames(latents), episode.rewards[context:context + horizon], rewards
 
 
 def imagination_figure(vae: ConvVAE, mdrnn: MDRNN, episode: Episode, path: Path, temperature: float,

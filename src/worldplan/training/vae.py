@@ -73,8 +73,7 @@ def evaluate_vae(model: ConvVAE, frames: torch.Tensor, kl_weight: float = 1.0, b
 def reconstruction_figure(model: ConvVAE, frames: torch.Tensor, path: Path, n: int = 10) -> Path:
     picks = torch.linspace(0, len(frames) - 1, min(n, len(frames))).long()
     real = frames[picks]
-    recon = model.decode(model.encode(to_input(real))[0])
-    recon = (recon.permute(0, 2, 3, 1).clamp(0, 1) * 255).round().byte().numpy()
+    recon = model.decode_frames(model.encode(to_input(real))[0])
     return image_rows([real.numpy(), recon], ["real", "VAE"], path, suptitle="test frames and reconstructions")
 
 
