@@ -57,3 +57,44 @@ def test_benchmark_is_resumable_and_replays(checkpoints, tmp_path, capsys):
     capsys.readouterr()
     assert main(["benchmark", "--replay", str(tmp_path / TRIALS)]) == 0
     assert "random_shooting on 3 random tracks: mean" in capsys.readouterr().out
+
+
+@pytest.fixture
+def shipped(checkpoints, tmp_path, monkeypatch):
+    """A stand-in for the shipped folder: the tiny checkpoints plus tuned RHEA parameters."""
+    import shutil
+
+    from worldplan import pretrained
+
+    folder = tmp_path / "pretrained"
+    folder.mkdir()
+    for path in checkpoints:
+        shutil.copy(path, folder / path.name)
+    (folder / "rhea.toml").write_text('[planner]\nname = "rhea"\npopulation = 3\nhorizon = 4\ngenerations = 2\n')
+    monkeypatch.setattr(pretrained, "FOLDER", folder)
+    monkeypatch.setattr(pretrained, "VAE", folder / "vae.pt")
+    monkeypatch.setattr(pretrained, "MDRNN", folder / "mdrnn.pt")
+    return folder
+
+
+def test_play_without_a_model_uses_the_shipped_one_and_its_tuned_planner(shipped, tmp_path, capsys):
+    out = tmp_path / "play"
+    assert main(["play", "--steps", "5", "--no-video", "--out", str(out), "--set", "planner.horizon=6"]) == 0
+    captured = capsys.readouterr()
+    assert "random track: seed" in captured.out and "tuned rhea parameters" in captured.err
+    planner = json.loads((out / "result.json").read_text())["config"]["planner"]
+    assert planner["population"] == 3 and planner["generations"] == 2  # from the tuned file
+    assert planner["horizon"] == 6  # the user's --set wins over it
+
+
+def test_a_model_needs_both_checkpoints_or_neither(shipped, checkpoints, tmp_path, capsys):
+    assert main(["play", "--vae", str(checkpoints[0]), "--steps", "5", "--no-video", "--out", str(tmp_path)]) == 2
+    assert "both --vae and --mdrnn" in capsys.readouterr().err
+
+
+def test_no_shipped_model_is_a_clear_error(tmp_path, monkeypatch, capsys):
+    from worldplan import pretrained
+
+    monkeypatch.setattr(pretrained, "VAE", tmp_path / "missing.pt")
+    assert main(["benchmark", "--trials", "1", "--out", str(tmp_path)]) == 2
+    assert "no shipped model" in capsys.readouterr().err

@@ -175,3 +175,26 @@ def test_sequences_of_64_and_500_steps(seq_len):
     # z is resampled from the posterior: close to mu (sigma = e^-2), never equal to it
     assert 0 < (batch.z[0] - episode.mu[s:s + seq_len]).abs().max() < 1.0
     assert torch.allclose(batch.z[0, 1:], batch.z_next[0, :-1])
+
+
+def test_training_device_resolution_and_batches_moved_whole():
+    import dataclasses
+
+    import torch
+
+    from worldplan.training.loop import TrainingError, resolve_device, to_device
+
+    assert resolve_device("cpu").type == "cpu"
+    assert resolve_device("auto").type == ("cuda" if torch.cuda.is_available() else "cpu")
+    if not torch.cuda.is_available():
+        with pytest.raises(TrainingError, match="no GPU"):
+            resolve_device("cuda")
+
+    @dataclasses.dataclass
+    class Batch:
+        x: torch.Tensor
+        pair: tuple
+
+    generator = torch.Generator()
+    moved = to_device(Batch(torch.ones(2), (torch.zeros(1), generator)), torch.device("cpu"))
+    assert isinstance(moved, Batch) and moved.pair[1] is generator and torch.equal(moved.x, torch.ones(2))

@@ -36,6 +36,7 @@ class Command:
     add_arguments: Callable[[argparse.ArgumentParser], None]
     run: Callable[[argparse.Namespace, Config], int]
     flags: dict[str, str] = field(default_factory=dict)  # argument name -> the config key it sets
+    uses_model: bool = False  # takes --vae/--mdrnn, defaulting to the shipped model
 
 
 # ---------------------------------------------------------------------------------------------- collect
@@ -217,15 +218,20 @@ def _dream(args: argparse.Namespace, cfg: Config) -> int:
 # ---------------------------------------------------------------------------------------------- planning
 
 
+def _model_arguments(p: argparse.ArgumentParser) -> None:
+    """--vae/--mdrnn, optional: without both, the shipped model (worldplan/pretrained) is used."""
+    p.add_argument("--vae", type=Path, metavar="PATH", help="VAE checkpoint (default: the shipped model)")
+    p.add_argument("--mdrnn", type=Path, metavar="PATH", help="MDRNN checkpoint (default: the shipped model)")
+
+
 def _agent_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--vae", type=Path, required=True, metavar="PATH", help="VAE checkpoint")
-    p.add_argument("--mdrnn", type=Path, required=True, metavar="PATH", help="MDRNN checkpoint")
+    _model_arguments(p)
     p.add_argument("--planner", choices=PLANNERS, help="sets planner.name")
 
 
 def _play_arguments(p: argparse.ArgumentParser) -> None:
     _agent_arguments(p)
-    p.add_argument("--seed", type=int, default=0, help="track seed")
+    p.add_argument("--seed", type=int, help="track seed (default: a random track; the seed is printed)")
     p.add_argument("--steps", type=int, help="stop after this many steps (default: when the game ends)")
     p.add_argument("--no-video", action="store_true", help="skip the video (faster)")
     p.add_argument("--live", action="store_true", help="show the drive in a window (needs a display)")
@@ -239,6 +245,11 @@ def _play(args: argparse.Namespace, cfg: Config) -> int:
     if args.live and not has_display():
         print("worldplan play: error: --live needs a display (DISPLAY is not set)", file=sys.stderr)
         return 2
+    if args.seed is None:
+        import secrets
+
+        args.seed = secrets.randbelow(1_000_000)
+        print(f"random track: seed {args.seed} (pass --seed {args.seed} to drive it again)")
     out = args.out or Path("runs") / f"play-{cfg.planner.name}-seed{args.seed}"
     result = play(cfg, args.vae, args.mdrnn, args.seed, out, args.steps, video=not args.no_video, live=args.live)
     print(f"{cfg.planner.name} on track seed {args.seed}: score {result['score']:.1f} in {result['steps']} steps, "
@@ -250,9 +261,7 @@ def _play(args: argparse.Namespace, cfg: Config) -> int:
 
 def _benchmark_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--replay", type=Path, metavar="FILE", help="reprint and replot a saved trials.jsonl")
-    p.add_argument("--vae", type=Path, metavar="PATH", help="VAE checkpoint")
-    p.add_argument("--mdrnn", type=Path, metavar="PATH", help="MDRNN checkpoint")
-    p.add_argument("--planner", choices=PLANNERS, help="sets planner.name")
+    _agent_arguments(p)
     p.add_argument("--trials", type=int, default=10)
     p.add_argument("--tracks", choices=("random", "simple"), default="random",
                    help="random tracks (seeds first-seed + i) or the simple track every time")
@@ -273,8 +282,6 @@ def _benchmark(args: argparse.Namespace, cfg: Config) -> int:
         print(describe(results))
         print(f"wrote {plot(results, args.replay.with_name('scores.png'))}")
         return 0
-    if args.vae is None or args.mdrnn is None:
-        raise ConfigError("--vae and --mdrnn are required (or --replay FILE)")
     out = args.out or Path("runs") / f"benchmark-{cfg.planner.name}-{args.tracks}"
     results = benchmark(cfg, args.vae, args.mdrnn, out, args.trials, args.tracks, args.workers, args.first_seed,
                         progress=not args.no_progress)
@@ -287,10 +294,10 @@ def _benchmark(args: argparse.Namespace, cfg: Config) -> int:
 
 
 def _test_model_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--vae", type=Path, required=True, metavar="PATH", help="VAE checkpoint")
-    p.add_argument("--mdrnn", type=Path, required=True, metavar="PATH", help="MDRNN checkpoint")
+    _model_arguments(p)
     p.add_argument("--steps", type=int, default=150, help="steps per scenario")
-    p.add_argument("--out", type=Path, metavar="DIR", help="default: the MDRNN checkpoint's directory/model_test")
+    p.add_argument("--out", type=Path, metavar="DIR", help="default: the MDRNN checkpoint's directory/model_test "
+                   "(runs/model_test-pretrained for the shipped model)")
 
 
 def _test_model(args: argparse.Namespace, cfg: Config) -> int:
@@ -298,7 +305,7 @@ def _test_model(args: argparse.Namespace, cfg: Config) -> int:
     from worldplan.models.checkpoint import load_world_model
 
     vae, mdrnn = load_world_model(args.vae, args.mdrnn)
-    out = args.out or args.mdrnn.parent / "model_test"
+    out = args.out or (Path("runs/model_test-pretrained") if _is_shipped(args) else args.mdrnn.parent / "model_test")
     result = run_model_tests(cfg, vae, mdrnn, out, args.steps)
     print(f"  {'scenario':<18}{'real':>9}{'predicted':>11}")
     for name, r in result["scenarios"].items():
@@ -336,8 +343,7 @@ def _test_planner(args: argparse.Namespace, cfg: Config) -> int:
 def _tune_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--compare", nargs="+", type=Path, metavar="DIR",
                    help="print and plot the best-so-far curves of finished tuning runs (no tuning)")
-    p.add_argument("--vae", type=Path, metavar="PATH", help="VAE checkpoint")
-    p.add_argument("--mdrnn", type=Path, metavar="PATH", help="MDRNN checkpoint")
+    _model_arguments(p)
     p.add_argument("--planner", choices=PLANNERS, help="sets planner.name (rhea or rmhc)")
     p.add_argument("--evals", type=int, help="sets tune.evals")
     p.add_argument("--tuner", choices=("ntbea", "optuna"), help="sets tune.tuner")
@@ -356,8 +362,6 @@ def _tune(args: argparse.Namespace, cfg: Config) -> int:
             print(line)
         print(f"wrote {path}")
         return 0
-    if args.vae is None or args.mdrnn is None:
-        raise ConfigError("--vae and --mdrnn are required (or --compare DIR ...)")
     out = args.out or Path("runs") / f"tune-{cfg.tune.tuner}-{cfg.planner.name}"
     result = tune(cfg, args.vae, args.mdrnn, out, args.workers, progress=not args.no_progress)
     print(f"{cfg.tune.tuner}: {result['evals']} evaluations, best seen {result['best_fitness_seen']:.1f}")
@@ -416,15 +420,15 @@ COMMANDS = [
             _eval_model_arguments, _eval_model),
     Command("dream", "drive inside the learned model only and write a video", _dream_arguments, _dream),
     Command("play", "drive one real track with a planning agent; video and track map", _play_arguments, _play,
-            {"planner": "planner.name"}),
+            {"planner": "planner.name"}, uses_model=True),
     Command("benchmark", "drive many real tracks in parallel; JSON lines, plots, mean +- std", _benchmark_arguments,
-            _benchmark, {"planner": "planner.name"}),
+            _benchmark, {"planner": "planner.name"}, uses_model=True),
     Command("test-model", "the 13 scripted scenarios in the real game and in the model; rank-order checks",
-            _test_model_arguments, _test_model),
+            _test_model_arguments, _test_model, uses_model=True),
     Command("test-planner", "a planner from the forward, left, right, U- and S-turn starts; summed reward",
-            _test_planner_arguments, _test_planner, {"planner": "planner.name"}),
+            _test_planner_arguments, _test_planner, {"planner": "planner.name"}, uses_model=True),
     Command("tune", "tune RHEA / RMHC with NTBEA (or Optuna) on the planner test cases", _tune_arguments, _tune,
-            {"planner": "planner.name", "evals": "tune.evals", "tuner": "tune.tuner"}),
+            {"planner": "planner.name", "evals": "tune.evals", "tuner": "tune.tuner"}, uses_model=True),
     Command("iterate", "from random data alone: plan with the model, collect, retrain, repeat", _iterate_arguments,
             _iterate, {"iterations": "iterate.iterations"}),
     Command("config", "print the resolved configuration (or every key with --docs)", _config_arguments, _config),
@@ -442,10 +446,38 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
                        help="override one key, e.g. --set collect.max_steps=200 (repeatable)")
         command.add_arguments(p)
-        p.set_defaults(run=command.run, flags=command.flags)
+        p.set_defaults(run=command.run, flags=command.flags, uses_model=command.uses_model)
     return parser
 
 
+
+
+def _is_shipped(args: argparse.Namespace) -> bool:
+    from worldplan import pretrained
+
+    return args.vae == pretrained.VAE and args.mdrnn == pretrained.MDRNN
+
+
+def _choose_model(args: argparse.Namespace, cfg: Config, flags: list[str]) -> Config:
+    """Fill in the shipped model when neither --vae nor --mdrnn is given; the planner then starts
+    from the parameters tuned for that model (rhea.toml / rmhc.toml), under the user's own
+    preset, config file and --set."""
+    from worldplan import pretrained
+
+    if (args.vae is None) != (args.mdrnn is None):
+        raise ConfigError("give both --vae and --mdrnn, or neither to use the shipped model")
+    if args.vae is not None:
+        return cfg
+    if not pretrained.available():
+        raise FileNotFoundError(f"no shipped model in {pretrained.FOLDER} (run benchmarks/train_pretrained.sh) "
+                                f"and no --vae/--mdrnn given")
+    args.vae, args.mdrnn = pretrained.VAE, pretrained.MDRNN
+    tuned = pretrained.tuned_planner(cfg.planner.name)
+    print(f"using the shipped model in {pretrained.FOLDER}"
+          + (f" with its tuned {cfg.planner.name} parameters ({tuned.name})" if tuned else ""), file=sys.stderr)
+    if tuned is None:
+        return cfg
+    return load_config(args.preset, args.config, [*args.overrides, *flags], base_file=tuned)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -455,6 +487,8 @@ def main(argv: list[str] | None = None) -> int:
              for name, key in args.flags.items() if getattr(args, name, None) is not None]
     try:
         cfg = load_config(args.preset, args.config, [*args.overrides, *flags])
+        if args.uses_model and not getattr(args, "replay", None) and not getattr(args, "compare", None):
+            cfg = _choose_model(args, cfg, flags)
         return args.run(args, cfg)
     except ConfigError as err:
         print(f"worldplan {args.command}: config error: {err}", file=sys.stderr)

@@ -153,6 +153,8 @@ class TrainConfig:
                                     "run stops", low=1)
     seq_len: int = param(64, "MDRNN only: training sequence length (thesis: 64 or 500)", low=1)
     batches_per_epoch: int = param(0, "cap on batches per epoch (0: one pass over the training data)", low=0)
+    device: str = param("auto", "where the model trains: cpu, cuda, or auto (cuda when torch sees a GPU)",
+                        choices=("auto", "cpu", "cuda"))
 
 
 PLANNERS = ("rhea", "rmhc", "random_shooting", "cem", "mcts", "random", "nothing")
@@ -353,9 +355,13 @@ def _read_toml(text: str, source: str) -> dict[str, Any]:
 
 
 def load_config(preset: str | None = None, config_file: str | Path | None = None,
-                overrides: list[str] | tuple[str, ...] = ()) -> Config:
-    """Resolve a Config from defaults, a named preset, a TOML file and ``key=value`` overrides."""
+                overrides: list[str] | tuple[str, ...] = (), base_file: str | Path | None = None) -> Config:
+    """Resolve a Config from defaults, a named preset, a TOML file and ``key=value`` overrides.
+    ``base_file`` (e.g. the tuned planner parameters of the shipped model) goes between the
+    defaults and the preset."""
     cfg = Config()
+    if base_file is not None:
+        apply_table(cfg, _read_toml(Path(base_file).read_text(), str(base_file)), str(base_file))
     if preset is not None:
         if preset not in preset_names():
             raise ConfigError(f"unknown preset {preset!r}; choose from {', '.join(preset_names())}")

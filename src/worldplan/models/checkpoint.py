@@ -33,11 +33,18 @@ def kind_of(model: nn.Module) -> str:
     raise TypeError(f"no checkpoint kind for {type(model).__name__}")
 
 
-def save_model(path: Path | str, model: nn.Module, config: dict | None = None, meta: dict | None = None) -> None:
-    """Write ``model`` with its architecture (atomically: a crash never leaves half a file)."""
+def save_model(path: Path | str, model: nn.Module, config: dict | None = None, meta: dict | None = None,
+               dtype: torch.dtype | None = None) -> None:
+    """Write ``model`` with its architecture (atomically: a crash never leaves half a file).
+    ``dtype`` (e.g. torch.float16) stores the floating-point weights smaller; loading casts them
+    back into the float32 model."""
+    def stored(t: torch.Tensor) -> torch.Tensor:
+        t = t.detach().cpu()
+        return t.to(dtype) if dtype is not None and t.is_floating_point() else t
+
     buffer = io.BytesIO()
     torch.save({"format": FORMAT, "kind": kind_of(model), "arch": model.arch(),
-                "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+                "state_dict": {k: stored(v) for k, v in model.state_dict().items()},
                 "config": config or {}, "meta": meta or {}}, buffer)
     write_atomic(Path(path), buffer.getvalue())
 

@@ -47,7 +47,9 @@ class ConvVAE(nn.Module):
     def forward(self, x: torch.Tensor, generator: torch.Generator | None = None):
         """Reparameterised pass: returns (reconstruction, mu, logvar)."""
         mu, logvar = self.encode(x)
-        eps = torch.randn(mu.shape, generator=generator, dtype=mu.dtype, device=mu.device)
+        # Noise comes from the generator's device (the CPU in training), so runs on CPU and GPU draw alike.
+        device = generator.device if generator is not None else mu.device
+        eps = torch.randn(mu.shape, generator=generator, dtype=mu.dtype, device=device).to(mu.device)
         return self.decode(mu + eps * torch.exp(0.5 * logvar)), mu, logvar
 
     @torch.no_grad()

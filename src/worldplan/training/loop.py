@@ -14,6 +14,7 @@ bad model never replaces a good one.
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import math
 import time
@@ -62,6 +63,30 @@ def _epoch_generators(seed: int, epoch: int) -> tuple[np.random.Generator, torch
     return np.random.default_rng([seed, epoch]), torch.Generator().manual_seed(seed * 1_000_003 + epoch)
 
 
+def resolve_device(name: str) -> torch.device:
+    """``auto`` is CUDA when torch sees a GPU, else the CPU; ``cuda`` without a GPU is an error."""
+    if name == "cuda" and not torch.cuda.is_available():
+        raise TrainingError("train.device is 'cuda' but torch sees no GPU; use 'cpu' or 'auto'")
+    return torch.device("cuda" if name != "cpu" and torch.cuda.is_available() else "cpu")
+
+
+def to_device(batch: Any, device: torch.device) -> Any:
+    """A batch (tensor, tuple/list of them, or a dataclass of tensors) on ``device``; other
+    values (e.g. a random generator) are left where they are."""
+    if isinstance(batch, torch.Tensor):
+        return batch.to(device, non_blocking=True)
+    if isinstance(batch, (tuple, list)):
+        return type(batch)(to_device(b, device) for b in batch)
+    if dataclasses.is_dataclass(batch) and not isinstance(batch, type):
+        return dataclasses.replace(batch, **{f.name: to_device(getattr(batch, f.name), device)
+                                             for f in dataclasses.fields(batch)})
+    return batch
+
+
+def model_device(model: nn.Module) -> torch.device:
+    return next(model.parameters()).device
+
+
 def _finite(model: nn.Module) -> bool:
     return all(torch.isfinite(p).all() for p in model.parameters())
 
@@ -75,6 +100,8 @@ class Trainer:
         self.model, self.task, self.cfg, self.run_dir = model, task, cfg, Path(run_dir)
         self.config, self.writer, self.progress, self.log = config, writer, progress, log
         self.data_id = data_id or []
+        self.device = resolve_device(cfg.device)
+        self.model.to(self.device)
         self.optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
         self.schedule = torch.optim.lr_scheduler.ReduceLROnPlateau(self.optimizer, factor=0.5,
                                                                    patience=cfg.lr_patience)
@@ -119,6 +146,8 @@ class Trainer:
     # -- the loop ----------------------------------------------------------------------------
 
     def run(self) -> list[dict]:
+        self.log(f"training on {self.device}" + (f" ({torch.cuda.get_device_name(self.device)})"
+                                                  if self.device.type == "cuda" else ""))
         if self.resume():
             self.log(f"resuming {self.run_dir} after epoch {self.epoch}")
         if self.stopped_early:
@@ -147,6 +176,7 @@ class Trainer:
         bar = tqdm(total=n_batches, desc=f"epoch {epoch + 1}/{self.cfg.epochs}", unit="batch",
                    disable=not self.progress, dynamic_ncols=True, leave=False)
         for batch in self.task.batches(rng, generator):
+            batch = to_device(batch, self.device)
             losses = self.task.loss(self.model, batch)
             loss = losses["loss"]
             ok = bool(torch.isfinite(loss))
@@ -184,7 +214,8 @@ class Trainer:
         improved = math.isfinite(test["loss"]) and test["loss"] < self.best
         if improved:
             self.best, self.since_best = test["loss"], 0
-            save_model(self.run_dir / MODEL_FILE, self.model, self.config, {"epoch": epoch + 1, "test": test})
+            save_model(self.run_dir / MODEL_FILE, self.model, self.config,
+                       {"epoch": epoch + 1, "test": test, "device": str(self.device)})
         else:
             self.since_best += 1
         if math.isfinite(test["loss"]):

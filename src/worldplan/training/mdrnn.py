@@ -26,7 +26,7 @@ from worldplan.training.data import (
 )
 from worldplan.training.figures import image_rows, loss_curves
 from worldplan.training.logging import open_writer
-from worldplan.training.loop import MODEL_FILE, Trainer
+from worldplan.training.loop import MODEL_FILE, Trainer, model_device, to_device
 from worldplan.training.vae import data_id, evaluate_vae
 
 EVAL_SEED = 12345  # fixed windows and latent samples for every evaluation
@@ -75,15 +75,17 @@ def evaluate_mdrnn(model: MDRNN, sampler: SequenceSampler, cfg: MdrnnConfig, bat
     sums: dict[str, float] = {}
     count = 0
     rewards, predicted, terminal_hits, steps = [], [], 0, 0
+    device = model_device(model)
     for batch in _eval_batches(sampler, batch_size):
+        batch = to_device(batch, device)
         pred, _ = model(batch.z, batch.actions)
         losses = mdrnn_loss(pred, batch.z_next, batch.rewards, batch.terminals, **_weights(cfg))
         n = len(batch.z)
         for key, value in losses.items():
             sums[key] = sums.get(key, 0.0) + float(value) * n
         count += n
-        rewards.append(batch.rewards.flatten())
-        predicted.append(pred.reward.flatten())
+        rewards.append(batch.rewards.flatten().cpu())
+        predicted.append(pred.reward.flatten().cpu())
         terminal_hits += int(((pred.terminal_logit > 0).float() == batch.terminals).sum())
         steps += batch.terminals.numel()
     out = {key: value / count for key, value in sums.items()}

@@ -17,7 +17,7 @@ from worldplan.models.vae import ConvVAE, to_input, vae_loss
 from worldplan.training.data import load_split, stack_frames
 from worldplan.training.figures import image_rows, loss_curves
 from worldplan.training.logging import open_writer
-from worldplan.training.loop import MODEL_FILE, Trainer
+from worldplan.training.loop import MODEL_FILE, Trainer, model_device
 
 PIXELS = 64 * 64 * 3
 
@@ -60,8 +60,9 @@ class VaeTask:
 def evaluate_vae(model: ConvVAE, frames: torch.Tensor, kl_weight: float = 1.0, batch_size: int = 256) -> dict:
     """Test metrics with the posterior mean: per-pixel MSE (frames in [0, 1]), KL and the loss."""
     sums = {"loss": 0.0, "mse": 0.0, "kl": 0.0}
+    device = model_device(model)
     for start in range(0, len(frames), batch_size):
-        x = to_input(frames[start:start + batch_size])
+        x = to_input(frames[start:start + batch_size]).to(device)
         mu, logvar = model.encode(x)
         loss, mse, kl = vae_loss(model.decode(mu), x, mu, logvar, kl_weight)
         for key, value in (("loss", loss), ("mse", mse / PIXELS), ("kl", kl)):

@@ -1,0 +1,159 @@
+"""Write the shipped model folder (worldplan/pretrained) from a finished train_pretrained.sh run.
+
+    python benchmarks/export_pretrained.py --work runs/pretrained --data data/pretrained
+
+Stores the VAE and MDRNN in half precision, checks on the held-out episodes that the
+half-precision weights give the same test metrics as float32, copies the tuned planner
+parameters and writes CARD.md: data, configuration, training time, test metrics, model tests.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from worldplan.config import load_config
+from worldplan.data.dataset import Dataset
+from worldplan.files import read_json_lines
+from worldplan.models.checkpoint import load_model, read_checkpoint, save_model
+from worldplan.training.data import SequenceSampler, encode_episodes, load_split
+from worldplan.training.mdrnn import evaluate_mdrnn
+
+ROOT = Path(__file__).resolve().parent.parent
+OUT = ROOT / "src" / "worldplan" / "pretrained"
+CONFIG = ROOT / "benchmarks" / "pretrained.toml"
+
+
+def held_out_metrics(vae_path: Path, mdrnn_path: Path, data: Path, cfg) -> dict:
+    """MDRNN test metrics (and VAE MSE) on the held-out episodes of the MDRNN's split."""
+    vae, mdrnn = load_model(vae_path, "vae"), load_model(mdrnn_path, "mdrnn")
+    _, test_eps = load_split(Dataset([data]), cfg.train_mdrnn.test_fraction, cfg.train_mdrnn.seed)
+    sampler = SequenceSampler(encode_episodes(vae, test_eps), cfg.train_mdrnn.seq_len)
+    with torch.no_grad():
+        metrics = evaluate_mdrnn(mdrnn, sampler, cfg.mdrnn, cfg.train_mdrnn.batch_size)
+    return {k: round(float(v), 5) for k, v in metrics.items()}
+
+
+def data_summary(data: Path) -> dict:
+    entries = read_json_lines(data / "manifest.jsonl")
+    return {"episodes": len(entries), "frames": int(sum(e["length"] for e in entries)),
+            "policies": dict(Counter(e["policy"] for e in entries)),
+            "starts": dict(Counter(e["start"] for e in entries)),
+            "track_seeds": f"{min(e['seed'] for e in entries)}..{max(e['seed'] for e in entries)}"}
+
+
+def model_test_table(path: Path) -> str:
+    if not path.is_file():
+        return "(model tests not run)"
+    result = json.loads(path.read_text())
+    rows = ["| scenario | real | predicted |", "| --- | ---: | ---: |"]
+    rows += [f"| {name} | {r['real']:.1f} | {r['predicted']:.1f} |" for name, r in result["scenarios"].items()]
+    rows += ["", f"Rank orders kept: **{result['kept']} of {result['of']}** ({result['steps']} steps a scenario):", ""]
+    rows += [f"- {line}" for line in result["rank_orders"]]
+    return "\n".join(rows)
+
+
+def tuned_section(work: Path, planner: str, out: Path) -> str:
+    best = work / f"tune-{planner}" / "best.toml"
+    if not best.is_file():
+        return f"- {planner}: not tuned"
+    evals = read_json_lines(work / f"tune-{planner}" / "evals.jsonl")
+    (out / f"{planner}.toml").write_text(
+        f"# {planner} parameters tuned with NTBEA for the shipped model ({len(evals)} evaluations on the\n"
+        f"# planner test cases; best fitness seen {max(e['fitness'] for e in evals):.1f})\n" + best.read_text())
+    top = max(evals, key=lambda e: e["fitness"])
+    return (f"- {planner}: {len(evals)} NTBEA evaluations; recommended point in `{planner}.toml`; best evaluation "
+            f"seen: fitness {top['fitness']:.1f} with {json.dumps(top['values'])}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--work", type=Path, default=ROOT / "runs" / "pretrained")
+    parser.add_argument("--data", type=Path, default=ROOT / "data" / "pretrained")
+    parser.add_argument("--out", type=Path, default=OUT)
+    args = parser.parse_args()
+    cfg = load_config(config_file=CONFIG)
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    sources = {"vae": args.work / "vae" / "model.pt", "mdrnn": args.work / "mdrnn" / "model.pt"}
+    meta = {}
+    for kind, source in sources.items():
+        raw = read_checkpoint(source)
+        meta[kind] = raw["meta"]
+        save_model(out / f"{kind}.pt", load_model(source, kind), raw["config"], raw["meta"] | {"stored": "float16"},
+                   dtype=torch.float16)
+    full = held_out_metrics(sources["vae"], sources["mdrnn"], args.data, cfg)
+    half = held_out_metrics(out / "vae.pt", out / "mdrnn.pt", args.data, cfg)
+    tuned = [tuned_section(args.work, planner, out) for planner in ("rhea", "rmhc")]
+    timings = [line.split("\t") for line in (args.work / "timings.tsv").read_text().splitlines() if line]
+    evaluation = json.loads((args.work / "mdrnn" / "eval.json").read_text())
+    data = data_summary(args.data)
+    sizes = {p.name: p.stat().st_size for p in sorted(out.glob("*.pt"))}
+    vae_arch, mdrnn_arch = read_checkpoint(out / "vae.pt")["arch"], read_checkpoint(out / "mdrnn.pt")["arch"]
+    machine = f"{platform.machine()} {platform.processor()}".strip()
+    ev, base = evaluation["mdrnn"], evaluation["baselines"]
+    metric_rows = "\n".join(f"| {k} | {full[k]:.4f} | {half[k]:.4f} |" for k in full)
+    card = f"""# The shipped world model
+
+Trained from nothing by `bash benchmarks/train_pretrained.sh` with the project's own commands;
+this folder is written by `benchmarks/export_pretrained.py`. `play`, `benchmark`, `test-model`,
+`test-planner` and `tune` use it when no `--vae/--mdrnn` is given, with the planner parameters
+tuned for it (`rhea.toml`, `rmhc.toml`) under any `--preset/--config/--set` of the user.
+
+## Data
+
+{data['episodes']} episodes, **{data['frames']:,} frames** of real game (the thesis's model L saw 20,000
+rollouts, about 20 million frames). Policies: {data['policies']}; starts: {data['starts']};
+track seeds {data['track_seeds']} (disjoint from the benchmark's 0..99 and the model tests' 100, 101).
+
+## Model and training
+
+ConvVAE N_z {vae_arch['n_z']}; MDRNN {mdrnn_arch['hidden']} LSTM units, {mdrnn_arch['gaussians']} Gaussians,
+trained on sequences of {cfg.train_mdrnn.seq_len} steps (thesis model L: 512 units, sequences of 500, N_z 64).
+Configuration: `benchmarks/pretrained.toml`. Best epochs: VAE {meta['vae']['epoch']}, MDRNN
+{meta['mdrnn']['epoch']}; trained on {meta['mdrnn'].get('device', 'cpu')}.
+Machine: {machine}, {torch.get_num_threads()} torch threads, torch {torch.__version__}.
+
+| stage | wall seconds | finished |
+| --- | ---: | --- |
+""" + "\n".join(f"| {name} | {seconds} | {when} |" for name, seconds, when in timings) + f"""
+
+Files: {', '.join(f'{k} {v / 1e6:.1f} MB' for k, v in sizes.items())} (weights in float16).
+
+## Test metrics (held-out episodes)
+
+From `eval.json` of the training run: VAE test MSE {evaluation['vae']['test_mse']:.5f} per pixel;
+MDRNN NLL per latent dim {ev['nll_per_dim']:.3f} (next z = z: {base['next_z_equals_z']['nll_per_dim']:.3f}),
+reward MSE {ev['reward_mse']:.4f} (training mean: {base['reward_equals_training_mean']['reward_mse']:.4f}),
+reward correlation {ev['reward_corr']:.3f}, terminal accuracy {ev['terminal_accuracy']:.4f}.
+
+Float32 (training run) against the float16 weights shipped here, same held-out windows:
+
+| metric | float32 | float16 |
+| --- | ---: | ---: |
+{metric_rows}
+
+## Model tests (`worldplan test-model`)
+
+{model_test_table(args.work / 'model_test' / 'model_test.json')}
+
+## Tuned planners
+
+{chr(10).join(tuned)}
+"""
+    (out / "CARD.md").write_text(card)
+    (out / "card.json").write_text(json.dumps({"data": data, "timings": timings, "eval": evaluation,
+                                               "held_out_float32": full, "held_out_float16": half,
+                                               "sizes": sizes}, indent=2))
+    print(card)
+    assert np.isfinite(list(half.values())).all()
+
+
+if __name__ == "__main__":
+    main()
