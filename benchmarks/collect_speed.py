@@ -2,11 +2,14 @@
 
     python benchmarks/collect_speed.py            # 8 episodes x 400 steps per setting
     python benchmarks/collect_speed.py --episodes 16 --steps 500
+    python benchmarks/collect_speed.py --executor ray   # the same on a local Ray cluster (2 CPUs)
 
 Each setting runs ``worldplan collect`` end to end in a fresh process (worker start-up, episode
 files written and fsynced, manifest) into a temporary directory. Prints env steps per second for
 K=1 and K=2 and their ratio (issue bar: >= 1.5 on a 2-core machine), then the collecting
-process's peak memory for N and 4N short episodes (it must not grow with N).
+process's peak memory for N and 4N short episodes (it must not grow with N). With ``--executor
+ray`` each run starts a local Ray cluster of 2 CPUs in its process (not counted) and collects on
+K actors (their start-up counted).
 """
 
 from __future__ import annotations
@@ -25,6 +28,9 @@ from pathlib import Path
 from worldplan.config import load_config
 from worldplan.data.collector import collect
 cfg = load_config(overrides=sys.argv[2:])
+if cfg.executor.name == "ray":
+    import ray
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
 report = collect(cfg, Path(sys.argv[1]), progress=False)
 assert report.complete, report.failures
 print(json.dumps({"steps": report.steps, "seconds": report.seconds,
@@ -32,11 +38,11 @@ print(json.dumps({"steps": report.steps, "seconds": report.seconds,
 """
 
 
-def run(episodes: int, steps: int, workers: int, seed: int) -> dict:
+def run(episodes: int, steps: int, workers: int, seed: int, executor: str) -> dict:
     with tempfile.TemporaryDirectory() as out:
         overrides = [f"collect.episodes={episodes}", f"collect.max_steps={steps}", f"collect.workers={workers}",
                      f"collect.seed={seed}", "collect.policy='brownian'", "collect.start='random'",
-                     "env.time_limit=100000"]
+                     "env.time_limit=100000", f"executor.name='{executor}'"]
         result = subprocess.run([sys.executable, "-c", CHILD, out, *overrides], capture_output=True,
                                 text=True, check=True)
     return json.loads(result.stdout.strip().splitlines()[-1])
@@ -46,17 +52,19 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=8)
     parser.add_argument("--steps", type=int, default=400)
+    parser.add_argument("--executor", choices=("local", "ray"), default="local")
     args = parser.parse_args()
-    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}")
+    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}; "
+          f"executor {args.executor}")
     rates: dict[int, list[float]] = {1: [], 2: []}
     for workers in (1, 2, 2, 1):  # interleaved, so drift in machine speed hits both alike
-        r = run(args.episodes, args.steps, workers, seed=100)
+        r = run(args.episodes, args.steps, workers, seed=100, executor=args.executor)
         rates[workers].append(r["steps"] / r["seconds"])
         print(f"K={workers}: {r['steps']} steps in {r['seconds']:.1f} s = {rates[workers][-1]:.0f} env steps/s "
               f"(start-up and writing included)")
     mean = {k: sum(v) / len(v) for k, v in rates.items()}
     print(f"mean env steps/s: K=1 {mean[1]:.0f}, K=2 {mean[2]:.0f}; speed-up K=2 / K=1: {mean[2] / mean[1]:.2f}x")
-    small, large = (run(n, 50, 2, seed=200) for n in (10, 40))
+    small, large = (run(n, 50, 2, seed=200, executor=args.executor) for n in (10, 40))
     print(f"collector peak memory: {small['peak_rss_mib']:.0f} MiB for 10 episodes, "
           f"{large['peak_rss_mib']:.0f} MiB for 40 episodes")
 

@@ -144,16 +144,16 @@ def test_sigkill_of_a_worker_is_reported_and_its_episode_made_again(tmp_path, re
     assert_complete_and_identical(tmp_path, reference)
 
 
-def raise_on_episode_1(task, out_dir):
+def raise_on_episode_1(task):
     if task.index == 1:
         raise RuntimeError("simulated crash")
-    return run_episode_task(task, out_dir)
+    return run_episode_task(task)
 
 
-def kill_worker_on_episode_2(task, out_dir):
+def kill_worker_on_episode_2(task):
     if task.index == 2:
         os.kill(os.getpid(), signal.SIGKILL)
-    return run_episode_task(task, out_dir)
+    return run_episode_task(task)
 
 
 def test_a_failing_episode_is_reported_with_its_seed_and_the_rest_is_kept(tmp_path, reference):

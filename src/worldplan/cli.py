@@ -43,6 +43,7 @@ class Command:
 
 
 def _collect_arguments(p: argparse.ArgumentParser) -> None:
+    _executor_arguments(p)
     p.add_argument("--policy", choices=POLICY_NAMES + ("mixed",), help="sets collect.policy")
     p.add_argument("--start", choices=START_MODES + ("mixed",), help="sets collect.start")
     p.add_argument("--episodes", type=int, metavar="N", help="sets collect.episodes")
@@ -218,6 +219,14 @@ def _dream(args: argparse.Namespace, cfg: Config) -> int:
 # ---------------------------------------------------------------------------------------------- planning
 
 
+def _executor_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--executor", choices=("local", "ray"), help="sets executor.name: local processes (default) or Ray")
+    p.add_argument("--address", help="sets executor.address: the Ray cluster to join ('auto' or host:port)")
+
+
+EXECUTOR_FLAGS = {"executor": "executor.name", "address": "executor.address"}
+
+
 def _model_arguments(p: argparse.ArgumentParser) -> None:
     """--vae/--mdrnn, optional: without both, the shipped model (worldplan/pretrained) is used."""
     p.add_argument("--vae", type=Path, metavar="PATH", help="VAE checkpoint (default: the shipped model)")
@@ -260,6 +269,7 @@ def _play(args: argparse.Namespace, cfg: Config) -> int:
 
 
 def _benchmark_arguments(p: argparse.ArgumentParser) -> None:
+    _executor_arguments(p)
     p.add_argument("--replay", type=Path, metavar="FILE", help="reprint and replot a saved trials.jsonl")
     _agent_arguments(p)
     p.add_argument("--trials", type=int, default=10)
@@ -283,10 +293,17 @@ def _benchmark(args: argparse.Namespace, cfg: Config) -> int:
         print(f"wrote {plot(results, args.replay.with_name('scores.png'))}")
         return 0
     out = args.out or Path("runs") / f"benchmark-{cfg.planner.name}-{args.tracks}"
-    results = benchmark(cfg, args.vae, args.mdrnn, out, args.trials, args.tracks, args.workers, args.first_seed,
-                        progress=not args.no_progress)
-    print(describe(results))
-    print(f"wrote {out}/trials.jsonl, {out}/scores.png")
+    results, failures = benchmark(cfg, args.vae, args.mdrnn, out, args.trials, args.tracks, args.workers,
+                                  args.first_seed, progress=not args.no_progress)
+    if results:
+        print(describe(results))
+        print(f"wrote {out}/trials.jsonl, {out}/scores.png")
+    for message in failures:
+        print(f"error: {message}", file=sys.stderr)
+    if failures:
+        print(f"error: {len(failures)} of {args.trials} trials missing; run the same command again to retry them",
+              file=sys.stderr)
+        return 1
     return 0
 
 
@@ -319,6 +336,7 @@ def _test_model(args: argparse.Namespace, cfg: Config) -> int:
 
 
 def _test_planner_arguments(p: argparse.ArgumentParser) -> None:
+    _executor_arguments(p)
     _agent_arguments(p)
     p.add_argument("--steps", type=int, default=100, help="real steps per case")
     p.add_argument("--workers", type=int, default=2)
@@ -333,14 +351,18 @@ def _test_planner(args: argparse.Namespace, cfg: Config) -> int:
     for case in result["cases"]:
         print(f"  {case['case']:<9} reward {case['reward']:8.1f}  tiles {case['tiles']:4d}  "
               f"{case['ms_per_decision_p50']:.1f} ms/decision")
-    line = f"{cfg.planner.name}: summed reward {result['total']:.1f} over 5 cases of {args.steps} steps"
+    line = (f"{cfg.planner.name}: summed reward {result['total']:.1f} over {len(result['cases'])} cases of "
+            f"{args.steps} steps")
     if args.expert:
         line += f" (expert: {expert_reference(cfg, find_starts(cfg.env), args.steps):.1f})"
     print(line)
-    return 0
+    for message in result["failures"]:
+        print(f"error: {message}; the sum leaves this case out", file=sys.stderr)
+    return 1 if result["failures"] else 0
 
 
 def _tune_arguments(p: argparse.ArgumentParser) -> None:
+    _executor_arguments(p)
     p.add_argument("--compare", nargs="+", type=Path, metavar="DIR",
                    help="print and plot the best-so-far curves of finished tuning runs (no tuning)")
     _model_arguments(p)
@@ -411,7 +433,7 @@ def _config(args: argparse.Namespace, cfg: Config) -> int:
 COMMANDS = [
     Command("collect", "collect driving episodes from the real game", _collect_arguments, _collect,
             {"policy": "collect.policy", "start": "collect.start", "episodes": "collect.episodes",
-             "workers": "collect.workers", "seed": "collect.seed"}),
+             "workers": "collect.workers", "seed": "collect.seed", **EXECUTOR_FLAGS}),
     Command("inspect", "check a dataset file by file and print what it holds", _inspect_arguments, _inspect),
     Command("train-vae", "train the ConvVAE on collected episodes", _train_vae_arguments, _train_vae),
     Command("train-mdrnn", "train the MDRNN on episodes encoded by a trained VAE", _train_mdrnn_arguments,
@@ -422,13 +444,14 @@ COMMANDS = [
     Command("play", "drive one real track with a planning agent; video and track map", _play_arguments, _play,
             {"planner": "planner.name"}, uses_model=True),
     Command("benchmark", "drive many real tracks in parallel; JSON lines, plots, mean +- std", _benchmark_arguments,
-            _benchmark, {"planner": "planner.name"}, uses_model=True),
+            _benchmark, {"planner": "planner.name", **EXECUTOR_FLAGS}, uses_model=True),
     Command("test-model", "the 13 scripted scenarios in the real game and in the model; rank-order checks",
             _test_model_arguments, _test_model, uses_model=True),
     Command("test-planner", "a planner from the forward, left, right, U- and S-turn starts; summed reward",
-            _test_planner_arguments, _test_planner, {"planner": "planner.name"}, uses_model=True),
+            _test_planner_arguments, _test_planner, {"planner": "planner.name", **EXECUTOR_FLAGS}, uses_model=True),
     Command("tune", "tune RHEA / RMHC with NTBEA (or Optuna) on the planner test cases", _tune_arguments, _tune,
-            {"planner": "planner.name", "evals": "tune.evals", "tuner": "tune.tuner"}, uses_model=True),
+            {"planner": "planner.name", "evals": "tune.evals", "tuner": "tune.tuner", **EXECUTOR_FLAGS},
+            uses_model=True),
     Command("iterate", "from random data alone: plan with the model, collect, retrain, repeat", _iterate_arguments,
             _iterate, {"iterations": "iterate.iterations"}),
     Command("config", "print the resolved configuration (or every key with --docs)", _config_arguments, _config),

@@ -225,6 +225,18 @@ class IterateConfig:
 
 
 @dataclass
+class ExecutorConfig:
+    """Where the parallel work of collect, benchmark, test-planner and tune runs."""
+
+    name: str = param("local", "local worker processes, or the actors of a Ray cluster", choices=("local", "ray"))
+    address: str = param("", "ray: the cluster to join ('auto', or host:port of the head); empty: a cluster "
+                             "already started in this process, else a new local one")
+    retries: int = param(1, "times a failed task (raised, or its worker died) is run again before it is reported",
+                         low=0, high=20)
+    threads: int = param(1, "compute threads (torch) per worker", low=1, high=256)
+
+
+@dataclass
 class Config:
     """Everything a command may need; each command passes on only the parts it uses."""
 
@@ -239,6 +251,7 @@ class Config:
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     tune: TuneConfig = field(default_factory=TuneConfig)
     iterate: IterateConfig = field(default_factory=IterateConfig)
+    executor: ExecutorConfig = field(default_factory=ExecutorConfig)
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
         return dataclasses.asdict(self)

@@ -63,8 +63,12 @@ def iterate(cfg: Config, out: Path, progress: bool = True, log=print) -> list[di
                                       init=previous / "mdrnn/model.pt" if previous else None)
                 vae, mdrnn = load_world_model(run / "vae/model.pt", run / "mdrnn/model.pt")
                 tests = run_model_tests(cfg, vae, mdrnn, run / "model_test", it.model_test_steps)
-                trials = benchmark(cfg, run / "vae/model.pt", run / "mdrnn/model.pt", run / "benchmark",
-                                   it.benchmark_trials, "random", it.workers, first_seed=10_000, progress=progress)
+                trials, failures = benchmark(cfg, run / "vae/model.pt", run / "mdrnn/model.pt", run / "benchmark",
+                                             it.benchmark_trials, "random", it.workers, first_seed=10_000,
+                                             progress=progress)
+                if failures:
+                    raise RuntimeError(f"round {r}: benchmark trials failed ({'; '.join(failures)}); "
+                                       f"run the same command again to retry them")
                 scores = np.array([t["score"] for t in trials])
                 entry = {"round": r, "score_mean": float(scores.mean()), "score_std": float(scores.std()),
                          "model_tests_kept": tests["kept"], "model_tests_of": tests["of"],

@@ -5,23 +5,18 @@ Episode ``i`` of a dataset is fully determined by the config and ``i`` (track se
 any moment and the same command continues where it stopped: finished episodes are kept, missing
 ones are made, and the result is byte-identical to an uninterrupted run.
 
-Workers write episode files themselves (atomically, see :mod:`worldplan.data.episode`) and send
-back only a one-line summary, so the parent's memory does not grow with the number of episodes.
-The parent alone appends to ``manifest.jsonl``; on start it reconciles the manifest with the
-files on disk, removes temporary files of killed writers and sets aside damaged files.
+Workers (local processes or Ray actors, :mod:`worldplan.executors`) send each finished episode
+back as its file's bytes; the parent writes it atomically (see :mod:`worldplan.data.episode`)
+and then appends its line to ``manifest.jsonl``, so memory does not grow with the number of
+episodes and remote workers need no shared disk. On start the parent reconciles the manifest
+with the files on disk, removes temporary files of killed writers and sets aside damaged files.
 """
 
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
-import os
-import signal
-import sys
 import time
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,12 +25,12 @@ import numpy as np
 from tqdm import tqdm
 
 from worldplan.config import Config, check_and_write_run_config
-from worldplan.data.episode import EpisodeFileError, episode_file, episode_index, read_meta, save_episode
+from worldplan.data.episode import EpisodeFileError, episode_bytes, episode_file, episode_index, read_meta, validate
 from worldplan.data.rollout import rollout
+from worldplan.executors import Task, worker_pool
 from worldplan.files import TMP_PREFIX, JsonLinesWriter, write_atomic
 
 MANIFEST = "manifest.jsonl"
-WORKER_RETRIES = 1  # a task whose worker process died is run again this many times
 
 
 @dataclass(frozen=True)
@@ -48,7 +43,7 @@ class EpisodeTask:
     start: str
 
 
-TaskFn = Callable[[EpisodeTask, str], dict[str, Any]]  # (task, out_dir) -> manifest entry
+TaskFn = Callable[[EpisodeTask], tuple[dict[str, Any], bytes]]  # task -> (manifest entry, file bytes)
 
 
 def _draw(rng: np.random.Generator, weights: dict[str, float]) -> str:
@@ -80,39 +75,19 @@ class _Worker:
     policies: dict[str, Any] = field(default_factory=dict)
 
 
-_worker: _Worker | None = None  # one per worker process, built by _init_worker
-_started: Any = None  # queue on which workers announce (pid, index) before running a task
+_worker: _Worker | None = None  # one per worker, built by _init_worker
 
 
-def _die_with_parent(parent_pid: int) -> None:
-    """Linux: have the kernel kill this worker if the collecting process dies (even by SIGKILL);
-    if it died already, before this worker got here, exit now."""
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    if os.getppid() != parent_pid:
-        os._exit(1)
-
-
-def _init_worker(cfg: Config, started: Any, parent_pid: int) -> None:
-    global _worker, _started
-    _die_with_parent(parent_pid)
+def _init_worker(cfg: Config) -> None:
+    global _worker
     from worldplan.env import make_env
 
     _worker = _Worker(cfg=cfg, env=make_env(cfg.env))
-    _started = started
 
 
-def _announce_and_run(run_task: TaskFn, task: EpisodeTask, out_dir: str) -> dict[str, Any]:
-    """Tell the parent this worker now runs ``task`` (so a crash can be pinned on it), then run it."""
-    _started.put((os.getpid(), task.index))
-    return run_task(task, out_dir)
-
-
-def run_episode_task(task: EpisodeTask, out_dir: str) -> dict[str, Any]:
-    """Worker side: play episode ``task`` and write its file; return its manifest entry."""
+def run_episode_task(task: EpisodeTask) -> tuple[dict[str, Any], bytes]:
+    """Worker side: play episode ``task``; return its manifest entry and its file's bytes (the
+    parent writes the file, so a worker on another machine needs no shared disk)."""
     from worldplan.policies import make_policy
 
     assert _worker is not None, "worker not initialised"
@@ -123,11 +98,11 @@ def run_episode_task(task: EpisodeTask, out_dir: str) -> dict[str, Any]:
                       _worker.cfg.collect.max_steps, rng)
     episode.meta["index"] = task.index
     name = episode_file(task.index)
-    save_episode(episode, Path(out_dir) / name)
+    validate(episode, Path(name))
     m = episode.meta
-    return {"index": task.index, "file": name, "seed": task.seed, "policy": task.policy,
-            "start": task.start, "start_tile": m["start_tile"], "length": len(episode),
-            "score": m["score"]}
+    entry = {"index": task.index, "file": name, "seed": task.seed, "policy": task.policy,
+             "start": task.start, "start_tile": m["start_tile"], "length": len(episode), "score": m["score"]}
+    return entry, episode_bytes(episode)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -197,18 +172,13 @@ def reconcile(out: Path) -> tuple[dict[int, dict], list[str]]:
     return entries, set_aside
 
 
-def _drain(queue: Any) -> list[tuple[int, int]]:
-    items = []
-    while not queue.empty():
-        items.append(queue.get())
-    return items
-
-
 def collect(cfg: Config, out: Path, progress: bool = True, run_task: TaskFn | None = None) -> CollectReport:
     """Make ``out`` hold episodes ``0 .. collect.episodes - 1``, running only the missing ones.
 
-    ``run_task(task, out_dir) -> manifest entry`` runs in the worker processes (default: play the
-    episode and write its file); it must be a module-level function so it can be pickled.
+    ``run_task(task) -> (manifest entry, file bytes)`` runs in the workers (default: play the
+    episode); it must be a module-level function so it can be pickled. Workers run on
+    ``cfg.executor`` (local processes or Ray); a task that fails or kills its worker is retried
+    ``executor.retries`` times, then reported in ``CollectReport.failures`` with its seed.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -221,109 +191,30 @@ def collect(cfg: Config, out: Path, progress: bool = True, run_task: TaskFn | No
                            set_aside=set_aside)
     if not tasks:
         return report
-    run = _Run(cfg, out, run_task or run_episode_task, report, progress)
+    run_task = run_task or run_episode_task
+    bar = tqdm(total=report.requested - report.present_before, unit="ep", desc="collect", disable=not progress,
+               dynamic_ncols=True)
+    start = time.perf_counter()
+    jobs = [Task((t,), _describe(t)) for t in tasks]
     try:
-        run.all(tasks)
+        with JsonLinesWriter(out / MANIFEST) as manifest, \
+                worker_pool(cfg.executor, cfg.collect.workers, _init_worker, (cfg,), log=bar.write) as pool:
+            for outcome in pool.map(run_task, jobs):
+                if not outcome.ok:
+                    report.failures.append((outcome.task.args[0], outcome.error))
+                    continue
+                entry, data = outcome.result
+                write_atomic(out / entry["file"], data)
+                manifest.add(entry)
+                report.written += 1
+                report.steps += entry["length"]
+                bar.update(1)
+                bar.set_postfix(steps_per_s=f"{report.steps / (time.perf_counter() - start):.0f}")
     finally:
-        run.close()
+        report.seconds = time.perf_counter() - start
+        bar.close()
     return report
 
 
 def _describe(task: EpisodeTask) -> str:
     return f"episode {task.index} (seed {task.seed}, {task.policy}, start {task.start})"
-
-
-class _Run:
-    """One collection run: process pools, the manifest, the progress bar and the report.
-
-    Worker deaths. When a worker process dies, the pool breaks and every episode then in flight
-    is lost, the culprit and the innocent alike. Those episodes are run again one at a time, each
-    alone on a pool of one worker: an episode that kills its worker while alone is the culprit,
-    and after ``WORKER_RETRIES`` more tries it is reported as failed; the others simply complete.
-    """
-
-    def __init__(self, cfg: Config, out: Path, run_task: TaskFn, report: CollectReport, progress: bool):
-        self.cfg, self.out, self.run_task, self.report = cfg, out, run_task, report
-        self.manifest = JsonLinesWriter(out / MANIFEST)
-        self.bar = tqdm(total=report.requested - report.present_before, unit="ep", desc="collect",
-                        disable=not progress, dynamic_ncols=True)
-        self.start = time.perf_counter()
-
-    def close(self) -> None:
-        self.report.seconds = time.perf_counter() - self.start
-        self.bar.close()
-        self.manifest.close()
-
-    def all(self, tasks: list[EpisodeTask]) -> None:
-        lost = self.pool(tasks, self.cfg.collect.workers)
-        if lost:
-            self.bar.write(f"a worker process died while running {', '.join(map(_describe, lost))}; "
-                           f"running {'them' if len(lost) > 1 else 'it'} again one at a time")
-        for task in lost:
-            for attempt in range(1, WORKER_RETRIES + 2):
-                if not self.pool([task], 1):
-                    break
-                message = f"worker process died while running {_describe(task)}, alone, {attempt} time(s)"
-                if attempt > WORKER_RETRIES:
-                    self.report.failures.append((task, message))
-                    self.bar.write(f"{message}; giving up on it")
-
-    def pool(self, tasks: list[EpisodeTask], workers: int) -> list[EpisodeTask]:
-        """Run ``tasks``, on a fresh pool after each worker death; return the episodes that were
-        in flight when a worker died (not run again here)."""
-        lost: list[EpisodeTask] = []
-        while tasks:
-            in_flight, tasks = self._pool_once(tasks, workers)
-            lost += in_flight
-        return lost
-
-    def _pool_once(self, tasks: list[EpisodeTask], workers: int) -> tuple[list[EpisodeTask], list[EpisodeTask]]:
-        """One pool: returns (episodes lost in flight, episodes not started) if a worker died."""
-        ctx = mp.get_context("spawn")
-        started = ctx.SimpleQueue()
-        pool = ProcessPoolExecutor(min(workers, len(tasks)), mp_context=ctx, initializer=_init_worker,
-                                   initargs=(self.cfg, started, os.getpid()))
-        futures: dict[Future, EpisodeTask] = {
-            pool.submit(_announce_and_run, self.run_task, t, str(self.out)): t for t in tasks}
-        done: set[int] = set()
-        started_indices: set[int] = set()
-        broken = False
-        try:
-            pending = set(futures)
-            while pending:
-                finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-                started_indices.update(index for _, index in _drain(started))  # keep the pipe empty
-                for future in finished:
-                    task, error = futures[future], future.exception()
-                    if isinstance(error, BrokenProcessPool):
-                        broken = True
-                        continue
-                    done.add(task.index)
-                    if error is None:
-                        self._finished(future.result())
-                    else:
-                        message = f"{type(error).__name__}: {error}"
-                        self.report.failures.append((task, message))
-                        self.bar.write(f"{_describe(task)} failed: {message}")
-        except KeyboardInterrupt:
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
-        pool.shutdown(wait=True)
-        if not broken:
-            return [], []
-        started_indices.update(index for _, index in _drain(started))
-        unfinished = [t for t in tasks if t.index not in done]
-        in_flight = [t for t in unfinished if t.index in started_indices]
-        if not in_flight:  # the workers died before running anything: starting them up fails
-            for task in unfinished:
-                self.report.failures.append((task, "worker processes died while starting up"))
-            self.bar.write("worker processes died while starting up; no episode could run")
-            return [], []
-        return in_flight, [t for t in unfinished if t.index not in started_indices]
-
-    def _finished(self, entry: dict[str, Any]) -> None:
-        self.manifest.add(entry)
-        self.report.written += 1
-        self.report.steps += entry["length"]
-        self.bar.update(1)
-        self.bar.set_postfix(steps_per_s=f"{self.report.steps / (time.perf_counter() - self.start):.0f}")

@@ -2,29 +2,30 @@
 
 Each finished trial is one JSON line in ``DIR/trials.jsonl`` (seed, score, steps, tiles, ms per
 decision p50/p95, the full config, the git revision), appended by the parent alone, so a killed
-run loses only the trials in flight and a rerun skips the finished ones. Workers load the models
-once each and plan with one thread each.
+run loses only the trials in flight and a rerun skips the finished ones. Trials run on
+``cfg.executor`` (local processes or a Ray cluster); the models travel to each worker once, and
+each plans with ``executor.threads`` threads. A trial that fails after its retries is reported
+and left out; the rerun tries it again.
 """
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import subprocess
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from tqdm import tqdm
 
-from worldplan.config import Config, check_and_write_run_config
+from worldplan.config import Config, PlannerConfig, check_and_write_run_config
 from worldplan.evaluation.episode import SIMPLE_TRACK_SEED
+from worldplan.evaluation.workers import model_payload, setup_agent_worker, worker_agent, worker_env
+from worldplan.executors import Task, worker_pool
 from worldplan.files import JsonLinesWriter, read_json_lines
 
 TRIALS = "trials.jsonl"
-_worker: dict[str, Any] = {}
 
 
 def git_revision() -> str:
@@ -40,31 +41,13 @@ def trial_seeds(tracks: str, trials: int, first_seed: int) -> list[int]:
     return [SIMPLE_TRACK_SEED] * trials if tracks == "simple" else [first_seed + i for i in range(trials)]
 
 
-def _init(cfg: Config, vae: str, mdrnn: str) -> None:
-    """Once per worker process: the game, and the models loaded from disk."""
-    import torch
-
-    from worldplan.env import make_env
-    from worldplan.models.checkpoint import load_world_model
-    from worldplan.planning.simulated_env import SimulatedEnv
-
-    torch.set_num_threads(1)
-    vae_model, mdrnn_model = load_world_model(vae, mdrnn)
-    model = SimulatedEnv(mdrnn_model, cfg.planner.temperature, cfg.planner.precision)
-    _worker.update(cfg=cfg, env=make_env(cfg.env), vae=vae_model, mdrnn=mdrnn_model, model=model)
-
-
-def _trial(index: int, seed: int) -> dict:
-    """One trial: a fresh agent (planner seeded by planner.seed + trial index) on track ``seed``."""
-    from dataclasses import replace
-
+def _trial(cfg: PlannerConfig, index: int, seed: int) -> dict:
+    """One trial on a worker: a fresh agent (planner seeded by planner.seed + trial index) on track
+    ``seed``."""
     from worldplan.evaluation.episode import run_episode
-    from worldplan.planning.agent import seeded_agent
 
-    cfg = _worker["cfg"]
-    agent = seeded_agent(_worker["vae"], _worker["mdrnn"], _worker["model"],
-                         replace(cfg.planner, seed=cfg.planner.seed + index))
-    return {"trial": index} | run_episode(_worker["env"], agent, seed).summary()
+    agent = worker_agent(replace(cfg, seed=cfg.seed + index))
+    return {"trial": index} | run_episode(worker_env(), agent, seed).summary()
 
 
 def read_trials(path: Path) -> list[dict]:
@@ -72,25 +55,34 @@ def read_trials(path: Path) -> list[dict]:
 
 
 def benchmark(cfg: Config, vae: Path, mdrnn: Path, out: Path, trials: int, tracks: str, workers: int,
-              first_seed: int = 0, progress: bool = True) -> list[dict]:
+              first_seed: int = 0, progress: bool = True) -> tuple[list[dict], list[str]]:
+    """Run the missing trials; returns (finished trials sorted by index, failure messages of the
+    trials that failed after their retries: a rerun tries them again)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     check_and_write_run_config(out, cfg, ("env", "planner"))
     done = {t["trial"] for t in read_trials(out / TRIALS)}
     todo = [(i, s) for i, s in enumerate(trial_seeds(tracks, trials, first_seed)) if i not in done]
+    failures: list[str] = []
     extra = {"tracks": tracks, "planner": cfg.planner.name, "vae": str(vae), "mdrnn": str(mdrnn),
              "git": git_revision(), "config": cfg.to_dict()}
     if todo:
-        ctx = mp.get_context("spawn")
-        with ProcessPoolExecutor(min(workers, len(todo)), mp_context=ctx, initializer=_init,
-                                 initargs=(cfg, str(vae), str(mdrnn))) as pool, \
-                JsonLinesWriter(out / TRIALS) as log:
-            futures = [pool.submit(_trial, i, s) for i, s in todo]
-            for future in tqdm(as_completed(futures), total=len(futures), unit="trial", disable=not progress):
-                log.add(future.result() | extra)
+        jobs = [Task((cfg.planner, i, s), f"trial {i} (track seed {s})") for i, s in todo]
+        bar = tqdm(total=len(jobs), unit="trial", disable=not progress)
+        with JsonLinesWriter(out / TRIALS) as log, \
+                worker_pool(cfg.executor, min(workers, len(jobs)), setup_agent_worker,
+                            (cfg.env, *model_payload(vae, mdrnn)), log=bar.write) as pool:
+            for outcome in pool.map(_trial, jobs):
+                bar.update(1)
+                if outcome.ok:
+                    log.add(outcome.result | extra)
+                else:
+                    failures.append(outcome.error)
+        bar.close()
     results = sorted(read_trials(out / TRIALS), key=lambda t: t["trial"])[:trials]
-    plot(results, out / "scores.png")
-    return results
+    if results:
+        plot(results, out / "scores.png")
+    return results, failures
 
 
 def describe(results: list[dict]) -> str:

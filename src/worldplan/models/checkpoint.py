@@ -8,6 +8,7 @@ code from it.
 from __future__ import annotations
 
 import io
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -49,13 +50,34 @@ def save_model(path: Path | str, model: nn.Module, config: dict | None = None, m
     write_atomic(Path(path), buffer.getvalue())
 
 
-def read_checkpoint(path: Path | str) -> dict[str, Any]:
+@dataclass(frozen=True)
+class ModelBytes:
+    """A checkpoint file read into memory: what travels to workers that may not share the disk."""
+
+    name: str  # the file it was read from, for messages
+    data: bytes
+
+    @classmethod
+    def read(cls, path: Path | str) -> ModelBytes:
+        path = Path(path)
+        if not path.is_file():
+            raise CheckpointError(f"{path}: checkpoint does not exist")
+        return cls(str(path), path.read_bytes())
+
+
+Source = Path | str | ModelBytes
+
+
+def read_checkpoint(source: Source) -> dict[str, Any]:
     """The raw checkpoint dict, checked for format; raises CheckpointError."""
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"{path}: checkpoint does not exist")
+    if isinstance(source, ModelBytes):
+        path, stream = source.name, io.BytesIO(source.data)
+    else:
+        path = stream = Path(source)
+        if not path.is_file():
+            raise CheckpointError(f"{path}: checkpoint does not exist")
     try:
-        data = torch.load(path, map_location="cpu", weights_only=True)
+        data = torch.load(stream, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises many types for a bad file: unpickling, zip, EOF
         raise CheckpointError(f"{path}: not a readable checkpoint ({type(err).__name__}: {err})") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
@@ -63,12 +85,13 @@ def read_checkpoint(path: Path | str) -> dict[str, Any]:
     return data
 
 
-def load_model(path: Path | str, kind: str | None = None, **expect: Any) -> nn.Module:
+def load_model(path: Source, kind: str | None = None, **expect: Any) -> nn.Module:
     """Rebuild the model stored at ``path`` from its own architecture, in eval mode.
 
     ``kind`` ('vae' or 'mdrnn') and ``expect`` (e.g. ``n_z=64``) are checked against the file, so
     a checkpoint of another architecture is refused with an error that names the difference."""
     data = read_checkpoint(path)
+    path = path.name if isinstance(path, ModelBytes) else path
     if kind is not None and data["kind"] != kind:
         raise CheckpointError(f"{path}: holds a {data['kind']} model, expected a {kind}")
     for key, value in expect.items():
@@ -85,7 +108,7 @@ def load_model(path: Path | str, kind: str | None = None, **expect: Any) -> nn.M
     return model.eval()
 
 
-def load_world_model(vae_path: Path | str, mdrnn_path: Path | str) -> tuple[ConvVAE, MDRNN]:
+def load_world_model(vae_path: Source, mdrnn_path: Source) -> tuple[ConvVAE, MDRNN]:
     """A VAE and an MDRNN that fit together (same N_z), or a CheckpointError saying why not."""
     vae = load_model(vae_path, "vae")
     mdrnn = load_model(mdrnn_path, "mdrnn", n_z=vae.n_z)

@@ -9,9 +9,7 @@ as ``DIR/best.toml``, a config file that ``play`` and ``benchmark`` take with ``
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, replace
 from pathlib import Path
 
@@ -22,7 +20,7 @@ from matplotlib.figure import Figure
 from tqdm import tqdm
 
 from worldplan.config import Config, check_and_write_run_config
-from worldplan.evaluation.planner_test import run_planner_tests
+from worldplan.evaluation.planner_test import planner_test_workers, run_planner_tests
 from worldplan.files import JsonLinesWriter, read_json_lines, write_atomic
 from worldplan.tuning.ntbea import NTBEA
 from worldplan.tuning.optuna_tuner import OptunaTuner
@@ -71,15 +69,18 @@ def tune(cfg: Config, vae: Path, mdrnn: Path, out: Path, workers: int = 2, progr
             log(f"warning: evaluation {entry['eval']} differs from what the tuner proposes now; using the log")
         tuner.tell(logged, entry["fitness"])
     if len(done) < cfg.tune.evals:
-        pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"))
         bar = tqdm(total=cfg.tune.evals, initial=len(done), unit="eval", disable=not progress)
         try:
-            with JsonLinesWriter(out / EVALS) as evals_log:
+            with JsonLinesWriter(out / EVALS) as evals_log, \
+                    planner_test_workers(cfg, vae, mdrnn, workers) as pool:
                 for index in range(len(done), cfg.tune.evals):
                     point = tuner.ask()
                     start = time.perf_counter()
                     trial_cfg = replace(cfg, planner=space.apply(point, cfg.planner))
                     result = run_planner_tests(trial_cfg, vae, mdrnn, cfg.tune.steps, pool=pool)
+                    if result["failures"]:
+                        raise RuntimeError(f"evaluation {index} failed ({'; '.join(result['failures'])}); the "
+                                           f"{index} evaluations before it are kept, run the same command to go on")
                     tuner.tell(point, result["total"])
                     entry = {"eval": index, "values": space.values(point), "fitness": result["total"],
                              "cases": {c["case"]: c["reward"] for c in result["cases"]},
@@ -90,7 +91,6 @@ def tune(cfg: Config, vae: Path, mdrnn: Path, out: Path, workers: int = 2, progr
                     bar.set_postfix(best=f"{max(e['fitness'] for e in done):.1f}")
         finally:
             bar.close()
-            pool.shutdown()
     best = tuner.best()
     best_planner = space.apply(best, cfg.planner)
     write_atomic(out / "best.toml", ("# best planner configuration found by worldplan tune\n"

@@ -1,0 +1,111 @@
+"""The headline table and plots from the runs of benchmarks/headline.sh (thesis table 5.6).
+
+    python benchmarks/headline_table.py                  # reads runs/headline, writes table + plots
+    python benchmarks/headline_table.py --runs DIR --out DIR
+
+Prints a markdown table (mean +- std over the trials each run holds, min, max, median ms per
+decision) beside the thesis's reference numbers, and writes ``headline.md``, ``headline.json``,
+``headline.png`` (scores per row) and ``horizon.png`` (the horizon sweep) into ``--out``. Rows
+whose runs do not exist yet are left out, so it can be rerun while benchmarks are going.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from worldplan.files import read_json_lines
+
+ROWS = [  # (run directory, label)
+    ("rhea-tuned-random", "RHEA, tuned (NTBEA)"),
+    ("rmhc-tuned-random", "RMHC, tuned (NTBEA)"),
+    ("rhea-preliminary-random", "RHEA, thesis preliminary parameters"),
+    ("rmhc-preliminary-random", "RMHC, thesis preliminary parameters"),
+    ("random_shooting-random", "random shooting, equal compute"),
+    ("cem-random", "CEM, equal compute"),
+    ("mcts-random", "MCTS, equal compute"),
+    ("rhea-tuned-simple", "RHEA, tuned: simple track"),
+    ("rmhc-tuned-simple", "RMHC, tuned: simple track"),
+    ("rhea-preliminary-simple", "RHEA, preliminary: simple track"),
+    ("rmhc-preliminary-simple", "RMHC, preliminary: simple track"),
+    ("shift-true-random", "RHEA, tuned, shift buffer on"),
+    ("shift-false-random", "RHEA, tuned, shift buffer off"),
+] + [(f"horizon{h}-random", f"RHEA, tuned, horizon {h}") for h in (5, 10, 15, 20, 30)]
+
+THESIS = [  # thesis table 5.6, random tracks
+    ("thesis model M (random data only) + RHEA", "64 +- 5", 64),
+    ("DQN", "343 +- 18", 343),
+    ("thesis model F (256 units, seq 64) + RHEA", "364 +- 101", 364),
+    ("A3C continuous / discrete", "591 +- 45 / 652 +- 10", 652),
+    ("thesis model L (512 units, seq 500, N_z 64) + RHEA", "695 +- 13", 695),
+    ("World Models (learned controller, real rewards)", "906 +- 21 (100 trials)", 906),
+]
+
+
+def summarise(trials: list[dict]) -> dict:
+    scores = np.array([t["score"] for t in trials])
+    ms = np.array([t["ms_per_decision_p50"] for t in trials])
+    planner = trials[0]["config"]["planner"]
+    return {"n": len(scores), "mean": float(scores.mean()), "std": float(scores.std()),
+            "min": float(scores.min()), "max": float(scores.max()), "ms_per_decision": float(np.median(ms)),
+            "solved": int((scores >= 900).sum()), "planner": planner, "git": trials[0].get("git")}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=Path, default=Path("runs/headline"))
+    parser.add_argument("--out", type=Path, default=None, help="default: the --runs directory")
+    args = parser.parse_args()
+    out = args.out or args.runs
+    out.mkdir(parents=True, exist_ok=True)
+    found = {}
+    for name, label in ROWS:
+        path = args.runs / name / "trials.jsonl"
+        trials = read_json_lines(path) if path.is_file() else []
+        if trials:
+            found[name] = {"label": label} | summarise(trials)
+    lines = ["| method (shipped model unless named) | score | trials | min | max | >= 900 | ms / decision |",
+             "| --- | --- | ---: | ---: | ---: | ---: | ---: |"]
+    for r in found.values():
+        lines.append(f"| {r['label']} | {r['mean']:.0f} +- {r['std']:.0f} | {r['n']} | {r['min']:.0f} | "
+                     f"{r['max']:.0f} | {r['solved']} | {r['ms_per_decision']:.1f} |")
+    lines += [f"| {label} | {text} | | | | | |" for label, text, _ in THESIS]
+    table = "\n".join(lines)
+    print(table)
+    (out / "headline.md").write_text(table + "\n")
+    (out / "headline.json").write_text(json.dumps(found, indent=2))
+
+    fig = Figure(figsize=(9, 0.45 * (len(found) + len(THESIS)) + 1))
+    ax = fig.add_subplot(1, 1, 1)
+    labels = [r["label"] for r in found.values()] + [label for label, _, _ in THESIS]
+    means = [r["mean"] for r in found.values()] + [v for _, _, v in THESIS]
+    stds = [r["std"] for r in found.values()] + [0] * len(THESIS)
+    colours = ["tab:blue"] * len(found) + ["tab:gray"] * len(THESIS)
+    ax.barh(range(len(labels)), means, xerr=stds, color=colours)
+    ax.set_yticks(range(len(labels)), labels, fontsize=7)
+    ax.invert_yaxis()
+    ax.axvline(900, color="tab:green", linestyle="--", linewidth=1)
+    ax.set_xlabel("mean score (blue: measured here, +- std; gray: thesis table 5.6)")
+    FigureCanvasAgg(fig)
+    fig.savefig(out / "headline.png", dpi=110, bbox_inches="tight")
+
+    sweep = [(h, found[f"horizon{h}-random"]) for h in (5, 10, 15, 20, 30) if f"horizon{h}-random" in found]
+    if sweep:
+        fig = Figure(figsize=(5, 3.2))
+        ax = fig.add_subplot(1, 1, 1)
+        ax.errorbar([h for h, _ in sweep], [r["mean"] for _, r in sweep], yerr=[r["std"] for _, r in sweep],
+                    marker="o", capsize=3)
+        ax.set_xlabel("horizon (tuned RHEA otherwise)")
+        ax.set_ylabel(f"mean score over {sweep[0][1]['n']} random tracks")
+        FigureCanvasAgg(fig)
+        fig.savefig(out / "horizon.png", dpi=110, bbox_inches="tight")
+    print(f"wrote {out}/headline.md, headline.json, headline.png" + (", horizon.png" if sweep else ""))
+
+
+if __name__ == "__main__":
+    main()
