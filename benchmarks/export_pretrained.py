@@ -19,25 +19,19 @@ import numpy as np
 import torch
 
 from worldplan.config import load_config
-from worldplan.data.dataset import Dataset
 from worldplan.files import read_json_lines
 from worldplan.models.checkpoint import load_model, read_checkpoint, save_model
-from worldplan.training.data import SequenceSampler, encode_episodes, load_split
-from worldplan.training.mdrnn import evaluate_mdrnn
+from worldplan.training.mdrnn import held_out_metrics
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "src" / "worldplan" / "pretrained"
 CONFIG = ROOT / "benchmarks" / "pretrained.toml"
 
 
-def held_out_metrics(vae_path: Path, mdrnn_path: Path, data: Path, cfg) -> dict:
-    """MDRNN test metrics (and VAE MSE) on the held-out episodes of the MDRNN's split."""
+def held_out(vae_path: Path, mdrnn_path: Path, data: Path, cfg) -> dict:
     vae, mdrnn = load_model(vae_path, "vae"), load_model(mdrnn_path, "mdrnn")
-    _, test_eps = load_split(Dataset([data]), cfg.train_mdrnn.test_fraction, cfg.train_mdrnn.seed)
-    sampler = SequenceSampler(encode_episodes(vae, test_eps), cfg.train_mdrnn.seq_len)
     with torch.no_grad():
-        metrics = evaluate_mdrnn(mdrnn, sampler, cfg.mdrnn, cfg.train_mdrnn.batch_size)
-    return {k: round(float(v), 5) for k, v in metrics.items()}
+        return {k: round(float(v), 5) for k, v in held_out_metrics(vae, mdrnn, cfg, [data]).items()}
 
 
 def data_summary(data: Path) -> dict:
@@ -88,8 +82,8 @@ def main() -> None:
         meta[kind] = raw["meta"]
         save_model(out / f"{kind}.pt", load_model(source, kind), raw["config"], raw["meta"] | {"stored": "float16"},
                    dtype=torch.float16)
-    full = held_out_metrics(sources["vae"], sources["mdrnn"], args.data, cfg)
-    half = held_out_metrics(out / "vae.pt", out / "mdrnn.pt", args.data, cfg)
+    full = held_out(sources["vae"], sources["mdrnn"], args.data, cfg)
+    half = held_out(out / "vae.pt", out / "mdrnn.pt", args.data, cfg)
     tuned = [tuned_section(args.work, planner, out) for planner in ("rhea", "rmhc")]
     timings = [line.split("\t") for line in (args.work / "timings.tsv").read_text().splitlines() if line]
     evaluation = json.loads((args.work / "mdrnn" / "eval.json").read_text())

@@ -14,8 +14,10 @@ WP=${WP:-.venv/bin/worldplan}
 OUT=${OUT:-runs/headline}
 TRACKS=${TRACKS:-100}      # random tracks for the tuned RHEA and RMHC rows
 SMALL=${SMALL:-10}         # random tracks for every other row, and runs of the simple track
+SWEEP=${SWEEP:-$SMALL}     # random tracks per point of the horizon sweep and the shift-buffer rows
+MCTS_ITERATIONS=${MCTS_ITERATIONS:-}   # default: equal compute (population x generations simulations)
 WORKERS=${WORKERS:-2}
-ROWS=${ROWS:-"rhea-tuned rmhc-tuned rhea-simple rmhc-simple rhea-preliminary rmhc-preliminary random_shooting cem mcts horizon shift"}
+ROWS=${ROWS:-"rhea-tuned rmhc-tuned rhea-simple rmhc-simple rhea-preliminary rmhc-preliminary thesis-best random_shooting cem mcts horizon shift"}
 PRELIM=benchmarks/configs
 bench() {  # bench ROW TRACKS KIND [worldplan benchmark args...]
   local row=$1 trials=$2 tracks=$3; shift 3
@@ -50,13 +52,16 @@ for row in $ROWS; do
     cem)               bench cem "$SMALL" random --planner cem --set planner.population="$POP" \
                          --set planner.generations="$GENS" --set planner.horizon="$HORIZON" ;;
     mcts)              bench mcts "$SMALL" random --planner mcts --set planner.horizon="$HORIZON" \
-                         --set planner.mcts_iterations=$((POP * GENS)) ;;
-    horizon)           for h in 5 10 15 20 30; do
-                         bench "horizon$h" "$SMALL" random --planner rhea --set planner.horizon=$h
+                         --set planner.mcts_iterations="${MCTS_ITERATIONS:-$((POP * GENS))}" ;;
+    thesis-best)       bench thesis-best "$SMALL" random --config "$PRELIM/thesis-best-rhea.toml" ;;
+    # The sweeps vary one parameter of the thesis's best RHEA (cheaper per step than the tuned one);
+    # its own values (horizon 10, no shift buffer) are the thesis-best row.
+    horizon)           for h in 5 15 20 30; do
+                         bench "horizon$h" "$SWEEP" random --config "$PRELIM/thesis-best-rhea.toml" \
+                           --set planner.horizon=$h
                        done ;;
-    shift)             for s in true false; do
-                         bench "shift-$s" "$SMALL" random --planner rhea --set planner.shift_buffer=$s
-                       done ;;
+    shift)             bench shift-true "$SWEEP" random --config "$PRELIM/thesis-best-rhea.toml" \
+                         --set planner.shift_buffer=true ;;
     *) echo "unknown row $row" >&2; exit 2 ;;
   esac
 done

@@ -26,6 +26,7 @@ ROWS = [  # (run directory, label)
     ("rmhc-tuned-random", "RMHC, tuned (NTBEA)"),
     ("rhea-preliminary-random", "RHEA, thesis preliminary parameters"),
     ("rmhc-preliminary-random", "RMHC, thesis preliminary parameters"),
+    ("thesis-best-random", "RHEA, the thesis's best parameters"),
     ("random_shooting-random", "random shooting, equal compute"),
     ("cem-random", "CEM, equal compute"),
     ("mcts-random", "MCTS, equal compute"),
@@ -33,9 +34,9 @@ ROWS = [  # (run directory, label)
     ("rmhc-tuned-simple", "RMHC, tuned: simple track"),
     ("rhea-preliminary-simple", "RHEA, preliminary: simple track"),
     ("rmhc-preliminary-simple", "RMHC, preliminary: simple track"),
-    ("shift-true-random", "RHEA, tuned, shift buffer on"),
-    ("shift-false-random", "RHEA, tuned, shift buffer off"),
-] + [(f"horizon{h}-random", f"RHEA, tuned, horizon {h}") for h in (5, 10, 15, 20, 30)]
+    ("shift-true-random", "RHEA, thesis's best, shift buffer on (off: the thesis's best row)"),
+] + [(f"horizon{h}-random", f"RHEA, thesis's best, horizon {h}") for h in (5, 15, 20, 30)]
+SWEEP_DIRS = {h: "thesis-best-random" if h == 10 else f"horizon{h}-random" for h in (5, 10, 15, 20, 30)}
 
 THESIS = [  # thesis table 5.6, random tracks
     ("thesis model M (random data only) + RHEA", "64 +- 5", 64),
@@ -94,13 +95,13 @@ def main() -> None:
     FigureCanvasAgg(fig)
     fig.savefig(out / "headline.png", dpi=110, bbox_inches="tight")
 
-    sweep = [(h, found[f"horizon{h}-random"]) for h in (5, 10, 15, 20, 30) if f"horizon{h}-random" in found]
+    sweep = [(h, found[d]) for h, d in SWEEP_DIRS.items() if d in found]
     if sweep:
         fig = Figure(figsize=(5, 3.2))
         ax = fig.add_subplot(1, 1, 1)
         ax.errorbar([h for h, _ in sweep], [r["mean"] for _, r in sweep], yerr=[r["std"] for _, r in sweep],
                     marker="o", capsize=3)
-        ax.set_xlabel("horizon (tuned RHEA otherwise)")
+        ax.set_xlabel("horizon (the thesis's best RHEA otherwise)")
         ax.set_ylabel(f"mean score over {sweep[0][1]['n']} random tracks")
         FigureCanvasAgg(fig)
         fig.savefig(out / "horizon.png", dpi=110, bbox_inches="tight")

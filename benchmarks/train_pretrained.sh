@@ -16,7 +16,8 @@ WP=${WP:-.venv/bin/worldplan}
 WORK=${WORK:-runs/pretrained}
 DATA=${DATA:-data/pretrained}
 CONFIG=benchmarks/pretrained.toml
-TUNE_EVALS=${TUNE_EVALS:-30}
+RHEA_EVALS=${RHEA_EVALS:-24}   # NTBEA evaluations (the thesis ran 100; each is 5 cases x 100 steps)
+RMHC_EVALS=${RMHC_EVALS:-12}
 mkdir -p "$WORK"
 stamp() { date -u +%FT%TZ; }
 timed() {  # timed NAME command...: run, append the wall time to $WORK/timings.tsv
@@ -28,15 +29,17 @@ timed() {  # timed NAME command...: run, append the wall time to $WORK/timings.t
 
 echo "[$(stamp)] torch sees: $(.venv/bin/python -c 'import torch; print("cuda " + torch.cuda.get_device_name(0) if torch.cuda.is_available() else "cpu only")')"
 timed collect "$WP" collect --config "$CONFIG" --out "$DATA" --no-progress
-timed train-vae "$WP" train-vae --config "$CONFIG" "$DATA" --out "$WORK/vae" --no-progress
-timed train-mdrnn "$WP" train-mdrnn --config "$CONFIG" "$DATA" --vae "$WORK/vae/model.pt" \
-  --out "$WORK/mdrnn" --no-progress
+# A finished stage (its eval.json / model_test.json written) is skipped; an interrupted one resumes.
+[ -f "$WORK/vae/eval.json" ] || timed train-vae "$WP" train-vae --config "$CONFIG" "$DATA" --out "$WORK/vae" \
+  --no-progress
+[ -f "$WORK/mdrnn/eval.json" ] || timed train-mdrnn "$WP" train-mdrnn --config "$CONFIG" "$DATA" \
+  --vae "$WORK/vae/model.pt" --out "$WORK/mdrnn" --no-progress
 # The model tests pass or fail on their rank-order checks; a failed check is a finding, not a stop.
-timed test-model "$WP" test-model --vae "$WORK/vae/model.pt" --mdrnn "$WORK/mdrnn/model.pt" \
-  --out "$WORK/model_test" || true
-for planner in rhea rmhc; do
-  timed "tune-$planner" "$WP" tune --vae "$WORK/vae/model.pt" --mdrnn "$WORK/mdrnn/model.pt" \
-    --planner "$planner" --evals "$TUNE_EVALS" --out "$WORK/tune-$planner" --no-progress
-done
-timed export .venv/bin/python benchmarks/export_pretrained.py --work "$WORK" --data "$DATA" --out pretrained
-echo "[$(stamp)] done: pretrained/ holds the model, its card and the tuned planner configs"
+[ -f "$WORK/model_test/model_test.json" ] || timed test-model "$WP" test-model --vae "$WORK/vae/model.pt" \
+  --mdrnn "$WORK/mdrnn/model.pt" --out "$WORK/model_test" || true
+timed tune-rhea "$WP" tune --vae "$WORK/vae/model.pt" --mdrnn "$WORK/mdrnn/model.pt" --planner rhea \
+  --evals "$RHEA_EVALS" --out "$WORK/tune-rhea" --no-progress
+timed tune-rmhc "$WP" tune --vae "$WORK/vae/model.pt" --mdrnn "$WORK/mdrnn/model.pt" --planner rmhc \
+  --evals "$RMHC_EVALS" --out "$WORK/tune-rmhc" --no-progress
+timed export .venv/bin/python benchmarks/export_pretrained.py --work "$WORK" --data "$DATA"
+echo "[$(stamp)] done: src/worldplan/pretrained/ holds the model, its card and the tuned planner configs"

@@ -142,7 +142,7 @@ class LocalPool:
         while todo or suspects:
             if todo:
                 if self._pool is None:
-                    self._pool, self._started = self._open(min(self.workers, len(todo)))
+                    self._pool, self._started = self._open(self.workers)
                 batch, todo = todo, []
                 lost, unstarted = yield from self._run(self._pool, self._started, fn, tasks, batch, attempts)
                 if lost or unstarted:
@@ -268,7 +268,7 @@ class RayPool:
 
     def map(self, fn: Callable, tasks: Sequence[Task]) -> Iterator[Outcome]:
         ray = self.ray
-        while len(self._all) < min(self.workers, len(tasks)):
+        while len(self._all) < self.workers:
             self._idle.append(self._new_actor())
         attempts = [0] * len(tasks)
         todo = deque(range(len(tasks)))

@@ -198,7 +198,8 @@ def collect(cfg: Config, out: Path, progress: bool = True, run_task: TaskFn | No
     jobs = [Task((t,), _describe(t)) for t in tasks]
     try:
         with JsonLinesWriter(out / MANIFEST) as manifest, \
-                worker_pool(cfg.executor, cfg.collect.workers, _init_worker, (cfg,), log=bar.write) as pool:
+                worker_pool(cfg.executor, min(cfg.collect.workers, len(jobs)), _init_worker, (cfg,),
+                            log=bar.write) as pool:
             for outcome in pool.map(run_task, jobs):
                 if not outcome.ok:
                     report.failures.append((outcome.task.args[0], outcome.error))

@@ -178,6 +178,14 @@ def evaluate_world_model(vae: ConvVAE, mdrnn: MDRNN, cfg: Config, data_dirs: lis
     return world_model_report(vae, mdrnn, cfg, train, test, test_eps)
 
 
+def held_out_metrics(vae: ConvVAE, mdrnn: MDRNN, cfg: Config, data_dirs: list[Path]) -> dict[str, float]:
+    """MDRNN test metrics on the held-out episodes alone (no baselines, so no training data is
+    encoded): the quick comparison of several models on one split and one ``seq_len``."""
+    _, test_eps = load_split(Dataset(data_dirs), cfg.train_mdrnn.test_fraction, cfg.train_mdrnn.seed)
+    sampler = SequenceSampler(encode_episodes(vae, test_eps), cfg.train_mdrnn.seq_len)
+    return evaluate_mdrnn(mdrnn, sampler, cfg.mdrnn, cfg.train_mdrnn.batch_size)
+
+
 def world_model_report(vae: ConvVAE, mdrnn: MDRNN, cfg: Config, train: SequenceSampler, test: SequenceSampler,
                        test_eps: list[Episode]) -> dict:
     """The evaluation JSON: VAE test MSE, MDRNN test metrics, the baselines and the margins."""

@@ -1,0 +1,82 @@
+"""Reward MSE against planning score across trained world models (thesis figure 5.19).
+
+    python benchmarks/reward_vs_score.py                      # the models of this repo's runs
+    python benchmarks/reward_vs_score.py --trials 5 --out runs/headline/reward_vs_score.png
+
+For each model (VAE + MDRNN run directory): the reward MSE and NLL on the held-out episodes of
+the shipped model's dataset (one split, sequences of 500 steps, so the numbers compare), and the
+mean score of the same planner (the tuned RHEA of the shipped model) on the same first
+``--trials`` random tracks, from a ``worldplan benchmark`` run it makes (resumable) or reuses.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from worldplan.config import load_config
+from worldplan.files import read_json_lines
+from worldplan.models.checkpoint import load_model
+from worldplan.training.mdrnn import held_out_metrics
+
+ROOT = Path(__file__).resolve().parent.parent
+MODELS = [  # label, MDRNN checkpoint, benchmark directory (made if missing)
+    ("model L (shipped: 512 units, seq 500)", "runs/pretrained/mdrnn/model.pt", "runs/headline/rhea-tuned-random"),
+    ("512 units, seq 64", "runs/variants/seq64/model.pt", "runs/models/seq64"),
+    ("512 units, seq 64, reward weight 10", "runs/variants/seq64-rw10/model.pt", "runs/models/seq64-rw10"),
+]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--trials", type=int, default=5)
+    parser.add_argument("--vae", type=Path, default=ROOT / "runs/pretrained/vae/model.pt")
+    parser.add_argument("--data", type=Path, default=ROOT / "data/pretrained")
+    parser.add_argument("--out", type=Path, default=ROOT / "runs/headline/reward_vs_score.png")
+    args = parser.parse_args()
+    cfg = load_config(config_file=ROOT / "benchmarks/pretrained.toml")
+    vae = load_model(args.vae, "vae")
+    rows = []
+    for label, mdrnn_path, bench in MODELS:
+        bench = ROOT / bench
+        trials_file = bench / "trials.jsonl"
+        have = read_json_lines(trials_file) if trials_file.is_file() else []
+        if len(have) < args.trials:
+            subprocess.run([sys.executable, "-m", "worldplan", "benchmark", "--vae", str(args.vae), "--mdrnn",
+                            str(ROOT / mdrnn_path), "--config", str(ROOT / "src/worldplan/pretrained/rhea.toml"),
+                            "--trials", str(args.trials), "--out", str(bench), "--no-progress"], check=True)
+            have = read_json_lines(trials_file)
+        scores = np.array([t["score"] for t in sorted(have, key=lambda t: t["trial"])[: args.trials]])
+        with torch.no_grad():
+            metrics = held_out_metrics(vae, load_model(ROOT / mdrnn_path, "mdrnn"), cfg, [args.data])
+        rows.append({"model": label, "reward_mse": float(metrics["reward"]), "nll_per_dim": float(metrics["gmm"]),
+                     "score_mean": float(scores.mean()), "score_std": float(scores.std()), "trials": len(scores)})
+        print(json.dumps(rows[-1]))
+    print("\n| model | held-out reward MSE | NLL / dim | mean score (tracks) |\n| --- | ---: | ---: | --- |")
+    for r in rows:
+        print(f"| {r['model']} | {r['reward_mse']:.4f} | {r['nll_per_dim']:.3f} | "
+              f"{r['score_mean']:.0f} +- {r['score_std']:.0f} ({r['trials']}) |")
+    fig = Figure(figsize=(5, 3.4))
+    ax = fig.add_subplot(1, 1, 1)
+    for r in rows:
+        ax.errorbar(r["reward_mse"], r["score_mean"], yerr=r["score_std"], marker="o", capsize=3, label=r["model"])
+    ax.set_xlabel("held-out reward MSE")
+    ax.set_ylabel(f"mean score, tuned RHEA, {args.trials} random tracks")
+    ax.legend(fontsize=6)
+    FigureCanvasAgg(fig)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(args.out, dpi=110, bbox_inches="tight")
+    args.out.with_suffix(".json").write_text(json.dumps(rows, indent=2))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
