@@ -85,9 +85,12 @@ def test_local_a_task_that_kills_its_worker_is_pinned_and_reported_the_others_co
     assert [o.result for o in outcomes if o.ok] == [0, 1, 3, 4]
 
 
-def test_a_failing_worker_setup_reports_every_task():
-    outcomes, _ = run(LOCAL, square, [(1,), (2,)], setup=always_raises, setup_args=(0,))
-    assert all(not o.ok and "starting up" in o.error for o in outcomes)
+def test_a_failing_worker_setup_reports_every_task_and_every_later_map():
+    tasks = [Task((1,), "task 1"), Task((2,), "task 2")]
+    with worker_pool(LOCAL, 2, always_raises, (0,), log=lambda m: None) as pool:
+        for _ in range(2):  # the broken pool is replaced, not reused
+            outcomes = list(pool.map(square, tasks))
+            assert len(outcomes) == 2 and all(not o.ok and "starting up" in o.error for o in outcomes)
 
 
 # ---------------------------------------------------------------------------------------------- Ray

@@ -98,3 +98,17 @@ def test_no_shipped_model_is_a_clear_error(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(pretrained, "VAE", tmp_path / "missing.pt")
     assert main(["benchmark", "--trials", "1", "--out", str(tmp_path)]) == 2
     assert "no shipped model" in capsys.readouterr().err
+
+
+def test_the_shipped_model_drives_a_real_track_by_default(tmp_path, capsys):
+    """What the README's main command runs, cut to a few steps and a small planner."""
+    from worldplan import pretrained
+    from worldplan.models.checkpoint import read_checkpoint
+
+    assert pretrained.available() and pretrained.tuned_planner("rhea") is not None
+    assert sum(p.stat().st_size for p in pretrained.FOLDER.glob("*.pt")) <= 30e6
+    assert read_checkpoint(pretrained.MDRNN)["arch"]["hidden"] == 512
+    assert main(["play", "--seed", "4", "--steps", "4", "--no-video", "--out", str(tmp_path),
+                 "--set", "planner.population=2", "--set", "planner.generations=1"]) == 0
+    assert "score" in capsys.readouterr().out
+    assert json.loads((tmp_path / "result.json").read_text())["steps"] == 4

@@ -144,8 +144,9 @@ class LocalPool:
                 if self._pool is None:
                     self._pool, self._started = self._open(self.workers)
                 batch, todo = todo, []
-                lost, unstarted = yield from self._run(self._pool, self._started, fn, tasks, batch, attempts)
-                if lost or unstarted:
+                broken, lost, unstarted = yield from self._run(self._pool, self._started, fn, tasks, batch,
+                                                               attempts)
+                if broken:
                     self.close(cancel=True)
                 if lost:
                     self.log(f"a worker process died while running {', '.join(tasks[i].label for i in lost)}; "
@@ -156,7 +157,7 @@ class LocalPool:
                 index = suspects.popleft()
                 pool, started = self._open(1)
                 try:
-                    lost, _ = yield from self._run(pool, started, fn, tasks, [index], attempts)
+                    _, lost, _ = yield from self._run(pool, started, fn, tasks, [index], attempts)
                 finally:
                     pool.shutdown(wait=True, cancel_futures=True)
                 if lost:
@@ -171,8 +172,9 @@ class LocalPool:
 
     def _run(self, pool: ProcessPoolExecutor, started: Any, fn: Callable, tasks: Sequence[Task], batch: list[int],
              attempts: list[int]):
-        """Run ``batch`` on ``pool``, yielding outcomes; returns (tasks in flight when a worker
-        died, tasks not started then). Tasks that raise are resubmitted while attempts remain."""
+        """Run ``batch`` on ``pool``, yielding outcomes; returns (whether a worker died, the tasks in
+        flight then, the tasks not started then). Tasks that raise are resubmitted while attempts
+        remain."""
         futures: dict[Future, int] = {pool.submit(_announce_and_run, fn, i, tasks[i].args): i for i in batch}
         settled: set[int] = set()  # finished, or failed for good
         seen_started: set[int] = set()
@@ -206,7 +208,7 @@ class LocalPool:
                     futures[retry] = index
                     pending.add(retry)
         if not broken:
-            return [], []
+            return False, [], []
         seen_started |= _drain(started)
         unsettled = [i for i in batch if i not in settled]
         lost = [i for i in unsettled if i in seen_started]
@@ -215,8 +217,8 @@ class LocalPool:
             self.log(message)
             for i in unsettled:
                 yield Outcome(tasks[i], i, error=message, attempts=attempts[i] + 1)
-            return [], []
-        return lost, [i for i in unsettled if i not in seen_started]
+            return True, [], []
+        return True, lost, [i for i in unsettled if i not in seen_started]
 
 
 # ---------------------------------------------------------------------------------------------- Ray
