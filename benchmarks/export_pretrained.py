@@ -1,6 +1,7 @@
 """Write the shipped model folder (worldplan/pretrained) from a finished train_pretrained.sh run.
 
-    python benchmarks/export_pretrained.py --work runs/pretrained --data data/pretrained
+    python benchmarks/export_pretrained.py --work runs/pretrained --mdrnn-run mdrnn-speed \
+        --data data/pretrained data/pretrained-speed
 
 Stores the VAE and MDRNN in half precision, checks on the held-out episodes that the
 half-precision weights give the same test metrics as float32, copies the tuned planner
@@ -28,15 +29,15 @@ OUT = ROOT / "src" / "worldplan" / "pretrained"
 CONFIG = ROOT / "benchmarks" / "pretrained.toml"
 
 
-def held_out(vae_path: Path, mdrnn_path: Path, data: Path, cfg) -> dict:
+def held_out(vae_path: Path, mdrnn_path: Path, data: list[Path], cfg) -> dict:
     vae, mdrnn = load_model(vae_path, "vae"), load_model(mdrnn_path, "mdrnn")
     with torch.no_grad():
-        return {k: round(float(v), 5) for k, v in held_out_metrics(vae, mdrnn, cfg, [data]).items()}
+        return {k: round(float(v), 5) for k, v in held_out_metrics(vae, mdrnn, cfg, data).items()}
 
 
 def data_summary(data: Path) -> dict:
     entries = read_json_lines(data / "manifest.jsonl")
-    return {"episodes": len(entries), "frames": int(sum(e["length"] for e in entries)),
+    return {"dataset": data.name, "episodes": len(entries), "frames": int(sum(e["length"] for e in entries)),
             "policies": dict(Counter(e["policy"] for e in entries)),
             "starts": dict(Counter(e["start"] for e in entries)),
             "track_seeds": f"{min(e['seed'] for e in entries)}..{max(e['seed'] for e in entries)}"}
@@ -69,13 +70,15 @@ def tuned_section(work: Path, planner: str, out: Path) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--work", type=Path, default=ROOT / "runs" / "pretrained")
-    parser.add_argument("--data", type=Path, default=ROOT / "data" / "pretrained")
+    parser.add_argument("--mdrnn-run", default="mdrnn", help="the MDRNN run directory under --work to ship")
+    parser.add_argument("--data", type=Path, nargs="+", default=[ROOT / "data" / "pretrained"],
+                        help="every dataset the MDRNN was trained on (the VAE: the first)")
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args()
     cfg = load_config(config_file=CONFIG)
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
-    sources = {"vae": args.work / "vae" / "model.pt", "mdrnn": args.work / "mdrnn" / "model.pt"}
+    sources = {"vae": args.work / "vae" / "model.pt", "mdrnn": args.work / args.mdrnn_run / "model.pt"}
     meta = {}
     for kind, source in sources.items():
         raw = read_checkpoint(source)
@@ -86,8 +89,12 @@ def main() -> None:
     half = held_out(out / "vae.pt", out / "mdrnn.pt", args.data, cfg)
     tuned = [tuned_section(args.work, planner, out) for planner in ("rhea", "rmhc")]
     timings = [line.split("\t") for line in (args.work / "timings.tsv").read_text().splitlines() if line]
-    evaluation = json.loads((args.work / "mdrnn" / "eval.json").read_text())
-    data = data_summary(args.data)
+    evaluation = json.loads((args.work / args.mdrnn_run / "eval.json").read_text())
+    datasets = [data_summary(d) for d in args.data]
+    frames, episodes = sum(d["frames"] for d in datasets), sum(d["episodes"] for d in datasets)
+    data_lines = "\n".join(f"- `{d['dataset']}`: {d['episodes']} episodes, {d['frames']:,} frames; policies "
+                           f"{d['policies']}; starts {d['starts']}; track seeds {d['track_seeds']}"
+                           for d in datasets)
     sizes = {p.name: p.stat().st_size for p in sorted(out.glob("*.pt"))}
     vae_arch, mdrnn_arch = read_checkpoint(out / "vae.pt")["arch"], read_checkpoint(out / "mdrnn.pt")["arch"]
     machine = f"{platform.machine()} {platform.processor()}".strip()
@@ -102,16 +109,19 @@ tuned for it (`rhea.toml`, `rmhc.toml`) under any `--preset/--config/--set` of t
 
 ## Data
 
-{data['episodes']} episodes, **{data['frames']:,} frames** of real game (the thesis's model L saw 20,000
-rollouts, about 20 million frames). Policies: {data['policies']}; starts: {data['starts']};
-track seeds {data['track_seeds']} (disjoint from the benchmark's 0..99 and the model tests' 100, 101).
+{episodes} episodes, **{frames:,} frames** of real game (the thesis's model L saw 20,000
+rollouts, about 20 million frames); track seeds disjoint from the benchmark's 0..99 and the model
+tests' 100, 101. The VAE saw the first dataset, the MDRNN all of them.
+
+{data_lines}
 
 ## Model and training
 
 ConvVAE N_z {vae_arch['n_z']}; MDRNN {mdrnn_arch['hidden']} LSTM units, {mdrnn_arch['gaussians']} Gaussians,
 trained on sequences of {cfg.train_mdrnn.seq_len} steps (thesis model L: 512 units, sequences of 500, N_z 64).
-Configuration: `benchmarks/pretrained.toml`. Best epochs: VAE {meta['vae']['epoch']}, MDRNN
-{meta['mdrnn']['epoch']}; trained on {meta['mdrnn'].get('device', 'cpu')}.
+Configuration: `benchmarks/pretrained.toml` (the fine-tuning stage's overrides are in
+`benchmarks/train_pretrained.sh`). Best epochs: VAE {meta['vae']['epoch']}, MDRNN
+{meta['mdrnn']['epoch']} (of the run `{args.mdrnn_run}`); trained on {meta['mdrnn'].get('device', 'cpu')}.
 Machine: {machine}, {torch.get_num_threads()} torch threads, torch {torch.__version__}.
 
 | stage | wall seconds | finished |
@@ -142,7 +152,7 @@ Float32 (training run) against the float16 weights shipped here, same held-out w
 {chr(10).join(tuned)}
 """
     (out / "CARD.md").write_text(card)
-    (out / "card.json").write_text(json.dumps({"data": data, "timings": timings, "eval": evaluation,
+    (out / "card.json").write_text(json.dumps({"data": datasets, "timings": timings, "eval": evaluation,
                                                "held_out_float32": full, "held_out_float16": half,
                                                "sizes": sizes}, indent=2))
     print(card)

@@ -89,6 +89,28 @@ def test_noisy_expert_makes_mistakes_and_recovers():
     assert env.tiles[0] > 80
 
 
+def test_expert_with_speed_changes_drives_stops_and_varies_its_pedals():
+    from worldplan.env import make_env
+
+    cfg = load_config(overrides=["expert.speed_change_prob=0.03", "expert.stop_prob=0.5"])
+    env = make_env(cfg.env)
+    policy = make_policy("expert", cfg, env)
+    view = PrivilegedView(env)
+    frame, _ = env.reset(seed=12)
+    policy.reset(np.random.default_rng(2))
+    speeds, actions = [], []
+    for _ in range(600):
+        action = policy.act(frame)
+        frame, *_ = env.step(action)
+        speeds.append(view.car().speed)
+        actions.append(action)
+    speeds, actions = np.array(speeds), np.array(actions)
+    assert speeds.max() > 30 and (speeds < 2).mean() > 0.05  # it drives and it stops
+    brakes = np.unique(actions[actions[:, 2] > 0, 2])
+    assert len(brakes) >= 3  # brake strengths vary, not one fixed level
+    assert not (actions[:, 1] * actions[:, 2]).any()  # never gas and brake at once
+
+
 def test_passive_stands_still(env):
     off_road, speeds = _drive(env, "passive", seed=0, steps=50)
     assert speeds.max() < 1e-3

@@ -62,6 +62,20 @@ def test_training_reduces_the_loss(world):
         assert min(h["test"]["loss"] for h in history) < history[0]["test"]["loss"]
 
 
+def test_fine_tuning_with_init_starts_from_the_given_mdrnn(world, tmp_path):
+    args = ["train-mdrnn", "--preset", "tiny", str(world / "data"), "--vae", str(world / "vae/model.pt"),
+            "--set", "train_mdrnn.epochs=1", "--no-progress"]
+    assert main(args + ["--init", str(world / "mdrnn/model.pt"), "--out", str(tmp_path / "tuned")]) == 0
+    assert main(args + ["--out", str(tmp_path / "fresh")]) == 0
+
+    def first_test_loss(run):
+        return torch.load(tmp_path / run / STATE_FILE, weights_only=True)["history"][0]["test"]["loss"]
+
+    trained = torch.load(world / "mdrnn" / STATE_FILE, weights_only=True)["history"]
+    assert first_test_loss("tuned") < first_test_loss("fresh")
+    assert first_test_loss("tuned") < trained[0]["test"]["loss"]  # it goes on from 30 epochs, not from 0
+
+
 def test_eval_model_and_dream_commands(world, tmp_path, capsys):
     out = tmp_path / "eval.json"
     assert main(["eval-model", "--preset", "tiny", str(world / "data"), "--vae", str(world / "vae/model.pt"),
@@ -154,6 +168,22 @@ def test_split_is_by_episode_and_deterministic():
     assert split_episodes(20, 0.25, seed=3) == (train, test)
     assert split_episodes(20, 0.25, seed=4) != (train, test)
     assert all(split_episodes(n, 0.1, 0)[1] for n in range(2, 12))  # always something to test on
+
+
+def test_adding_a_dataset_keeps_the_test_episodes_of_the_first_on_the_test_side(world, tmp_path):
+    import shutil
+
+    from worldplan.data.dataset import Dataset
+    from worldplan.training.data import load_split
+
+    more = tmp_path / "more"
+    shutil.copytree(world / "data", more)
+    alone_train, alone_test = load_split(Dataset([world / "data"]), 0.3, seed=0)
+    both_train, both_test = load_split(Dataset([world / "data", more]), 0.3, seed=0)
+    seeds = [e.meta["seed"] for e in alone_test]
+    assert [e.meta["seed"] for e in both_test[:len(alone_test)]] == seeds  # the same, first directory first
+    assert [e.meta["seed"] for e in both_train[:len(alone_train)]] == [e.meta["seed"] for e in alone_train]
+    assert len(both_test) == 2 * len(alone_test)  # and the new directory is split on its own
 
 
 @pytest.mark.parametrize("seq_len", [64, 500])

@@ -39,6 +39,15 @@ class Command:
     uses_model: bool = False  # takes --vae/--mdrnn, defaulting to the shipped model
 
 
+def _report_missing(messages: list[str], what: str) -> int:
+    """Print one error line per failed task and how many are missing; exit status 1 if any."""
+    for message in messages:
+        print(f"error: {message}", file=sys.stderr)
+    if messages:
+        print(f"error: {len(messages)} {what} missing; run the same command again to retry them", file=sys.stderr)
+    return 1 if messages else 0
+
+
 # ---------------------------------------------------------------------------------------------- collect
 
 
@@ -67,12 +76,8 @@ def _collect(args: argparse.Namespace, cfg: Config) -> int:
     print(f"{out}: {report.written} episodes written now ({report.steps} steps in {report.seconds:.1f} s"
           f"{rate}), {report.present_before} were already there")
     print(summary(Dataset([out])))
-    for task, message in report.failures:
-        print(f"error: episode {task.index} (seed {task.seed}, {task.policy}, start {task.start}): {message}",
-              file=sys.stderr)
-    if report.failures:
-        print(f"error: {len(report.failures)} episodes missing; run the same command again to retry them",
-              file=sys.stderr)
+    _report_missing([f"episode {task.index} (seed {task.seed}, {task.policy}, start {task.start}): {message}"
+                     for task, message in report.failures], "episodes")
     return 0 if report.complete else 1
 
 
@@ -123,6 +128,8 @@ def _train_vae(args: argparse.Namespace, cfg: Config) -> int:
 def _train_mdrnn_arguments(p: argparse.ArgumentParser) -> None:
     _data_arguments(p)
     p.add_argument("--vae", type=Path, required=True, metavar="PATH", help="VAE checkpoint (model.pt)")
+    p.add_argument("--init", type=Path, metavar="PATH",
+                   help="fine-tune: start from this MDRNN checkpoint (same architecture) instead of random weights")
     p.add_argument("--out", type=Path, metavar="DIR",
                    help="run directory (default: runs/mdrnn-<preset>-seed<seed>); an existing one is resumed")
 
@@ -144,7 +151,8 @@ def _train_mdrnn(args: argparse.Namespace, cfg: Config) -> int:
     from worldplan.training.mdrnn import train_mdrnn
 
     out = args.out or Path("runs") / f"mdrnn-{args.preset or 'default'}-seed{cfg.train_mdrnn.seed}"
-    result = train_mdrnn(cfg, args.data, args.vae, out, skip_bad=args.skip_bad, progress=not args.no_progress)
+    result = train_mdrnn(cfg, args.data, args.vae, out, skip_bad=args.skip_bad, progress=not args.no_progress,
+                         init=args.init)
     print(f"{out}/model.pt trained; figures {out}/imagined.png, {out}/loss_curves.png; metrics {out}/eval.json")
     _print_world_model_report(result)
     return 0
@@ -298,13 +306,7 @@ def _benchmark(args: argparse.Namespace, cfg: Config) -> int:
     if results:
         print(describe(results))
         print(f"wrote {out}/trials.jsonl, {out}/scores.png")
-    for message in failures:
-        print(f"error: {message}", file=sys.stderr)
-    if failures:
-        print(f"error: {len(failures)} of {args.trials} trials missing; run the same command again to retry them",
-              file=sys.stderr)
-        return 1
-    return 0
+    return _report_missing(failures, f"of {args.trials} trials")
 
 
 # ---------------------------------------------------------------------------------------------- model tests
@@ -356,9 +358,8 @@ def _test_planner(args: argparse.Namespace, cfg: Config) -> int:
     if args.expert:
         line += f" (expert: {expert_reference(cfg, find_starts(cfg.env), args.steps):.1f})"
     print(line)
-    for message in result["failures"]:
-        print(f"error: {message}; the sum leaves this case out", file=sys.stderr)
-    return 1 if result["failures"] else 0
+    return _report_missing([f"{message}; the sum leaves this case out" for message in result["failures"]],
+                           f"of {len(result['cases']) + len(result['failures'])} planner cases")
 
 
 def _tune_arguments(p: argparse.ArgumentParser) -> None:

@@ -90,6 +90,11 @@ class ExpertConfig:
     drift_prob: float = param(0.004, "noisy_expert: chance per step of starting a drift-out", low=0.0, high=1.0)
     drift_steps: int = param(15, "noisy_expert: length of a drift-out (hard steer and full gas) in steps",
                              low=1)
+    speed_change_prob: float = param(0.0, "chance per step of drawing a new speed cap and new pedal strengths "
+                                          "(0: always the full profile); varied speeds teach the model what "
+                                          "gas and brake do", low=0.0, high=1.0)
+    stop_prob: float = param(0.25, "with speed_change_prob > 0: share of the drawn speed caps that are a stop "
+                                   "(cap 0)", low=0.0, high=1.0)
 
 
 @dataclass

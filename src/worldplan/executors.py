@@ -57,11 +57,9 @@ class Outcome:
 
 
 def limit_threads(threads: int) -> None:
-    """Bound a worker's compute threads (torch and the BLAS libraries it may call)."""
+    """Bound a worker's torch compute threads (its intra-op pool, which also runs its BLAS calls)."""
     import torch
 
-    for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-        os.environ[name] = str(threads)
     torch.set_num_threads(threads)
 
 

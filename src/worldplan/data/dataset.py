@@ -73,11 +73,17 @@ class Dataset:
 
     def __iter__(self) -> Iterator[Episode]:
         """Every good episode; with ``skip_bad`` a bad one is reported and passed over."""
-        for ref in list(self.episodes):
+        return iter(self.load_many(list(range(len(self.episodes)))))
+
+    def load_many(self, indices: Sequence[int]) -> list[Episode]:
+        """Episodes ``indices``, fully checked; with ``skip_bad`` a bad one is reported and left out."""
+        episodes = []
+        for ref in [self.episodes[i] for i in indices]:
             try:
-                yield load_episode(ref.path)
+                episodes.append(load_episode(ref.path))
             except EpisodeFileError as err:
                 self._bad(err)
+        return episodes
 
     def verify(self) -> list[EpisodeFileError]:
         """Fully read every file; drop the bad ones from the dataset (or raise without skip_bad)."""

@@ -10,6 +10,10 @@ Off the road or badly misaligned it slows to ``recovery_speed`` until it is back
 The noisy variant adds smoothed steering noise and, now and then, a drift-out (hard steer at
 full gas for ``drift_steps`` steps) after which the same controller recovers: the data then shows
 mistakes and recoveries, not only perfect driving.
+
+With ``speed_change_prob > 0`` (either variant) the driver now and then draws a new speed cap
+(sometimes a stop) and new gas and brake strengths, so the data holds the same road driven at
+many speeds, with gas, coasting and braking each followed by what they do.
 """
 
 from __future__ import annotations
@@ -55,6 +59,17 @@ class ExpertDriver:
         self._drift_left = 0
         self._drift_steer = 0.0
         self._lost = False
+        self._speed_cap = self.cfg.max_speed
+        self._gas, self._brake = self.cfg.gas, self.cfg.brake
+        if self.cfg.speed_change_prob > 0:  # start in a drawn regime too: sometimes standing still
+            self._vary_speed()
+
+    def _vary_speed(self) -> None:
+        """Draw a new speed cap (a stop with probability ``stop_prob``) and pedal strengths."""
+        stop = self._rng.random() < self.cfg.stop_prob
+        self._speed_cap = 0.0 if stop else float(self._rng.uniform(5.0, self.cfg.max_speed))
+        self._gas = float(self._rng.uniform(0.2, 1.0))
+        self._brake = float(self._rng.uniform(0.2, 1.0))
 
     def _nearest(self, position: np.ndarray) -> int:
         window = (self._index + np.arange(-_NEAREST_BEHIND, _NEAREST_AHEAD)) % self._n
@@ -84,18 +99,20 @@ class ExpertDriver:
         # steer on the angle expected a moment from now, which damps spins and overshoot
         steer = float(np.clip(-self.cfg.steer_gain * (alpha - self.cfg.yaw_damping * car.angular_velocity),
                               -1.0, 1.0))
-        target_speed = self._target_speed(self._index, car.speed)
+        target_speed = min(self._target_speed(self._index, car.speed), self._speed_cap)
         self._lost = off_centre > self._half_width or abs(alpha) > 0.6
         if self._lost:  # slow down until back on the road and aligned
             target_speed = min(target_speed, self.cfg.recovery_speed)
         gas = brake = 0.0
         if car.speed < target_speed:
-            gas = self.cfg.gas * (1.0 - 0.5 * abs(steer))  # rear-wheel drive: less gas when turning
+            gas = self._gas * (1.0 - 0.5 * abs(steer))  # rear-wheel drive: less gas when turning
         elif car.speed > target_speed + 2.0:
-            brake = self.cfg.brake
+            brake = self._brake
         return np.array([steer, gas, brake], dtype=np.float32)
 
     def act(self, frame: np.ndarray) -> np.ndarray:
+        if self.cfg.speed_change_prob > 0 and self._rng.random() < self.cfg.speed_change_prob:
+            self._vary_speed()
         action = self.clean_action()
         if not self.noisy:
             return action

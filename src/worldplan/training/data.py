@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -24,12 +25,26 @@ def split_episodes(n: int, test_fraction: float, seed: int) -> tuple[list[int], 
 
 
 def load_split(dataset: Dataset, test_fraction: float, seed: int) -> tuple[list[Episode], list[Episode]]:
-    """Load every episode (fully checked) and split them by episode."""
+    """Load every episode (fully checked) and split them by episode, each dataset directory of two
+    or more episodes on its own: adding a directory (fine-tuning on more data) leaves the test
+    episodes of the others on the test side. Single-episode directories train, unless that would
+    leave nothing to test on, in which case all episodes are split together."""
     if len(dataset) < 2:
         raise ValueError(f"need at least 2 episodes to hold some out for testing, the dataset has {len(dataset)}")
-    episodes = list(dataset)
-    train, test = split_episodes(len(episodes), test_fraction, seed)
-    return [episodes[i] for i in train], [episodes[i] for i in test]
+    groups: dict[Path, list[int]] = {}
+    for i, ref in enumerate(dataset.episodes):
+        groups.setdefault(ref.path.parent, []).append(i)
+    train, test = [], []
+    for members in groups.values():
+        if len(members) == 1:
+            train += members
+            continue
+        group_train, group_test = split_episodes(len(members), test_fraction, seed)
+        train += [members[j] for j in group_train]
+        test += [members[j] for j in group_test]
+    if test_fraction > 0 and not test:
+        train, test = split_episodes(len(dataset), test_fraction, seed)
+    return dataset.load_many(sorted(train)), dataset.load_many(sorted(test))
 
 
 def stack_frames(episodes: list[Episode]) -> torch.Tensor:
