@@ -17,7 +17,7 @@ SMALL=${SMALL:-10}         # random tracks for every other row, and runs of the 
 SWEEP=${SWEEP:-$SMALL}     # random tracks per point of the horizon sweep and the shift-buffer rows
 MCTS_ITERATIONS=${MCTS_ITERATIONS:-}   # default: equal compute (population x generations simulations)
 WORKERS=${WORKERS:-2}
-ROWS=${ROWS:-"rhea-tuned rmhc-tuned rhea-simple rmhc-simple rhea-preliminary rmhc-preliminary thesis-best random_shooting cem mcts horizon shift"}
+ROWS=${ROWS:-"rhea-tuned rmhc-tuned rhea-simple rmhc-simple rhea-preliminary rmhc-preliminary thesis-best random_shooting cem mcts horizon shift repeat"}
 PRELIM=benchmarks/configs
 bench() {  # bench ROW TRACKS KIND [worldplan benchmark args...]
   local row=$1 trials=$2 tracks=$3; shift 3
@@ -28,12 +28,12 @@ bench() {  # bench ROW TRACKS KIND [worldplan benchmark args...]
 EXTRA=("$@")
 # The shipped planner parameters, to give the baselines the same compute (model steps per decision)
 # and the sweeps the same base.
-read -r POP GENS HORIZON < <(.venv/bin/python -c '
+read -r POP GENS HORIZON REPEAT < <(.venv/bin/python -c '
 from worldplan import pretrained
 from worldplan.config import load_config
 p = load_config(base_file=pretrained.tuned_planner("rhea")).planner
-print(p.population, p.generations, p.horizon)')
-echo "tuned RHEA: population $POP, generations $GENS, horizon $HORIZON"
+print(p.population, p.generations, p.horizon, p.action_repeat)')
+echo "tuned RHEA: population $POP, generations $GENS, horizon $HORIZON, each action held $REPEAT steps"
 for row in $ROWS; do
   case $row in
     rhea-tuned)        bench rhea-tuned "$TRACKS" random --planner rhea ;;
@@ -45,13 +45,14 @@ for row in $ROWS; do
     rmhc-preliminary)  bench rmhc-preliminary "$SMALL" random --config "$PRELIM/preliminary-rmhc.toml"
                        bench rmhc-preliminary "$SMALL" simple --config "$PRELIM/preliminary-rmhc.toml" ;;
     # Equal compute: as many model steps per decision as the tuned RHEA (population x generations
-    # plans of the same horizon; MCTS: one simulation = one plan's worth of steps).
+    # plans of the same horizon and macro actions; MCTS: one simulation = one plan's worth of steps).
     random_shooting)   bench random_shooting "$SMALL" random --planner random_shooting \
                          --set planner.population="$POP" --set planner.generations="$GENS" \
-                         --set planner.horizon="$HORIZON" ;;
+                         --set planner.horizon="$HORIZON" --set planner.action_repeat="$REPEAT" ;;
     cem)               bench cem "$SMALL" random --planner cem --set planner.population="$POP" \
-                         --set planner.generations="$GENS" --set planner.horizon="$HORIZON" ;;
-    mcts)              bench mcts "$SMALL" random --planner mcts --set planner.horizon="$HORIZON" \
+                         --set planner.generations="$GENS" --set planner.horizon="$HORIZON" \
+                         --set planner.action_repeat="$REPEAT" ;;
+    mcts)              bench mcts "$SMALL" random --planner mcts --set planner.horizon="$((HORIZON * REPEAT))" \
                          --set planner.mcts_iterations="${MCTS_ITERATIONS:-$((POP * GENS))}" ;;
     thesis-best)       bench thesis-best "$SMALL" random --config "$PRELIM/thesis-best-rhea.toml" ;;
     # The sweeps vary one parameter of the thesis's best RHEA (cheaper per step than the tuned one);
@@ -59,6 +60,11 @@ for row in $ROWS; do
     horizon)           for h in 5 15 20 30; do
                          bench "horizon$h" "$SWEEP" random --config "$PRELIM/thesis-best-rhea.toml" \
                            --set planner.horizon=$h
+                       done ;;
+    # Macro actions: the tuned RHEA with each planned action held for 1 or 3 model steps (the tuned
+    # one holds each for $REPEAT, fixed while tuning by benchmarks/train_pretrained.sh).
+    repeat)            for r in 1 3; do
+                         bench "repeat$r" "$SWEEP" random --planner rhea --set planner.action_repeat=$r
                        done ;;
     shift)             bench shift-true "$SWEEP" random --config "$PRELIM/thesis-best-rhea.toml" \
                          --set planner.shift_buffer=true ;;

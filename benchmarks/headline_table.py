@@ -35,7 +35,8 @@ ROWS = [  # (run directory, label)
     ("rhea-preliminary-simple", "RHEA, preliminary: simple track"),
     ("rmhc-preliminary-simple", "RMHC, preliminary: simple track"),
     ("shift-true-random", "RHEA, thesis's best, shift buffer on (off: the thesis's best row)"),
-] + [(f"horizon{h}-random", f"RHEA, thesis's best, horizon {h}") for h in (5, 15, 20, 30)]
+] + [(f"horizon{h}-random", f"RHEA, thesis's best, horizon {h}") for h in (5, 15, 20, 30)] + [
+    (f"repeat{r}-random", f"RHEA, tuned, each action held {r} model step{'s' if r > 1 else ''}") for r in (1, 3)]
 SWEEP_DIRS = {h: "thesis-best-random" if h == 10 else f"horizon{h}-random" for h in (5, 10, 15, 20, 30)}
 
 THESIS = [  # thesis table 5.6, random tracks

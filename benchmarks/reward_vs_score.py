@@ -4,7 +4,8 @@
     python benchmarks/reward_vs_score.py --trials 5 --out runs/headline/reward_vs_score.png
 
 For each model (VAE + MDRNN run directory): the reward MSE and NLL on the held-out episodes of
-the shipped model's dataset (one split, sequences of 500 steps, so the numbers compare), and the
+the shipped model's first dataset (one split, which none of the models trained on; sequences of
+500 steps, so the numbers compare), and the
 mean score of the same planner (the tuned RHEA of the shipped model) on the same first
 ``--trials`` random tracks, from a ``worldplan benchmark`` run it makes (resumable) or reuses.
 """
@@ -29,8 +30,12 @@ from worldplan.training.mdrnn import held_out_metrics
 
 ROOT = Path(__file__).resolve().parent.parent
 MODELS = [  # label, MDRNN checkpoint, benchmark directory (made if missing)
-    ("model L (shipped: 512 units, seq 500)", "runs/pretrained/mdrnn/model.pt", "runs/headline/rhea-tuned-random"),
-    ("512 units, seq 64", "runs/variants/seq64/model.pt", "runs/models/seq64"),
+    ("shipped: model L fine-tuned on both datasets", "runs/pretrained/mdrnn-speed/model.pt",
+     "runs/headline/rhea-tuned-random"),
+    ("fine-tuned on 72 of the 168 varied-speed episodes", "runs/pretrained/mdrnn-speed72/model.pt",
+     "runs/models/speed72"),
+    ("model L, first dataset only", "runs/pretrained/mdrnn/model.pt", "runs/models/stage1"),
+    ("512 units, seq 64, first dataset", "runs/variants/seq64/model.pt", "runs/models/seq64"),
     ("512 units, seq 64, reward weight 10", "runs/variants/seq64-rw10/model.pt", "runs/models/seq64-rw10"),
 ]
 

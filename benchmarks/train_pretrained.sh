@@ -7,7 +7,7 @@
 # Stages (each one is resumable: rerun the script after an interruption and it goes on):
 #   1. collect 120 mixed episodes (expert, noisy expert, Brownian, passive; mixed starts)
 #   2. train the ConvVAE (N_z 64)         3. train the MDRNN (512 units, sequences of 500)
-#   4. collect 72 episodes driven at many speeds (benchmarks/pretrained-speed.toml) and fine-tune
+#   4. collect 168 episodes driven at many speeds (benchmarks/pretrained-speed.toml) and fine-tune
 #      the MDRNN on both datasets (the VAE is kept: the frames are of the same kind)
 #   5. the scripted model tests           6. tune RHEA and RMHC with NTBEA on the planner cases
 #   7. export: half-precision checkpoints + card into pretrained/
@@ -20,6 +20,7 @@ DATA=${DATA:-data/pretrained}
 CONFIG=benchmarks/pretrained.toml
 RHEA_EVALS=${RHEA_EVALS:-24}   # NTBEA evaluations (the thesis ran 100; each is 5 cases x 100 steps)
 RMHC_EVALS=${RMHC_EVALS:-12}
+REPEAT=${REPEAT:-2}            # planner.action_repeat held fixed while tuning (benchmarks/headline.sh: the sweep)
 mkdir -p "$WORK"
 stamp() { date -u +%FT%TZ; }
 timed() {  # timed NAME command...: run, append the wall time to $WORK/timings.tsv
@@ -39,16 +40,16 @@ timed collect "$WP" collect --config "$CONFIG" --out "$DATA" --no-progress
 timed collect-speeds "$WP" collect --config benchmarks/pretrained-speed.toml --out "$DATA-speed" --no-progress
 [ -f "$WORK/mdrnn-speed/eval.json" ] || timed fine-tune-mdrnn "$WP" train-mdrnn --config "$CONFIG" "$DATA" \
   "$DATA-speed" --vae "$WORK/vae/model.pt" --init "$WORK/mdrnn/model.pt" --out "$WORK/mdrnn-speed" \
-  --set train_mdrnn.epochs=60 --set train_mdrnn.lr=0.0005 --set train_mdrnn.lr_patience=6 \
+  --set train_mdrnn.epochs=40 --set train_mdrnn.lr=0.0005 --set train_mdrnn.lr_patience=6 \
   --set train_mdrnn.early_stop=20 --no-progress
 MDRNN="$WORK/mdrnn-speed/model.pt"
 # The model tests pass or fail on their rank-order checks; a failed check is a finding, not a stop.
 [ -f "$WORK/model_test/model_test.json" ] || timed test-model "$WP" test-model --vae "$WORK/vae/model.pt" \
   --mdrnn "$MDRNN" --out "$WORK/model_test" || true
 timed tune-rhea "$WP" tune --vae "$WORK/vae/model.pt" --mdrnn "$MDRNN" --planner rhea \
-  --evals "$RHEA_EVALS" --out "$WORK/tune-rhea" --no-progress
+  --set planner.action_repeat="$REPEAT" --evals "$RHEA_EVALS" --out "$WORK/tune-rhea" --no-progress
 timed tune-rmhc "$WP" tune --vae "$WORK/vae/model.pt" --mdrnn "$MDRNN" --planner rmhc \
-  --evals "$RMHC_EVALS" --out "$WORK/tune-rmhc" --no-progress
+  --set planner.action_repeat="$REPEAT" --evals "$RMHC_EVALS" --out "$WORK/tune-rmhc" --no-progress
 timed export .venv/bin/python benchmarks/export_pretrained.py --work "$WORK" --mdrnn-run mdrnn-speed \
   --data "$DATA" "$DATA-speed"
 echo "[$(stamp)] done: src/worldplan/pretrained/ holds the model, its card and the tuned planner configs"
