@@ -72,8 +72,12 @@ class Dataset:
         return load_episode(self.episodes[i].path)
 
     def __iter__(self) -> Iterator[Episode]:
-        """Every good episode; with ``skip_bad`` a bad one is reported and passed over."""
-        return iter(self.load_many(list(range(len(self.episodes)))))
+        """Every good episode, one at a time; with ``skip_bad`` a bad one is reported and passed over."""
+        for ref in list(self.episodes):
+            try:
+                yield load_episode(ref.path)
+            except EpisodeFileError as err:
+                self._bad(err)
 
     def load_many(self, indices: Sequence[int]) -> list[Episode]:
         """Episodes ``indices``, fully checked; with ``skip_bad`` a bad one is reported and left out."""
