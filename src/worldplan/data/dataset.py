@@ -71,23 +71,20 @@ class Dataset:
         """Episode ``i``, fully checked; raises EpisodeFileError for a bad file."""
         return load_episode(self.episodes[i].path)
 
-    def __iter__(self) -> Iterator[Episode]:
-        """Every good episode, one at a time; with ``skip_bad`` a bad one is reported and passed over."""
-        for ref in list(self.episodes):
+    def _good(self, refs: list[EpisodeRef]) -> Iterator[Episode]:
+        for ref in refs:
             try:
                 yield load_episode(ref.path)
             except EpisodeFileError as err:
                 self._bad(err)
 
+    def __iter__(self) -> Iterator[Episode]:
+        """Every good episode, one at a time; with ``skip_bad`` a bad one is reported and passed over."""
+        return self._good(list(self.episodes))
+
     def load_many(self, indices: Sequence[int]) -> list[Episode]:
         """Episodes ``indices``, fully checked; with ``skip_bad`` a bad one is reported and left out."""
-        episodes = []
-        for ref in [self.episodes[i] for i in indices]:
-            try:
-                episodes.append(load_episode(ref.path))
-            except EpisodeFileError as err:
-                self._bad(err)
-        return episodes
+        return list(self._good([self.episodes[i] for i in indices]))
 
     def verify(self) -> list[EpisodeFileError]:
         """Fully read every file; drop the bad ones from the dataset (or raise without skip_bad)."""
