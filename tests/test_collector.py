@@ -79,7 +79,17 @@ def test_growing_a_dataset_keeps_what_is_there(tmp_path, reference):
 def _collect_process(out: Path) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "worldplan", "collect", "--preset", "tiny", "--out", str(out),
            "--no-progress", *[arg for s in SETTINGS for arg in ("--set", s)]]
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    env = os.environ | {"PYTHONFAULTHANDLER": "1"}  # SIGABRT then prints every thread's stack
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+
+
+def _output_or_stacks(proc: subprocess.Popen, timeout: float) -> str:
+    """The collector's output; if it hangs, fail with the stack of each of its threads."""
+    try:
+        return proc.communicate(timeout=timeout)[0]
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGABRT)
+        raise AssertionError(f"collector still running after {timeout} s:\n{proc.communicate()[0]}") from None
 
 
 def _children(pid: int) -> list[int]:
@@ -138,7 +148,7 @@ def test_sigkill_of_a_worker_is_reported_and_its_episode_made_again(tmp_path, re
     _wait_for(lambda: any(tmp_path.glob("ep_*.npz")), proc)
     victim = next(p for p in _children(proc.pid) if _is_pool_worker(p))
     os.kill(victim, signal.SIGKILL)
-    output, _ = proc.communicate(timeout=120)
+    output = _output_or_stacks(proc, timeout=120)
     assert "worker process died while running episode" in output and "seed" in output
     assert proc.returncode == 0, output  # the lost episodes were run again on a fresh pool
     assert_complete_and_identical(tmp_path, reference)
