@@ -32,8 +32,11 @@ class ToyState:
 class ToyModel:
     """Reward -|a - a*_t|^2 per step: the best plan is known, its return is 0."""
 
+    def __init__(self, target=TARGET):
+        self.target = target  # (K, 3) a*_t for t = 0..K-1, cycling
+
     def step(self, actions, state):
-        target = TARGET[state.t % len(TARGET)]
+        target = self.target[state.t % len(self.target)]
         return ToyState(state.t + 1), -((actions - target) ** 2).sum(1), torch.zeros(len(state))
 
 
@@ -58,6 +61,17 @@ def test_planners_find_the_known_optimum(name, tolerance):
     planner.reset()  # CEM warm-starts from the shifted plan; start afresh at the same step
     first = planner.act(ToyState(torch.zeros(1, dtype=torch.long)))
     assert np.abs(first - TARGET[0].numpy()).max() < 0.3
+
+
+def test_cem_finds_a_changed_optimum_at_its_next_decision():
+    """Its warm start keeps the last plan (shifted), not the spread that collapsed onto it."""
+    model = ToyModel()
+    cem = make_planner(toy_cfg(name="cem"), model, np.random.default_rng(0))
+    cem.act(ToyState(torch.zeros(1, dtype=torch.long)))
+    model.target = TARGET * torch.tensor([-1.0, 1.0, 1.0])  # steer the other way
+    cem.act(ToyState(torch.ones(1, dtype=torch.long)))
+    wanted = model.target[[1, 2, 0]]  # a*_1, a*_2, a*_3
+    assert float(((torch.from_numpy(cem.last_plan) - wanted) ** 2).sum()) < 0.1
 
 
 def test_rhea_beats_random_shooting_at_the_same_budget():
@@ -214,6 +228,7 @@ def test_sampling_temperature_in_the_fast_step(mdrnn):
 
 class CountingModel(ToyModel):
     def __init__(self):
+        super().__init__()
         self.steps = 0
 
     def step(self, actions, state):

@@ -39,8 +39,10 @@ class RandomShooting:
 
 class CEM:
     """Cross-entropy method (PlaNet style): ``generations`` rounds of sampling ``population``
-    plans from a diagonal Gaussian over genomes, refitted to the best ``cem_elites``; the mean
-    is shifted one step and kept as the next decision's start."""
+    plans from a diagonal Gaussian over genomes, refitted to the best ``cem_elites``. The mean
+    is shifted one step and kept as the next decision's start; the spread starts wide (1) again
+    at each decision, since a spread carried over has collapsed onto the last plan and would
+    freeze it (the planner then kept playing its first mean: the car stood still)."""
 
     def __init__(self, cfg: PlannerConfig, model: ForwardModel, rng: np.random.Generator):
         self.cfg, self.rng = cfg, rng
@@ -48,21 +50,19 @@ class CEM:
         self.reset()
 
     def reset(self) -> None:
-        shape = (self.cfg.horizon, self.evaluate.genes)
-        self.mean, self.std = np.zeros(shape), np.ones(shape)
+        self.mean = np.zeros((self.cfg.horizon, self.evaluate.genes))
         self.last_plan = self.last_plans = self.last_fitness = self.last_evaluated = None
 
     def act(self, state: Any) -> np.ndarray:
         self.evaluate.clear()
         elites = min(self.cfg.cem_elites, self.cfg.population)
-        mean, std = self.mean, self.std
+        mean, std = self.mean, np.ones_like(self.mean)
         for _ in range(self.cfg.generations):
             genomes = np.clip(mean + std * self.rng.standard_normal((self.cfg.population, *mean.shape)), -1, 1)
             fitness = self.evaluate(genomes, state)
             best = genomes[np.argsort(-fitness, kind="stable")[:elites]]
             mean, std = best.mean(0), best.std(0) + 1e-3
         self.mean = np.concatenate([mean[1:], np.zeros((1, mean.shape[1]))])
-        self.std = np.concatenate([std[1:], np.ones((1, std.shape[1]))])
         order = np.argsort(-fitness, kind="stable")
         plans = decode(genomes[order], self.cfg.gas_cap, self.cfg.exclusive_gas_brake)
         self.last_plans, self.last_fitness = plans, fitness[order]
