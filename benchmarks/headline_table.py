@@ -3,10 +3,11 @@
     python benchmarks/headline_table.py                  # reads runs/headline, writes table + plots
     python benchmarks/headline_table.py --runs DIR --out DIR
 
-Prints a markdown table (mean +- std over the trials each run holds, min, max, median ms per
-decision) beside the thesis's reference numbers, and writes ``headline.md``, ``headline.json``,
-``headline.png`` (scores per row) and ``horizon.png`` (the horizon sweep) into ``--out``. Rows
-whose runs do not exist yet are left out, so it can be rerun while benchmarks are going.
+Prints a markdown table (mean +- std over the trials each run holds, median, min, max, how many
+scored below 0 and at least 900, median ms per decision) beside the thesis's reference numbers,
+and writes ``headline.md``, ``headline.json``, ``headline.png`` (scores per row) and
+``horizon.png`` (the horizon sweep) into ``--out``. Rows whose runs do not exist yet are left
+out, so it can be rerun while benchmarks are going.
 """
 
 from __future__ import annotations
@@ -54,7 +55,8 @@ def summarise(trials: list[dict]) -> dict:
     ms = np.array([t["ms_per_decision_p50"] for t in trials])
     planner = trials[0]["config"]["planner"]
     return {"n": len(scores), "mean": float(scores.mean()), "std": float(scores.std()),
-            "min": float(scores.min()), "max": float(scores.max()), "ms_per_decision": float(np.median(ms)),
+            "median": float(np.median(scores)), "min": float(scores.min()), "max": float(scores.max()),
+            "ms_per_decision": float(np.median(ms)), "below_zero": int((scores < 0).sum()),
             "solved": int((scores >= 900).sum()), "planner": planner, "git": trials[0].get("git")}
 
 
@@ -71,12 +73,13 @@ def main() -> None:
         trials = read_json_lines(path) if path.is_file() else []
         if trials:
             found[name] = {"label": label} | summarise(trials)
-    lines = ["| method (shipped model unless named) | score | trials | min | max | >= 900 | ms / decision |",
-             "| --- | --- | ---: | ---: | ---: | ---: | ---: |"]
+    lines = ["| method (shipped model unless named) | score | trials | median | min | max | < 0 | >= 900 "
+             "| ms / decision |", "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for r in found.values():
-        lines.append(f"| {r['label']} | {r['mean']:.0f} +- {r['std']:.0f} | {r['n']} | {r['min']:.0f} | "
-                     f"{r['max']:.0f} | {r['solved']} | {r['ms_per_decision']:.1f} |")
-    lines += [f"| {label} | {text} | | | | | |" for label, text, _ in THESIS]
+        lines.append(f"| {r['label']} | {r['mean']:.0f} +- {r['std']:.0f} | {r['n']} | {r['median']:.0f} | "
+                     f"{r['min']:.0f} | {r['max']:.0f} | {r['below_zero']} | {r['solved']} | "
+                     f"{r['ms_per_decision']:.1f} |")
+    lines += [f"| {label} | {text} | | | | | | | |" for label, text, _ in THESIS]
     table = "\n".join(lines)
     print(table)
     (out / "headline.md").write_text(table + "\n")

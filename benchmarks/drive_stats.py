@@ -1,0 +1,121 @@
+"""How a driver drives: speed, time on the grass, pedals and steering reversals, per track.
+
+    python benchmarks/drive_stats.py --seeds 5000 5001 5002          # the shipped tuned RHEA and the expert
+    python benchmarks/drive_stats.py --seeds 0 --steps 300 --drivers rhea
+    python benchmarks/drive_stats.py --set expert.gas=0.3            # the expert with the planners' gas cap
+
+Explains a score rather than repeating it: a low score from crawling (low speed, few tiles) looks
+different from one from leaving the road (many steps with all four wheels on the grass). The
+speed is the car's hull speed as Box2D reports it (the game's own units); "on grass" means no
+wheel touches a road tile. Prints one markdown row per driver and track, and the means per driver;
+writes ``--out``/drive_stats.png (speed over time) and drive_stats.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from worldplan import pretrained
+from worldplan.config import load_config
+from worldplan.env.car_racing import make_env
+from worldplan.evaluation.episode import run_episode
+from worldplan.planning.agent import load_agent
+from worldplan.policies import make_policy
+
+
+class Recorder:
+    """``on_step`` callback of :func:`run_episode`: the car's speed, grass contact and the action."""
+
+    def __init__(self, env):
+        self.car = lambda: env.unwrapped.car
+        self.speed, self.grass, self.actions = [], [], []
+
+    def __call__(self, t: int, frame: np.ndarray, action: np.ndarray) -> None:
+        car = self.car()
+        self.speed.append(float(np.linalg.norm(car.hull.linearVelocity)))
+        self.grass.append(all(not wheel.tiles for wheel in car.wheels))
+        self.actions.append(np.asarray(action, dtype=np.float32))
+
+    def stats(self) -> dict:
+        actions, speed = np.array(self.actions), np.array(self.speed)
+        steer_sign = np.sign(actions[:, 0][np.abs(actions[:, 0]) > 0.1])
+        return {"mean_speed": float(speed.mean()), "p90_speed": float(np.percentile(speed, 90)),
+                "grass_pct": 100.0 * float(np.mean(self.grass)), "mean_gas": float(actions[:, 1].mean()),
+                "brake_pct": 100.0 * float(np.mean(actions[:, 2] > 0)),
+                "reversals_per_100": 100.0 * float(np.sum(steer_sign[1:] != steer_sign[:-1])) / len(actions)}
+
+
+class ExpertAgent:
+    """The expert driver behind the agent interface of :func:`run_episode` (reset(), act(frame))."""
+
+    def __init__(self, policy, seed: int):
+        self.policy, self.seed, self.decision_ms = policy, seed, []
+
+    def reset(self) -> None:
+        self.policy.reset(np.random.default_rng(self.seed))
+
+    def act(self, frame: np.ndarray) -> np.ndarray:
+        return self.policy.act(frame)
+
+
+def _cell(column: str, value: float) -> str:
+    return f"{value:.2f}" if column == "mean_gas" else f"{value:.1f}"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[5000, 5001, 5002],
+                        help="track seeds (default: tracks in neither the training data nor the benchmarks)")
+    parser.add_argument("--drivers", nargs="+", default=["rhea", "expert"], choices=("rhea", "rmhc", "expert"))
+    parser.add_argument("--steps", type=int, default=None, help="default: until the game ends")
+    parser.add_argument("--set", action="append", default=[], dest="overrides", metavar="KEY=VALUE")
+    parser.add_argument("--out", type=Path, default=Path("runs/drive_stats"))
+    args = parser.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    rows, traces = [], {}
+    for driver in args.drivers:
+        tuned = pretrained.tuned_planner(driver) if driver != "expert" else None
+        cfg = load_config(base_file=tuned, overrides=[*args.overrides] + ([f"planner.name='{driver}'"]
+                                                                         if driver != "expert" else []))
+        env = make_env(cfg.env)
+        agent = (ExpertAgent(make_policy("expert", cfg, env), 0) if driver == "expert"
+                 else load_agent(pretrained.VAE, pretrained.MDRNN, cfg.planner))
+        for seed in args.seeds:
+            recorder = Recorder(env)
+            result = run_episode(env, agent, seed, args.steps, on_step=recorder)
+            rows.append({"driver": driver, "seed": seed, "score": result.score, "steps": result.steps,
+                         "tiles": result.tiles_visited, "track_tiles": result.track_tiles} | recorder.stats())
+            traces[f"{driver} {seed}"] = recorder.speed
+            print(f"{driver} on track {seed}: score {result.score:.1f}, {result.tiles_visited}/{result.track_tiles} "
+                  f"tiles, mean speed {rows[-1]['mean_speed']:.1f}, {rows[-1]['grass_pct']:.0f}% on grass", flush=True)
+        env.close()
+    columns = ["score", "tiles", "mean_speed", "p90_speed", "grass_pct", "mean_gas", "brake_pct", "reversals_per_100"]
+    print(f"\n{platform.machine()}; steps per track: {args.steps or 'the whole game'}")
+    print("| driver | track | " + " | ".join(columns) + " |\n|" + " --- |" * (len(columns) + 2))
+    for r in rows:
+        print(f"| {r['driver']} | {r['seed']} | " + " | ".join(_cell(c, r[c]) for c in columns) + " |")
+    for driver in args.drivers:
+        mine = [r for r in rows if r["driver"] == driver]
+        print(f"| {driver} | mean | " + " | ".join(_cell(c, np.mean([r[c] for r in mine])) for c in columns) + " |")
+    (args.out / "drive_stats.json").write_text(json.dumps({"overrides": args.overrides, "rows": rows}, indent=1))
+    fig = Figure(figsize=(8, 3.2))
+    ax = fig.add_subplot(1, 1, 1)
+    for label, speed in traces.items():
+        ax.plot(speed, lw=0.8, label=label, ls="--" if label.startswith("expert") else "-")
+    ax.set_xlabel("step")
+    ax.set_ylabel("car speed")
+    ax.legend(fontsize=7, ncol=2)
+    FigureCanvasAgg(fig)
+    fig.savefig(args.out / "drive_stats.png", dpi=100, bbox_inches="tight")
+    print(f"wrote {args.out / 'drive_stats.png'}, {args.out / 'drive_stats.json'}")
+
+
+if __name__ == "__main__":
+    main()
