@@ -170,11 +170,15 @@ def test_shift_buffer_shifts_and_appends():
     assert {tuple(g[:-1].ravel()) for g in planner.genomes} == {tuple(g[1:].ravel()) for g in kept}
 
 
-def test_decode_caps_gas_and_keeps_gas_and_brake_exclusive():
+def test_decode_caps_gas_and_brake_and_keeps_them_exclusive():
     genomes = np.random.default_rng(0).uniform(-1, 1, (100, 5, 2))
-    actions = ops.decode(genomes, 0.3, exclusive=True)
+    actions = ops.decode(genomes, PlannerConfig(gas_cap=0.3))
     assert actions[..., 1].max() <= 0.3 and not ((actions[..., 1] > 0) & (actions[..., 2] > 0)).any()
-    both = ops.decode(np.random.default_rng(0).uniform(-1, 1, (100, 5, 3)), 0.3, exclusive=False)
+    assert actions[..., 2].max() > 0.95  # brakes are not capped unless asked
+    capped = ops.decode(genomes, PlannerConfig(gas_cap=0.3, brake_cap=0.2))
+    assert np.allclose(capped[..., 2], actions[..., 2] * 0.2) and np.array_equal(capped[..., :2], actions[..., :2])
+    both = ops.decode(np.random.default_rng(0).uniform(-1, 1, (100, 5, 3)),
+                      PlannerConfig(gas_cap=0.3, exclusive_gas_brake=False))
     assert both[..., 1].max() <= 0.3 and both[..., 2].max() <= 1 and both.min() >= -1
 
 

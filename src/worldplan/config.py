@@ -187,6 +187,7 @@ class PlannerConfig:
                                       "action, append a random one")
     exclusive_gas_brake: bool = param(True, "one gene in [-1, 1] gives gas (>0) or brake (<0), never both")
     gas_cap: float = param(0.3, "largest gas a plan may use (thesis benchmarks: 0.3)", low=0.0, high=1.0)
+    brake_cap: float = param(1.0, "largest brake a plan may use (thesis: 1, no cap)", low=0.0, high=1.0)
     action_repeat: int = param(1, "model steps each planned action is held for (macro actions)", low=1)
     mc_rollouts: int = param(0, "random rollouts past the horizon added to each plan's fitness (0: none)", low=0)
     mc_length: int = param(5, "length of each Monte Carlo rollout past the horizon", low=1)

@@ -56,11 +56,11 @@ class PlanEvaluator:
 
     def scored_plans(self) -> np.ndarray:
         """(N, H, 3) actions of every plan scored since the last clear()."""
-        return decode(np.concatenate(self.scored), self.cfg.gas_cap, self.cfg.exclusive_gas_brake)
+        return decode(np.concatenate(self.scored), self.cfg)
 
     def actions(self, genomes: np.ndarray) -> np.ndarray:
         """(B, H, G) -> (B, H * action_repeat, 3) actions as played in the model."""
-        actions = decode(genomes, self.cfg.gas_cap, self.cfg.exclusive_gas_brake)
+        actions = decode(genomes, self.cfg)
         return np.repeat(actions, self.cfg.action_repeat, axis=-2)
 
     @torch.no_grad()

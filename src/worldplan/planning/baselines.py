@@ -31,7 +31,7 @@ class RandomShooting:
         genomes = random_genomes(self.rng, n, self.cfg.horizon, self.evaluate.genes)
         fitness = self.evaluate(genomes, state)
         order = np.argsort(-fitness, kind="stable")
-        plans = decode(genomes[order], self.cfg.gas_cap, self.cfg.exclusive_gas_brake)
+        plans = decode(genomes[order], self.cfg)
         self.last_plans, self.last_fitness, self.last_plan = plans, fitness[order], plans[0]
         self.last_evaluated = plans
         return plans[0, 0]
@@ -64,9 +64,9 @@ class CEM:
             mean, std = best.mean(0), best.std(0) + 1e-3
         self.mean = np.concatenate([mean[1:], np.zeros((1, mean.shape[1]))])
         order = np.argsort(-fitness, kind="stable")
-        plans = decode(genomes[order], self.cfg.gas_cap, self.cfg.exclusive_gas_brake)
+        plans = decode(genomes[order], self.cfg)
         self.last_plans, self.last_fitness = plans, fitness[order]
-        self.last_plan = decode(mean[None], self.cfg.gas_cap, self.cfg.exclusive_gas_brake)[0]
+        self.last_plan = decode(mean[None], self.cfg)[0]
         self.last_evaluated = self.evaluate.scored_plans()
         return self.last_plan[0]
 
@@ -88,7 +88,7 @@ class MCTS:
     def __init__(self, cfg: PlannerConfig, model: ForwardModel, rng: np.random.Generator):
         self.cfg, self.model, self.rng = cfg, model, rng
         steer = np.linspace(-1, 1, cfg.mcts_actions)
-        self.actions = np.array([[s, g, b] for s in steer for g, b in ((cfg.gas_cap, 0.0), (0.0, 1.0))],
+        self.actions = np.array([[s, g, b] for s in steer for g, b in ((cfg.gas_cap, 0.0), (0.0, cfg.brake_cap))],
                                 dtype=np.float32)
         self.reset()
 
@@ -149,7 +149,7 @@ class RandomAgent:
 
     def act(self, state: Any) -> np.ndarray:
         genes = 2 if self.cfg.exclusive_gas_brake else 3
-        return decode(random_genomes(self.rng, 1, 1, genes), self.cfg.gas_cap, self.cfg.exclusive_gas_brake)[0, 0]
+        return decode(random_genomes(self.rng, 1, 1, genes), self.cfg)[0, 0]
 
 
 class DoNothing:

@@ -11,23 +11,26 @@ from collections.abc import Callable
 
 import numpy as np
 
+from worldplan.config import PlannerConfig
+
 
 def random_genomes(rng: np.random.Generator, n: int, horizon: int, genes: int) -> np.ndarray:
     """(n, H, G) uniform in [-1, 1]."""
     return rng.uniform(-1.0, 1.0, (n, horizon, genes))
 
 
-def decode(genomes: np.ndarray, gas_cap: float, exclusive: bool) -> np.ndarray:
+def decode(genomes: np.ndarray, cfg: PlannerConfig) -> np.ndarray:
     """(..., H, G) genomes -> (..., H, 3) float32 actions (steer, gas, brake).
 
-    Exclusive: pedal > 0 is gas (scaled to at most ``gas_cap``), pedal < 0 is brake; otherwise gas
-    and brake map [-1, 1] onto [0, gas_cap] and [0, 1]."""
+    Exclusive (``cfg.exclusive_gas_brake``): pedal > 0 is gas, pedal < 0 is brake, scaled to at
+    most ``cfg.gas_cap`` and ``cfg.brake_cap``; otherwise gas and brake map [-1, 1] onto
+    [0, gas_cap] and [0, brake_cap]."""
     steer = genomes[..., 0]
-    if exclusive:
+    if cfg.exclusive_gas_brake:
         pedal = genomes[..., 1]
-        gas, brake = np.maximum(pedal, 0.0) * gas_cap, np.maximum(-pedal, 0.0)
+        gas, brake = np.maximum(pedal, 0.0) * cfg.gas_cap, np.maximum(-pedal, 0.0) * cfg.brake_cap
     else:
-        gas, brake = (genomes[..., 1] + 1) / 2 * gas_cap, (genomes[..., 2] + 1) / 2
+        gas, brake = (genomes[..., 1] + 1) / 2 * cfg.gas_cap, (genomes[..., 2] + 1) / 2 * cfg.brake_cap
     return np.stack([steer, gas, brake], -1).astype(np.float32)
 
 

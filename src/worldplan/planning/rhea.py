@@ -63,7 +63,7 @@ class RHEA:
             fitness = np.concatenate([fitness[elites], self.evaluate(children, state)])
         order = np.argsort(-fitness, kind="stable")  # the fittest first
         self.genomes = genomes[order]
-        plans = decode(self.genomes, self.cfg.gas_cap, self.cfg.exclusive_gas_brake)
+        plans = decode(self.genomes, self.cfg)
         self.last_plans, self.last_fitness, self.last_plan = plans, fitness[order], plans[0]
         self.last_evaluated = self.evaluate.scored_plans()
         return plans[0, 0]
