@@ -7,7 +7,8 @@
 Explains a score rather than repeating it: a low score from crawling (low speed, few tiles) looks
 different from one from leaving the road (many steps with all four wheels on the grass). The
 speed is the car's hull speed as Box2D reports it (the game's own units); "on grass" means no
-wheel touches a road tile. Prints one markdown row per driver and track, and the means per driver;
+wheel touches a road tile; "off road at" is the first step of the first 10 steps in a row on the
+grass (-1: never); "stopped" is a speed under 1. Prints one markdown row per driver and track, and the means per driver;
 writes ``--out``/drive_stats.png (speed over time) and drive_stats.json.
 """
 
@@ -26,6 +27,7 @@ from worldplan import pretrained
 from worldplan.config import load_config
 from worldplan.env.car_racing import make_env
 from worldplan.evaluation.episode import run_episode
+from worldplan.executors import limit_threads
 from worldplan.planning.agent import load_agent
 from worldplan.policies import make_policy
 
@@ -43,10 +45,20 @@ class Recorder:
         self.grass.append(all(not wheel.tiles for wheel in car.wheels))
         self.actions.append(np.asarray(action, dtype=np.float32))
 
+    def first_off_road(self, steps: int = 10) -> int:
+        """The first step of the first run of ``steps`` steps with no wheel on the road (-1: none)."""
+        run = 0
+        for t, grass in enumerate(self.grass):
+            run = run + 1 if grass else 0
+            if run == steps:
+                return t - steps + 1
+        return -1
+
     def stats(self) -> dict:
         actions, speed = np.array(self.actions), np.array(self.speed)
         steer_sign = np.sign(actions[:, 0][np.abs(actions[:, 0]) > 0.1])
         return {"mean_speed": float(speed.mean()), "p90_speed": float(np.percentile(speed, 90)),
+                "off_road_at": self.first_off_road(), "stopped_pct": 100.0 * float(np.mean(speed < 1.0)),
                 "grass_pct": 100.0 * float(np.mean(self.grass)), "mean_gas": float(actions[:, 1].mean()),
                 "brake_pct": 100.0 * float(np.mean(actions[:, 2] > 0)),
                 "reversals_per_100": 100.0 * float(np.sum(steer_sign[1:] != steer_sign[:-1])) / len(actions)}
@@ -66,7 +78,7 @@ class ExpertAgent:
 
 
 def _cell(column: str, value: float) -> str:
-    return f"{value:.2f}" if column == "mean_gas" else f"{value:.1f}"
+    return f"{value:.2f}" if column == "mean_gas" else f"{value:.0f}" if column == "off_road_at" else f"{value:.1f}"
 
 
 def main() -> None:
@@ -79,6 +91,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("runs/drive_stats"))
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
+    limit_threads(1)  # as a benchmark worker plans: one thread (more only contend on a small CPU)
     rows, traces = [], {}
     for driver in args.drivers:
         tuned = pretrained.tuned_planner(driver) if driver != "expert" else None
@@ -96,7 +109,8 @@ def main() -> None:
             print(f"{driver} on track {seed}: score {result.score:.1f}, {result.tiles_visited}/{result.track_tiles} "
                   f"tiles, mean speed {rows[-1]['mean_speed']:.1f}, {rows[-1]['grass_pct']:.0f}% on grass", flush=True)
         env.close()
-    columns = ["score", "tiles", "mean_speed", "p90_speed", "grass_pct", "mean_gas", "brake_pct", "reversals_per_100"]
+    columns = ["score", "tiles", "mean_speed", "p90_speed", "off_road_at", "stopped_pct", "grass_pct", "mean_gas",
+               "brake_pct", "reversals_per_100"]
     print(f"\n{platform.machine()}; steps per track: {args.steps or 'the whole game'}")
     print("| driver | track | " + " | ".join(columns) + " |\n|" + " --- |" * (len(columns) + 2))
     for r in rows:
@@ -104,7 +118,8 @@ def main() -> None:
     for driver in args.drivers:
         mine = [r for r in rows if r["driver"] == driver]
         print(f"| {driver} | mean | " + " | ".join(_cell(c, np.mean([r[c] for r in mine])) for c in columns) + " |")
-    (args.out / "drive_stats.json").write_text(json.dumps({"overrides": args.overrides, "rows": rows}, indent=1))
+    (args.out / "drive_stats.json").write_text(json.dumps({"overrides": args.overrides, "rows": rows,
+                                                           "speed": traces}, indent=1))
     fig = Figure(figsize=(8, 3.2))
     ax = fig.add_subplot(1, 1, 1)
     for label, speed in traces.items():

@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+import torch
 
 from worldplan.cli import main
 from worldplan.config import EnvConfig, PlannerConfig
@@ -32,8 +33,14 @@ def test_a_tiny_model_agent_drives_a_real_track_for_50_steps(checkpoints, planne
 
 def test_play_writes_video_map_and_result(checkpoints, tmp_path, capsys):
     vae, mdrnn = checkpoints
-    assert main(["play", "--vae", str(vae), "--mdrnn", str(mdrnn), "--steps", "30", "--seed", "2", "--live",
-                 "--out", str(tmp_path), "--set", "planner.generations=2", "--set", "planner.population=4"]) == 0
+    threads = torch.get_num_threads()
+    try:
+        assert main(["play", "--vae", str(vae), "--mdrnn", str(mdrnn), "--steps", "30", "--seed", "2", "--live",
+                     "--out", str(tmp_path), "--set", "planner.generations=2", "--set", "planner.population=4",
+                     "--set", f"executor.threads={threads + 1}"]) == 0
+        assert torch.get_num_threads() == threads + 1  # plans with a benchmark worker's threads
+    finally:
+        torch.set_num_threads(threads)
     assert "score" in capsys.readouterr().out
     for name in ("play.mp4", "trajectory.png", "result.json"):
         assert (tmp_path / name).stat().st_size > 1000
