@@ -34,18 +34,16 @@ def test_a_tiny_model_agent_drives_a_real_track_for_50_steps(checkpoints, planne
 def test_play_writes_video_map_and_result(checkpoints, tmp_path, capsys):
     vae, mdrnn = checkpoints
     threads = torch.get_num_threads()
-    try:
-        assert main(["play", "--vae", str(vae), "--mdrnn", str(mdrnn), "--steps", "30", "--seed", "2", "--live",
-                     "--out", str(tmp_path), "--set", "planner.generations=2", "--set", "planner.population=4",
-                     "--set", f"executor.threads={threads + 1}"]) == 0
-        assert torch.get_num_threads() == threads + 1  # plans with a benchmark worker's threads
-    finally:
-        torch.set_num_threads(threads)
+    assert main(["play", "--vae", str(vae), "--mdrnn", str(mdrnn), "--steps", "30", "--seed", "2", "--live",
+                 "--out", str(tmp_path), "--set", "planner.generations=2", "--set", "planner.population=4",
+                 "--set", f"executor.threads={threads + 1}"]) == 0
+    assert torch.get_num_threads() == threads  # given back when play is done
     assert "score" in capsys.readouterr().out
     for name in ("play.mp4", "trajectory.png", "result.json"):
         assert (tmp_path / name).stat().st_size > 1000
     result = json.loads((tmp_path / "result.json").read_text())
     assert result["steps"] == 30 and result["config"]["planner"]["population"] == 4
+    assert result["torch_threads"] == threads + 1  # planned with a benchmark worker's threads
 
 
 def test_benchmark_is_resumable_and_replays(checkpoints, tmp_path, capsys):

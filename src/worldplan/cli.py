@@ -258,7 +258,7 @@ def _play_arguments(p: argparse.ArgumentParser) -> None:
 def _play(args: argparse.Namespace, cfg: Config) -> int:
     from worldplan.evaluation.dream import has_display
     from worldplan.evaluation.play import play
-    from worldplan.executors import limit_threads
+    from worldplan.executors import threads_limited
 
     if args.live and not has_display():
         print("worldplan play: error: --live needs a display (DISPLAY is not set)", file=sys.stderr)
@@ -271,8 +271,9 @@ def _play(args: argparse.Namespace, cfg: Config) -> int:
     out = args.out or Path("runs") / f"play-{cfg.planner.name}-seed{args.seed}"
     # as many threads as a benchmark worker plans with, so a decision costs what it costs there
     # (torch's default, one per core, slows it down many times when other work shares the cores)
-    limit_threads(cfg.executor.threads)
-    result = play(cfg, args.vae, args.mdrnn, args.seed, out, args.steps, video=not args.no_video, live=args.live)
+    with threads_limited(cfg.executor.threads):
+        result = play(cfg, args.vae, args.mdrnn, args.seed, out, args.steps, video=not args.no_video,
+                      live=args.live)
     print(f"{cfg.planner.name} on track seed {args.seed}: score {result['score']:.1f} in {result['steps']} steps, "
           f"{result['tiles_visited']}/{result['track_tiles']} tiles, {result['ms_per_decision_p50']:.1f} ms per "
           f"decision (median)")

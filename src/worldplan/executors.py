@@ -63,6 +63,19 @@ def limit_threads(threads: int) -> None:
     torch.set_num_threads(threads)
 
 
+@contextmanager
+def threads_limited(threads: int) -> Iterator[None]:
+    """:func:`limit_threads` for a block of this process, then the thread count it had before."""
+    import torch
+
+    before = torch.get_num_threads()
+    limit_threads(threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 # ---------------------------------------------------------------------------------------------- local
 
 

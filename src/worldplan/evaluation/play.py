@@ -13,6 +13,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import torch
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from PIL import Image, ImageDraw
@@ -146,7 +147,7 @@ def play(cfg: Config, vae_path: Path, mdrnn_path: Path, seed: int, out: Path, ma
     finally:
         if window is not None:
             window.close()
-    summary = result.summary() | {"planner": cfg.planner.name}
+    summary = result.summary() | {"planner": cfg.planner.name, "torch_threads": torch.get_num_threads()}
     if video and recorder.frames:
         write_video(recorder.frames, out / "play.mp4", fps=25)
         summary["video"] = str(out / "play.mp4")
