@@ -26,6 +26,7 @@ from matplotlib.figure import Figure
 from worldplan import pretrained
 from worldplan.config import load_config
 from worldplan.env.car_racing import make_env
+from worldplan.env.privileged import PrivilegedView
 from worldplan.evaluation.episode import run_episode
 from worldplan.executors import limit_threads
 from worldplan.planning.agent import load_agent
@@ -36,13 +37,13 @@ class Recorder:
     """``on_step`` callback of :func:`run_episode`: the car's speed, grass contact and the action."""
 
     def __init__(self, env):
-        self.car = lambda: env.unwrapped.car
+        self.view = PrivilegedView(env)
         self.speed, self.grass, self.actions = [], [], []
 
     def __call__(self, t: int, frame: np.ndarray, action: np.ndarray) -> None:
-        car = self.car()
-        self.speed.append(float(np.linalg.norm(car.hull.linearVelocity)))
-        self.grass.append(all(not wheel.tiles for wheel in car.wheels))
+        car = self.view.car()
+        self.speed.append(car.speed)
+        self.grass.append(bool(car.wheels_on_grass.all()))
         self.actions.append(np.asarray(action, dtype=np.float32))
 
     def first_off_road(self, steps: int = 10) -> int:
