@@ -54,23 +54,28 @@ def model_test_table(path: Path) -> str:
     return "\n".join(rows)
 
 
-def tuned_section(work: Path, planner: str, out: Path) -> str:
+def tuned_section(work: Path, planner: str, out: Path, tuned_with: str) -> str:
     best = work / f"tune-{planner}" / "best.toml"
     if not best.is_file():
         return f"- {planner}: not tuned"
     evals = read_json_lines(work / f"tune-{planner}" / "evals.jsonl")
     (out / f"{planner}.toml").write_text(
-        f"# {planner} parameters tuned with NTBEA for the shipped model ({len(evals)} evaluations on the\n"
-        f"# planner test cases; best fitness seen {max(e['fitness'] for e in evals):.1f})\n" + best.read_text())
+        f"# {planner} parameters tuned with NTBEA for the shipped model's MDRNN run {tuned_with} ({len(evals)}\n"
+        f"# evaluations on the planner test cases; best fitness seen {max(e['fitness'] for e in evals):.1f})\n"
+        + best.read_text())
     top = max(evals, key=lambda e: e["fitness"])
-    return (f"- {planner}: {len(evals)} NTBEA evaluations; recommended point in `{planner}.toml`; best evaluation "
-            f"seen: fitness {top['fitness']:.1f} with {json.dumps(top['values'])}")
+    return (f"- {planner}: {len(evals)} NTBEA evaluations with the MDRNN of run `{tuned_with}`; recommended point "
+            f"in `{planner}.toml`; best evaluation seen: fitness {top['fitness']:.1f} with {json.dumps(top['values'])}")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--work", type=Path, default=ROOT / "runs" / "pretrained")
     parser.add_argument("--mdrnn-run", default="mdrnn", help="the MDRNN run directory under --work to ship")
+    parser.add_argument("--model-test", default="model_test",
+                        help="the model-test run directory under --work of the shipped MDRNN")
+    parser.add_argument("--tuned-with", help="the MDRNN run under --work the planners were tuned with "
+                                             "(default: --mdrnn-run)")
     parser.add_argument("--data", type=Path, nargs="+", default=[ROOT / "data" / "pretrained"],
                         help="every dataset the MDRNN was trained on (the VAE: the first)")
     parser.add_argument("--out", type=Path, default=OUT)
@@ -87,7 +92,8 @@ def main() -> None:
                    dtype=torch.float16)
     full = held_out(sources["vae"], sources["mdrnn"], args.data, cfg)
     half = held_out(out / "vae.pt", out / "mdrnn.pt", args.data, cfg)
-    tuned = [tuned_section(args.work, planner, out) for planner in ("rhea", "rmhc")]
+    tuned_with = args.tuned_with or args.mdrnn_run
+    tuned = [tuned_section(args.work, planner, out, tuned_with) for planner in ("rhea", "rmhc")]
     timings = [line.split("\t") for line in (args.work / "timings.tsv").read_text().splitlines() if line]
     evaluation = json.loads((args.work / args.mdrnn_run / "eval.json").read_text())
     datasets = [data_summary(d) for d in args.data]
@@ -105,7 +111,8 @@ def main() -> None:
 Trained from nothing by `bash benchmarks/train_pretrained.sh` with the project's own commands;
 this folder is written by `benchmarks/export_pretrained.py`. `play`, `benchmark`, `test-model`,
 `test-planner` and `tune` use it when no `--vae/--mdrnn` is given, with the planner parameters
-tuned for it (`rhea.toml`, `rmhc.toml`) under any `--preset/--config/--set` of the user.
+of `rhea.toml` and `rmhc.toml` (tuned with the MDRNN run `{tuned_with}`) under any
+`--preset/--config/--set` of the user.
 
 ## Data
 
@@ -145,7 +152,7 @@ Float32 (training run) against the float16 weights shipped here, same held-out w
 
 ## Model tests (`worldplan test-model`)
 
-{model_test_table(args.work / 'model_test' / 'model_test.json')}
+{model_test_table(args.work / args.model_test / 'model_test.json')}
 
 ## Tuned planners
 

@@ -2,6 +2,7 @@
 
     python benchmarks/headline_table.py                  # reads runs/headline, writes table + plots
     python benchmarks/headline_table.py --runs DIR --out DIR
+    python benchmarks/headline_table.py --previous runs/headline-speed   # also an earlier model's rows
 
 Prints a markdown table (mean +- std over the trials each run holds, median, min, max, how many
 scored below 0 and at least 900, median ms per decision) beside the thesis's reference numbers,
@@ -64,15 +65,22 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=Path, default=Path("runs/headline"))
     parser.add_argument("--out", type=Path, default=None, help="default: the --runs directory")
+    parser.add_argument("--previous", type=Path, help="runs of an earlier shipped model (headline.sh with OUT=...): "
+                                                      "its rows follow, labelled as the previous model's")
+    parser.add_argument("--previous-label", default="previous model",
+                        help="how the rows of --previous are labelled")
     args = parser.parse_args()
     out = args.out or args.runs
     out.mkdir(parents=True, exist_ok=True)
     found = {}
-    for name, label in ROWS:
-        path = args.runs / name / "trials.jsonl"
-        trials = read_json_lines(path) if path.is_file() else []
-        if trials:
-            found[name] = {"label": label} | summarise(trials)
+    sources = [(args.runs, "", "")] + ([(args.previous, "previous/", f" [{args.previous_label}]")] if args.previous
+                                       else [])
+    for runs, key, suffix in sources:
+        for name, label in ROWS:
+            path = runs / name / "trials.jsonl"
+            trials = read_json_lines(path) if path.is_file() else []
+            if trials:
+                found[key + name] = {"label": label + suffix} | summarise(trials)
     lines = ["| method (shipped model unless named) | score | trials | median | min | max | < 0 | >= 900 "
              "| ms / decision |", "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for r in found.values():
@@ -100,6 +108,8 @@ def main() -> None:
     fig.savefig(out / "headline.png", dpi=110, bbox_inches="tight")
 
     sweep = [(h, found[d]) for h, d in SWEEP_DIRS.items() if d in found]
+    if not sweep:  # the sweep of the previous model when the shipped one has none yet
+        sweep = [(h, found["previous/" + d]) for h, d in SWEEP_DIRS.items() if "previous/" + d in found]
     if sweep:
         fig = Figure(figsize=(5, 3.2))
         ax = fig.add_subplot(1, 1, 1)
