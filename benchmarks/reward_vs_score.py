@@ -30,8 +30,12 @@ from worldplan.training.mdrnn import held_out_metrics
 
 ROOT = Path(__file__).resolve().parent.parent
 MODELS = [  # label, MDRNN checkpoint, benchmark directory (made if missing)
-    ("shipped: model L fine-tuned on both datasets", "runs/pretrained/mdrnn-speed/model.pt",
+    ("shipped: + 32 episodes of the planner's own driving", "runs/pretrained/mdrnn-agent1/model.pt",
      "runs/headline/rhea-tuned-random"),
+    ("+ a second round of 32 planner episodes", "runs/pretrained/mdrnn-agent2/model.pt",
+     "runs/agent-eval/agent2-rhea-tuned-random"),
+    ("model L fine-tuned on both datasets (shipped before)", "runs/pretrained/mdrnn-speed/model.pt",
+     "runs/headline-speed/rhea-tuned-random"),
     ("fine-tuned on 72 of the 168 varied-speed episodes", "runs/pretrained/mdrnn-speed72/model.pt",
      "runs/models/speed72"),
     ("model L, first dataset only", "runs/pretrained/mdrnn/model.pt", "runs/models/stage1"),

@@ -11,6 +11,9 @@
 #      the MDRNN on both datasets (the VAE is kept: the frames are of the same kind)
 #   5. the scripted model tests           6. tune RHEA and RMHC with NTBEA on the planner cases
 #   7. export: half-precision checkpoints + card into pretrained/
+#   8. a round of the planner's own driving (the iterative trainer's idea, thesis 7.1): the tuned
+#      RHEA on that model drives 32 episodes, and the MDRNN is fine-tuned on all three datasets
+#   9. the model tests of the final MDRNN, and export it (the planner parameters of stage 6 are kept)
 # Training runs on CUDA when torch sees a GPU (train_*.device=auto) and says which it used.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -38,10 +41,11 @@ timed collect "$WP" collect --config "$CONFIG" --out "$DATA" --no-progress
 [ -f "$WORK/mdrnn/eval.json" ] || timed train-mdrnn "$WP" train-mdrnn --config "$CONFIG" "$DATA" \
   --vae "$WORK/vae/model.pt" --out "$WORK/mdrnn" --no-progress
 timed collect-speeds "$WP" collect --config benchmarks/pretrained-speed.toml --out "$DATA-speed" --no-progress
+FINE_TUNE=(--set train_mdrnn.epochs=40 --set train_mdrnn.lr=0.0005 --set train_mdrnn.lr_patience=6
+           --set train_mdrnn.early_stop=20)
 [ -f "$WORK/mdrnn-speed/eval.json" ] || timed fine-tune-mdrnn "$WP" train-mdrnn --config "$CONFIG" "$DATA" \
   "$DATA-speed" --vae "$WORK/vae/model.pt" --init "$WORK/mdrnn/model.pt" --out "$WORK/mdrnn-speed" \
-  --set train_mdrnn.epochs=40 --set train_mdrnn.lr=0.0005 --set train_mdrnn.lr_patience=6 \
-  --set train_mdrnn.early_stop=20 --no-progress
+  "${FINE_TUNE[@]}" --no-progress
 MDRNN="$WORK/mdrnn-speed/model.pt"
 # The model tests pass or fail on their rank-order checks; a failed check is a finding, not a stop.
 [ -f "$WORK/model_test/model_test.json" ] || timed test-model "$WP" test-model --vae "$WORK/vae/model.pt" \
@@ -52,4 +56,21 @@ timed tune-rmhc "$WP" tune --vae "$WORK/vae/model.pt" --mdrnn "$MDRNN" --planner
   --set planner.action_repeat="$REPEAT" --evals "$RMHC_EVALS" --out "$WORK/tune-rmhc" --no-progress
 timed export .venv/bin/python benchmarks/export_pretrained.py --work "$WORK" --mdrnn-run mdrnn-speed \
   --data "$DATA" "$DATA-speed"
+
+# The planner's own episodes: where it really goes (into corners too fast, off the road, stalled on
+# the grass), which the expert and Brownian data hardly show. The tuned RHEA on the model exported
+# above (with the collector's exploration noise, collect.agent_noise) drives 32 episodes from mixed
+# starts on new tracks; the MDRNN is fine-tuned from mdrnn-speed on all three datasets and shipped.
+# (A second such round, the same commands with the new model driving, scored lower: README.)
+timed collect-agent1 "$WP" collect --config src/worldplan/pretrained/rhea.toml --policy agent --start mixed \
+  --episodes 32 --workers 2 --seed 1300 --set collect.agent_vae=src/worldplan/pretrained/vae.pt \
+  --set collect.agent_mdrnn=src/worldplan/pretrained/mdrnn.pt --set collect.max_steps=1000 --out "$DATA-agent1" \
+  --no-progress
+[ -f "$WORK/mdrnn-agent1/eval.json" ] || timed fine-tune-agent1 "$WP" train-mdrnn --config "$CONFIG" "$DATA" \
+  "$DATA-speed" "$DATA-agent1" --vae "$WORK/vae/model.pt" --init "$WORK/mdrnn-speed/model.pt" \
+  --out "$WORK/mdrnn-agent1" "${FINE_TUNE[@]}" --no-progress
+[ -f "$WORK/model_test-agent1/model_test.json" ] || timed test-model-agent1 "$WP" test-model \
+  --vae "$WORK/vae/model.pt" --mdrnn "$WORK/mdrnn-agent1/model.pt" --out "$WORK/model_test-agent1" || true
+timed export-agent1 .venv/bin/python benchmarks/export_pretrained.py --work "$WORK" --mdrnn-run mdrnn-agent1 \
+  --model-test model_test-agent1 --tuned-with mdrnn-speed --data "$DATA" "$DATA-speed" "$DATA-agent1"
 echo "[$(stamp)] done: src/worldplan/pretrained/ holds the model, its card and the tuned planner configs"
