@@ -107,9 +107,10 @@ def main() -> None:
     FigureCanvasAgg(fig)
     fig.savefig(out / "headline.png", dpi=110, bbox_inches="tight")
 
-    sweep = [(h, found[d]) for h, d in SWEEP_DIRS.items() if d in found]
-    if not sweep:  # the sweep of the previous model when the shipped one has none yet
-        sweep = [(h, found["previous/" + d]) for h, d in SWEEP_DIRS.items() if "previous/" + d in found]
+    for prefix in ("", "previous/"):  # the shipped model's sweep, else the previous model's
+        sweep = [(h, found[prefix + d]) for h, d in SWEEP_DIRS.items() if prefix + d in found]
+        if sweep:
+            break
     if sweep:
         fig = Figure(figsize=(5, 3.2))
         ax = fig.add_subplot(1, 1, 1)
@@ -117,6 +118,7 @@ def main() -> None:
                     marker="o", capsize=3)
         ax.set_xlabel("horizon (the thesis's best RHEA otherwise)")
         ax.set_ylabel(f"mean score over {sweep[0][1]['n']} random tracks")
+        ax.set_title(args.previous_label if prefix else "shipped model", fontsize=9)
         FigureCanvasAgg(fig)
         fig.savefig(out / "horizon.png", dpi=110, bbox_inches="tight")
     print(f"wrote {out}/headline.md, headline.json, headline.png" + (", horizon.png" if sweep else ""))
