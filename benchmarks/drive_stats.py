@@ -3,13 +3,16 @@
     python benchmarks/drive_stats.py --seeds 5000 5001 5002          # the shipped tuned RHEA and the expert
     python benchmarks/drive_stats.py --seeds 0 --steps 300 --drivers rhea
     python benchmarks/drive_stats.py --set expert.gas=0.3            # the expert with the planners' gas cap
+    python benchmarks/drive_stats.py --drivers rhea --mdrnn M --out runs/drive_stats-M   # another MDRNN
 
 Explains a score rather than repeating it: a low score from crawling (low speed, few tiles) looks
 different from one from leaving the road (many steps with all four wheels on the grass). The
 speed is the car's hull speed as Box2D reports it (the game's own units); "on grass" means no
 wheel touches a road tile; "off road at" is the first step of the first 10 steps in a row on the
-grass (-1: never); "stopped" is a speed under 1. Prints one markdown row per driver and track, and the means per driver;
-writes ``--out``/drive_stats.png (speed over time) and drive_stats.json.
+grass (-1: never); "stopped" is a speed under 1. Each track gets a fresh agent seeded by
+``planner.seed``, so a track's row does not depend on the tracks before it. Prints one markdown
+row per driver and track, and the means per driver; writes ``--out``/drive_stats.png (speed over
+time) and drive_stats.json.
 """
 
 from __future__ import annotations
@@ -29,7 +32,9 @@ from worldplan.env.car_racing import make_env
 from worldplan.env.privileged import PrivilegedView
 from worldplan.evaluation.episode import run_episode
 from worldplan.executors import limit_threads
-from worldplan.planning.agent import load_agent
+from worldplan.models.checkpoint import load_world_model
+from worldplan.planning.agent import seeded_agent
+from worldplan.planning.simulated_env import SimulatedEnv
 from worldplan.policies import make_policy
 
 
@@ -89,6 +94,8 @@ def main() -> None:
     parser.add_argument("--drivers", nargs="+", default=["rhea", "expert"], choices=("rhea", "rmhc", "expert"))
     parser.add_argument("--steps", type=int, default=None, help="default: until the game ends")
     parser.add_argument("--set", action="append", default=[], dest="overrides", metavar="KEY=VALUE")
+    parser.add_argument("--vae", default=pretrained.VAE, help="the planners' VAE (default: the shipped one)")
+    parser.add_argument("--mdrnn", default=pretrained.MDRNN, help="the planners' MDRNN (default: the shipped one)")
     parser.add_argument("--out", type=Path, default=Path("runs/drive_stats"))
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
@@ -99,9 +106,12 @@ def main() -> None:
         cfg = load_config(base_file=tuned, overrides=[*args.overrides] + ([f"planner.name='{driver}'"]
                                                                          if driver != "expert" else []))
         env = make_env(cfg.env)
-        agent = (ExpertAgent(make_policy("expert", cfg, env), 0) if driver == "expert"
-                 else load_agent(pretrained.VAE, pretrained.MDRNN, cfg.planner))
-        for seed in args.seeds:
+        if driver != "expert":
+            vae, mdrnn = load_world_model(args.vae, args.mdrnn)
+        for seed in args.seeds:  # a fresh agent per track, as in `worldplan benchmark` and `play`
+            agent = (ExpertAgent(make_policy("expert", cfg, env), 0) if driver == "expert" else
+                     seeded_agent(vae, mdrnn, SimulatedEnv(mdrnn, cfg.planner.temperature, cfg.planner.precision),
+                                  cfg.planner))
             recorder = Recorder(env)
             result = run_episode(env, agent, seed, args.steps, on_step=recorder)
             rows.append({"driver": driver, "seed": seed, "score": result.score, "steps": result.steps,
