@@ -5,7 +5,8 @@
     python benchmarks/headline_table.py --previous runs/headline-speed   # also an earlier model's rows
 
 Prints a markdown table (mean +- std over the trials each run holds, median, min, max, how many
-scored below 0 and at least 900, median ms per decision) beside the thesis's reference numbers,
+scored below 0 and at least 900, median ms per decision; with ``--previous`` the earlier model's
+mean and trials in a last column) beside the thesis's reference numbers,
 and writes ``headline.md``, ``headline.json``, ``headline.png`` (scores per row) and
 ``horizon.png`` (the horizon sweep) into ``--out``. Rows whose runs do not exist yet are left
 out, so it can be rerun while benchmarks are going.
@@ -66,62 +67,76 @@ def main() -> None:
     parser.add_argument("--runs", type=Path, default=Path("runs/headline"))
     parser.add_argument("--out", type=Path, default=None, help="default: the --runs directory")
     parser.add_argument("--previous", type=Path, help="runs of an earlier shipped model (headline.sh with OUT=...): "
-                                                      "its rows follow, labelled as the previous model's")
+                                                      "its mean score per row goes in a column of its own")
     parser.add_argument("--previous-label", default="previous model",
-                        help="how the rows of --previous are labelled")
+                        help="the heading of that column")
     args = parser.parse_args()
     out = args.out or args.runs
     out.mkdir(parents=True, exist_ok=True)
-    found = {}
-    sources = [(args.runs, "", "")] + ([(args.previous, "previous/", f" [{args.previous_label}]")] if args.previous
-                                       else [])
-    for runs, key, suffix in sources:
+    found = {}  # run name -> summary; an earlier model's under "previous/" + name
+    sources = [(args.runs, "")] + ([(args.previous, "previous/")] if args.previous else [])
+    for runs, key in sources:
         for name, label in ROWS:
             path = runs / name / "trials.jsonl"
             trials = read_json_lines(path) if path.is_file() else []
             if trials:
-                found[key + name] = {"label": label + suffix} | summarise(trials)
-    lines = ["| method (shipped model unless named) | score | trials | median | min | max | < 0 | >= 900 "
-             "| ms / decision |", "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
-    for r in found.values():
-        lines.append(f"| {r['label']} | {r['mean']:.0f} +- {r['std']:.0f} | {r['n']} | {r['median']:.0f} | "
-                     f"{r['min']:.0f} | {r['max']:.0f} | {r['below_zero']} | {r['solved']} | "
-                     f"{r['ms_per_decision']:.1f} |")
-    lines += [f"| {label} | {text} | | | | | | | |" for label, text, _ in THESIS]
+                found[key + name] = {"label": label} | summarise(trials)
+    rows = [(name, label, found.get(name), found.get("previous/" + name)) for name, label in ROWS
+            if name in found or "previous/" + name in found]
+    previous = f" | {args.previous_label}" if args.previous else ""
+    lines = ["| method | score | trials | median | min | max | < 0 | >= 900 | ms / decision" + previous + " |",
+             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---:" + (" | ---" if args.previous else "") + " |"]
+    for name, label, now, before in rows:
+        cells = ([f"{now['mean']:.0f} +- {now['std']:.0f}", now["n"], f"{now['median']:.0f}", f"{now['min']:.0f}",
+                  f"{now['max']:.0f}", now["below_zero"], now["solved"], f"{now['ms_per_decision']:.1f}"]
+                 if now else ["not run"] + [""] * 7)
+        if args.previous:
+            cells.append(f"{before['mean']:.0f} +- {before['std']:.0f} ({before['n']})" if before else "")
+        lines.append(f"| {label} | " + " | ".join(str(c) for c in cells) + " |")
+    blank = " |" * (8 + bool(args.previous))
+    lines += [f"| {label} | {text} |" + blank[2:] for label, text, _ in THESIS]
     table = "\n".join(lines)
     print(table)
     (out / "headline.md").write_text(table + "\n")
     (out / "headline.json").write_text(json.dumps(found, indent=2))
 
-    fig = Figure(figsize=(9, 0.45 * (len(found) + len(THESIS)) + 1))
+    labels = [label for _, label, _, _ in rows] + [label for label, _, _ in THESIS]
+    fig = Figure(figsize=(9, 0.45 * len(labels) + 1))
     ax = fig.add_subplot(1, 1, 1)
-    labels = [r["label"] for r in found.values()] + [label for label, _, _ in THESIS]
-    means = [r["mean"] for r in found.values()] + [v for _, _, v in THESIS]
-    stds = [r["std"] for r in found.values()] + [0] * len(THESIS)
-    colours = ["tab:blue"] * len(found) + ["tab:gray"] * len(THESIS)
-    ax.barh(range(len(labels)), means, xerr=stds, color=colours)
-    ax.set_yticks(range(len(labels)), labels, fontsize=7)
+    width = 0.4 if args.previous else 0.8
+    for shift, which, colour, legend in ((0, 2, "tab:blue", "shipped model"),
+                                          (width, 3, "lightsteelblue", args.previous_label)):
+        if which == 3 and not args.previous:
+            continue
+        at = [i + shift for i, r in enumerate(rows) if r[which]]
+        ax.barh(at, [r[which]["mean"] for r in rows if r[which]], height=width,
+                xerr=[r[which]["std"] for r in rows if r[which]], color=colour, label=legend)
+    ax.barh(range(len(rows), len(labels)), [v for _, _, v in THESIS], color="tab:gray", label="thesis table 5.6")
+    ax.set_yticks([i + (width / 2 if i < len(rows) and args.previous else 0) for i in range(len(labels))],
+                  labels, fontsize=7)
     ax.invert_yaxis()
     ax.axvline(900, color="tab:green", linestyle="--", linewidth=1)
-    ax.set_xlabel("mean score (blue: measured here, +- std; gray: thesis table 5.6)")
+    ax.set_xlabel("mean score (+- std over the trials)")
+    ax.legend(fontsize=7, loc="lower right")
     FigureCanvasAgg(fig)
     fig.savefig(out / "headline.png", dpi=110, bbox_inches="tight")
 
-    for prefix in ("", "previous/"):  # the shipped model's sweep, else the previous model's
+    fig = Figure(figsize=(5, 3.2))
+    ax = fig.add_subplot(1, 1, 1)
+    swept = False
+    for prefix, legend in (("", "shipped model"), ("previous/", args.previous_label)):
         sweep = [(h, found[prefix + d]) for h, d in SWEEP_DIRS.items() if prefix + d in found]
         if sweep:
-            break
-    if sweep:
-        fig = Figure(figsize=(5, 3.2))
-        ax = fig.add_subplot(1, 1, 1)
-        ax.errorbar([h for h, _ in sweep], [r["mean"] for _, r in sweep], yerr=[r["std"] for _, r in sweep],
-                    marker="o", capsize=3)
+            swept = True
+            ax.errorbar([h for h, _ in sweep], [r["mean"] for _, r in sweep], yerr=[r["std"] for _, r in sweep],
+                        marker="o", capsize=3, label=f"{legend} ({sweep[0][1]['n']} random tracks)")
+    if swept:
         ax.set_xlabel("horizon (the thesis's best RHEA otherwise)")
-        ax.set_ylabel(f"mean score over {sweep[0][1]['n']} random tracks")
-        ax.set_title(args.previous_label if prefix else "shipped model", fontsize=9)
+        ax.set_ylabel("mean score (+- std)")
+        ax.legend(fontsize=7)
         FigureCanvasAgg(fig)
         fig.savefig(out / "horizon.png", dpi=110, bbox_inches="tight")
-    print(f"wrote {out}/headline.md, headline.json, headline.png" + (", horizon.png" if sweep else ""))
+    print(f"wrote {out}/headline.md, headline.json, headline.png" + (", horizon.png" if swept else ""))
 
 
 if __name__ == "__main__":
