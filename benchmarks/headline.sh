@@ -12,7 +12,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 WP=${WP:-.venv/bin/worldplan}
 OUT=${OUT:-runs/headline}
-TRACKS=${TRACKS:-100}      # random tracks for the tuned RHEA and RMHC rows
+TRACKS=${TRACKS:-100}      # random tracks for the RHEA and RMHC rows, tuned and preliminary (the issue: 100)
 SMALL=${SMALL:-10}         # random tracks for every other row, and runs of the simple track
 SWEEP=${SWEEP:-$SMALL}     # random tracks per point of the horizon sweep and the shift-buffer rows
 MCTS_ITERATIONS=${MCTS_ITERATIONS:-}   # default: equal compute (population x generations simulations)
@@ -40,9 +40,9 @@ for row in $ROWS; do
     rmhc-tuned)        bench rmhc-tuned "$TRACKS" random --planner rmhc ;;
     rhea-simple)       bench rhea-tuned "$SMALL" simple --planner rhea ;;
     rmhc-simple)       bench rmhc-tuned "$SMALL" simple --planner rmhc ;;
-    rhea-preliminary)  bench rhea-preliminary "$SMALL" random --config "$PRELIM/preliminary-rhea.toml"
+    rhea-preliminary)  bench rhea-preliminary "$TRACKS" random --config "$PRELIM/preliminary-rhea.toml"
                        bench rhea-preliminary "$SMALL" simple --config "$PRELIM/preliminary-rhea.toml" ;;
-    rmhc-preliminary)  bench rmhc-preliminary "$SMALL" random --config "$PRELIM/preliminary-rmhc.toml"
+    rmhc-preliminary)  bench rmhc-preliminary "$TRACKS" random --config "$PRELIM/preliminary-rmhc.toml"
                        bench rmhc-preliminary "$SMALL" simple --config "$PRELIM/preliminary-rmhc.toml" ;;
     # Equal compute: as many model steps per decision as the tuned RHEA (population x generations
     # plans of the same horizon and macro actions; MCTS: one simulation = one plan's worth of steps).
