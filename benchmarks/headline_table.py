@@ -93,8 +93,8 @@ def main() -> None:
         if args.previous:
             cells.append(f"{before['mean']:.0f} +- {before['std']:.0f} ({before['n']})" if before else "")
         lines.append(f"| {label} | " + " | ".join(str(c) for c in cells) + " |")
-    blank = " |" * (8 + bool(args.previous))
-    lines += [f"| {label} | {text} |" + blank[2:] for label, text, _ in THESIS]
+    empty = " |" * (7 + bool(args.previous))  # the cells after the thesis's score
+    lines += [f"| {label} | {text} |" + empty for label, text, _ in THESIS]
     table = "\n".join(lines)
     print(table)
     (out / "headline.md").write_text(table + "\n")
@@ -103,16 +103,16 @@ def main() -> None:
     labels = [label for _, label, _, _ in rows] + [label for label, _, _ in THESIS]
     fig = Figure(figsize=(9, 0.45 * len(labels) + 1))
     ax = fig.add_subplot(1, 1, 1)
-    width = 0.4 if args.previous else 0.8
-    for shift, which, colour, legend in ((0, 2, "tab:blue", "shipped model"),
-                                          (width, 3, "lightsteelblue", args.previous_label)):
-        if which == 3 and not args.previous:
-            continue
-        at = [i + shift for i, r in enumerate(rows) if r[which]]
-        ax.barh(at, [r[which]["mean"] for r in rows if r[which]], height=width,
-                xerr=[r[which]["std"] for r in rows if r[which]], color=colour, label=legend)
+    series = [("shipped model", [now for _, _, now, _ in rows], "tab:blue")]
+    if args.previous:
+        series.append((args.previous_label, [before for _, _, _, before in rows], "lightsteelblue"))
+    width = 0.8 / len(series)
+    for k, (legend, summaries, colour) in enumerate(series):
+        ran = [(i + k * width, r) for i, r in enumerate(summaries) if r]
+        ax.barh([at for at, _ in ran], [r["mean"] for _, r in ran], height=width,
+                xerr=[r["std"] for _, r in ran], color=colour, label=legend)
     ax.barh(range(len(rows), len(labels)), [v for _, _, v in THESIS], color="tab:gray", label="thesis table 5.6")
-    ax.set_yticks([i + (width / 2 if i < len(rows) and args.previous else 0) for i in range(len(labels))],
+    ax.set_yticks([i + (width * (len(series) - 1) / 2 if i < len(rows) else 0) for i in range(len(labels))],
                   labels, fontsize=7)
     ax.invert_yaxis()
     ax.axvline(900, color="tab:green", linestyle="--", linewidth=1)

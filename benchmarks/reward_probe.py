@@ -50,10 +50,9 @@ def imagine(model: SimulatedEnv, start: LatentState, action: tuple, steps: int) 
     return total, torch.cat(latents)
 
 
-def drive_to_probe(env, model: SimulatedEnv, vae, args, after: int | None):
+def drive_to_probe(env, cfg, model: SimulatedEnv, vae, args, after: int | None):
     """Drive the track of ``args.track`` with ``args.driver`` (``expert`` or ``rhea``) until ``after``
     steps, or until ``args.stalled`` steps in a row below speed 1: (frame, model state, step)."""
-    cfg = load_config(base_file=pretrained.tuned_planner("rhea"))
     view = PrivilegedView(env)
     frame, _ = env.reset(seed=args.track)
     if args.driver == "rhea":
@@ -99,9 +98,10 @@ def main() -> None:
     torch.set_num_threads(1)
     vae, mdrnn = load_world_model(args.vae, args.mdrnn)
     model = SimulatedEnv(mdrnn, 0.0, "float32")
-    env = make_env(load_config().env)
+    cfg = load_config(base_file=pretrained.tuned_planner("rhea"))  # the RHEA's; env and expert are the defaults
+    env = make_env(cfg.env)
     for after in [None] if args.stalled is not None else args.after:
-        frame, start, t = drive_to_probe(env, model, vae, args, after)
+        frame, start, t = drive_to_probe(env, cfg, model, vae, args, after)
         speed = PrivilegedView(env).car().speed
         print(f"track {args.track}, {args.driver}, step {t} (speed {speed:.1f}, score so far {env.score:.1f}):")
         seen = vae.decode_frames(start.z)[0]
