@@ -23,7 +23,6 @@ import platform
 from pathlib import Path
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from worldplan import pretrained
@@ -36,6 +35,7 @@ from worldplan.models.checkpoint import load_world_model
 from worldplan.planning.agent import seeded_agent
 from worldplan.planning.simulated_env import SimulatedEnv
 from worldplan.policies import make_policy
+from worldplan.training.figures import save_figure
 
 
 class Recorder:
@@ -138,8 +138,7 @@ def main() -> None:
     ax.set_xlabel("step")
     ax.set_ylabel("car speed")
     ax.legend(fontsize=7, ncol=2)
-    FigureCanvasAgg(fig)
-    fig.savefig(args.out / "drive_stats.png", dpi=100, bbox_inches="tight")
+    save_figure(fig, args.out / "drive_stats.png")
     print(f"wrote {args.out / 'drive_stats.png'}, {args.out / 'drive_stats.json'}")
 
 

@@ -19,10 +19,10 @@ import json
 from pathlib import Path
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from worldplan.files import read_json_lines
+from worldplan.training.figures import save_figure
 
 ROWS = [  # (run directory, label)
     ("rhea-tuned-random", "RHEA, tuned (NTBEA)"),
@@ -118,8 +118,7 @@ def main() -> None:
     ax.axvline(900, color="tab:green", linestyle="--", linewidth=1)
     ax.set_xlabel("mean score (+- std over the trials)")
     ax.legend(fontsize=7, loc="lower right")
-    FigureCanvasAgg(fig)
-    fig.savefig(out / "headline.png", dpi=110, bbox_inches="tight")
+    save_figure(fig, out / "headline.png", dpi=110)
 
     fig = Figure(figsize=(5, 3.2))
     ax = fig.add_subplot(1, 1, 1)
@@ -134,8 +133,7 @@ def main() -> None:
         ax.set_xlabel("horizon (the thesis's best RHEA otherwise)")
         ax.set_ylabel("mean score (+- std)")
         ax.legend(fontsize=7)
-        FigureCanvasAgg(fig)
-        fig.savefig(out / "horizon.png", dpi=110, bbox_inches="tight")
+        save_figure(fig, out / "horizon.png", dpi=110)
     print(f"wrote {out}/headline.md, headline.json, headline.png" + (", horizon.png" if swept else ""))
 
 

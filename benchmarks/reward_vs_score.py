@@ -20,12 +20,12 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from worldplan.config import load_config
 from worldplan.files import read_json_lines
 from worldplan.models.checkpoint import load_model
+from worldplan.training.figures import save_figure
 from worldplan.training.mdrnn import held_out_metrics
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -80,9 +80,8 @@ def main() -> None:
     ax.set_xlabel("held-out reward MSE")
     ax.set_ylabel(f"mean score, tuned RHEA, {args.trials} random tracks")
     ax.legend(fontsize=6)
-    FigureCanvasAgg(fig)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(args.out, dpi=110, bbox_inches="tight")
+    save_figure(fig, args.out, dpi=110)
     args.out.with_suffix(".json").write_text(json.dumps(rows, indent=2))
     print(f"wrote {args.out}")
 

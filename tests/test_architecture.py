@@ -6,7 +6,7 @@ from pathlib import Path
 import worldplan
 
 PACKAGE = Path(worldplan.__file__).parent
-# the only modules that may read privileged state (ARCHITECTURE.md): the module itself, the
+# the only modules that may read privileged state (docs/design.md): the module itself, the
 # expert driver and the policy factory that hands it over, and evaluation scenarios
 ALLOWED = {"env/privileged.py", "policies/expert.py", "policies/__init__.py"}
 ALLOWED_PREFIXES = ("evaluation/",)

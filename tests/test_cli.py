@@ -1,5 +1,7 @@
 """Smoke tests: every command end to end on the tiny preset."""
 
+import pytest
+
 from worldplan.cli import main
 from worldplan.config import load_config
 
@@ -28,3 +30,25 @@ def test_config_prints_resolved_toml_and_docs(capsys):
     assert "seed = 4" in capsys.readouterr().out
     assert main(["config", "--docs"]) == 0
     assert "cap on recorded steps per episode" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv, names", [
+    (["benchmark", "--trials", "0"], "benchmark.trials"),
+    (["benchmark", "--workers", "0"], "benchmark.workers"),
+    (["play", "--steps", "0"], "play.steps"),
+    (["play", "--set", "planner.gamma=nan"], "planner.gamma"),
+    (["collect", "--set", "expert.gas=inf"], "expert.gas"),
+    (["collect", "--set", "collect.mix={expert = nan}"], "collect.mix.expert"),
+])
+def test_bad_run_parameters_are_one_line_errors_naming_the_key(argv, names, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and names in err[0], err
+
+
+@pytest.mark.parametrize("argv", [["play", "--seed", "-1"], ["test-planner", "--steps", "0"],
+                                  ["dream", "--steps", "-5"]])
+def test_bad_counts_on_the_command_line_exit_2(argv, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2 and "must be" in capsys.readouterr().err

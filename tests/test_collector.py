@@ -45,6 +45,7 @@ def assert_complete_and_identical(out: Path, reference: Path):
     assert len(Dataset([out])) == EPISODES
 
 
+@pytest.mark.slow
 def test_same_seeds_give_byte_identical_episodes_on_any_number_of_workers(tmp_path, reference):
     report = collect(tiny("collect.workers=1"), tmp_path, progress=False)
     assert report.complete
@@ -65,6 +66,7 @@ def test_mixed_mode_draws_policies_and_starts_from_the_proportions():
         plan_episodes(load_config("tiny", overrides=["collect.episodes=20"]))[:10]
 
 
+@pytest.mark.slow
 def test_growing_a_dataset_keeps_what_is_there(tmp_path, reference):
     collect(tiny("collect.episodes=3"), tmp_path, progress=False)
     before = files(tmp_path)
@@ -124,6 +126,7 @@ def _alive(pid: int) -> bool:
         return False
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 @pytest.mark.parametrize("when", ["during start-up", "after the first episode"])
 def test_sigkill_of_the_parent_then_rerun_gives_exactly_n_episodes(tmp_path, reference, when):
@@ -142,6 +145,7 @@ def test_sigkill_of_the_parent_then_rerun_gives_exactly_n_episodes(tmp_path, ref
     assert_complete_and_identical(tmp_path, reference)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_sigkill_of_a_worker_is_reported_and_its_episode_made_again(tmp_path, reference):
     proc = _collect_process(tmp_path)
@@ -166,6 +170,7 @@ def kill_worker_on_episode_2(task):
     return run_episode_task(task)
 
 
+@pytest.mark.slow
 def test_a_failing_episode_is_reported_with_its_seed_and_the_rest_is_kept(tmp_path, reference):
     report = collect(tiny(), tmp_path, progress=False, run_task=raise_on_episode_1)
     assert not report.complete
@@ -176,6 +181,7 @@ def test_a_failing_episode_is_reported_with_its_seed_and_the_rest_is_kept(tmp_pa
     assert_complete_and_identical(tmp_path, reference)
 
 
+@pytest.mark.slow
 def test_a_worker_that_always_dies_is_given_up_on_with_its_seed(tmp_path):
     report = collect(tiny(), tmp_path, progress=False, run_task=kill_worker_on_episode_2)
     assert [t.index for t, _ in report.failures] == [2]
@@ -183,6 +189,7 @@ def test_a_worker_that_always_dies_is_given_up_on_with_its_seed(tmp_path):
     assert sorted(manifest_indices(tmp_path)) == [0, 1, 3, 4, 5]
 
 
+@pytest.mark.slow
 def test_leftovers_are_cleaned_and_damaged_files_set_aside(tmp_path, reference):
     collect(tiny(), tmp_path, progress=False)
     (tmp_path / MANIFEST).unlink()  # lost manifest: rebuilt from the files

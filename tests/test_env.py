@@ -97,6 +97,7 @@ def test_random_start_lands_on_road_and_tiles_are_counted(seed):
     assert not visited[n // 2]
 
 
+@pytest.mark.slow
 def test_expert_completes_a_lap_from_a_random_start():
     env = make_env(EnvConfig(time_limit=1500))  # room to finish: this tests the lap rule, not speed
     policy = make_policy("expert", load_config(), env)

@@ -76,6 +76,7 @@ def test_local_a_task_that_keeps_raising_is_reported_with_its_seed_and_the_rest_
     assert "bad task 1" in outcomes[1].error and outcomes[1].task.label == "task 1 (seed 1)"
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="SIGKILL of a worker")
 def test_local_a_task_that_kills_its_worker_is_pinned_and_reported_the_others_complete():
     outcomes, messages = run(LOCAL, dies_on, [(i, 2) for i in range(5)])
@@ -85,6 +86,7 @@ def test_local_a_task_that_kills_its_worker_is_pinned_and_reported_the_others_co
     assert [o.result for o in outcomes if o.ok] == [0, 1, 3, 4]
 
 
+@pytest.mark.slow
 def test_a_failing_worker_setup_reports_every_task_and_every_later_map():
     tasks = [Task((1,), "task 1"), Task((2,), "task 2")]
     with worker_pool(LOCAL, 2, always_raises, (0,), log=lambda m: None) as pool:
@@ -134,6 +136,7 @@ def test_ray_sets_actors_up_once_retries_failures_and_reports_what_is_missing(ra
     assert any("trying again" in m for m in messages) and any("giving up" in m for m in messages)
 
 
+@pytest.mark.slow
 def test_ray_and_local_collections_are_byte_identical(ray_cluster, tmp_path):
     from worldplan.config import load_config
     from worldplan.data.collector import collect
@@ -148,6 +151,7 @@ def test_ray_and_local_collections_are_byte_identical(ray_cluster, tmp_path):
     assert all((local / f).read_bytes() == (remote / f).read_bytes() for f in files)
 
 
+@pytest.mark.slow
 def test_ray_and_local_benchmarks_give_the_same_trials(ray_cluster, tiny_checkpoints, tmp_path):
     from worldplan.config import load_config
     from worldplan.evaluation.benchmark import benchmark

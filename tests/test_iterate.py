@@ -2,6 +2,8 @@
 
 import json
 
+import pytest
+
 from worldplan.cli import main
 from worldplan.data.dataset import Dataset
 
@@ -9,6 +11,7 @@ FAST = ["--set", "env.time_limit=110", "--set", "train_vae.epochs=1", "--set", "
         "--set", "iterate.benchmark_trials=1", "--set", "iterate.model_test_steps=10"]
 
 
+@pytest.mark.slow
 def test_two_rounds_end_to_end_and_resume(tmp_path, capsys):
     out = tmp_path / "it"
     assert main(["iterate", "--preset", "tiny", "--out", str(out), "--no-progress", *FAST]) == 0

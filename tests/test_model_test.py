@@ -1,5 +1,6 @@
 import json
 
+import pytest
 import torch
 
 from worldplan.cli import main
@@ -28,6 +29,7 @@ def test_rank_checks_on_hand_made_numbers():
     assert sum(checks.values()) == 6
 
 
+@pytest.mark.slow
 def test_starts_are_fixed_and_the_real_game_keeps_the_forward_orders():
     starts = find_starts(EnvConfig())
     assert starts == find_starts(EnvConfig())
@@ -36,6 +38,7 @@ def test_starts_are_fixed_and_the_real_game_keeps_the_forward_orders():
     assert real["fast"] > real["slow"] > real["still"] and real["slow"] > real["grass"] - 10
 
 
+@pytest.mark.slow
 def test_test_model_command_writes_results_and_gates_by_exit_code(tmp_path):
     torch.manual_seed(0)
     save_model(tmp_path / "vae.pt", ConvVAE(32))

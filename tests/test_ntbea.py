@@ -74,6 +74,8 @@ def test_thesis_space_maps_points_onto_planner_configs():
     space = thesis_space("rhea")
     assert space.sizes == (4, 5, 2, 1, 3, 5, 3, 4, 3)
     assert len(thesis_space("rmhc").dims) == 5
+    valued = thesis_space("rhea", with_value=True)
+    assert [d.name for d in valued.dims[-2:]] == ["value_weight", "gamma"] and 0.0 in valued.dims[-2].values
     cfg = space.apply((1, 3, 1, 0, 2, 3, 2, 1, 1), PlannerConfig())
     assert (cfg.horizon, cfg.generations, cfg.shift_buffer, cfg.population) == (10, 15, False, 8)
     assert (cfg.mutation, cfg.genetic_operator, cfg.selection, cfg.crossover) == (

@@ -10,6 +10,7 @@ from worldplan.config import PlannerConfig
 from worldplan.models.mdrnn import MDRNN
 from worldplan.planning import operators as ops
 from worldplan.planning.factory import make_planner
+from worldplan.planning.precision import NEEDS, cpu_summary, resolve, supported
 from worldplan.planning.simulated_env import LatentState, SimulatedEnv
 
 TARGET = torch.tensor([[0.5, 0.3, 0.0], [-0.5, 0.0, 0.6], [0.2, 0.15, 0.0]])  # a* per step, cycling
@@ -205,18 +206,72 @@ def test_float32_step_equals_the_mdrnn_module(mdrnn):
     assert torch.allclose(terminal, pred.terminal_logit, atol=1e-6)
 
 
-@pytest.mark.parametrize("precision", ["bfloat16", "int8"])
+@pytest.mark.parametrize("precision", ["auto", "bfloat16", "int8"])
 def test_low_precision_plans_rank_like_float32(mdrnn, precision):
-    """Fitness of 64 random 10-step plans: low precision keeps the ranking (Spearman > 0.95)."""
+    """Fitness of 64 random 10-step plans: each precision this CPU runs fast and faithfully (and
+    ``auto``, which play and benchmark use) keeps the ranking (Spearman > 0.95)."""
+    if precision != "auto" and not supported(precision):
+        pytest.skip(f"{precision}: this CPU lacks {' or '.join(NEEDS[precision])} ({cpu_summary()})")
     cfg = PlannerConfig(precision="float32")
     genomes = np.random.default_rng(0).uniform(-1, 1, (64, 10, 2))
     start = LatentState(torch.randn(1, 32), *mdrnn.initial_state(1))
-    scores = {}
+    ranks = []
     for p in ("float32", precision):
         planner = make_planner(replace(cfg, precision=p), SimulatedEnv(mdrnn, 0.0, p))
-        scores[p] = planner.evaluate(genomes, start)
-    ranks = [np.argsort(np.argsort(scores[p])) for p in scores]
+        ranks.append(np.argsort(np.argsort(planner.evaluate(genomes, start))))
     assert np.corrcoef(*ranks)[0, 1] > 0.95
+
+
+def test_auto_precision_follows_the_cpu_flags():
+    assert resolve("auto", frozenset({"avx2", "avx512f", "avx512_vnni", "avx512_bf16"})) == "int8"
+    assert resolve("auto", frozenset({"avx2", "avx512f", "avx512_bf16"})) == "bfloat16"
+    assert resolve("auto", frozenset({"avx2", "avx512f", "avx_vnni"})) == "float32"  # fbgemm saturates without it
+    assert resolve("auto", frozenset()) == "float32" and resolve("int8", frozenset()) == "int8"
+    with pytest.raises(ValueError, match="precision"):
+        resolve("int4")
+    assert SimulatedEnv(MDRNN(4, 8, 2), 0.0, "auto").precision == resolve("auto")
+
+
+def test_a_rollout_started_mid_plan_continues_exactly(mdrnn):
+    """Rows started from remembered states at step first[i] end where the full rollout ends."""
+    env = SimulatedEnv(mdrnn, 0.0, "float32")
+    root = LatentState(torch.randn(1, 32), torch.randn(1, 64) * 0.3, torch.randn(1, 64) * 0.3)
+    actions = torch.rand(5, 7, 3)
+    full = env.rollout(actions, root)
+    stepped, state = [], root.repeat(5)
+    for t in range(7):
+        state, reward, _ = env.step(actions[:, t], state)
+        stepped.append(reward)
+    assert torch.allclose(full.reward, torch.stack(stepped), atol=1e-6)
+    assert torch.allclose(full.final().h, state.h, atol=1e-6)
+    first = np.array([0, 0, 3, 3, 7])
+    rows = torch.arange(5)
+    starts = LatentState(full.z[first, rows], full.h[first, rows], full.c[first, rows])
+    part = env.rollout(actions, root, first, starts)
+    assert torch.equal(part.final().h, full.final().h) and torch.equal(part.final().z, full.final().z)
+    assert torch.equal(part.reward[3:, 2:4], full.reward[3:, 2:4]) and (part.reward[:3, 2:] == 0).all()
+
+
+@pytest.mark.parametrize("name, mutation", [("rhea", "uniform_all"), ("rhea", "uniform_subset"), ("rmhc", "uniform_1")])
+def test_prefix_reuse_chooses_the_same_plans_with_fewer_model_steps(mdrnn, name, mutation):
+    """At float32 the plans chosen with prefix reuse equal those chosen without it, same seed,
+    over several decisions (shift buffer on, actions held 2 steps), for fewer model steps."""
+    cfg = PlannerConfig(name=name, population=8, horizon=6, generations=6, mutation=mutation, shift_buffer=True,
+                        action_repeat=2, precision="float32")
+    runs = {}
+    for reuse in (False, True):
+        planner = make_planner(replace(cfg, reuse_prefixes=reuse), SimulatedEnv(mdrnn, 0.0, "float32"),
+                               np.random.default_rng(3))
+        torch.manual_seed(1)
+        plans, fitness = [], []
+        for _ in range(4):
+            start = LatentState(torch.randn(1, 32), torch.randn(1, 64) * 0.3, torch.randn(1, 64) * 0.3)
+            plans.append(planner.act(start))
+            fitness.append(planner.last_fitness)
+        runs[reuse] = np.array(plans), np.concatenate(fitness), planner.evaluate.latent_steps
+    assert np.array_equal(runs[False][0], runs[True][0])
+    assert np.allclose(runs[False][1], runs[True][1], atol=1e-5)
+    assert runs[True][2] < 0.9 * runs[False][2]
 
 
 def test_sampling_temperature_in_the_fast_step(mdrnn):
@@ -273,3 +328,74 @@ def test_every_scored_plan_is_kept_for_plots():
     planner.act(ToyState(torch.zeros(1, dtype=torch.long)))
     assert planner.last_evaluated.shape == (8 + 5 * 6, 3, 3)  # initial population + children
     assert planner.last_plans.shape == (8, 3, 3) and np.array_equal(planner.last_plan, planner.last_plans[0])
+
+
+# -- a value past the horizon ------------------------------------------------------------------
+
+
+@dataclass
+class CliffState:
+    x: torch.Tensor  # (B,) how far right
+
+    def __len__(self):
+        return len(self.x)
+
+    def repeat(self, batch):
+        return CliffState(self.x.expand(batch).clone())
+
+    def rows(self, index):
+        return CliffState(self.x[index])
+
+
+class CliffModel:
+    """Steering right pays 0.1 a step within the horizon, but beyond it lies a cliff: the value
+    of a state falls by 1 per unit right. The best plan within the horizon steers right; the best
+    plan with the value steers left. ``terminal`` sets the terminal logit of every step."""
+
+    has_value = True
+
+    def __init__(self, terminal: float = -30.0):
+        self.terminal = terminal
+
+    def step(self, actions, state):
+        return CliffState(state.x + actions[:, 0]), 0.1 * actions[:, 0], torch.full((len(state),), self.terminal)
+
+    def value(self, state):
+        return -state.x
+
+
+@pytest.mark.parametrize("name", ["rhea", "rmhc", "cem", "random_shooting", "mcts"])
+def test_a_value_shows_the_planner_an_optimum_beyond_its_horizon(name):
+    steer = {}
+    for weight in (0.0, 1.0):
+        cfg = toy_cfg(name=name, value_weight=weight, gamma=1.0, generations=60 if name == "rmhc" else 20,
+                      mcts_iterations=200)
+        steer[weight] = make_planner(cfg, CliffModel(), np.random.default_rng(0)).act(CliffState(torch.zeros(1)))[0]
+    assert steer[0.0] > 0.3 and steer[1.0] < -0.3, steer
+
+
+def test_the_terminal_head_masks_the_future_and_the_value():
+    from worldplan.planning.base import PlanEvaluator
+
+    genomes = np.full((1, 3, 2), 0.5)  # steer 0.5 for 3 steps: rewards 0.05 each, value -1.5
+    cfg = toy_cfg(value_weight=1.0, gamma=1.0)
+    alive = PlanEvaluator(cfg, CliffModel(-30.0), np.random.default_rng(0))(genomes, CliffState(torch.zeros(1)))
+    assert np.allclose(alive, 3 * 0.05 - 1.5, atol=1e-6)
+    ended = PlanEvaluator(cfg, CliffModel(30.0), np.random.default_rng(0))(genomes, CliffState(torch.zeros(1)))
+    assert np.allclose(ended, 0.05, atol=1e-6)  # the game surely ends after the first step: nothing after counts
+    with pytest.raises(ValueError, match="no value head"):
+        make_planner(cfg, ToyModel())
+
+
+def test_prefix_reuse_with_a_value_scores_as_without(mdrnn):
+    """The value and the terminal mask through the reused path equal the step-by-step ones."""
+    valued = mdrnn.with_value_head(8)
+    cfg = PlannerConfig(population=8, horizon=6, generations=5, mutation="uniform_all", action_repeat=2,
+                        value_weight=0.7, gamma=0.9, precision="float32")
+    start = LatentState(torch.randn(1, 32), torch.randn(1, 64) * 0.3, torch.randn(1, 64) * 0.3)
+    runs = []
+    for reuse in (False, True):
+        planner = make_planner(replace(cfg, reuse_prefixes=reuse), SimulatedEnv(valued, 0.0, "float32"),
+                               np.random.default_rng(3))
+        runs.append((planner.act(start), planner.last_fitness))
+    assert np.array_equal(runs[0][0], runs[1][0]) and np.allclose(runs[0][1], runs[1][1], atol=1e-5)

@@ -46,6 +46,7 @@ def test_play_writes_video_map_and_result(checkpoints, tmp_path, capsys):
     assert result["torch_threads"] == threads + 1  # planned with a benchmark worker's threads
 
 
+@pytest.mark.slow
 def test_benchmark_is_resumable_and_replays(checkpoints, tmp_path, capsys):
     vae, mdrnn = checkpoints
     args = ["benchmark", "--vae", str(vae), "--mdrnn", str(mdrnn), "--trials", "2", "--out", str(tmp_path),

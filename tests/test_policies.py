@@ -68,6 +68,7 @@ def test_expert_drives_a_segment_without_leaving_the_road(env, start):
     assert speeds.max() > 40  # it really drives, not creeps
 
 
+@pytest.mark.slow
 def test_noisy_expert_makes_mistakes_and_recovers():
     cfg = load_config(overrides=["expert.drift_prob=0.01"])
     from worldplan.env import make_env
@@ -89,6 +90,7 @@ def test_noisy_expert_makes_mistakes_and_recovers():
     assert env.tiles[0] > 80
 
 
+@pytest.mark.slow
 def test_expert_with_speed_changes_drives_stops_and_varies_its_pedals():
     from worldplan.env import make_env
 

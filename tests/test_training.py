@@ -32,6 +32,7 @@ def world(tmp_path_factory):
     return root
 
 
+@pytest.mark.slow
 def test_runs_write_models_figures_metrics_and_tensorboard(world):
     for run in ("vae", "mdrnn"):
         for name in ("model.pt", "train_state.pt", "config.toml", "eval.json", "loss_curves.png"):
@@ -95,6 +96,7 @@ def _weights(path):
     return load_model(path).state_dict()
 
 
+@pytest.mark.slow
 def test_mdrnn_resume_gives_the_same_model_as_a_straight_run(world, tmp_path):
     cfg = load_config("tiny", overrides=["train_mdrnn.epochs=6", "train_mdrnn.early_stop=6"])
     short = load_config("tiny", overrides=["train_mdrnn.epochs=3", "train_mdrnn.early_stop=6"])
@@ -109,6 +111,7 @@ def test_mdrnn_resume_gives_the_same_model_as_a_straight_run(world, tmp_path):
     assert [h["epoch"] for h in history] == [1, 2, 3, 4, 5, 6]
 
 
+@pytest.mark.slow
 def test_sigkill_during_vae_training_then_rerun_matches_an_uninterrupted_run(world, tmp_path):
     out = tmp_path / "vae"
     cmd = [sys.executable, "-m", "worldplan", "train-vae", "--preset", "tiny", str(world / "data"),
@@ -128,6 +131,7 @@ def test_sigkill_during_vae_training_then_rerun_matches_an_uninterrupted_run(wor
         assert torch.allclose(a[key], b[key], atol=1e-5), key
 
 
+@pytest.mark.slow
 def test_resuming_with_other_settings_is_refused(world, tmp_path):
     cfg = load_config("tiny", overrides=["train_mdrnn.epochs=1"])
     train_mdrnn(cfg, [world / "data"], world / "vae/model.pt", tmp_path, progress=False, log=lambda m: None)
@@ -145,6 +149,7 @@ def _with_nan_rewards(src, dst, which):
         save_episode(episode, dst / path.name)
 
 
+@pytest.mark.slow
 def test_nan_losses_are_skipped_counted_and_stop_the_run_when_persistent(world, tmp_path):
     vae = world / "vae/model.pt"
     some = tmp_path / "some_nan"
@@ -228,3 +233,64 @@ def test_training_device_resolution_and_batches_moved_whole():
     generator = torch.Generator()
     moved = to_device(Batch(torch.ones(2), (torch.zeros(1), generator)), torch.device("cpu"))
     assert isinstance(moved, Batch) and moved.pair[1] is generator and torch.equal(moved.x, torch.ones(2))
+
+
+# -- the value head ------------------------------------------------------------------------------
+
+
+def test_lambda_returns_span_one_step_td_to_monte_carlo():
+    from worldplan.training.value import EpisodeStates, lambda_returns, monte_carlo_returns
+
+    rewards = torch.tensor([[1.0, 2.0, 3.0, 0.0], [1.0, -1.0, 0.5, 2.0]])  # episode 0 has 3 steps
+    states = EpisodeStates(torch.zeros(2, 5, 1), torch.zeros(2, 5, 1), rewards,
+                           torch.tensor([[1.0, 1.0, 0.0, 1.0], [1.0, 1.0, 1.0, 1.0]]), torch.tensor([3, 4]),
+                           torch.tensor([0.0, 1.0]), ["a", "b"])
+    value = torch.tensor([[5.0, 6.0, 7.0, 8.0, 9.0], [1.0, 2.0, 3.0, 4.0, 10.0]])
+    one_step = lambda_returns(states, value, 0.5, 0.0)
+    assert torch.allclose(one_step[0, :3], torch.tensor([1 + 0.5 * 6, 2 + 0.5 * 7, 3.0]))  # ends: no bootstrap
+    assert torch.allclose(one_step[1], torch.tensor([1 + 0.5 * 2, -1 + 0.5 * 3, 0.5 + 0.5 * 4, 2 + 0.5 * 10]))
+    full = lambda_returns(states, value, 0.5, 1.0)
+    assert torch.allclose(full[0, :3], torch.tensor([1 + 0.5 * 2 + 0.25 * 3, 2 + 0.5 * 3, 3.0]))
+    assert torch.isclose(full[1, 3], torch.tensor(2 + 0.5 * 10))  # the time limit: bootstrapped from V(s_T)
+    mc, complete = monte_carlo_returns(states, 0.5)
+    assert torch.allclose(mc[0, :3], full[0, :3]) and complete[0, :3].all() and not complete[0, 3]
+    assert not complete[1].any()  # cut by the time limit before 1% of the weight is left (7 steps at 0.5)
+
+
+@pytest.mark.slow
+def test_train_value_writes_a_planning_model_and_resumes_to_the_same_weights(world, tmp_path):
+    vae, mdrnn = world / "vae/model.pt", world / "mdrnn/model.pt"
+    args = ["train-value", "--preset", "tiny", str(world / "data"), "--vae", str(vae), "--mdrnn", str(mdrnn),
+            "--no-progress"]
+    assert main([*args, "--out", str(tmp_path / "straight")]) == 0
+    for name in ("model.pt", "eval.json", "value_along_episodes.png", "loss_curves.png", "config.toml"):
+        assert (tmp_path / "straight" / name).is_file(), name
+    result = json.loads((tmp_path / "straight/eval.json").read_text())
+    assert {"value_mse", "mean_return_mse", "value_corr", "test_steps"} <= set(result) and result["test_steps"] > 0
+    with_value = load_model(tmp_path / "straight/model.pt", "mdrnn")
+    frozen = load_model(mdrnn, "mdrnn")
+    assert with_value.value_head is not None
+    assert torch.equal(with_value.lstm.weight_hh_l0, frozen.lstm.weight_hh_l0)  # the world model is untouched
+    assert main([*args, "--set", "train_value.epochs=3", "--out", str(tmp_path / "resumed")]) == 0
+    assert main([*args, "--out", str(tmp_path / "resumed")]) == 0
+    a, b = _weights(tmp_path / "resumed/model.pt"), _weights(tmp_path / "straight/model.pt")
+    for key in a:
+        assert torch.allclose(a[key], b[key], atol=1e-6), key
+    # a planner weighs the value; the same config on a model without one is refused clearly
+    from worldplan.planning.agent import load_agent
+
+    planner_cfg = load_config("tiny", overrides=["planner.value_weight=1", "planner.precision=float32"]).planner
+    agent = load_agent(vae, tmp_path / "straight/model.pt", planner_cfg)
+    assert agent.act(np.zeros((64, 64, 3), dtype=np.uint8)).shape == (3,)
+    with pytest.raises(ValueError, match="no value head"):
+        load_agent(vae, mdrnn, planner_cfg)
+
+
+@pytest.mark.slow
+def test_value_training_stops_on_nan_returns(world, tmp_path, capsys):
+    _with_nan_rewards(world / "data", tmp_path / "nan", which=set(range(100)))
+    args = ["train-value", "--preset", "tiny", str(tmp_path / "nan"), "--vae", str(world / "vae/model.pt"),
+            "--mdrnn", str(world / "mdrnn/model.pt"), "--set", "train_value.max_bad_steps=2", "--no-progress"]
+    assert main([*args, "--out", str(tmp_path / "run")]) != 0
+    assert "2 NaN/inf losses or gradients in a row" in capsys.readouterr().err
+    assert not (tmp_path / "run/model.pt").exists()  # no model from bad numbers

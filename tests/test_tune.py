@@ -13,6 +13,7 @@ def checkpoints(tiny_checkpoints):
     return tuple(map(str, tiny_checkpoints))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("tuner", ["ntbea", "optuna"])
 def test_tune_logs_each_evaluation_resumes_and_writes_a_usable_best_config(checkpoints, tmp_path, tuner, capsys):
     vae, mdrnn = checkpoints

@@ -8,6 +8,7 @@ and ``--set`` and receives the resolved :class:`~worldplan.config.Config`.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -20,6 +21,7 @@ from worldplan.config import (
     START_MODES,
     Config,
     ConfigError,
+    PlannerConfig,
     describe,
     load_config,
     preset_names,
@@ -37,6 +39,22 @@ class Command:
     run: Callable[[argparse.Namespace, Config], int]
     flags: dict[str, str] = field(default_factory=dict)  # argument name -> the config key it sets
     uses_model: bool = False  # takes --vae/--mdrnn, defaulting to the shipped model
+
+
+def _non_negative(text: str) -> int:
+    """An argparse type: an integer >= 0 (a track seed)."""
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more, got {value}")
+    return value
+
+
+def _positive(text: str) -> int:
+    """An argparse type: an integer >= 1 (a count of steps or workers)."""
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be 1 or more, got {value}")
+    return value
 
 
 def _report_missing(messages: list[str], what: str) -> int:
@@ -158,6 +176,26 @@ def _train_mdrnn(args: argparse.Namespace, cfg: Config) -> int:
     return 0
 
 
+def _train_value_arguments(p: argparse.ArgumentParser) -> None:
+    _data_arguments(p)
+    _model_arguments(p)
+    p.add_argument("--out", type=Path, metavar="DIR",
+                   help="run directory (default: runs/value-seed<seed>); an existing one is resumed")
+
+
+def _train_value(args: argparse.Namespace, cfg: Config) -> int:
+    from worldplan.training.value import EVAL_FILE, FIGURE_FILE, train_value
+
+    out = args.out or Path("runs") / f"value-seed{cfg.train_value.seed}"
+    r = train_value(cfg, args.data, args.vae, args.mdrnn, out, skip_bad=args.skip_bad, progress=not args.no_progress)
+    print(f"{out}/model.pt: the MDRNN with its value head (plan with it: --mdrnn {out}/model.pt "
+          f"--set planner.value_weight=1 --set planner.gamma={cfg.value.gamma})")
+    print(f"  held-out value MSE {r['value_mse']:.2f} against the discounted returns (the mean-return baseline: "
+          f"{r['mean_return_mse']:.2f}), correlation {r['value_corr']:.3f} over {r['test_steps']} steps")
+    print(f"wrote {out}/{EVAL_FILE}, {out}/{FIGURE_FILE}, {out}/loss_curves.png")
+    return 0
+
+
 def _eval_model_arguments(p: argparse.ArgumentParser) -> None:
     _data_arguments(p)
     p.add_argument("--vae", type=Path, required=True, metavar="PATH", help="VAE checkpoint")
@@ -166,8 +204,6 @@ def _eval_model_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _eval_model(args: argparse.Namespace, cfg: Config) -> int:
-    import json
-
     from worldplan.models.checkpoint import load_world_model
     from worldplan.training.mdrnn import evaluate_world_model
 
@@ -187,7 +223,7 @@ def _dream_arguments(p: argparse.ArgumentParser) -> None:
                    help="straight, left, right, slalom, brake, or a JSON file of [steer, gas, brake] triples")
     p.add_argument("--keyboard", action="store_true",
                    help="drive with the keyboard in a window (needs a display); --steps caps the length")
-    p.add_argument("--steps", type=int, default=100, help="dream length in steps")
+    p.add_argument("--steps", type=_positive, default=100, help="dream length in steps")
     p.add_argument("--seed", type=int, default=0, help="track whose first settled frame starts the dream")
     p.add_argument("--out", type=Path, default=Path("dream.gif"), metavar="FILE", help=".gif or .mp4")
 
@@ -246,13 +282,22 @@ def _agent_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--planner", choices=PLANNERS, help="sets planner.name")
 
 
+def planning_precision_line(planner: PlannerConfig) -> str:
+    """Which matmul precision planning uses here, and why (the CPU and its flags)."""
+    from worldplan.planning.precision import cpu_summary, resolve
+
+    return f"planning precision: {planner.precision} -> {resolve(planner.precision)} on {cpu_summary()}"
+
+
 def _play_arguments(p: argparse.ArgumentParser) -> None:
     _agent_arguments(p)
-    p.add_argument("--seed", type=int, help="track seed (default: a random track; the seed is printed)")
-    p.add_argument("--steps", type=int, help="stop after this many steps (default: when the game ends)")
+    p.add_argument("--seed", type=_non_negative, help="track seed (default: a random track; the seed is printed)")
+    p.add_argument("--steps", type=int, help="sets play.steps: stop after this many steps (default: when the game "
+                                             "ends)")
     p.add_argument("--no-video", action="store_true", help="skip the video (faster)")
     p.add_argument("--live", action="store_true", help="show the drive in a window (needs a display)")
     p.add_argument("--out", type=Path, metavar="DIR", help="default: runs/play-<planner>-seed<seed>")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def _play(args: argparse.Namespace, cfg: Config) -> int:
@@ -269,11 +314,12 @@ def _play(args: argparse.Namespace, cfg: Config) -> int:
         args.seed = secrets.randbelow(1_000_000)
         print(f"random track: seed {args.seed} (pass --seed {args.seed} to drive it again)")
     out = args.out or Path("runs") / f"play-{cfg.planner.name}-seed{args.seed}"
+    print(planning_precision_line(cfg.planner))
     # as many threads as a benchmark worker plans with, so a decision costs what it costs there
     # (torch's default, one per core, slows it down many times when other work shares the cores)
     with threads_limited(cfg.executor.threads):
-        result = play(cfg, args.vae, args.mdrnn, args.seed, out, args.steps, video=not args.no_video,
-                      live=args.live)
+        result = play(cfg, args.vae, args.mdrnn, args.seed, out, cfg.play.steps, video=not args.no_video,
+                      live=args.live, progress=not args.no_progress)
     print(f"{cfg.planner.name} on track seed {args.seed}: score {result['score']:.1f} in {result['steps']} steps, "
           f"{result['tiles_visited']}/{result['track_tiles']} tiles, {result['ms_per_decision_p50']:.1f} ms per "
           f"decision (median)")
@@ -285,18 +331,17 @@ def _benchmark_arguments(p: argparse.ArgumentParser) -> None:
     _executor_arguments(p)
     p.add_argument("--replay", type=Path, metavar="FILE", help="reprint and replot a saved trials.jsonl")
     _agent_arguments(p)
-    p.add_argument("--trials", type=int, default=10)
-    p.add_argument("--tracks", choices=("random", "simple"), default="random",
-                   help="random tracks (seeds first-seed + i) or the simple track every time")
-    p.add_argument("--first-seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--trials", type=int, help="sets benchmark.trials")
+    p.add_argument("--tracks", choices=("random", "simple"), help="sets benchmark.tracks")
+    p.add_argument("--first-seed", type=int, help="sets benchmark.first_seed")
+    p.add_argument("--workers", type=int, help="sets benchmark.workers")
     p.add_argument("--out", type=Path, metavar="DIR",
                    help="default: runs/benchmark-<planner>-<tracks>; an existing one is resumed")
     p.add_argument("--no-progress", action="store_true")
 
 
 def _benchmark(args: argparse.Namespace, cfg: Config) -> int:
-    from worldplan.evaluation.benchmark import benchmark, describe, plot, read_trials
+    from worldplan.evaluation.benchmark import TIMING, benchmark, describe, describe_time, plot, read_trials
 
     if args.replay:
         results = read_trials(args.replay)
@@ -305,13 +350,17 @@ def _benchmark(args: argparse.Namespace, cfg: Config) -> int:
         print(describe(results))
         print(f"wrote {plot(results, args.replay.with_name('scores.png'))}")
         return 0
-    out = args.out or Path("runs") / f"benchmark-{cfg.planner.name}-{args.tracks}"
-    results, failures = benchmark(cfg, args.vae, args.mdrnn, out, args.trials, args.tracks, args.workers,
-                                  args.first_seed, progress=not args.no_progress)
+    run = cfg.benchmark
+    out = args.out or Path("runs") / f"benchmark-{cfg.planner.name}-{run.tracks}"
+    print(planning_precision_line(cfg.planner))
+    results, failures = benchmark(cfg, args.vae, args.mdrnn, out, run.trials, run.tracks, run.workers,
+                                  run.first_seed, progress=not args.no_progress)
     if results:
         print(describe(results))
-        print(f"wrote {out}/trials.jsonl, {out}/scores.png")
-    return _report_missing(failures, f"of {args.trials} trials")
+        if (out / TIMING).exists():
+            print(describe_time(json.loads((out / TIMING).read_text())))
+        print(f"wrote {out}/trials.jsonl, {out}/scores.png, {out}/{TIMING}")
+    return _report_missing(failures, f"of {run.trials} trials")
 
 
 # ---------------------------------------------------------------------------------------------- model tests
@@ -319,7 +368,7 @@ def _benchmark(args: argparse.Namespace, cfg: Config) -> int:
 
 def _test_model_arguments(p: argparse.ArgumentParser) -> None:
     _model_arguments(p)
-    p.add_argument("--steps", type=int, default=150, help="steps per scenario")
+    p.add_argument("--steps", type=_positive, default=150, help="steps per scenario")
     p.add_argument("--out", type=Path, metavar="DIR", help="default: the MDRNN checkpoint's directory/model_test "
                    "(runs/model_test-pretrained for the shipped model)")
 
@@ -345,8 +394,8 @@ def _test_model(args: argparse.Namespace, cfg: Config) -> int:
 def _test_planner_arguments(p: argparse.ArgumentParser) -> None:
     _executor_arguments(p)
     _agent_arguments(p)
-    p.add_argument("--steps", type=int, default=100, help="real steps per case")
-    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--steps", type=_positive, default=100, help="real steps per case")
+    p.add_argument("--workers", type=_positive, default=2)
     p.add_argument("--expert", action="store_true", help="also report the expert driver's sum on the same cases")
 
 
@@ -375,7 +424,7 @@ def _tune_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--planner", choices=PLANNERS, help="sets planner.name (rhea or rmhc)")
     p.add_argument("--evals", type=int, help="sets tune.evals")
     p.add_argument("--tuner", choices=("ntbea", "optuna"), help="sets tune.tuner")
-    p.add_argument("--workers", type=int, default=2, help="processes running the planner test cases")
+    p.add_argument("--workers", type=_positive, default=2, help="processes running the planner test cases")
     p.add_argument("--out", type=Path, metavar="DIR",
                    help="default: runs/tune-<tuner>-<planner>; resumed if it exists (with --compare: the PNG file)")
     p.add_argument("--no-progress", action="store_true")
@@ -444,13 +493,17 @@ COMMANDS = [
     Command("train-vae", "train the ConvVAE on collected episodes", _train_vae_arguments, _train_vae),
     Command("train-mdrnn", "train the MDRNN on episodes encoded by a trained VAE", _train_mdrnn_arguments,
             _train_mdrnn),
+    Command("train-value", "fit the MDRNN's value head V(z, h) to real returns (TD(lambda), frozen world model)",
+            _train_value_arguments, _train_value, uses_model=True),
     Command("eval-model", "evaluate a VAE + MDRNN on held-out episodes against two baselines",
             _eval_model_arguments, _eval_model),
     Command("dream", "drive inside the learned model only and write a video", _dream_arguments, _dream),
     Command("play", "drive one real track with a planning agent; video and track map", _play_arguments, _play,
-            {"planner": "planner.name"}, uses_model=True),
+            {"planner": "planner.name", "steps": "play.steps"}, uses_model=True),
     Command("benchmark", "drive many real tracks in parallel; JSON lines, plots, mean +- std", _benchmark_arguments,
-            _benchmark, {"planner": "planner.name", **EXECUTOR_FLAGS}, uses_model=True),
+            _benchmark, {"planner": "planner.name", "trials": "benchmark.trials", "tracks": "benchmark.tracks",
+                         "first_seed": "benchmark.first_seed", "workers": "benchmark.workers", **EXECUTOR_FLAGS},
+            uses_model=True),
     Command("test-model", "the 13 scripted scenarios in the real game and in the model; rank-order checks",
             _test_model_arguments, _test_model, uses_model=True),
     Command("test-planner", "a planner from the forward, left, right, U- and S-turn starts; summed reward",

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
 import tomllib
 import typing
 from dataclasses import dataclass, field
@@ -44,7 +45,7 @@ def param(default: Any, doc: str, *, low: float | None = None, high: float | Non
 
 @dataclass
 class EnvConfig:
-    """The CarRacing-v3 layer (SPEC part 1)."""
+    """The CarRacing-v3 layer."""
 
     frame_size: int = param(64, "side of the square observation in pixels: 64 (resized) or 96 (raw)",
                             choices=(64, 96))
@@ -99,7 +100,7 @@ class ExpertConfig:
 
 @dataclass
 class CollectConfig:
-    """Data collection (SPEC part 2)."""
+    """Data collection."""
 
     episodes: int = param(8, "number of episodes the dataset must hold", low=1)
     workers: int = param(2, "worker processes", low=1, high=256)
@@ -121,7 +122,7 @@ class CollectConfig:
 
 @dataclass
 class VaeConfig:
-    """ConvVAE (SPEC part 3)."""
+    """ConvVAE."""
 
     n_z: int = param(32, "latent size N_z", choices=(32, 64))
     kl_weight: float = param(1.0, "weight of the KL term against the per-image summed MSE", low=0.0)
@@ -129,7 +130,7 @@ class VaeConfig:
 
 @dataclass
 class MdrnnConfig:
-    """MDRNN (SPEC part 4)."""
+    """MDRNN."""
 
     hidden: int = param(256, "LSTM units (thesis: 256, 512 or 1024)", low=4, high=4096)
     gaussians: int = param(5, "mixture components K", low=1, high=64)
@@ -139,6 +140,17 @@ class MdrnnConfig:
     reward_weight: float = param(1.0, "loss weight of the reward MSE", low=0.0)
     terminal_weight: float = param(1.0, "loss weight of the terminal BCE", low=0.0)
     temperature: float = param(1.0, "sampling temperature of imagined rollouts (0: most likely mean)", low=0.0)
+
+
+@dataclass
+class ValueConfig:
+    """The MDRNN's value head V(z, h), fitted to TD(lambda) returns of real episodes."""
+
+    hidden: int = param(256, "units of the value head's hidden layer", low=1, high=4096)
+    gamma: float = param(0.99, "discount of the returns the value estimates (use the same planner.gamma)",
+                         low=0.0, high=0.9999)
+    lam: float = param(0.95, "TD(lambda) mixing: 0 bootstraps after one step, 1 uses the whole recorded return",
+                       low=0.0, high=1.0)
 
 
 @dataclass
@@ -167,7 +179,7 @@ PLANNERS = ("rhea", "rmhc", "random_shooting", "cem", "mcts", "random", "nothing
 
 @dataclass
 class PlannerConfig:
-    """Planning in the learned model (SPEC part 6); the defaults are the thesis's best RHEA."""
+    """Planning in the learned model; the defaults are the thesis's best RHEA."""
 
     name: str = param("rhea", "planner", choices=PLANNERS)
     horizon: int = param(10, "plan length in (macro) actions", low=1, high=500)
@@ -176,7 +188,11 @@ class PlannerConfig:
                                 "population x generations)", low=1)
     elitism: int = param(1, "best individuals carried unchanged into the next generation", low=0)
     fitness: str = param("total", "sum of predicted rewards, or discounted with gamma", choices=("total", "discounted"))
-    gamma: float = param(0.95, "discount for fitness='discounted'", low=0.0, high=1.0)
+    gamma: float = param(0.95, "discount for fitness='discounted', and of the value past the horizon", low=0.0,
+                         high=1.0)
+    value_weight: float = param(0.0, "weight w of the learned value past the horizon: fitness + w gamma^T V(s_T), "
+                                     "steps masked by the terminal head (0: no value; needs an MDRNN with a value "
+                                     "head)", low=0.0)
     mutation: str = param("uniform_subset", "which genes a mutation resamples",
                           choices=("uniform_1", "uniform_all", "uniform_subset"))
     genetic_operator: str = param("both", "how children are made", choices=("crossover", "mutation", "both"))
@@ -193,8 +209,11 @@ class PlannerConfig:
     mc_length: int = param(5, "length of each Monte Carlo rollout past the horizon", low=1)
     temperature: float = param(0.0, "sampling temperature of z in the plans (0: most likely mean, deterministic)",
                                low=0.0)
-    precision: str = param("int8", "precision of the LSTM matmul in planning steps (the bulk of the cost)",
-                           choices=("float32", "bfloat16", "int8"))
+    precision: str = param("auto", "precision of the LSTM matmul in planning steps (the bulk of the cost); auto: "
+                                   "int8 where the CPU has VNNI, else bfloat16 where it has AVX-512 BF16, else float32",
+                           choices=("auto", "float32", "bfloat16", "int8"))
+    reuse_prefixes: bool = param(True, "start each plan where it first differs from a plan already imagined for this "
+                                       "decision (same fitness at float32, fewer model steps)")
     cem_elites: int = param(4, "CEM: plans the next sampling distribution is fitted to", low=1)
     mcts_actions: int = param(3, "MCTS: steering values of the discrete action set (times 2 pedal values)",
                               low=2, high=9)
@@ -205,7 +224,7 @@ class PlannerConfig:
 
 @dataclass
 class TuneConfig:
-    """Tuning planner parameters on the planner scenario suite (SPEC part 8; thesis 5.2)."""
+    """Tuning planner parameters on the planner scenario suite (thesis 5.2)."""
 
     tuner: str = param("ntbea", "ntbea (ours) or optuna (TPE)", choices=("ntbea", "optuna"))
     evals: int = param(100, "evaluations (each one run of the five planner test cases)", low=1)
@@ -219,7 +238,7 @@ class TuneConfig:
 
 @dataclass
 class IterateConfig:
-    """The iterative trainer (SPEC part 10): plan with the current model, collect, retrain, repeat."""
+    """The iterative trainer: plan with the current model, collect, retrain, repeat."""
 
     iterations: int = param(3, "rounds of collect-with-the-agent and retrain", low=1)
     initial_episodes: int = param(50, "Brownian episodes the first model is trained on", low=2)
@@ -228,6 +247,25 @@ class IterateConfig:
     benchmark_trials: int = param(4, "random tracks of the small benchmark after each round", low=1)
     model_test_steps: int = param(150, "steps per scripted scenario in the model tests", low=1)
     workers: int = param(2, "processes for collection and the benchmark", low=1)
+
+
+@dataclass
+class BenchmarkConfig:
+    """``worldplan benchmark``: which real tracks an agent drives, and on how many workers."""
+
+    trials: int = param(10, "tracks driven (trials)", low=1, high=100_000)
+    tracks: str = param("random", "random tracks (seeds first_seed + i) or the simple track every time",
+                        choices=("random", "simple"))
+    first_seed: int = param(0, "track seed of the first random trial", low=0)
+    workers: int = param(2, "trials driven at once (worker processes or Ray actors)", low=1, high=4096)
+
+
+@dataclass
+class PlayConfig:
+    """``worldplan play``: one real track."""
+
+    steps: int = param(1000, "stop after this many decisions at most (the game ends an episode at env.time_limit "
+                             "frames anyway)", low=1)
 
 
 @dataclass
@@ -254,10 +292,15 @@ class Config:
     mdrnn: MdrnnConfig = field(default_factory=MdrnnConfig)
     train_vae: TrainConfig = field(default_factory=TrainConfig)
     train_mdrnn: TrainConfig = field(default_factory=lambda: TrainConfig(batch_size=16, lr=1e-3))
+    value: ValueConfig = field(default_factory=ValueConfig)
+    train_value: TrainConfig = field(default_factory=lambda: TrainConfig(epochs=30, batch_size=256, lr=1e-3,
+                                                                         early_stop=6))
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     tune: TuneConfig = field(default_factory=TuneConfig)
     iterate: IterateConfig = field(default_factory=IterateConfig)
     executor: ExecutorConfig = field(default_factory=ExecutorConfig)
+    benchmark: BenchmarkConfig = field(default_factory=BenchmarkConfig)
+    play: PlayConfig = field(default_factory=PlayConfig)
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
         return dataclasses.asdict(self)
@@ -292,6 +335,8 @@ def _check_value(key: str, f: dataclasses.Field, kind: Any, value: Any) -> Any:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{key}: expected a number, got {value!r}")
         value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(f"{key}: expected a finite number, got {value!r}")
     elif kind is str:
         if not isinstance(value, str):
             raise ConfigError(f"{key}: expected a string, got {value!r}")
@@ -302,8 +347,8 @@ def _check_value(key: str, f: dataclasses.Field, kind: Any, value: Any) -> Any:
         for k, v in value.items():
             if meta["keys"] and k not in meta["keys"]:
                 raise ConfigError(f"{key}.{k}: unknown name; choose from {', '.join(meta['keys'])}")
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0:
-                raise ConfigError(f"{key}.{k}: expected a non-negative number, got {v!r}")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise ConfigError(f"{key}.{k}: expected a finite non-negative number, got {v!r}")
             out[k] = float(v)
         if not out or sum(out.values()) <= 0:
             raise ConfigError(f"{key}: proportions must not all be zero")

@@ -26,6 +26,11 @@ def write_atomic(path: Path, data: bytes) -> None:
         os.close(directory)
 
 
+def write_json_atomic(path: Path, record: dict) -> None:
+    """``record`` as indented JSON, written with :func:`write_atomic`."""
+    write_atomic(path, (json.dumps(record, indent=2) + "\n").encode())
+
+
 def read_json_lines(path: Path) -> list[dict]:
     """The records of a JSON-lines file written one line at a time; a line cut short by a kill
     (the only way one can be incomplete) is skipped. A missing file has no records."""

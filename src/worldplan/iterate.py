@@ -1,4 +1,4 @@
-"""``worldplan iterate``: learning from random data alone (SPEC part 10, thesis 7.1).
+"""``worldplan iterate``: learning from random data alone (thesis 7.1).
 
 Round 0 trains a VAE and an MDRNN on Brownian episodes. Every round then runs the model tests and
 a small benchmark, logs the score, and lets the current planning agent (with exploration noise)

@@ -118,3 +118,9 @@ def summary(dataset: Dataset) -> str:
         starts[str(ref.meta.get("start"))] = starts.get(str(ref.meta.get("start")), 0) + 1
     lines.append("  starts: " + ", ".join(f"{k} {v}" for k, v in sorted(starts.items())))
     return "\n".join(lines)
+
+
+def data_id(dataset: Dataset) -> list:
+    """What a run was trained on (its directories and episode count), so a resume with other
+    data is refused."""
+    return sorted({str(ref.path.parent.resolve()) for ref in dataset.episodes}) + [len(dataset)]

@@ -11,21 +11,23 @@ and left out; the rerun tries it again.
 from __future__ import annotations
 
 import subprocess
+import time
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from tqdm import tqdm
 
 from worldplan.config import Config, PlannerConfig, check_and_write_run_config
 from worldplan.evaluation.episode import SIMPLE_TRACK_SEED
-from worldplan.evaluation.workers import model_payload, setup_agent_worker, worker_agent, worker_env
+from worldplan.evaluation.workers import model_payload, setup_agent_worker, take_setup_seconds, worker_agent, worker_env
 from worldplan.executors import Task, worker_pool
-from worldplan.files import JsonLinesWriter, read_json_lines
+from worldplan.files import JsonLinesWriter, read_json_lines, write_json_atomic
+from worldplan.training.figures import save_figure
 
 TRIALS = "trials.jsonl"
+TIMING = "timing.json"  # where the last run's time went (time_breakdown)
 
 
 def git_revision() -> str:
@@ -47,7 +49,9 @@ def _trial(cfg: PlannerConfig, index: int, seed: int) -> dict:
     from worldplan.evaluation.episode import run_episode
 
     agent = worker_agent(replace(cfg, seed=cfg.seed + index))
-    return {"trial": index} | run_episode(worker_env(), agent, seed).summary()
+    result = run_episode(worker_env(), agent, seed).summary()
+    result["seconds"]["worker_setup"] = round(take_setup_seconds(), 3)
+    return {"trial": index} | result
 
 
 def read_trials(path: Path) -> list[dict]:
@@ -67,22 +71,52 @@ def benchmark(cfg: Config, vae: Path, mdrnn: Path, out: Path, trials: int, track
     extra = {"tracks": tracks, "planner": cfg.planner.name, "vae": str(vae), "mdrnn": str(mdrnn),
              "git": git_revision(), "config": cfg.to_dict()}
     if todo:
+        started = time.perf_counter()
         jobs = [Task((cfg.planner, i, s), f"trial {i} (track seed {s})") for i, s in todo]
-        bar = tqdm(total=len(jobs), unit="trial", disable=not progress)
+        bar = tqdm(total=len(jobs), unit="trial", disable=not progress, desc=f"benchmark -> {out}")
         with JsonLinesWriter(out / TRIALS) as log, \
                 worker_pool(cfg.executor, min(workers, len(jobs)), setup_agent_worker,
                             (cfg.env, *model_payload(vae, mdrnn)), log=bar.write) as pool:
+            scores = [t["score"] for t in read_trials(out / TRIALS)]
             for outcome in pool.map(_trial, jobs):
                 bar.update(1)
                 if outcome.ok:
                     log.add(outcome.result | extra)
+                    scores.append(outcome.result["score"])
+                    bar.set_postfix_str(f"mean {np.mean(scores):.1f} over {len(scores)} tracks, last "
+                                        f"{scores[-1]:.0f}, {outcome.result['ms_per_decision_p50']:.0f} ms/decision")
                 else:
                     failures.append(outcome.error)
         bar.close()
+        finished = [t for t in read_trials(out / TRIALS) if t["trial"] in {i for i, _ in todo}]
+        write_json_atomic(out / TIMING, time_breakdown(finished, time.perf_counter() - started,
+                                                       min(workers, len(jobs))))
     results = sorted(read_trials(out / TRIALS), key=lambda t: t["trial"])[:trials]
     if results:
         plot(results, out / "scores.png")
     return results, failures
+
+
+def time_breakdown(trials: list[dict], wall: float, workers: int) -> dict:
+    """Where a run's time went: its wall seconds, and per track the seconds of encoding frames,
+    planning, syncing the model, the game itself; each worker's set-up (models, game) once; the
+    rest of the workers' time (process start-up, transfers, waiting) as ``other``."""
+    parts = ("encode", "plan", "sync", "game")
+    sums = {p: sum(t.get("seconds", {}).get(p, 0.0) for t in trials) for p in (*parts, "episode", "worker_setup")}
+    n = max(1, len(trials))
+    busy = sums["episode"] + sums["worker_setup"]
+    return {"trials": len(trials), "workers": workers, "wall_seconds": round(wall, 1),
+            "per_track_seconds": {p: round(sums[p] / n, 2) for p in (*parts, "episode")},
+            "episode_other_seconds_per_track": round((sums["episode"] - sum(sums[p] for p in parts)) / n, 2),
+            "worker_setup_seconds": round(sums["worker_setup"], 1),
+            "other_worker_seconds": round(max(0.0, wall * workers - busy), 1)}
+
+
+def describe_time(timing: dict) -> str:
+    t = timing["per_track_seconds"]
+    return (f"{timing['trials']} tracks in {timing['wall_seconds'] / 60:.1f} min on {timing['workers']} workers; "
+            f"per track {t['episode']:.0f} s: planning {t['plan']:.0f}, game {t['game']:.0f}, encoding "
+            f"{t['encode']:.1f}, syncing {t['sync']:.1f}; worker set-up {timing['worker_setup_seconds']:.0f} s in all")
 
 
 def describe(results: list[dict]) -> str:
@@ -105,6 +139,5 @@ def plot(results: list[dict], path: Path) -> Path:
     box.set_xlabel("score")
     box.set_yticks([])
     fig.suptitle(describe(results).split(";")[0], fontsize=9)
-    FigureCanvasAgg(fig)
-    fig.savefig(path, dpi=100, bbox_inches="tight")
+    save_figure(fig, path)
     return path

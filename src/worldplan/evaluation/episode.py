@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -24,30 +25,37 @@ class EpisodeResult:
     tiles_visited: int
     track_tiles: int
     decision_ms: list[float] = field(default_factory=list)
+    seconds: dict[str, float] = field(default_factory=dict)  # encode, plan, sync, game: where the time went
 
     def summary(self) -> dict:
         ms = np.array(self.decision_ms) if self.decision_ms else np.zeros(1)
         return {"seed": self.seed, "score": round(self.score, 3), "reward": round(self.reward, 3), "steps": self.steps,
                 "tiles_visited": self.tiles_visited, "track_tiles": self.track_tiles,
                 "ms_per_decision_p50": round(float(np.median(ms)), 3),
-                "ms_per_decision_p95": round(float(np.percentile(ms, 95)), 3)}
+                "ms_per_decision_p95": round(float(np.percentile(ms, 95)), 3),
+                "seconds": {k: round(v, 3) for k, v in self.seconds.items()}}
 
 
 def run_episode(env: CarRacingEnv, agent: Agent, seed: int, max_steps: int | None = None, start: str | int = "default",
                 on_step: Callable[[int, np.ndarray, np.ndarray], None] | None = None) -> EpisodeResult:
     """Drive the track of ``seed`` until the game ends it (or ``max_steps``); ``on_step(t, frame,
     action)`` sees every decision, e.g. to record a video."""
+    began = time.perf_counter()
     frame, _ = env.reset(seed=seed, options={"start": start})
+    game = time.perf_counter() - began
     agent.reset()
     steps, total = 0, 0.0
     while max_steps is None or steps < max_steps:
         action = agent.act(frame)
         if on_step is not None:
             on_step(steps, frame, action)
+        stepped = time.perf_counter()
         frame, reward, terminated, truncated, _ = env.step(action)
+        game += time.perf_counter() - stepped
         steps += 1
         total += reward
         if terminated or truncated:
             break
     visited, n_tiles = env.tiles
-    return EpisodeResult(seed, env.score, total, steps, visited, n_tiles, list(agent.decision_ms))
+    seconds = dict(agent.seconds) | {"game": game, "episode": time.perf_counter() - began}
+    return EpisodeResult(seed, env.score, total, steps, visited, n_tiles, list(agent.decision_ms), seconds)

@@ -14,7 +14,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from worldplan.config import Config
@@ -23,7 +22,7 @@ from worldplan.evaluation.scenarios import expert_actions, find_starts, play_act
 from worldplan.models.mdrnn import MDRNN
 from worldplan.models.vae import ConvVAE
 from worldplan.planning.simulated_env import SimulatedEnv
-from worldplan.training.figures import image_rows
+from worldplan.training.figures import image_rows, save_figure
 
 TURNS = ("left", "right", "u", "s")
 # name -> (start kind, actions: a script name or "expert")
@@ -79,8 +78,7 @@ def bar_chart(results: dict[str, dict], path: Path, kept: str) -> Path:
     ax.axhline(0, color="0.5", lw=0.6)
     ax.set_title(f"scripted scenarios: real vs predicted total reward ({kept})")
     ax.legend()
-    FigureCanvasAgg(fig)
-    fig.savefig(path, dpi=100, bbox_inches="tight")
+    save_figure(fig, path)
     return path
 
 

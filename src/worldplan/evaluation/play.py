@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from PIL import Image, ImageDraw
+from tqdm import tqdm
 
 from worldplan.config import Config
 from worldplan.env import make_env
@@ -24,6 +24,8 @@ from worldplan.env.privileged import PrivilegedView
 from worldplan.evaluation.episode import EpisodeResult, run_episode
 from worldplan.evaluation.video import write_video
 from worldplan.planning.agent import Agent, load_agent
+from worldplan.planning.precision import cpu_summary, resolve
+from worldplan.training.figures import save_figure
 
 PLAN_EVERY = 10  # steps between the plans drawn on the map
 DT = 1 / 50
@@ -103,8 +105,7 @@ def track_map(view: PrivilegedView, recorder: Recorder, result: EpisodeResult, p
     ax.set_title(f"{title}\nscore {result.score:.1f}, {result.tiles_visited}/{result.track_tiles} tiles, "
                  f"{result.steps} steps")
     ax.legend(loc="upper right", fontsize=7)
-    FigureCanvasAgg(fig)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
+    save_figure(fig, path, dpi=110)
     return path
 
 
@@ -132,9 +133,10 @@ class LiveWindow:
 
 
 def play(cfg: Config, vae_path: Path, mdrnn_path: Path, seed: int, out: Path, max_steps: int | None = None,
-         video: bool = True, live: bool = False) -> dict:
+         video: bool = True, live: bool = False, progress: bool = True) -> dict:
     """Drive the track of ``seed``; write ``play.mp4``, ``trajectory.png`` and ``result.json`` in
-    ``out``; with ``live``, also show the video as it is made in a window."""
+    ``out``; with ``live``, also show the video as it is made in a window; with ``progress``, a
+    bar with the live score, tiles and ms per decision."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     agent = load_agent(vae_path, mdrnn_path, cfg.planner)
@@ -142,12 +144,25 @@ def play(cfg: Config, vae_path: Path, mdrnn_path: Path, seed: int, out: Path, ma
     view = PrivilegedView(env)
     window = LiveWindow() if live else None
     recorder = Recorder(agent, view, env, video, window)
+    steps = min(max_steps or cfg.env.time_limit, cfg.env.time_limit - cfg.env.zoom_frames)
+    bar = tqdm(total=steps, unit="step", desc=f"track {seed}", disable=not progress, dynamic_ncols=True)
+
+    def on_step(t: int, frame: np.ndarray, action: np.ndarray) -> None:
+        recorder(t, frame, action)
+        bar.update(1)
+        if t % 10 == 0:
+            visited, total = env.tiles
+            bar.set_postfix_str(f"score {env.score:.0f}, tiles {visited}/{total}, "
+                                f"{np.median(agent.decision_ms[-50:]):.0f} ms/decision")
+
     try:
-        result = run_episode(env, agent, seed, max_steps, on_step=recorder)
+        result = run_episode(env, agent, seed, max_steps, on_step=on_step)
     finally:
+        bar.close()
         if window is not None:
             window.close()
-    summary = result.summary() | {"planner": cfg.planner.name, "torch_threads": torch.get_num_threads()}
+    summary = result.summary() | {"planner": cfg.planner.name, "torch_threads": torch.get_num_threads(),
+                                  "precision": resolve(cfg.planner.precision), "cpu": cpu_summary()}
     if video and recorder.frames:
         write_video(recorder.frames, out / "play.mp4", fps=25)
         summary["video"] = str(out / "play.mp4")

@@ -5,6 +5,7 @@ worker ran it or what ran there before."""
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 from worldplan.config import EnvConfig, PlannerConfig
@@ -14,10 +15,17 @@ _state: dict[str, Any] = {}
 
 
 def setup_agent_worker(env_cfg: EnvConfig, vae: ModelBytes, mdrnn: ModelBytes) -> None:
+    start = time.perf_counter()
     from worldplan.env import make_env
 
     vae_model, mdrnn_model = load_world_model(vae, mdrnn)
-    _state.update(env=make_env(env_cfg), vae=vae_model, mdrnn=mdrnn_model, simulators={})
+    _state.update(env=make_env(env_cfg), vae=vae_model, mdrnn=mdrnn_model, simulators={},
+                  setup_seconds=time.perf_counter() - start)
+
+
+def take_setup_seconds() -> float:
+    """Seconds this worker took to load the models and make the game: once, then 0."""
+    return _state.pop("setup_seconds", 0.0)
 
 
 def worker_env() -> Any:

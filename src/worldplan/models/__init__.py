@@ -1,1 +1,1 @@
-"""The world model (SPEC parts 3-4): ConvVAE for vision, MDRNN for memory and prediction."""
+"""The world model: ConvVAE for vision, MDRNN for memory and prediction."""

@@ -4,6 +4,10 @@ expected-reward head and a terminal logit.
 One set of weights serves training and planning: :meth:`MDRNN.forward` runs the ``nn.LSTM`` over
 whole sequences (teacher forcing), :meth:`MDRNN.step` advances one step with the very same LSTM
 parameters, for any batch of trajectories.
+
+An optional value head V(z, h) (``value_hidden`` > 0) estimates the discounted return from a
+state on; it is trained after the rest, on the frozen model's states along real episodes
+(:mod:`worldplan.training.value`), and lets planners see past their horizon.
 """
 
 from __future__ import annotations
@@ -33,16 +37,35 @@ class MDRNNOutput:
 
 class MDRNN(nn.Module):
     def __init__(self, n_z: int, hidden: int = 256, gaussians: int = 5, log_sigma_min: float = -6.0,
-                 log_sigma_max: float = 2.0):
+                 log_sigma_max: float = 2.0, value_hidden: int = 0):
         super().__init__()
         self.n_z, self.hidden, self.gaussians = n_z, hidden, gaussians
         self.log_sigma_min, self.log_sigma_max = log_sigma_min, log_sigma_max
         self.lstm = nn.LSTM(n_z + ACTION_SIZE, hidden, batch_first=True)
         self.head = nn.Linear(hidden, gaussians * (2 * n_z + 1) + 2)
+        self.value_hidden = value_hidden
+        self.value_head = (nn.Sequential(nn.Linear(n_z + hidden, value_hidden), nn.ELU(), nn.Linear(value_hidden, 1))
+                           if value_hidden else None)
 
     def arch(self) -> dict:
-        return {"n_z": self.n_z, "hidden": self.hidden, "gaussians": self.gaussians,
+        arch = {"n_z": self.n_z, "hidden": self.hidden, "gaussians": self.gaussians,
                 "log_sigma_min": self.log_sigma_min, "log_sigma_max": self.log_sigma_max}
+        return arch | ({"value_hidden": self.value_hidden} if self.value_hidden else {})
+
+    def with_value_head(self, value_hidden: int) -> MDRNN:
+        """A copy of this model with a fresh value head of ``value_hidden`` units (an existing
+        head is replaced); the rest of the weights are shared with this one."""
+        args = self.arch() | {"value_hidden": value_hidden}
+        model = MDRNN(**args)
+        model.lstm, model.head = self.lstm, self.head
+        return model
+
+    def value(self, z: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+        """V(z, h): z (..., N_z), h (..., hidden) -> (...,) the discounted return expected from
+        the state on. Raises ValueError for a model without a value head."""
+        if self.value_head is None:
+            raise ValueError("this MDRNN has no value head (train one with worldplan train-value)")
+        return self.value_head(torch.cat([z, h], -1))[..., 0]
 
     def _split(self, out: torch.Tensor) -> MDRNNOutput:
         k, n = self.gaussians, self.n_z

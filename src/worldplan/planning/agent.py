@@ -21,7 +21,8 @@ from worldplan.planning.simulated_env import LatentState, SimulatedEnv
 
 
 class Agent:
-    """``act(frame) -> action``; ``decision_ms`` holds the wall time of each decision."""
+    """``act(frame) -> action``; ``decision_ms`` holds the wall time of each decision and
+    ``seconds`` its parts over the episode (encoding the frame, planning, syncing the model)."""
 
     def __init__(self, vae: ConvVAE, mdrnn: MDRNN, model: SimulatedEnv, planner: Planner):
         self.vae, self.mdrnn, self.model, self.planner = vae, mdrnn, model, planner
@@ -31,6 +32,7 @@ class Agent:
         self.planner.reset()
         self.h, self.c = self.mdrnn.initial_state(1)
         self.decision_ms: list[float] = []
+        self.seconds = {"encode": 0.0, "plan": 0.0, "sync": 0.0}
         self.z: torch.Tensor | None = None
         self.planned_from: LatentState | None = None  # the state of the last decision
 
@@ -50,10 +52,16 @@ class Agent:
         start = time.perf_counter()
         self.z = self.vae.encode_frame(frame)
         state = self.planned_from = LatentState(self.z, self.h, self.c)
+        encoded = time.perf_counter()
         action = np.asarray(self.planner.act(state), dtype=np.float32)
+        planned = time.perf_counter()
         synced = self.model.advance(state, torch.from_numpy(action)[None])
         self.h, self.c = synced.h, synced.c
-        self.decision_ms.append((time.perf_counter() - start) * 1e3)
+        end = time.perf_counter()
+        self.seconds["encode"] += encoded - start
+        self.seconds["plan"] += planned - encoded
+        self.seconds["sync"] += end - planned
+        self.decision_ms.append((end - start) * 1e3)
         return action
 
 
@@ -69,31 +77,3 @@ def load_agent(vae_path, mdrnn_path, cfg: PlannerConfig) -> Agent:
 
     vae, mdrnn = load_world_model(vae_path, mdrnn_path)
     return seeded_agent(vae, mdrnn, SimulatedEnv(mdrnn, cfg.temperature, cfg.precision), cfg)
-
-
-class AgentPolicy:
-    """A planning agent as a collection policy (the iterative trainer's data), with Gaussian
-    exploration noise on its actions. Each episode gets a fresh planner seeded from the episode's
-    generator, so collected episodes are reproducible."""
-
-    name = "agent"
-
-    def __init__(self, vae_path: str, mdrnn_path: str, cfg: PlannerConfig, noise: float):
-        from worldplan.models.checkpoint import load_world_model
-
-        torch.set_num_threads(1)  # collection runs one agent per worker process
-        self.cfg, self.noise = cfg, noise
-        vae, mdrnn = load_world_model(vae_path, mdrnn_path)
-        self.model = SimulatedEnv(mdrnn, cfg.temperature, cfg.precision)
-        self.agent = Agent(vae, mdrnn, self.model, make_planner(cfg, self.model, np.random.default_rng(0)))
-        self._rng = np.random.default_rng(0)
-
-    def reset(self, rng: np.random.Generator) -> None:
-        self._rng = rng
-        self.agent.planner = make_planner(self.cfg, self.model, np.random.default_rng(rng.integers(2**63)))
-        self.model.generator = torch.Generator().manual_seed(int(rng.integers(2**63)))
-        self.agent.reset()
-
-    def act(self, frame: np.ndarray) -> np.ndarray:
-        action = self.agent.act(frame) + self.noise * self._rng.standard_normal(3)
-        return np.clip(action, [-1.0, 0.0, 0.0], [1.0, 1.0, 1.0]).astype(np.float32)

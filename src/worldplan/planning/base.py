@@ -6,9 +6,11 @@ from typing import Any, Protocol
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from worldplan.config import PlannerConfig
 from worldplan.planning.operators import decode
+from worldplan.planning.simulated_env import LatentState
 
 
 class State(Protocol):
@@ -22,11 +24,20 @@ class State(Protocol):
 
 
 class ForwardModel(Protocol):
-    """A batched, stateless model: ``SimulatedEnv``, or a toy model in the tests."""
+    """A batched, stateless model: ``SimulatedEnv``, or a toy model in the tests. It may also
+    offer ``rollout`` (whole plans at once, see ``SimulatedEnv.rollout``) and, for planners with
+    ``value_weight`` > 0, ``value(states) -> (B,)`` with ``has_value`` true."""
 
     def step(self, actions: torch.Tensor, state: Any) -> tuple[Any, torch.Tensor, torch.Tensor]:
         """actions (B, 3), B states -> next states, reward (B,), terminal logit (B,)."""
         ...
+
+
+def check_value(cfg: PlannerConfig, model: ForwardModel) -> None:
+    """A planner that weighs a value needs a model that has one."""
+    if cfg.value_weight > 0 and not getattr(model, "has_value", False):
+        raise ValueError(f"planner.value_weight is {cfg.value_weight} but the world model has no value head; "
+                         "train one with `worldplan train-value`, or set planner.value_weight = 0")
 
 
 class Planner(Protocol):
@@ -42,17 +53,54 @@ class Planner(Protocol):
     def act(self, state: Any) -> np.ndarray: ...
 
 
+class PlannerBase:
+    """What the planners share: their config, model and random generator, and the record of the
+    last decision (``last_*``, None until one is made)."""
+
+    def __init__(self, cfg: PlannerConfig, model: ForwardModel | None, rng: np.random.Generator):
+        self.cfg, self.model, self.rng = cfg, model, rng
+        self.reset()
+
+    def reset(self) -> None:
+        self.last_plan = self.last_plans = self.last_fitness = self.last_evaluated = None
+
+    def _record(self, genomes: np.ndarray, fitness: np.ndarray, evaluated: np.ndarray | None = None) -> np.ndarray:
+        """Keep (P, H, G) genomes sorted by ``fitness`` (P,), the fittest first, as the last
+        decision's plans; returns the sorted genomes."""
+        order = np.argsort(-fitness, kind="stable")
+        plans = decode(genomes[order], self.cfg)
+        self.last_plans, self.last_fitness, self.last_plan = plans, fitness[order], plans[0]
+        self.last_evaluated = plans if evaluated is None else evaluated
+        return genomes[order]
+
+
 class PlanEvaluator:
-    """Scores genomes by the reward the model predicts, all of them as one batch per step."""
+    """Scores genomes by the reward the model predicts, all of them as one batch per step.
+
+    With a model that has ``rollout`` (``SimulatedEnv``) and ``cfg.reuse_prefixes``, the states
+    along every plan scored since the last :meth:`clear` (from the same start state) are kept: a
+    new plan starts from the state where it first differs from the one it shares the longest
+    prefix with (a child of crossover or mutation shares its parent's genes up to the first
+    change), and a plan already scored costs nothing. At float32 this changes no fitness."""
 
     def __init__(self, cfg: PlannerConfig, model: ForwardModel, rng: np.random.Generator):
+        check_value(cfg, model)
         self.cfg, self.model, self.rng = cfg, model, rng
         self.genes = 2 if cfg.exclusive_gas_brake else 3
-        self.latent_steps = 0  # trajectories x model steps taken, for the speed figures
+        self.latent_steps = 0  # trajectories x model steps computed, for the speed figures
         self.scored: list[np.ndarray] = []  # genomes scored since the last clear(), for plots
+        self.reuse = cfg.reuse_prefixes and hasattr(model, "rollout")
+        self._clear_memory(None)
 
     def clear(self) -> None:
         self.scored = []
+        self._clear_memory(None)
+
+    def _clear_memory(self, root: Any) -> None:
+        self._root = root  # the start state the memory's plans were imagined from
+        self._genomes: list[np.ndarray] = []  # per scored batch (n, H, G), in its rows' order
+        self._imagined: list[Any] = []  # per scored batch: Imagined
+        self._returns: list[tuple] = []  # per scored batch: return, log chance of no terminal before step t
 
     def scored_plans(self) -> np.ndarray:
         """(N, H, 3) actions of every plan scored since the last clear()."""
@@ -65,20 +113,105 @@ class PlanEvaluator:
 
     @torch.no_grad()
     def __call__(self, genomes: np.ndarray, state: Any) -> np.ndarray:
-        """(B, H, G) genomes from one state -> fitness (B,)."""
+        """(B, H, G) genomes from one state -> fitness (B,): the predicted rewards (discounted
+        with ``fitness = "discounted"``), plus with ``value_weight`` w > 0 the value of the state
+        where the plan ends, w gamma^T V(s_T), every step weighed by the chance that the model
+        predicts no terminal before it."""
         self.scored.append(genomes)
         actions = torch.from_numpy(self.actions(genomes))
         batch, length = actions.shape[:2]
-        s = state.repeat(batch)
-        rewards = []
-        for t in range(length):
-            s, reward, _ = self.model.step(actions[:, t], s)
-            rewards.append(reward)
-        self.latent_steps += batch * length
-        fitness = torch.stack(rewards, 1) @ self._discounts(length)
+        if self.reuse:
+            returns, log_alive, final = self._imagine(genomes, actions, state)
+        else:
+            s, rewards, terminals = state.repeat(batch), [], []
+            for t in range(length):
+                s, reward, terminal = self.model.step(actions[:, t], s)
+                rewards.append(reward)
+                terminals.append(terminal)
+            self.latent_steps += batch * length
+            nothing_before = torch.zeros(batch)
+            returns, log_alive = self._accumulate(torch.stack(rewards), torch.stack(terminals),
+                                                  np.zeros(batch, dtype=np.int64), nothing_before, nothing_before)
+            final = s
+        fitness = returns[-1]
+        if self.cfg.value_weight > 0:
+            fitness = fitness + self.cfg.value_weight * self.cfg.gamma ** length * log_alive[-1].exp() \
+                * self.model.value(final)
         if self.cfg.mc_rollouts:
-            fitness += self._discounts(length + 1)[-1] * self._monte_carlo(s)
+            fitness += self._discounts(length + 1)[-1] * self._monte_carlo(final)
         return fitness.double().numpy()
+
+    def _accumulate(self, rewards: torch.Tensor, terminal_logits: torch.Tensor, first: np.ndarray,
+                    before_return: torch.Tensor, before_log_alive: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Rewards and terminal logits (T, B) of steps computed from ``first`` (B,) on, and what
+        came before it -> return before each step and log chance of no terminal before it, each
+        (T + 1, B). The terminal mask applies only with a value (value_weight > 0)."""
+        length, batch = rewards.shape
+        weights = self._discounts(length)[:, None].expand(length, batch)
+        log_alive = before_log_alive.expand(length + 1, batch).clone()
+        if self.cfg.value_weight > 0:
+            computed = torch.arange(length)[:, None] >= torch.from_numpy(first)[None]
+            survive = torch.where(computed, F.logsigmoid(-terminal_logits), 0.0)
+            log_alive[1:] += torch.cumsum(survive, 0)
+            weights = weights * log_alive[:-1].exp()
+        returns = before_return.expand(length + 1, batch).clone()
+        returns[1:] += torch.cumsum(rewards * weights, 0)
+        return returns, log_alive
+
+    def _imagine(self, genomes: np.ndarray, actions: torch.Tensor, root: Any) -> tuple[torch.Tensor, torch.Tensor, Any]:
+        """Returns and log chances of no terminal (T + 1, B) and final states of ``genomes``
+        through ``model.rollout``, each plan started after its longest prefix shared with a plan
+        in memory."""
+        if root is not self._root:
+            self._clear_memory(root)
+        batch, length = actions.shape[:2]
+        shared, entry, row = self._longest_prefixes(genomes)
+        first = shared * self.cfg.action_repeat  # model steps whose states are known
+        order = np.argsort(first, kind="stable")
+        first, entry, row = first[order], entry[order], row[order]
+        starts, before_return, before_log_alive = self._states_at(first, entry, row, batch)
+        imagined = self.model.rollout(actions[order], root, first, starts)
+        self.latent_steps += int((length - first).sum())
+        returns, log_alive = self._accumulate(imagined.reward, imagined.terminal_logit, first, before_return,
+                                              before_log_alive)
+        self._genomes.append(genomes[order])
+        self._imagined.append(imagined)
+        self._returns.append((returns, log_alive))
+        unsort = torch.from_numpy(np.argsort(order))
+        return returns[:, unsort], log_alive[:, unsort], imagined.final().rows(unsort)
+
+    def _longest_prefixes(self, genomes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For each genome: genes shared with the plan in memory of the longest common prefix,
+        and that plan's (batch entry, row); (0, -1, -1) when memory is empty."""
+        batch = len(genomes)
+        if not self._genomes:
+            return np.zeros(batch, dtype=np.int64), np.full(batch, -1), np.full(batch, -1)
+        known = np.concatenate(self._genomes)  # (M, H, G)
+        same = (genomes[:, None] == known[None]).all(-1)  # (B, M, H)
+        prefix = np.cumprod(same, axis=2).sum(2)  # (B, M) genes shared from the start
+        best = prefix.argmax(1)
+        sizes = np.array([len(g) for g in self._genomes])
+        entry = np.searchsorted(np.cumsum(sizes), best, side="right")
+        row = best - np.concatenate([[0], np.cumsum(sizes)])[entry]
+        return prefix[np.arange(batch), best].astype(np.int64), entry, row
+
+    def _states_at(self, first: np.ndarray, entry: np.ndarray, row: np.ndarray,
+                   batch: int) -> tuple[Any, torch.Tensor, torch.Tensor]:
+        """The remembered states at model step ``first`` of each plan's prefix source, with the
+        return and the log chance of no terminal before it (B,); rows with ``first == 0`` start
+        from the root."""
+        before_return, before_log_alive = torch.zeros(batch), torch.zeros(batch)
+        if not self._imagined:
+            return None, before_return, before_log_alive
+        some = self._imagined[0]
+        z, h, c = (torch.empty(batch, x.shape[-1]) for x in (some.z, some.h, some.c))
+        for e in np.unique(entry[first > 0]):
+            mine = np.flatnonzero((entry == e) & (first > 0))
+            at, rows = torch.from_numpy(first[mine]), torch.from_numpy(row[mine])
+            source, (returns, log_alive) = self._imagined[e], self._returns[e]
+            z[mine], h[mine], c[mine] = source.z[at, rows], source.h[at, rows], source.c[at, rows]
+            before_return[mine], before_log_alive[mine] = returns[at, rows], log_alive[at, rows]
+        return LatentState(z, h, c), before_return, before_log_alive
 
     def _discounts(self, length: int) -> torch.Tensor:
         """(length,) weights of the steps' rewards: ones, or gamma^t for discounted fitness."""

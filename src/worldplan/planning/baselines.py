@@ -9,35 +9,27 @@ import numpy as np
 import torch
 
 from worldplan.config import PlannerConfig
-from worldplan.planning.base import ForwardModel, PlanEvaluator
+from worldplan.planning.base import ForwardModel, PlanEvaluator, PlannerBase, check_value
 from worldplan.planning.operators import decode, random_genomes
 
 
-class RandomShooting:
+class RandomShooting(PlannerBase):
     """Score ``population * (generations + 1)`` random plans (RHEA's evaluation budget) in one
     batch; play the best one's first action."""
 
     def __init__(self, cfg: PlannerConfig, model: ForwardModel, rng: np.random.Generator):
-        self.cfg, self.rng = cfg, rng
         self.evaluate = PlanEvaluator(cfg, model, rng)
-        self.reset()
-
-    def reset(self) -> None:
-        self.last_plan = self.last_plans = self.last_fitness = self.last_evaluated = None
+        super().__init__(cfg, model, rng)
 
     def act(self, state: Any) -> np.ndarray:
         self.evaluate.clear()
         n = self.cfg.population * (self.cfg.generations + 1)
         genomes = random_genomes(self.rng, n, self.cfg.horizon, self.evaluate.genes)
-        fitness = self.evaluate(genomes, state)
-        order = np.argsort(-fitness, kind="stable")
-        plans = decode(genomes[order], self.cfg)
-        self.last_plans, self.last_fitness, self.last_plan = plans, fitness[order], plans[0]
-        self.last_evaluated = plans
-        return plans[0, 0]
+        self._record(genomes, self.evaluate(genomes, state))
+        return self.last_plan[0]
 
 
-class CEM:
+class CEM(PlannerBase):
     """Cross-entropy method (PlaNet style): ``generations`` rounds of sampling ``population``
     plans from a diagonal Gaussian over genomes, refitted to the best ``cem_elites``. The mean
     is shifted one step and kept as the next decision's start; the spread starts wide (1) again
@@ -45,13 +37,12 @@ class CEM:
     freeze it (the planner then kept playing its first mean: the car stood still)."""
 
     def __init__(self, cfg: PlannerConfig, model: ForwardModel, rng: np.random.Generator):
-        self.cfg, self.rng = cfg, rng
         self.evaluate = PlanEvaluator(cfg, model, rng)
-        self.reset()
+        super().__init__(cfg, model, rng)
 
     def reset(self) -> None:
+        super().reset()
         self.mean = np.zeros((self.cfg.horizon, self.evaluate.genes))
-        self.last_plan = self.last_plans = self.last_fitness = self.last_evaluated = None
 
     def act(self, state: Any) -> np.ndarray:
         self.evaluate.clear()
@@ -63,11 +54,8 @@ class CEM:
             best = genomes[np.argsort(-fitness, kind="stable")[:elites]]
             mean, std = best.mean(0), best.std(0) + 1e-3
         self.mean = np.concatenate([mean[1:], np.zeros((1, mean.shape[1]))])
-        order = np.argsort(-fitness, kind="stable")
-        plans = decode(genomes[order], self.cfg)
-        self.last_plans, self.last_fitness = plans, fitness[order]
-        self.last_plan = decode(mean[None], self.cfg)[0]
-        self.last_evaluated = self.evaluate.scored_plans()
+        self._record(genomes, fitness, self.evaluate.scored_plans())
+        self.last_plan = decode(mean[None], self.cfg)[0]  # CEM plays its mean, not its best sample
         return self.last_plan[0]
 
 
@@ -80,20 +68,17 @@ class _Node:
         self.visits, self.value = 0, 0.0
 
 
-class MCTS:
+class MCTS(PlannerBase):
     """UCT over a discretised action set: ``mcts_actions`` steering values times {gas, brake}.
     Nodes keep their model state, so each simulation steps the model once to expand and then
     rolls out randomly to the horizon. Plays the most visited root action."""
 
     def __init__(self, cfg: PlannerConfig, model: ForwardModel, rng: np.random.Generator):
-        self.cfg, self.model, self.rng = cfg, model, rng
+        check_value(cfg, model)
         steer = np.linspace(-1, 1, cfg.mcts_actions)
         self.actions = np.array([[s, g, b] for s in steer for g, b in ((cfg.gas_cap, 0.0), (0.0, cfg.brake_cap))],
                                 dtype=np.float32)
-        self.reset()
-
-    def reset(self) -> None:
-        self.last_plan = self.last_plans = self.last_fitness = self.last_evaluated = None
+        super().__init__(cfg, model, rng)
 
     @torch.no_grad()
     def _step(self, state: Any, action: int) -> tuple[Any, float]:
@@ -102,10 +87,14 @@ class MCTS:
 
     @torch.no_grad()
     def _rollout(self, node: _Node) -> float:
+        """Random actions from ``node`` to the horizon: their summed reward, plus with
+        ``value_weight`` w > 0 the leaf's value w gamma^H V(s_H)."""
         state, total = node.state, 0.0
         for _ in range(self.cfg.horizon - node.depth):
             state, reward = self._step(state, int(self.rng.integers(len(self.actions))))
             total += reward
+        if self.cfg.value_weight > 0:
+            total += self.cfg.value_weight * self.cfg.gamma ** self.cfg.horizon * float(self.model.value(state)[0])
         return total
 
     def act(self, state: Any) -> np.ndarray:
@@ -137,29 +126,16 @@ class MCTS:
         return self.actions[best_action].copy()
 
 
-class RandomAgent:
+class RandomAgent(PlannerBase):
     """A uniformly random action each step (within the gas cap and gas/brake rule)."""
-
-    def __init__(self, cfg: PlannerConfig, model: ForwardModel | None, rng: np.random.Generator):
-        self.cfg, self.rng = cfg, rng
-        self.reset()
-
-    def reset(self) -> None:
-        self.last_plan = self.last_plans = self.last_fitness = self.last_evaluated = None
 
     def act(self, state: Any) -> np.ndarray:
         genes = 2 if self.cfg.exclusive_gas_brake else 3
         return decode(random_genomes(self.rng, 1, 1, genes), self.cfg)[0, 0]
 
 
-class DoNothing:
+class DoNothing(PlannerBase):
     """Always (0, 0, 0): the floor every planner must beat."""
-
-    def __init__(self, cfg: PlannerConfig, model: ForwardModel | None, rng: np.random.Generator):
-        self.reset()
-
-    def reset(self) -> None:
-        self.last_plan = self.last_plans = self.last_fitness = self.last_evaluated = None
 
     def act(self, state: Any) -> np.ndarray:
         return np.zeros(3, dtype=np.float32)

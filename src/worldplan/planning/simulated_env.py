@@ -1,23 +1,33 @@
 """The simulated environment (thesis 4.5.1): a stateless, batched step of the learned model.
 
-``SimulatedEnv.step(actions, state) -> state', reward, done`` over B trajectories at once. The
-caller holds the state, so any number of plans can start from one ``(z, h, c)``: rollback is
-free. For speed the step is the MDRNN's LSTM cell written out with its two input matmuls fused
-into one, in float32, bfloat16 or int8 (``precision``), and only the head rows it needs (the
-mixture weights, the chosen component's mean, reward, terminal) in float32.
+``SimulatedEnv.step(actions, state) -> state', reward, terminal`` over B trajectories at once,
+and ``SimulatedEnv.rollout`` for whole plans. The caller holds the state, so any number of plans
+can start from one ``(z, h, c)``: rollback is free. For speed the LSTM cell is written out with
+its two input matmuls fused into one over [z, a, h] and the gates reordered so that one sigmoid
+covers three of them, in float32, bfloat16 or int8 (``precision``; ``auto``: what this CPU does
+fast and faithfully, see :mod:`worldplan.planning.precision`), and only the head rows planning
+needs (mixture weights, means, reward, terminal) are computed. A rollout writes every step into
+preallocated buffers, lets each plan start where its own computation begins (plans that share a
+prefix with one already imagined skip it), and computes the first step's product with the shared
+start state once for all plans: only the action columns differ.
 """
+
+# TorchScript compiles the kernels below and reads typing.List / Optional, not list / X | None
+# ruff: noqa: UP006, UP045
 
 from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
+from typing import List, Optional  # noqa: UP035
 
+import numpy as np
 import torch
-import torch.nn.functional as F
 
 from worldplan.models.mdrnn import MDRNN
+from worldplan.planning.precision import PRECISIONS, resolve
 
-PRECISIONS = ("float32", "bfloat16", "int8")
+__all__ = ["PRECISIONS", "Imagined", "LatentState", "SimulatedEnv"]
 
 
 @dataclass
@@ -39,64 +49,147 @@ class LatentState:
         return LatentState(self.z[index], self.h[index], self.c[index])
 
 
+@dataclass
+class Imagined:
+    """N imagined trajectories of T steps. Row i is computed from step ``first[i]`` on; before it
+    its states are those it was started from (at ``first[i]``) or unset, its rewards zero."""
+
+    z: torch.Tensor  # (T + 1, N, N_z): z[t] is the latent before step t
+    h: torch.Tensor  # (T + 1, N, hidden)
+    c: torch.Tensor  # (T + 1, N, hidden)
+    reward: torch.Tensor  # (T, N) predicted reward of step t
+    terminal_logit: torch.Tensor  # (T, N)
+    first: np.ndarray  # (N,) int, ascending
+
+    def final(self) -> LatentState:
+        """The N states after the last step."""
+        return LatentState(self.z[-1], self.h[-1], self.c[-1])
+
+
 def _packed_int8(weight: torch.Tensor, bias: torch.Tensor):
-    """An int8 linear (per-output-channel weight scales, dynamic activation quantisation) with
-    fbgemm's packed weights; returns x (B, in) float -> (B, out) float."""
+    """fbgemm's packed int8 weights (per-output-channel scales) for dynamic-quantised products."""
     with warnings.catch_warnings():  # torch marks its quantised tensors deprecated; the op is in 2.13
         warnings.simplefilter("ignore")
         scales = (weight.abs().amax(1) / 127).clamp_min(1e-12).double()
         q = torch.quantize_per_channel(weight, scales, torch.zeros(len(weight), dtype=torch.long), 0, torch.qint8)
-        packed = torch.ops.quantized.linear_prepack(q, bias)
-    return lambda x: torch.ops.quantized.linear_dynamic(x, packed)
+        return torch.ops.quantized.linear_prepack(q, bias)
 
 
-def _lstm_linear(weight: torch.Tensor, bias: torch.Tensor, precision: str):
-    """x (B, in) float32 -> x @ weight.T + bias (B, out) float32, computed in ``precision``."""
-    if precision == "int8":
-        return _packed_int8(weight, bias)
-    if precision == "bfloat16":
-        w, b = weight.bfloat16().contiguous(), bias.bfloat16()
-        return lambda x: F.linear(x.bfloat16(), w, b).float()
-    w, b = weight.contiguous(), bias.clone()
-    return lambda x: F.linear(x, w, b)
+class _Linear:
+    """x @ weight.T + bias in one precision: the arguments of :func:`_matmul`."""
+
+    def __init__(self, weight: torch.Tensor, bias: torch.Tensor, precision: str):
+        self.bias = bias.clone()
+        self.packed = _packed_int8(weight, bias) if precision == "int8" else None
+        dtype = torch.bfloat16 if precision == "bfloat16" else torch.float32
+        self.weight_t = None if precision == "int8" else weight.t().contiguous().to(dtype)
+
+    def args(self) -> tuple:
+        return self.packed, self.weight_t, self.bias
+
+
+def _matmul(x: torch.Tensor, packed: Optional[torch.classes.quantized.LinearPackedParamsBase],
+            weight_t: Optional[torch.Tensor], bias: torch.Tensor) -> torch.Tensor:
+    """x (B, in) float32 -> (B, out) float32: int8 with dynamic activation scales, bfloat16 or float32."""
+    if packed is not None:
+        return torch.ops.quantized.linear_dynamic(x, packed)
+    assert weight_t is not None
+    if weight_t.dtype == torch.bfloat16:
+        return torch.mm(x.to(torch.bfloat16), weight_t).to(torch.float32) + bias
+    return torch.addmm(bias, x, weight_t)
+
+
+def _imagine_steps(x: torch.Tensor, c: torch.Tensor, heads: torch.Tensor, active: List[int], begin: int,
+                   lstm_packed: Optional[torch.classes.quantized.LinearPackedParamsBase],
+                   lstm_weight_t: Optional[torch.Tensor], lstm_bias: torch.Tensor,
+                   head_packed: Optional[torch.classes.quantized.LinearPackedParamsBase],
+                   head_weight_t: Optional[torch.Tensor], head_bias: torch.Tensor,
+                   shared_gates: Optional[torch.Tensor], c_root: torch.Tensor, action_weight_t: torch.Tensor,
+                   gumbel: Optional[torch.Tensor], noise: Optional[torch.Tensor], sigma_weight_t: torch.Tensor,
+                   sigma_bias: torch.Tensor, temperature: float, log_sigma_min: float, log_sigma_max: float,
+                   n_z: int, k: int) -> None:
+    """Model steps ``begin`` .. len(active) - 1, in place. At step t the first ``active[t]`` rows
+    advance: x[t] = [z, a, h] (T + 1, N, N_z + 3 + hidden) and c[t] (T + 1, N, hidden) give the
+    gates (torch's i, f, g, o reordered to i, f, o, g), then c[t + 1], h (into x[t + 1]), the head
+    rows [logits (K), reward, terminal, means (K N_z)], the next z into x[t + 1] and (reward,
+    terminal logit) into heads[t] (T, N, 2). At step 0 with ``shared_gates`` (1, 4 hidden), the
+    product of the one start state, only the action columns are multiplied. With ``gumbel``
+    (T, N, K) and ``noise`` (T, N, N_z) the component and z are sampled at ``temperature``
+    (Gumbel-max: the same law as sampling softmax(logits / temperature)); else the likeliest
+    component's mean."""
+    hid = c.shape[2]
+    for t in range(begin, len(active)):
+        n = active[t]
+        if t == 0 and shared_gates is not None:
+            gates = torch.addmm(shared_gates, x[0, :n, n_z: n_z + 3], action_weight_t)
+            c_prev = c_root
+        else:
+            gates = _matmul(x[t, :n], lstm_packed, lstm_weight_t, lstm_bias)
+            c_prev = c[t, :n]
+        ifo = gates[:, : 3 * hid].sigmoid_()
+        g = gates[:, 3 * hid:].tanh_()
+        c_next = c[t + 1, :n]
+        torch.mul(ifo[:, hid: 2 * hid], c_prev, out=c_next)
+        c_next.addcmul_(ifo[:, :hid], g)
+        h = ifo[:, 2 * hid:] * torch.tanh(c_next)
+        x[t + 1, :n, n_z + 3:] = h
+        out = _matmul(h, head_packed, head_weight_t, head_bias)
+        logits = out[:, :k]
+        if gumbel is not None:
+            logits = logits / temperature + gumbel[t, :n]
+        index = logits.argmax(1).view(-1, 1, 1).expand(-1, 1, n_z)
+        z = torch.gather(out[:, k + 2:].view(-1, k, n_z), 1, index).squeeze(1)
+        if noise is not None:
+            log_sigmas = torch.addmm(sigma_bias, h, sigma_weight_t).view(-1, k, n_z)
+            log_sigma = torch.gather(log_sigmas, 1, index).squeeze(1).clamp(log_sigma_min, log_sigma_max)
+            z = z + noise[t, :n] * log_sigma.exp() * temperature ** 0.5
+        x[t + 1, :n, :n_z] = z
+        heads[t, :n] = out[:, k: k + 2]
+
+
+with warnings.catch_warnings():  # TorchScript is deprecated in favour of torch.compile, which needs a
+    warnings.simplefilter("ignore")  # C++ toolchain at run time; it runs the step loop 1.6x faster than Python
+    _matmul = torch.jit.script(_matmul)
+    _imagine_steps = torch.jit.script(_imagine_steps)
 
 
 class SimulatedEnv:
     """The learned model as an environment for planners; holds no episode state of its own.
 
-    ``precision`` is that of the matmuls, the bulk of the cost: ``float32`` (exact), ``bfloat16``
-    (the LSTM's) or ``int8`` (the LSTM's and the head's); gates and cell state stay float32."""
+    ``precision`` is that of the matmuls, the bulk of the cost (the LSTM's, and the head's at
+    int8); gates and cell state stay float32."""
 
     def __init__(self, mdrnn: MDRNN, temperature: float = 0.0, precision: str = "float32",
                  generator: torch.Generator | None = None):
-        if precision not in PRECISIONS:
-            raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+        self.precision = resolve(precision)
         self.mdrnn, self.temperature, self.generator = mdrnn, temperature, generator
-        self.n_z, self.k = mdrnn.n_z, mdrnn.gaussians
-        self._row_index: dict[int, torch.Tensor] = {}
+        self.n_z, self.k, self.hidden = mdrnn.n_z, mdrnn.gaussians, mdrnn.hidden
         lstm, head = mdrnn.lstm, mdrnn.head
         with torch.no_grad():
-            # [z, a, h] @ W.T + b: one matmul for both LSTM input paths, gate rows reordered from
-            # torch's (i, f, g, o) to (i, f, o, g) so that one sigmoid covers three gates
-            hid = mdrnn.hidden
+            # gate rows reordered from torch's (i, f, g, o) to (i, f, o, g): one sigmoid for three
+            hid = self.hidden
             order = torch.cat([torch.arange(0, 2 * hid), torch.arange(3 * hid, 4 * hid),
                                torch.arange(2 * hid, 3 * hid)])
-            weight = torch.cat([lstm.weight_ih_l0, lstm.weight_hh_l0], 1)[order]
-            self._lstm = _lstm_linear(weight, (lstm.bias_ih_l0 + lstm.bias_hh_l0)[order], precision)
+            weight = torch.cat([lstm.weight_ih_l0, lstm.weight_hh_l0], 1).detach()[order]  # (4 hid, N_z + 3 + hid)
+            self._lstm = _Linear(weight, (lstm.bias_ih_l0 + lstm.bias_hh_l0).detach()[order], self.precision)
+            self._action_weight_t = weight[:, self.n_z: self.n_z + 3].t().contiguous()  # (3, 4 hid), float32
             k, n = self.k, self.n_z
             w, b = head.weight.detach(), head.bias.detach()
             # head rows used in one matmul: log_pi logits (K), reward, terminal, then mu (K*N)
             rows = torch.cat([torch.arange(2 * k * n, 2 * k * n + k), torch.tensor([len(w) - 2, len(w) - 1]),
                               torch.arange(0, k * n)])
-            w_head, b_head = w[rows].contiguous(), b[rows].clone()
-            self._head = _packed_int8(w_head, b_head) if precision == "int8" else (
-                lambda x, w=w_head, b=b_head: F.linear(x, w, b))
-            self.w_sigma, self.b_sigma = w[k * n: 2 * k * n].contiguous(), b[k * n: 2 * k * n].clone()
+            self._head = _Linear(w[rows], b[rows], "int8" if self.precision == "int8" else "float32")
+            self._sigma_weight_t = w[k * n: 2 * k * n].t().contiguous()
+            self._sigma_bias = b[k * n: 2 * k * n].clone()
 
-    def _rows(self, batch: int) -> torch.Tensor:
-        if batch not in self._row_index:
-            self._row_index[batch] = torch.arange(batch)
-        return self._row_index[batch]
+    @property
+    def has_value(self) -> bool:
+        return self.mdrnn.value_head is not None
+
+    @torch.no_grad()
+    def value(self, state: LatentState) -> torch.Tensor:
+        """V(z, h) of B states -> (B,), float32: the discounted return the model expects from each."""
+        return self.mdrnn.value(state.z, state.h)
 
     def initial_state(self, z: torch.Tensor) -> LatentState:
         """A fresh state for latent(s) z (B, N_z): zero LSTM state."""
@@ -110,28 +203,57 @@ class SimulatedEnv:
         _, (h, c) = self.mdrnn.step(state.z, actions, (state.h, state.c))
         return LatentState(state.z, h, c)
 
+    def _buffers(self, batch: int, length: int, actions: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """x (T + 1, B, N_z + 3 + hidden) with the actions (B, T, 3) in place, c (T + 1, B, hidden),
+        heads (T, B, 2) zeros."""
+        x = torch.empty(length + 1, batch, self.n_z + 3 + self.hidden)
+        x[:length, :, self.n_z: self.n_z + 3] = actions.transpose(0, 1)
+        return x, torch.empty(length + 1, batch, self.hidden), torch.zeros(length, batch, 2)
+
+    def _run(self, x, c, heads, active: list[int], begin: int, shared_gates: torch.Tensor | None,
+             c_root: torch.Tensor) -> None:
+        """Steps ``begin`` .. T - 1 of :func:`_imagine_steps`, with this model's weights and noise."""
+        gumbel = noise = None
+        if self.temperature > 0:
+            length, batch = heads.shape[:2]
+            uniform = torch.rand(length, batch, self.k, generator=self.generator).clamp_(1e-20, 1.0)
+            gumbel = -torch.log(-torch.log(uniform))
+            noise = torch.randn(length, batch, self.n_z, generator=self.generator)
+        _imagine_steps(x, c, heads, active, begin, *self._lstm.args(), *self._head.args(), shared_gates, c_root,
+                       self._action_weight_t, gumbel, noise, self._sigma_weight_t, self._sigma_bias,
+                       float(self.temperature), self.mdrnn.log_sigma_min, self.mdrnn.log_sigma_max, self.n_z, self.k)
+
     def step(self, actions: torch.Tensor, state: LatentState) -> tuple[LatentState, torch.Tensor, torch.Tensor]:
         """actions (B, 3), state of B rows -> next state, reward (B,), terminal logit (B,).
 
         Builds no autograd graph (all weights are detached copies), so it needs no ``no_grad``."""
-        gates = self._lstm(torch.cat([state.z, actions, state.h], 1))
-        hid = state.h.shape[1]
-        ifo = torch.sigmoid(gates[:, : 3 * hid])
-        c = torch.addcmul(ifo[:, hid: 2 * hid] * state.c, ifo[:, :hid], torch.tanh(gates[:, 3 * hid:]))
-        h = ifo[:, 2 * hid:] * torch.tanh(c)
-        out = self._head(h)  # (B, K + 2 + K * N_z)
-        k = self.k
-        logits = out[:, :k]
-        mus = out[:, k + 2:].view(-1, k, self.n_z)
-        rows = self._rows(len(h))
-        if self.temperature <= 0:
-            component = logits.argmax(1)
-            z = mus[rows, component]
-        else:
-            probs = torch.softmax(logits / self.temperature, 1)
-            component = torch.multinomial(probs, 1, generator=self.generator)[:, 0]
-            log_sigmas = F.linear(h, self.w_sigma, self.b_sigma).view(-1, k, self.n_z)
-            log_sigma = log_sigmas[rows, component].clamp(self.mdrnn.log_sigma_min, self.mdrnn.log_sigma_max)
-            z = mus[rows, component] + torch.randn(mus.shape[::2], generator=self.generator) * log_sigma.exp() \
-                * self.temperature ** 0.5
-        return LatentState(z, h, c), out[:, k], out[:, k + 1]
+        batch, n_z = len(state), self.n_z
+        x, c, heads = self._buffers(batch, 1, actions[:, None])
+        x[0, :, :n_z], x[0, :, n_z + 3:], c[0] = state.z, state.h, state.c
+        self._run(x, c, heads, [batch], 0, None, c[0])
+        return LatentState(x[1, :, :n_z], x[1, :, n_z + 3:], c[1]), heads[0, :, 0], heads[0, :, 1]
+
+    def rollout(self, actions: torch.Tensor, root: LatentState, first: np.ndarray | None = None,
+                starts: LatentState | None = None) -> Imagined:
+        """Imagine N plans of T steps, actions (N, T, 3), from the one state ``root``.
+
+        Row i is computed from model step ``first[i]`` on (ascending; default all 0): from
+        ``root`` when it is 0, else from row i of ``starts``, its state at that step (any rows of
+        ``starts`` whose ``first`` is 0 are ignored). ``first[i] == T`` leaves the row as given."""
+        batch, length = actions.shape[:2]
+        first = np.zeros(batch, dtype=np.int64) if first is None else np.asarray(first, dtype=np.int64)
+        n_z = self.n_z
+        x, c, heads = self._buffers(batch, length, actions)
+        z, h = x[:, :, :n_z], x[:, :, n_z + 3:]
+        from_root = int(np.searchsorted(first, 0, side="right"))
+        z[0, :from_root], h[0, :from_root], c[0, :from_root] = root.z, root.h, root.c
+        if from_root < batch:
+            rows = torch.arange(from_root, batch)
+            at = torch.from_numpy(first[from_root:])
+            z[at, rows], h[at, rows], c[at, rows] = starts.z[from_root:], starts.h[from_root:], starts.c[from_root:]
+        active = np.searchsorted(first, np.arange(length), side="right").tolist()  # rows computed at step t
+        shared = None
+        if from_root:  # every plan from root shares [z, 0, h] @ W of step 0; only the action columns differ
+            shared = _matmul(torch.cat([root.z, torch.zeros(1, 3), root.h], 1), *self._lstm.args())
+        self._run(x, c, heads, active, int(first[0]) if batch else length, shared, root.c)
+        return Imagined(z, h, c, heads[..., 0], heads[..., 1], first)

@@ -1,4 +1,4 @@
-"""Collection policies (SPEC part 2) behind one interface, :class:`~worldplan.policies.base.Policy`."""
+"""Collection policies behind one interface, :class:`~worldplan.policies.base.Policy`."""
 
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ def make_policy(name: str, cfg: Config, env: CarRacingEnv) -> Policy:
 
         return ExpertDriver(PrivilegedView(env), cfg.expert, noisy=name == "noisy_expert")
     if name == "agent":
-        from worldplan.planning.agent import AgentPolicy
+        from worldplan.policies.agent import AgentPolicy
 
         c = cfg.collect
         return AgentPolicy(c.agent_vae, c.agent_mdrnn, cfg.planner, c.agent_noise)

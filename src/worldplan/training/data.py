@@ -86,7 +86,7 @@ class SequenceBatch:
 
 class SequenceSampler:
     """Windows of ``seq_len`` steps drawn from episodes, with z re-sampled from the VAE posterior
-    ``N(mu, sigma)`` for every batch (SPEC part 4), never a fixed encoding."""
+    ``N(mu, sigma)`` for every batch, never a fixed encoding."""
 
     def __init__(self, episodes: list[EncodedEpisode], seq_len: int):
         self.seq_len = seq_len

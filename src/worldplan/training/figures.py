@@ -13,9 +13,10 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 
-def _save(fig: Figure, path: Path) -> Path:
+def save_figure(fig: Figure, path: Path, dpi: int = 100) -> Path:
+    """Draw ``fig`` on an Agg canvas (no global backend) and write it to ``path``."""
     FigureCanvasAgg(fig)
-    fig.savefig(path, dpi=100, bbox_inches="tight")
+    fig.savefig(path, dpi=dpi, bbox_inches="tight")
     return path
 
 
@@ -37,7 +38,7 @@ def image_rows(rows: list[np.ndarray], labels: list[str], path: Path, titles: li
                 ax.set_title(titles[c], fontsize=7)
     if suptitle:
         fig.suptitle(suptitle, fontsize=9)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def loss_curves(history: list[dict], path: Path, title: str) -> Path:
@@ -56,4 +57,4 @@ def loss_curves(history: list[dict], path: Path, title: str) -> Path:
     ax.set_title(title)
     ax.legend()
     ax.grid(alpha=0.3)
-    return _save(fig, path)
+    return save_figure(fig, path)

@@ -39,7 +39,7 @@ class TrainingError(RuntimeError):
     """Training cannot go on; the message says why and what was kept."""
 
 
-class Task(Protocol):
+class Objective(Protocol):
     """What a trainer needs to know about one model's data and loss."""
 
     def batches(self, rng: np.random.Generator, generator: torch.Generator) -> Iterator[Any]: ...
@@ -94,7 +94,7 @@ def _finite(model: nn.Module) -> bool:
 class Trainer:
     """Trains ``model`` on ``task`` in ``run_dir``; ``on_epoch(epoch, record)`` sees each epoch."""
 
-    def __init__(self, model: nn.Module, task: Task, cfg: TrainConfig, run_dir: Path, config: dict,
+    def __init__(self, model: nn.Module, task: Objective, cfg: TrainConfig, run_dir: Path, config: dict,
                  writer: Any = None, progress: bool = True, log: Callable[[str], None] = print,
                  data_id: list | None = None):
         self.model, self.task, self.cfg, self.run_dir = model, task, cfg, Path(run_dir)

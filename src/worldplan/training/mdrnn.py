@@ -11,7 +11,7 @@ import numpy as np
 import torch
 
 from worldplan.config import Config, MdrnnConfig, check_and_write_run_config
-from worldplan.data.dataset import Dataset
+from worldplan.data.dataset import Dataset, data_id
 from worldplan.data.episode import Episode
 from worldplan.models.checkpoint import load_model
 from worldplan.models.mdrnn import MDRNN, dream_latents, mdrnn_loss
@@ -27,7 +27,7 @@ from worldplan.training.data import (
 from worldplan.training.figures import image_rows, loss_curves
 from worldplan.training.logging import open_writer
 from worldplan.training.loop import MODEL_FILE, Trainer, model_device, to_device
-from worldplan.training.vae import data_id, evaluate_vae
+from worldplan.training.vae import evaluate_vae
 
 EVAL_SEED = 12345  # fixed windows and latent samples for every evaluation
 
@@ -36,7 +36,7 @@ def _weights(cfg: MdrnnConfig) -> dict:
     return {"gmm_weight": cfg.gmm_weight, "reward_weight": cfg.reward_weight, "terminal_weight": cfg.terminal_weight}
 
 
-class MdrnnTask:
+class MdrnnObjective:
     def __init__(self, train: SequenceSampler, test: SequenceSampler, batch_size: int, cfg: MdrnnConfig,
                  batches_per_epoch: int = 0):
         self.train, self.test, self.batch_size, self.cfg, self.cap = train, test, batch_size, cfg, batches_per_epoch
@@ -227,7 +227,7 @@ def train_mdrnn(cfg: Config, data_dirs: list[Path], vae_path: Path, out: Path, s
     if init is not None:
         start = load_model(init, "mdrnn", n_z=vae.n_z, hidden=m.hidden, gaussians=m.gaussians)
         model.load_state_dict(start.state_dict())
-    task = MdrnnTask(train, test, cfg.train_mdrnn.batch_size, m, cfg.train_mdrnn.batches_per_epoch)
+    task = MdrnnObjective(train, test, cfg.train_mdrnn.batch_size, m, cfg.train_mdrnn.batches_per_epoch)
     ident = data_id(dataset) + [str(Path(vae_path).resolve())]
     with open_writer(out) as writer:
         history = Trainer(model, task, cfg.train_mdrnn, out, cfg.to_dict(), writer=writer, progress=progress,

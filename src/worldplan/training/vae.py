@@ -11,7 +11,7 @@ import numpy as np
 import torch
 
 from worldplan.config import Config, check_and_write_run_config
-from worldplan.data.dataset import Dataset
+from worldplan.data.dataset import Dataset, data_id
 from worldplan.models.checkpoint import load_model
 from worldplan.models.vae import ConvVAE, to_input, vae_loss
 from worldplan.training.data import load_split, stack_frames
@@ -22,7 +22,7 @@ from worldplan.training.loop import MODEL_FILE, Trainer, model_device
 PIXELS = 64 * 64 * 3
 
 
-class VaeTask:
+class VaeObjective:
     """Batches of frames; the loss is the per-image MSE + KL objective."""
 
     def __init__(self, train: torch.Tensor, test: torch.Tensor, batch_size: int, kl_weight: float,
@@ -78,11 +78,6 @@ def reconstruction_figure(model: ConvVAE, frames: torch.Tensor, path: Path, n: i
     return image_rows([real.numpy(), recon], ["real", "VAE"], path, suptitle="test frames and reconstructions")
 
 
-def data_id(dataset: Dataset) -> list:
-    """What a run was trained on, so a resume with other data is refused."""
-    return sorted({str(ref.path.parent.resolve()) for ref in dataset.episodes}) + [len(dataset)]
-
-
 def train_vae(cfg: Config, data_dirs: list[Path], out: Path, skip_bad: bool = False, progress: bool = True,
               log=print, init: Path | None = None) -> dict:
     """Train (or resume training) a ConvVAE in ``out``; returns the evaluation dict it wrote.
@@ -99,7 +94,7 @@ def train_vae(cfg: Config, data_dirs: list[Path], out: Path, skip_bad: bool = Fa
     model = ConvVAE(cfg.vae.n_z)
     if init is not None:
         model.load_state_dict(load_model(init, "vae", n_z=cfg.vae.n_z).state_dict())
-    task = VaeTask(train, test, cfg.train_vae.batch_size, cfg.vae.kl_weight, cfg.train_vae.batches_per_epoch)
+    task = VaeObjective(train, test, cfg.train_vae.batch_size, cfg.vae.kl_weight, cfg.train_vae.batches_per_epoch)
     with open_writer(out) as writer:
         history = Trainer(model, task, cfg.train_vae, out, cfg.to_dict(), writer=writer, progress=progress,
                           log=log, data_id=data_id(dataset)).run()

@@ -47,8 +47,12 @@ _RHEA = (Dimension("population", (1, 2, 4, 8, 16)), Dimension("genetic_operator"
          Dimension("crossover", ("uniform", "one_point", "two_point")))
 
 
-def thesis_space(planner: str) -> SearchSpace:
-    """Table 5.3: RMHC gets the first five dimensions, RHEA all nine."""
+_VALUE = (Dimension("value_weight", (0.0, 0.25, 0.5, 1.0, 2.0)), Dimension("gamma", (0.95, 0.98, 0.99)))
+
+
+def thesis_space(planner: str, with_value: bool = False) -> SearchSpace:
+    """Table 5.3: RMHC gets the first five dimensions, RHEA all nine; ``with_value`` (a world
+    model with a value head) adds the value's weight and the discount."""
     if planner not in ("rhea", "rmhc"):
         raise ValueError(f"the thesis search space is for rhea or rmhc, not {planner!r}")
-    return SearchSpace(_COMMON + (_RHEA if planner == "rhea" else ()))
+    return SearchSpace(_COMMON + (_RHEA if planner == "rhea" else ()) + (_VALUE if with_value else ()))

@@ -15,13 +15,14 @@ from pathlib import Path
 
 import numpy as np
 import tomli_w
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from tqdm import tqdm
 
 from worldplan.config import Config, check_and_write_run_config
 from worldplan.evaluation.planner_test import planner_test_workers, run_planner_tests
 from worldplan.files import JsonLinesWriter, read_json_lines, write_atomic
+from worldplan.models.checkpoint import load_model
+from worldplan.training.figures import save_figure
 from worldplan.tuning.ntbea import NTBEA
 from worldplan.tuning.optuna_tuner import OptunaTuner
 from worldplan.tuning.space import thesis_space
@@ -51,8 +52,7 @@ def curve(evals: list[dict], path: Path, title: str) -> Path:
     ax.set_ylabel("planner test reward")
     ax.set_title(title)
     ax.legend()
-    FigureCanvasAgg(fig)
-    fig.savefig(path, dpi=100, bbox_inches="tight")
+    save_figure(fig, path)
     return path
 
 
@@ -60,7 +60,7 @@ def tune(cfg: Config, vae: Path, mdrnn: Path, out: Path, workers: int = 2, progr
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     check_and_write_run_config(out, cfg, ("env", "planner", "tune"), resumable=("tune.evals",))
-    space = thesis_space(cfg.planner.name)
+    space = thesis_space(cfg.planner.name, with_value=load_model(mdrnn, "mdrnn").value_head is not None)
     tuner = make_tuner(cfg, space.sizes)
     done = read_evals(out / EVALS)[: cfg.tune.evals]
     for entry in done:  # replay: the same seed proposes the same points
@@ -117,6 +117,5 @@ def compare(dirs: list[Path], path: Path) -> list[str]:
     ax.set_xlabel("evaluations")
     ax.set_ylabel("best planner test reward so far")
     ax.legend(fontsize=7)
-    FigureCanvasAgg(fig)
-    fig.savefig(path, dpi=100, bbox_inches="tight")
+    save_figure(fig, path)
     return lines

@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# The value head of the shipped world model, and the evidence that planning with it drives better
+# (every stage resumable: rerun the script and it goes on where it stopped).
+#
+#   1. collect 60 episodes driven at many speeds (the shipped model's second dataset's settings,
+#      benchmarks/pretrained-speed.toml) on new tracks 2000..2059
+#   2. collect 16 episodes of the tuned RHEA's own driving (tracks 2100..2115), where it goes off
+#      the road and stands still on the grass: the states a value must judge
+#   3. fit the value head of the shipped MDRNN (frozen) to their returns: worldplan train-value
+#   4. the tuned RHEA with and without the value on the same TRACKS random tracks
+#
+#   bash benchmarks/train_value.sh                   # all stages
+#   STAGES="collect train" bash benchmarks/train_value.sh
+#   TRACKS=20 FIRST_SEED=5000 STAGES=benchmark bash benchmarks/train_value.sh   # tracks outside 0..99
+set -euo pipefail
+cd "$(dirname "$0")/.."
+WP=.venv/bin/worldplan
+DATA=${DATA:-data/value}
+RUNS=${RUNS:-runs/value}
+STAGES=${STAGES:-collect train benchmark}
+TRACKS=${TRACKS:-100}
+FIRST_SEED=${FIRST_SEED:-0}
+WEIGHT=${WEIGHT:-1}
+GAMMA=${GAMMA:-0.99}
+SHIPPED=src/worldplan/pretrained
+mkdir -p "$RUNS"
+
+if [[ " $STAGES " == *" collect "* ]]; then
+  "$WP" collect --config benchmarks/pretrained-speed.toml --episodes 60 --seed 2000 --out "$DATA-speed" --no-progress
+  "$WP" collect --config $SHIPPED/rhea.toml --policy agent --start mixed --episodes 16 --workers 2 --seed 2100 \
+    --set collect.agent_vae=$SHIPPED/vae.pt --set collect.agent_mdrnn=$SHIPPED/mdrnn.pt \
+    --set collect.max_steps=1000 --out "$DATA-agent" --no-progress
+fi
+if [[ " $STAGES " == *" train "* ]]; then
+  "$WP" train-value "$DATA-speed" "$DATA-agent" --vae $SHIPPED/vae.pt --mdrnn $SHIPPED/mdrnn.pt \
+    --set value.gamma="$GAMMA" --out "$RUNS/train" --no-progress
+fi
+if [[ " $STAGES " == *" benchmark "* ]]; then
+  for weight in 0 "$WEIGHT"; do
+    "$WP" benchmark --trials "$TRACKS" --first-seed "$FIRST_SEED" --workers 2 --planner rhea \
+      --vae $SHIPPED/vae.pt --mdrnn "$RUNS/train/model.pt" --config $SHIPPED/rhea.toml \
+      --set planner.value_weight="$weight" --set planner.gamma="$GAMMA" \
+      --out "$RUNS/rhea-value$weight-seed$FIRST_SEED-$TRACKS" --no-progress
+  done
+fi
