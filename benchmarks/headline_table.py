@@ -85,8 +85,9 @@ def main() -> None:
             if name in found or "previous/" + name in found]
     previous = f" | {args.previous_label}" if args.previous else ""
     lines = ["| method | score | trials | median | min | max | < 0 | >= 900 | ms / decision" + previous + " |",
-             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---:" + (" | ---" if args.previous else "") + " |"]
-    for name, label, now, before in rows:
+             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---:"
+             + (" | ---" if args.previous else "") + " |"]
+    for _name, label, now, before in rows:
         cells = ([f"{now['mean']:.0f} +- {now['std']:.0f}", now["n"], f"{now['median']:.0f}", f"{now['min']:.0f}",
                   f"{now['max']:.0f}", now["below_zero"], now["solved"], f"{now['ms_per_decision']:.1f}"]
                  if now else ["not run"] + [""] * 7)

@@ -10,7 +10,7 @@ same run, interleaved in blocks of 5 decisions, as the median over decisions:
 - ``naive float32``: the MDRNN module's own step (two matmuls, the full head), plan by plan;
 - ``stepwise int8``: the fused step of ``SimulatedEnv`` at int8, every plan from its first step
   (the default before prefix reuse);
-- ``new``: ``SimulatedEnv.rollout`` at ``--precision`` (default ``auto``: what ``play`` and
+- ``new``: ``SimulatedEnv.imagine`` at ``--precision`` (default ``auto``: what ``play`` and
   ``benchmark`` use on this CPU) with prefix reuse and the shared first step.
 
 "computed steps/s" counts the model steps actually run; "plan steps/s" counts the steps of every

@@ -41,13 +41,8 @@ PLANS = {"gas 0.3": (0, 0.3, 0), "gas 1": (0, 1, 0), "coast": (0, 0, 0), "brake"
 
 def imagine(model: SimulatedEnv, start: LatentState, action: tuple, steps: int) -> tuple[float, torch.Tensor]:
     """Hold ``action`` for ``steps`` model steps from ``start``: (summed predicted reward, z (steps, N_z))."""
-    state, total, latents = LatentState(start.z.clone(), start.h.clone(), start.c.clone()), 0.0, []
-    actions = torch.tensor([action], dtype=torch.float32)
-    for _ in range(steps):
-        state, reward, _ = model.step(actions, state)
-        total += float(reward[0])
-        latents.append(state.z)
-    return total, torch.cat(latents)
+    imagined = model.imagine(torch.tensor([action], dtype=torch.float32).expand(steps, 3)[None], start)
+    return float(imagined.reward.sum()), imagined.z[1:, 0]
 
 
 def drive_to_probe(env, cfg, model: SimulatedEnv, vae, args, after: int | None):
@@ -70,7 +65,7 @@ def drive_to_probe(env, cfg, model: SimulatedEnv, vae, args, after: int | None):
         else:
             state = LatentState(vae.encode_frame(frame), h, c)
             action = expert.act(frame)
-            synced, _, _ = model.step(torch.tensor(action, dtype=torch.float32)[None], state)
+            synced = model.observe(state, torch.tensor(action, dtype=torch.float32)[None])
             h, c = synced.h, synced.c
         still = still + 1 if view.car().speed < 1 else 0
         if t == after or (after is None and still == args.stalled):
@@ -133,7 +128,8 @@ def write_strip(path: Path, env, model: SimulatedEnv, vae, frame: np.ndarray, st
     path.parent.mkdir(parents=True, exist_ok=True)
     image = Image.fromarray(np.concatenate(rows, axis=0))
     image.resize((image.width * 2, image.height * 2), Image.NEAREST).save(path)
-    print(f"rows: {', '.join(PLANS)} (imagined), then {next(iter(PLANS))} in the real game; every {every}th frame -> {path}")
+    print(f"rows: {', '.join(PLANS)} (imagined), then {next(iter(PLANS))} in the real game; every {every}th frame "
+          f"-> {path}")
 
 
 if __name__ == "__main__":

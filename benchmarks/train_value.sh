@@ -7,7 +7,8 @@
 #   2. collect 16 episodes of the tuned RHEA's own driving (tracks 2100..2115), where it goes off
 #      the road and stands still on the grass: the states a value must judge
 #   3. fit the value head of the shipped MDRNN (frozen) to their returns: worldplan train-value
-#   4. the tuned RHEA with and without the value on the same TRACKS random tracks
+#   4. the tuned RHEA with and without the value on the same TRACKS random tracks, both at once
+#      (one worker each), then the paired comparison (benchmarks/paired.py)
 #
 #   bash benchmarks/train_value.sh                   # all stages
 #   STAGES="collect train" bash benchmarks/train_value.sh
@@ -36,10 +37,13 @@ if [[ " $STAGES " == *" train "* ]]; then
     --set value.gamma="$GAMMA" --out "$RUNS/train" --no-progress
 fi
 if [[ " $STAGES " == *" benchmark "* ]]; then
+  # both conditions at once, one worker each, so that a run cut short still has paired tracks
   for weight in 0 "$WEIGHT"; do
-    "$WP" benchmark --trials "$TRACKS" --first-seed "$FIRST_SEED" --workers 2 --planner rhea \
+    "$WP" benchmark --trials "$TRACKS" --first-seed "$FIRST_SEED" --workers 1 --planner rhea \
       --vae $SHIPPED/vae.pt --mdrnn "$RUNS/train/model.pt" --config $SHIPPED/rhea.toml \
       --set planner.value_weight="$weight" --set planner.gamma="$GAMMA" \
-      --out "$RUNS/rhea-value$weight-seed$FIRST_SEED-$TRACKS" --no-progress
+      --out "$RUNS/rhea-value$weight-seed$FIRST_SEED" --no-progress > "$RUNS/rhea-value$weight-seed$FIRST_SEED.log" 2>&1 &
   done
+  wait
+  python benchmarks/paired.py "$RUNS/rhea-value0-seed$FIRST_SEED" "$RUNS/rhea-value$WEIGHT-seed$FIRST_SEED"
 fi

@@ -52,3 +52,62 @@ def test_bad_counts_on_the_command_line_exit_2(argv, capsys):
     with pytest.raises(SystemExit) as exit_info:
         main(argv)
     assert exit_info.value.code == 2 and "must be" in capsys.readouterr().err
+
+
+def test_an_out_that_is_a_file_is_one_line_error(tmp_path, capsys):
+    taken = tmp_path / "taken"
+    taken.write_text("not a directory")
+    assert main(["collect", "--preset", "tiny", "--episodes", "1", "--out", str(taken), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(taken) in err[0], err
+
+
+def test_a_checkpoint_of_random_bytes_gives_no_unsafe_advice(tmp_path, capsys):
+    import os
+
+    bad = tmp_path / "vae.pt"
+    bad.write_bytes(os.urandom(4096))
+    assert main(["play", "--vae", str(bad), "--mdrnn", str(bad), "--seed", "1", "--out", str(tmp_path / "p")]) == 2
+    err = capsys.readouterr().err
+    assert "not a readable worldplan checkpoint" in err and "weights_only" not in err
+
+
+def test_a_save_that_fails_leaves_no_temporary_file(tmp_path, monkeypatch):
+    import errno
+    import os
+
+    from worldplan.files import TMP_PREFIX, remove_stale_temporaries, write_atomic
+
+    def full_disk(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", full_disk)
+    with pytest.raises(OSError, match="No space"):
+        write_atomic(tmp_path / "train_state.pt", b"x" * 1000)
+    assert list(tmp_path.iterdir()) == []
+    (tmp_path / f"{TMP_PREFIX}train_state.pt.4242").write_bytes(b"left by a killed process")
+    removed = remove_stale_temporaries(tmp_path, "train_state.pt")
+    assert [p.name for p in removed] == [f"{TMP_PREFIX}train_state.pt.4242"]
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_garbage_side_files_are_clear_errors_or_skipped(tmp_path, capsys, tiny_checkpoints):
+    import torch
+
+    from worldplan.models.checkpoint import FORMAT
+
+    replay = tmp_path / "trials.jsonl"
+    replay.write_bytes(b"\xff\xfe garbage\n[1, 2]\n{\"no\": \"score\"}\n")
+    assert main(["benchmark", "--replay", str(replay)]) == 2
+    assert "holds no benchmark trials" in capsys.readouterr().err
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.toml").write_bytes(b"\x00\xff\xfe binary")
+    vae, mdrnn = tiny_checkpoints
+    assert main(["benchmark", "--preset", "tiny", "--vae", str(vae), "--mdrnn", str(mdrnn), "--trials", "1",
+                 "--out", str(run), "--no-progress"]) == 2
+    assert "config.toml is not a text file" in capsys.readouterr().err
+    damaged = tmp_path / "mdrnn.pt"
+    torch.save({"format": FORMAT, "kind": "mdrnn", "arch": [1, 2], "state_dict": {}}, damaged)
+    assert main(["play", "--vae", str(vae), "--mdrnn", str(damaged), "--seed", "1", "--out", str(tmp_path / "p")]) == 2
+    assert "damaged worldplan checkpoint" in capsys.readouterr().err

@@ -110,3 +110,29 @@ def test_missing_or_empty_directory(tmp_path):
         Dataset([tmp_path / "nope"])
     with pytest.raises(FileNotFoundError, match="no episode files"):
         Dataset([tmp_path])
+
+
+@pytest.mark.parametrize("spoil, reason", [
+    (lambda e: e.actions.__setitem__((3, 1), np.nan), "NaN or infinite"),
+    (lambda e: e.rewards.__setitem__(2, np.inf), "NaN or infinite"),
+    (lambda e: e.terminated.__setitem__(0, True), "before its last step"),
+    (lambda e: e.meta.__setitem__("frame_size", 96), "meta.json says frames of 96"),
+])
+def test_well_formed_files_that_are_wrong_inside_are_refused(tmp_path, spoil, reason, capsys):
+    from worldplan.cli import main
+    from worldplan.data.episode import episode_bytes
+    from worldplan.files import write_atomic
+
+    episode = make_episode(6)
+    spoil(episode)
+    data = tmp_path / "data"
+    data.mkdir()
+    write_atomic(data / "ep_000000.npz", episode_bytes(episode))  # as a buggy tool might write it
+    with pytest.raises(EpisodeFileError, match=reason):
+        load_episode(data / "ep_000000.npz")
+    assert main(["inspect", str(data)]) != 0
+    assert reason.split()[0] in capsys.readouterr().err
+    from worldplan.data.collector import reconcile
+
+    entries, set_aside = reconcile(data)  # what collect's resume does: set it aside, collect it again
+    assert entries == {} and set_aside == ["ep_000000.npz"] and (data / "ep_000000.npz.bad").exists()

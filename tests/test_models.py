@@ -130,7 +130,7 @@ def test_mismatched_checkpoints_are_refused_clearly(tmp_path):
     with pytest.raises(CheckpointError, match="weights do not fit"):
         load_model(tmp_path / "lying.pt")
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
-    with pytest.raises(CheckpointError, match="junk.pt: not a readable checkpoint"):
+    with pytest.raises(CheckpointError, match="junk.pt: not a readable worldplan checkpoint"):
         load_model(tmp_path / "junk.pt")
     with pytest.raises(CheckpointError, match="does not exist"):
         load_model(tmp_path / "none.pt")

@@ -237,7 +237,7 @@ def test_a_rollout_started_mid_plan_continues_exactly(mdrnn):
     env = SimulatedEnv(mdrnn, 0.0, "float32")
     root = LatentState(torch.randn(1, 32), torch.randn(1, 64) * 0.3, torch.randn(1, 64) * 0.3)
     actions = torch.rand(5, 7, 3)
-    full = env.rollout(actions, root)
+    full = env.imagine(actions, root)
     stepped, state = [], root.repeat(5)
     for t in range(7):
         state, reward, _ = env.step(actions[:, t], state)
@@ -247,7 +247,7 @@ def test_a_rollout_started_mid_plan_continues_exactly(mdrnn):
     first = np.array([0, 0, 3, 3, 7])
     rows = torch.arange(5)
     starts = LatentState(full.z[first, rows], full.h[first, rows], full.c[first, rows])
-    part = env.rollout(actions, root, first, starts)
+    part = env.imagine(actions, root, first, starts)
     assert torch.equal(part.final().h, full.final().h) and torch.equal(part.final().z, full.final().z)
     assert torch.equal(part.reward[3:, 2:4], full.reward[3:, 2:4]) and (part.reward[:3, 2:] == 0).all()
 

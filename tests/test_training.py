@@ -140,12 +140,14 @@ def test_resuming_with_other_settings_is_refused(world, tmp_path):
         train_mdrnn(other, [world / "data"], world / "vae/model.pt", tmp_path, progress=False, log=lambda m: None)
 
 
-def _with_nan_rewards(src, dst, which):
+def _with_huge_rewards(src, dst, which):
+    """Copies of the episodes, those in ``which`` with rewards so large (finite, so the files are
+    valid) that their squared errors overflow to inf: bad numbers that only training meets."""
     dst.mkdir()
     for i, path in enumerate(sorted(src.glob("ep_*.npz"))):
         episode = load_episode(path)
         if i in which:
-            episode.rewards[:] = np.nan
+            episode.rewards[:] = 3e38
         save_episode(episode, dst / path.name)
 
 
@@ -153,14 +155,14 @@ def _with_nan_rewards(src, dst, which):
 def test_nan_losses_are_skipped_counted_and_stop_the_run_when_persistent(world, tmp_path):
     vae = world / "vae/model.pt"
     some = tmp_path / "some_nan"
-    _with_nan_rewards(world / "data", some, which={0, 1, 2})
+    _with_huge_rewards(world / "data", some, which={0, 1, 2})
     cfg = load_config("tiny", overrides=["train_mdrnn.epochs=2", "train_mdrnn.max_bad_steps=50"])
     train_mdrnn(cfg, [some], vae, tmp_path / "some", progress=False, log=lambda m: None)
     history = torch.load(tmp_path / "some" / STATE_FILE, weights_only=True)["history"]
     assert history[0]["skipped_steps"] > 0
     assert all(torch.isfinite(v).all() for v in _weights(tmp_path / "some/model.pt").values())
     every = tmp_path / "all_nan"
-    _with_nan_rewards(world / "data", every, which=set(range(100)))
+    _with_huge_rewards(world / "data", every, which=set(range(100)))
     cfg = load_config("tiny", overrides=["train_mdrnn.max_bad_steps=3"])
     with pytest.raises(TrainingError, match="3 NaN/inf losses or gradients in a row"):
         train_mdrnn(cfg, [every], vae, tmp_path / "all", progress=False, log=lambda m: None)
@@ -287,8 +289,8 @@ def test_train_value_writes_a_planning_model_and_resumes_to_the_same_weights(wor
 
 
 @pytest.mark.slow
-def test_value_training_stops_on_nan_returns(world, tmp_path, capsys):
-    _with_nan_rewards(world / "data", tmp_path / "nan", which=set(range(100)))
+def test_value_training_stops_on_inf_returns(world, tmp_path, capsys):
+    _with_huge_rewards(world / "data", tmp_path / "nan", which=set(range(100)))
     args = ["train-value", "--preset", "tiny", str(tmp_path / "nan"), "--vae", str(world / "vae/model.pt"),
             "--mdrnn", str(world / "mdrnn/model.pt"), "--set", "train_value.max_bad_steps=2", "--no-progress"]
     assert main([*args, "--out", str(tmp_path / "run")]) != 0

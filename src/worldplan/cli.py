@@ -346,7 +346,7 @@ def _benchmark(args: argparse.Namespace, cfg: Config) -> int:
     if args.replay:
         results = read_trials(args.replay)
         if not results:
-            raise FileNotFoundError(f"{args.replay} holds no trials")
+            raise FileNotFoundError(f"{args.replay} holds no benchmark trials (a trials.jsonl of worldplan benchmark)")
         print(describe(results))
         print(f"wrote {plot(results, args.replay.with_name('scores.png'))}")
         return 0
@@ -577,6 +577,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except (FileNotFoundError, EpisodeFileError, CheckpointError, TrainingError) as err:
         print(f"worldplan {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:  # --out is a file, a read-only directory, a full disk
+        where = f" {err.filename}" if err.filename else ""
+        print(f"worldplan {args.command}: error: {err.strerror or err}{where} (is --out a file, the directory "
+              f"read-only or the disk full?)", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"\nworldplan {args.command}: interrupted; finished work is kept, run the same command "

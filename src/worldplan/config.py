@@ -475,7 +475,11 @@ def check_and_write_run_config(directory: Path, cfg: Config, sections: tuple[str
     change between runs. Raises ConfigError naming the first differing key."""
     path = Path(directory) / "config.toml"
     if path.exists():
-        old = config_from_toml(path.read_text(), str(path)).to_dict()
+        try:
+            text = path.read_bytes().decode("utf-8")
+        except UnicodeDecodeError:
+            raise ConfigError(f"{path} is not a text file; move it away, or use another --out") from None
+        old = config_from_toml(text, str(path)).to_dict()
         new = cfg.to_dict()
         for section in sections:
             for key, value in new[section].items():

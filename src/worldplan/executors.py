@@ -32,7 +32,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
-from worldplan.config import ExecutorConfig
+from worldplan.config import ConfigError, ExecutorConfig
 
 Log = Callable[[str], None]
 
@@ -239,7 +239,8 @@ def _ray():
     try:
         import ray
     except ImportError:
-        raise RuntimeError("--executor ray needs Ray: pip install 'worldplan[ray]'") from None
+        raise ConfigError("executor.name is 'ray' but Ray is not installed: pip install -e '.[ray]', or use "
+                          "--executor local") from None
     return ray
 
 

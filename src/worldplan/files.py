@@ -14,16 +14,29 @@ def write_atomic(path: Path, data: bytes) -> None:
     ``path`` is either absent, its old content, or complete."""
     path = Path(path)
     tmp = path.with_name(f"{TMP_PREFIX}{path.name}.{os.getpid()}")
-    with open(tmp, "wb") as handle:
-        handle.write(data)
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as handle:
+            handle.write(data)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:  # a full disk, an interrupt: leave no partial temporary file behind
+        tmp.unlink(missing_ok=True)
+        raise
     directory = os.open(path.parent, os.O_RDONLY)
     try:
         os.fsync(directory)
     finally:
         os.close(directory)
+
+
+def remove_stale_temporaries(directory: Path, name: str) -> list[Path]:
+    """Delete the temporary files a killed :func:`write_atomic` of ``directory/name`` left behind
+    (a process killed mid-write cannot clean up after itself); returns what was removed."""
+    stale = sorted(Path(directory).glob(f"{TMP_PREFIX}{name}.*"))
+    for path in stale:
+        path.unlink(missing_ok=True)
+    return stale
 
 
 def write_json_atomic(path: Path, record: dict) -> None:
@@ -32,17 +45,19 @@ def write_json_atomic(path: Path, record: dict) -> None:
 
 
 def read_json_lines(path: Path) -> list[dict]:
-    """The records of a JSON-lines file written one line at a time; a line cut short by a kill
-    (the only way one can be incomplete) is skipped. A missing file has no records."""
+    """The records (dicts) of a JSON-lines file written one line at a time; a line cut short by a
+    kill, or any line that is not a JSON object, is skipped. A missing file has no records."""
     path = Path(path)
     if not path.exists():
         return []
     out = []
-    for line in path.read_text().splitlines():
+    for line in path.read_text(errors="replace").splitlines():
         try:
-            out.append(json.loads(line))
+            record = json.loads(line)
         except json.JSONDecodeError:
             continue
+        if isinstance(record, dict):  # anything else is not one of ours
+            out.append(record)
     return out
 
 

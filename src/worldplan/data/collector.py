@@ -25,7 +25,14 @@ import numpy as np
 from tqdm import tqdm
 
 from worldplan.config import Config, check_and_write_run_config
-from worldplan.data.episode import EpisodeFileError, episode_bytes, episode_file, episode_index, read_meta, validate
+from worldplan.data.episode import (
+    EpisodeFileError,
+    check_episode_file,
+    episode_bytes,
+    episode_file,
+    episode_index,
+    validate,
+)
 from worldplan.data.rollout import rollout
 from worldplan.executors import Task, worker_pool
 from worldplan.files import TMP_PREFIX, JsonLinesWriter, write_atomic
@@ -131,12 +138,12 @@ def _read_manifest(path: Path) -> dict[int, dict]:
     entries: dict[int, dict] = {}
     if not path.exists():
         return entries
-    for line in path.read_text().splitlines():
+    for line in path.read_text(errors="replace").splitlines():
         try:
             entry = json.loads(line)
             entries[int(entry["index"])] = entry
         except (json.JSONDecodeError, KeyError, TypeError, ValueError):
-            continue  # a line cut short by a kill; the file check below restores it
+            continue  # a line cut short by a kill, or garbage; the file check below restores it
     return entries
 
 
@@ -157,7 +164,7 @@ def reconcile(out: Path) -> tuple[dict[int, dict], list[str]]:
         if index is None:
             continue
         try:
-            meta = read_meta(path)
+            meta = check_episode_file(path)  # contents too: finite actions and rewards, meta against arrays
         except EpisodeFileError:
             path.rename(path.with_name(path.name + ".bad"))
             set_aside.append(path.name)

@@ -27,6 +27,7 @@ from worldplan.files import write_atomic
 
 FORMAT = "worldplan-episode"
 VERSION = 1
+FRAME_SIZES = (64, 96)  # env.frame_size: resized or raw
 _ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 _ARRAYS = {  # name -> (dtype, trailing shape given the frame size)
     "frames": (np.uint8, lambda s: (s, s, 3)),
@@ -148,7 +149,8 @@ def read_meta(path: Path | str) -> dict[str, Any]:
 
 
 def validate(episode: Episode, path: Path | str) -> None:
-    """Check dtypes and shapes against each other and the metadata; raise EpisodeFileError."""
+    """Check dtypes and shapes against each other and the metadata, frame size, finite actions and
+    rewards, an end only at the last step; raise EpisodeFileError."""
     length = len(episode.actions)
     if episode.frames.ndim != 4:
         raise EpisodeFileError(path, f"frames have shape {episode.frames.shape}, expected (T+1, S, S, 3)")
@@ -159,8 +161,49 @@ def validate(episode: Episode, path: Path | str) -> None:
         if array.dtype != dtype or array.shape != expected:
             raise EpisodeFileError(path, f"{name} is {array.dtype}{list(array.shape)}, expected "
                                          f"{np.dtype(dtype)}{list(expected)}")
+    if episode.frames.shape[2] != size or size not in FRAME_SIZES:
+        raise EpisodeFileError(path, f"frames are {size}x{episode.frames.shape[2]}, expected square frames of "
+                                     f"{' or '.join(map(str, FRAME_SIZES))} pixels")
+    for name in ("actions", "rewards"):
+        bad = ~np.isfinite(getattr(episode, name))
+        if bad.any():
+            step = int(np.argwhere(bad)[0][0])
+            raise EpisodeFileError(path, f"{name} hold {int(bad.sum())} NaN or infinite values (the first at step "
+                                         f"{step})")
+    if episode.terminated[:-1].any() or (episode.truncated[:-1] & ~episode.terminated[:-1]).any():
+        raise EpisodeFileError(path, "the episode ends (terminated or truncated) before its last step")
     if "length" in episode.meta and episode.meta["length"] != length:
         raise EpisodeFileError(path, f"meta.json says {episode.meta['length']} steps, the arrays hold {length}")
+    if "frame_size" in episode.meta and episode.meta["frame_size"] != size:
+        raise EpisodeFileError(path, f"meta.json says frames of {episode.meta['frame_size']} pixels, the file holds "
+                                     f"{size}")
+
+
+def check_episode_file(path: Path | str) -> dict[str, Any]:
+    """Every check of :func:`load_episode` but the frames' CRC, cheaply: the small arrays are
+    read whole, of the frames only their header (shape, dtype). Returns the metadata."""
+    path = Path(path)
+    with _open(path) as archive:
+        meta = _parse_meta(archive, path)
+        arrays = {}
+        for name in _ARRAYS:
+            try:
+                if name == "frames":
+                    with archive.open(f"{name}.npy") as stream:
+                        major, _ = np.lib.format.read_magic(stream)
+                        read_header = (np.lib.format.read_array_header_1_0 if major == 1
+                                       else np.lib.format.read_array_header_2_0)
+                        shape, _, dtype = read_header(stream)
+                    arrays[name] = np.lib.stride_tricks.as_strided(np.zeros(1, dtype), shape, [0] * len(shape))
+                else:
+                    arrays[name] = np.lib.format.read_array(io.BytesIO(_read_member(archive, path, f"{name}.npy")),
+                                                            allow_pickle=False)
+            except KeyError:
+                raise EpisodeFileError(path, f"member {name}.npy is missing") from None
+            except (ValueError, EOFError, zipfile.BadZipFile, zlib.error, OSError) as err:
+                raise EpisodeFileError(path, f"member {name}.npy is not a valid array ({err})") from None
+    validate(Episode(meta=meta, **arrays), path)
+    return meta
 
 
 def load_episode(path: Path | str) -> Episode:

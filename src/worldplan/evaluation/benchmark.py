@@ -43,19 +43,41 @@ def trial_seeds(tracks: str, trials: int, first_seed: int) -> list[int]:
     return [SIMPLE_TRACK_SEED] * trials if tracks == "simple" else [first_seed + i for i in range(trials)]
 
 
+class DriveMeter:
+    """How the car drove, read from the simulator for the record only (the agent never sees it):
+    the longest run of steps below speed 1, and the steps with all four wheels on the grass."""
+
+    def __init__(self, env):
+        from worldplan.env.privileged import PrivilegedView
+
+        self.view = PrivilegedView(env)
+        self.still = self.longest_still = self.on_grass = 0
+
+    def __call__(self, t: int, frame: np.ndarray, action: np.ndarray) -> None:
+        car = self.view.car()
+        self.still = self.still + 1 if car.speed < 1 else 0
+        self.longest_still = max(self.longest_still, self.still)
+        self.on_grass += bool(car.wheels_on_grass.all())
+
+
 def _trial(cfg: PlannerConfig, index: int, seed: int) -> dict:
     """One trial on a worker: a fresh agent (planner seeded by planner.seed + trial index) on track
     ``seed``."""
     from worldplan.evaluation.episode import run_episode
 
     agent = worker_agent(replace(cfg, seed=cfg.seed + index))
-    result = run_episode(worker_env(), agent, seed).summary()
+    meter = DriveMeter(worker_env())
+    result = run_episode(worker_env(), agent, seed, on_step=meter).summary()
     result["seconds"]["worker_setup"] = round(take_setup_seconds(), 3)
-    return {"trial": index} | result
+    return {"trial": index} | result | {"longest_still_steps": meter.longest_still, "grass_steps": meter.on_grass}
 
 
 def read_trials(path: Path) -> list[dict]:
-    return read_json_lines(path)
+    """The finished trials of a ``trials.jsonl``: records with a trial index and a score; other
+    lines (garbage, another tool's records) are skipped."""
+    return [t for t in read_json_lines(path)
+            if isinstance(t.get("trial"), int) and isinstance(t.get("score"), (int, float))
+            and isinstance(t.get("ms_per_decision_p50"), (int, float))]
 
 
 def benchmark(cfg: Config, vae: Path, mdrnn: Path, out: Path, trials: int, tracks: str, workers: int,

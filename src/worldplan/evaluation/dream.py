@@ -11,9 +11,9 @@ import numpy as np
 import torch
 from PIL import Image, ImageDraw
 
-from worldplan.models.gmm import gmm_sample
-from worldplan.models.mdrnn import MDRNN, dream_latents
+from worldplan.models.mdrnn import MDRNN
 from worldplan.models.vae import ConvVAE
+from worldplan.planning.simulated_env import SimulatedEnv
 
 
 def scripted_actions(name: str, steps: int) -> np.ndarray:
@@ -46,9 +46,9 @@ def dream(vae: ConvVAE, mdrnn: MDRNN, first_frame: np.ndarray, actions: np.ndarr
     """Encode one real frame, then step the MDRNN on its own samples with ``actions`` (T, 3).
 
     Returns decoded frames (T, 64, 64, 3) uint8 and predicted rewards (T,)."""
-    latents, rewards = dream_latents(mdrnn, vae.encode_frame(first_frame), torch.from_numpy(actions),
-                                     mdrnn.initial_state(1), temperature, generator)
-    return vae.decode_frames(latents), rewards
+    model = SimulatedEnv(mdrnn, temperature, "float32", generator)
+    imagined = model.imagine(torch.from_numpy(actions)[None], model.initial_state(vae.encode_frame(first_frame)))
+    return vae.decode_frames(imagined.z[1:, 0]), imagined.reward[:, 0].numpy()
 
 
 def annotate(frames: np.ndarray, rewards: np.ndarray, actions: np.ndarray, scale: int = 4) -> list[np.ndarray]:
@@ -88,8 +88,8 @@ def keyboard_dream(vae: ConvVAE, mdrnn: MDRNN, first_frame: np.ndarray, temperat
         pygame.display.set_caption("worldplan dream: " + KEY_HELP)
         clock = pygame.time.Clock()
         keys = {pygame.K_LEFT: False, pygame.K_RIGHT: False, pygame.K_UP: False, pygame.K_DOWN: False}
-        z = vae.encode_frame(first_frame)
-        state = mdrnn.initial_state(1)
+        model = SimulatedEnv(mdrnn, temperature, "float32", generator)
+        state = model.initial_state(vae.encode_frame(first_frame))
         frames, rewards, actions = [], [], []
         for _ in range(max_steps):
             stop = False
@@ -102,11 +102,10 @@ def keyboard_dream(vae: ConvVAE, mdrnn: MDRNN, first_frame: np.ndarray, temperat
                 break
             action = np.array([keys[pygame.K_RIGHT] - keys[pygame.K_LEFT], 0.5 * keys[pygame.K_UP],
                                0.8 * keys[pygame.K_DOWN]], dtype=np.float32)
-            pred, state = mdrnn.step(z, torch.from_numpy(action)[None], state)
-            z = gmm_sample(pred.mu, pred.log_sigma, pred.log_pi, temperature, generator)
-            frame = vae.decode_frames(z)[0]
+            state, reward, _ = model.step(torch.from_numpy(action)[None], state)
+            frame = vae.decode_frames(state.z)[0]
             frames.append(frame)
-            rewards.append(float(pred.reward))
+            rewards.append(float(reward[0]))
             actions.append(action)
             shown = annotate(frame[None], np.array(rewards[-1:]), action[None], scale)[0]
             screen.blit(pygame.surfarray.make_surface(shown.swapaxes(0, 1)), (0, 0))

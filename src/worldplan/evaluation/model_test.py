@@ -54,16 +54,9 @@ def imagine_rewards(vae: ConvVAE, mdrnn: MDRNN, first: np.ndarray, actions: np.n
     """Predicted total reward of ``actions`` (T, 3) from the real frame ``first``, and the decoded
     imagined frames of every ``every``-th step."""
     model = SimulatedEnv(mdrnn, 0.0, "float32")
-    state = model.initial_state(vae.encode_frame(first))
-    total, latents = 0.0, []
-    for t, action in enumerate(torch.from_numpy(actions)):
-        state, reward, _ = model.step(action[None], state)
-        total += float(reward[0])
-        if t % every == every - 1:
-            latents.append(state.z)
-    if not latents:  # shorter than one strip interval: show where it ended
-        latents.append(state.z)
-    return total, vae.decode_frames(torch.cat(latents))
+    imagined = model.imagine(torch.from_numpy(actions)[None], model.initial_state(vae.encode_frame(first)))
+    latents = imagined.z[every::every, 0] if len(actions) >= every else imagined.z[-1:, 0]  # else where it ended
+    return float(imagined.reward.sum()), vae.decode_frames(latents)
 
 
 def bar_chart(results: dict[str, dict], path: Path, kept: str) -> Path:

@@ -79,9 +79,18 @@ def read_checkpoint(source: Source) -> dict[str, Any]:
     try:
         data = torch.load(stream, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises many types for a bad file: unpickling, zip, EOF
-        raise CheckpointError(f"{path}: not a readable checkpoint ({type(err).__name__}: {err})") from None
+        # torch's own message may advise weights_only=False, unsafe for a file of unknown origin
+        reason = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        if "weights_only" in reason or len(reason) > 200:
+            reason = type(err).__name__
+        raise CheckpointError(f"{path}: not a readable worldplan checkpoint ({reason}); it may be damaged or "
+                              f"another kind of file") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise CheckpointError(f"{path}: not a worldplan checkpoint")
+    if data.get("kind") not in KINDS or not isinstance(data.get("arch"), dict) \
+            or not isinstance(data.get("state_dict"), dict):
+        raise CheckpointError(f"{path}: a damaged worldplan checkpoint (kind {data.get('kind')!r}, arch or weights "
+                              f"missing or of the wrong type)")
     return data
 
 
@@ -98,7 +107,10 @@ def load_model(path: Source, kind: str | None = None, **expect: Any) -> nn.Modul
         if data["arch"].get(key) != value:
             raise CheckpointError(f"{path}: architecture mismatch: {key} is {data['arch'].get(key)!r} "
                                   f"in the file, {value!r} expected")
-    model = KINDS[data["kind"]](**data["arch"])
+    try:
+        model = KINDS[data["kind"]](**data["arch"])
+    except (TypeError, ValueError, RuntimeError) as err:
+        raise CheckpointError(f"{path}: its architecture {data['arch']} cannot be built ({err})") from None
     try:
         model.load_state_dict(data["state_dict"])
     except RuntimeError as err:

@@ -3,7 +3,10 @@ expected-reward head and a terminal logit.
 
 One set of weights serves training and planning: :meth:`MDRNN.forward` runs the ``nn.LSTM`` over
 whole sequences (teacher forcing), :meth:`MDRNN.step` advances one step with the very same LSTM
-parameters, for any batch of trajectories.
+parameters and arithmetic (keeping an agent in sync with the real game); imagination, one step or
+whole plans for any batch of trajectories, lives in
+:class:`worldplan.planning.simulated_env.SimulatedEnv`, which reads the same parameters and the
+head's layout from :meth:`MDRNN.head_rows`.
 
 An optional value head V(z, h) (``value_hidden`` > 0) estimates the discounted return from a
 state on; it is trained after the rest, on the frozen model's states along real episodes
@@ -14,12 +17,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from worldplan.models.gmm import gmm_nll, gmm_sample
+from worldplan.models.gmm import gmm_nll
 
 ACTION_SIZE = 3
 
@@ -52,29 +54,21 @@ class MDRNN(nn.Module):
                 "log_sigma_min": self.log_sigma_min, "log_sigma_max": self.log_sigma_max}
         return arch | ({"value_hidden": self.value_hidden} if self.value_hidden else {})
 
-    def with_value_head(self, value_hidden: int) -> MDRNN:
-        """A copy of this model with a fresh value head of ``value_hidden`` units (an existing
-        head is replaced); the rest of the weights are shared with this one."""
-        args = self.arch() | {"value_hidden": value_hidden}
-        model = MDRNN(**args)
-        model.lstm, model.head = self.lstm, self.head
-        return model
-
-    def value(self, z: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
-        """V(z, h): z (..., N_z), h (..., hidden) -> (...,) the discounted return expected from
-        the state on. Raises ValueError for a model without a value head."""
-        if self.value_head is None:
-            raise ValueError("this MDRNN has no value head (train one with worldplan train-value)")
-        return self.value_head(torch.cat([z, h], -1))[..., 0]
+    def head_rows(self) -> dict[str, slice]:
+        """Where each prediction sits in the head's output: the one layout every reader uses."""
+        k, n = self.gaussians, self.n_z
+        logits = 2 * k * n
+        return {"mu": slice(0, k * n), "log_sigma": slice(k * n, logits), "logits": slice(logits, logits + k),
+                "reward": slice(logits + k, logits + k + 1), "terminal": slice(logits + k + 1, logits + k + 2)}
 
     def _split(self, out: torch.Tensor) -> MDRNNOutput:
-        k, n = self.gaussians, self.n_z
+        k, n, rows = self.gaussians, self.n_z, self.head_rows()
         lead = out.shape[:-1]
-        mu = out[..., : k * n].reshape(*lead, k, n)
-        log_sigma = out[..., k * n: 2 * k * n].reshape(*lead, k, n)
+        mu = out[..., rows["mu"]].reshape(*lead, k, n)
+        log_sigma = out[..., rows["log_sigma"]].reshape(*lead, k, n)
         log_sigma = log_sigma.clamp(self.log_sigma_min, self.log_sigma_max)
-        log_pi = F.log_softmax(out[..., 2 * k * n: 2 * k * n + k], dim=-1)
-        return MDRNNOutput(mu, log_sigma, log_pi, out[..., -2], out[..., -1])
+        log_pi = F.log_softmax(out[..., rows["logits"]], dim=-1)
+        return MDRNNOutput(mu, log_sigma, log_pi, out[..., rows["reward"]][..., 0], out[..., rows["terminal"]][..., 0])
 
     def initial_state(self, batch: int) -> tuple[torch.Tensor, torch.Tensor]:
         """Zero (h, c), each (B, hidden)."""
@@ -91,9 +85,9 @@ class MDRNN(nn.Module):
 
     def step(self, z: torch.Tensor, action: torch.Tensor,
              state: tuple[torch.Tensor, torch.Tensor]) -> tuple[MDRNNOutput, tuple]:
-        """One step for a batch: z (B, N_z), action (B, 3), (h, c) each (B, hidden).
-
-        The LSTM cell written out with the sequence module's own weights (gate order i, f, g, o)."""
+        """One step for a batch with the sequence module's own weights (gate order i, f, g, o):
+        z (B, N_z), action (B, 3), (h, c) each (B, hidden). What keeps an agent in sync with the
+        real game (``SimulatedEnv.observe``); imagination runs the fast kernel of ``SimulatedEnv``."""
         h, c = state
         gates = (F.linear(torch.cat([z, action], dim=-1), self.lstm.weight_ih_l0, self.lstm.bias_ih_l0)
                  + F.linear(h, self.lstm.weight_hh_l0, self.lstm.bias_hh_l0))
@@ -102,20 +96,19 @@ class MDRNN(nn.Module):
         h = torch.sigmoid(o) * torch.tanh(c)
         return self._split(self.head(h)), (h, c)
 
+    def with_value_head(self, value_hidden: int) -> MDRNN:
+        """A copy of this model with a fresh value head of ``value_hidden`` units (an existing
+        head is replaced); the rest of the weights are shared with this one."""
+        model = MDRNN(**(self.arch() | {"value_hidden": value_hidden}))
+        model.lstm, model.head = self.lstm, self.head
+        return model
 
-@torch.no_grad()
-def dream_latents(mdrnn: MDRNN, z: torch.Tensor, actions: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor],
-                  temperature: float, generator: torch.Generator | None = None) -> tuple[torch.Tensor, np.ndarray]:
-    """Step the MDRNN on its own samples from z (1, N_z) and LSTM ``state`` with ``actions`` (T, 3).
-
-    Returns the dreamed latents (T, N_z) and the predicted rewards (T,)."""
-    latents, rewards = [], []
-    for action in actions:
-        pred, state = mdrnn.step(z, action[None], state)
-        z = gmm_sample(pred.mu, pred.log_sigma, pred.log_pi, temperature, generator)
-        latents.append(z)
-        rewards.append(float(pred.reward))
-    return torch.cat(latents), np.array(rewards)
+    def value(self, z: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+        """V(z, h): z (..., N_z), h (..., hidden) -> (...,) the discounted return expected from
+        the state on. Raises ValueError for a model without a value head."""
+        if self.value_head is None:
+            raise ValueError("this MDRNN has no value head (train one with worldplan train-value)")
+        return self.value_head(torch.cat([z, h], -1))[..., 0]
 
 
 def mdrnn_loss(pred: MDRNNOutput, z_next: torch.Tensor, reward: torch.Tensor, terminal: torch.Tensor,

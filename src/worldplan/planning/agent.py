@@ -40,11 +40,8 @@ class Agent:
     def imagine(self, plan: np.ndarray) -> np.ndarray:
         """Decode what the model expects along ``plan`` (H, 3) from the last decision's state:
         (H, 64, 64, 3) uint8."""
-        state, latents = self.planned_from, []
-        for action in torch.from_numpy(np.asarray(plan, dtype=np.float32)):
-            state, _, _ = self.model.step(action[None], state)
-            latents.append(state.z)
-        return self.vae.decode_frames(torch.cat(latents))
+        actions = torch.from_numpy(np.asarray(plan, dtype=np.float32))[None]
+        return self.vae.decode_frames(self.model.imagine(actions, self.planned_from).z[1:, 0])
 
     @torch.no_grad()
     def act(self, frame: np.ndarray) -> np.ndarray:
@@ -55,7 +52,7 @@ class Agent:
         encoded = time.perf_counter()
         action = np.asarray(self.planner.act(state), dtype=np.float32)
         planned = time.perf_counter()
-        synced = self.model.advance(state, torch.from_numpy(action)[None])
+        synced = self.model.observe(state, torch.from_numpy(action)[None])
         self.h, self.c = synced.h, synced.c
         end = time.perf_counter()
         self.seconds["encode"] += encoded - start

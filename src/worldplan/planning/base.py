@@ -25,7 +25,7 @@ class State(Protocol):
 
 class ForwardModel(Protocol):
     """A batched, stateless model: ``SimulatedEnv``, or a toy model in the tests. It may also
-    offer ``rollout`` (whole plans at once, see ``SimulatedEnv.rollout``) and, for planners with
+    offer ``imagine`` (whole plans at once, see ``SimulatedEnv.imagine``) and, for planners with
     ``value_weight`` > 0, ``value(states) -> (B,)`` with ``has_value`` true."""
 
     def step(self, actions: torch.Tensor, state: Any) -> tuple[Any, torch.Tensor, torch.Tensor]:
@@ -77,7 +77,7 @@ class PlannerBase:
 class PlanEvaluator:
     """Scores genomes by the reward the model predicts, all of them as one batch per step.
 
-    With a model that has ``rollout`` (``SimulatedEnv``) and ``cfg.reuse_prefixes``, the states
+    With a model that has ``imagine`` (``SimulatedEnv``) and ``cfg.reuse_prefixes``, the states
     along every plan scored since the last :meth:`clear` (from the same start state) are kept: a
     new plan starts from the state where it first differs from the one it shares the longest
     prefix with (a child of crossover or mutation shares its parent's genes up to the first
@@ -89,7 +89,7 @@ class PlanEvaluator:
         self.genes = 2 if cfg.exclusive_gas_brake else 3
         self.latent_steps = 0  # trajectories x model steps computed, for the speed figures
         self.scored: list[np.ndarray] = []  # genomes scored since the last clear(), for plots
-        self.reuse = cfg.reuse_prefixes and hasattr(model, "rollout")
+        self.reuse = cfg.reuse_prefixes and hasattr(model, "imagine")
         self._clear_memory(None)
 
     def clear(self) -> None:
@@ -160,7 +160,7 @@ class PlanEvaluator:
 
     def _imagine(self, genomes: np.ndarray, actions: torch.Tensor, root: Any) -> tuple[torch.Tensor, torch.Tensor, Any]:
         """Returns and log chances of no terminal (T + 1, B) and final states of ``genomes``
-        through ``model.rollout``, each plan started after its longest prefix shared with a plan
+        through ``model.imagine``, each plan started after its longest prefix shared with a plan
         in memory."""
         if root is not self._root:
             self._clear_memory(root)
@@ -170,7 +170,7 @@ class PlanEvaluator:
         order = np.argsort(first, kind="stable")
         first, entry, row = first[order], entry[order], row[order]
         starts, before_return, before_log_alive = self._states_at(first, entry, row, batch)
-        imagined = self.model.rollout(actions[order], root, first, starts)
+        imagined = self.model.imagine(actions[order], root, first, starts)
         self.latent_steps += int((length - first).sum())
         returns, log_alive = self._accumulate(imagined.reward, imagined.terminal_logit, first, before_return,
                                               before_log_alive)

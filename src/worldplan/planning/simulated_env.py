@@ -1,15 +1,16 @@
-"""The simulated environment (thesis 4.5.1): a stateless, batched step of the learned model.
+"""The simulated environment (thesis 4.5.1): the learned model as a stateless, batched game.
 
-``SimulatedEnv.step(actions, state) -> state', reward, terminal`` over B trajectories at once,
-and ``SimulatedEnv.rollout`` for whole plans. The caller holds the state, so any number of plans
-can start from one ``(z, h, c)``: rollback is free. For speed the LSTM cell is written out with
-its two input matmuls fused into one over [z, a, h] and the gates reordered so that one sigmoid
-covers three of them, in float32, bfloat16 or int8 (``precision``; ``auto``: what this CPU does
-fast and faithfully, see :mod:`worldplan.planning.precision`), and only the head rows planning
-needs (mixture weights, means, reward, terminal) are computed. A rollout writes every step into
-preallocated buffers, lets each plan start where its own computation begins (plans that share a
-prefix with one already imagined skip it), and computes the first step's product with the shared
-start state once for all plans: only the action columns differ.
+The one home of imagination: ``SimulatedEnv.imagine`` for whole plans (next z, reward, terminal;
+``value`` where they end), ``SimulatedEnv.step(actions, state) -> state', reward, terminal`` for
+one step, ``SimulatedEnv.observe`` to advance with real latents. The caller holds the state, so any
+number of plans can start from one ``(z, h, c)``: rollback is free. For speed the LSTM cell is
+written out with its two input matmuls fused into one over [z, a, h] and the gates reordered so
+that one sigmoid covers three of them, in float32, bfloat16 or int8 (``precision``; ``auto``: what
+this CPU does fast and faithfully, see :mod:`worldplan.planning.precision`), and only the head
+rows planning needs (mixture weights, means, reward, terminal) are computed. ``imagine`` writes
+every step into preallocated buffers, lets each plan start where its own computation begins
+(plans that share a prefix with one already imagined skip it), and computes the first step's
+product with a shared start state once for all plans: only the action columns differ.
 """
 
 # TorchScript compiles the kernels below and reads typing.List / Optional, not list / X | None
@@ -51,8 +52,9 @@ class LatentState:
 
 @dataclass
 class Imagined:
-    """N imagined trajectories of T steps. Row i is computed from step ``first[i]`` on; before it
-    its states are those it was started from (at ``first[i]``) or unset, its rewards zero."""
+    """N imagined trajectories of T steps (``SimulatedEnv.imagine``). Row i is computed from step
+    ``first[i]`` on; before it its states are those it was started from (at ``first[i]``) or
+    unset, its rewards zero."""
 
     z: torch.Tensor  # (T + 1, N, N_z): z[t] is the latent before step t
     h: torch.Tensor  # (T + 1, N, hidden)
@@ -64,6 +66,10 @@ class Imagined:
     def final(self) -> LatentState:
         """The N states after the last step."""
         return LatentState(self.z[-1], self.h[-1], self.c[-1])
+
+    def terminal_prob(self) -> torch.Tensor:
+        """(T, N) the chance the model gives that the game ends at each step."""
+        return torch.sigmoid(self.terminal_logit)
 
 
 def _packed_int8(weight: torch.Tensor, bias: torch.Tensor):
@@ -173,14 +179,13 @@ class SimulatedEnv:
             weight = torch.cat([lstm.weight_ih_l0, lstm.weight_hh_l0], 1).detach()[order]  # (4 hid, N_z + 3 + hid)
             self._lstm = _Linear(weight, (lstm.bias_ih_l0 + lstm.bias_hh_l0).detach()[order], self.precision)
             self._action_weight_t = weight[:, self.n_z: self.n_z + 3].t().contiguous()  # (3, 4 hid), float32
-            k, n = self.k, self.n_z
             w, b = head.weight.detach(), head.bias.detach()
-            # head rows used in one matmul: log_pi logits (K), reward, terminal, then mu (K*N)
-            rows = torch.cat([torch.arange(2 * k * n, 2 * k * n + k), torch.tensor([len(w) - 2, len(w) - 1]),
-                              torch.arange(0, k * n)])
+            layout = {name: torch.arange(len(w))[part] for name, part in mdrnn.head_rows().items()}
+            # the head rows planning reads, in one matmul: mixture logits (K), reward, terminal, means (K N_z)
+            rows = torch.cat([layout["logits"], layout["reward"], layout["terminal"], layout["mu"]])
             self._head = _Linear(w[rows], b[rows], "int8" if self.precision == "int8" else "float32")
-            self._sigma_weight_t = w[k * n: 2 * k * n].t().contiguous()
-            self._sigma_bias = b[k * n: 2 * k * n].clone()
+            self._sigma_weight_t = w[layout["log_sigma"]].t().contiguous()
+            self._sigma_bias = b[layout["log_sigma"]].clone()
 
     @property
     def has_value(self) -> bool:
@@ -197,9 +202,11 @@ class SimulatedEnv:
         return LatentState(z, h, c)
 
     @torch.no_grad()
-    def advance(self, state: LatentState, actions: torch.Tensor) -> LatentState:
-        """The LSTM part of a step only (no prediction): used to keep the agent in sync with the
-        real game, where the next z comes from the real frame. Exact float32, like training."""
+    def observe(self, state: LatentState, actions: torch.Tensor) -> LatentState:
+        """The LSTM part of a step with real latents: state (B rows, z the latent of the real
+        frame just seen), actions (B, 3) -> the state after it, z unchanged (the next z comes from
+        the next real frame). Exact float32 with the training module's arithmetic
+        (``MDRNN.step``), whatever ``precision``: the agent stays in sync with the game."""
         _, (h, c) = self.mdrnn.step(state.z, actions, (state.h, state.c))
         return LatentState(state.z, h, c)
 
@@ -233,9 +240,10 @@ class SimulatedEnv:
         self._run(x, c, heads, [batch], 0, None, c[0])
         return LatentState(x[1, :, :n_z], x[1, :, n_z + 3:], c[1]), heads[0, :, 0], heads[0, :, 1]
 
-    def rollout(self, actions: torch.Tensor, root: LatentState, first: np.ndarray | None = None,
+    def imagine(self, actions: torch.Tensor, root: LatentState, first: np.ndarray | None = None,
                 starts: LatentState | None = None) -> Imagined:
-        """Imagine N plans of T steps, actions (N, T, 3), from the one state ``root``.
+        """Imagine N plans of T steps, actions (N, T, 3), from ``root``: one state all plans share
+        (then its product with [z, h] at the first step is computed once), or N states.
 
         Row i is computed from model step ``first[i]`` on (ascending; default all 0): from
         ``root`` when it is 0, else from row i of ``starts``, its state at that step (any rows of
@@ -253,7 +261,8 @@ class SimulatedEnv:
             z[at, rows], h[at, rows], c[at, rows] = starts.z[from_root:], starts.h[from_root:], starts.c[from_root:]
         active = np.searchsorted(first, np.arange(length), side="right").tolist()  # rows computed at step t
         shared = None
-        if from_root:  # every plan from root shares [z, 0, h] @ W of step 0; only the action columns differ
+        if from_root and len(root) == 1:  # every plan shares [z, 0, h] @ W of step 0; only the actions differ
             shared = _matmul(torch.cat([root.z, torch.zeros(1, 3), root.h], 1), *self._lstm.args())
-        self._run(x, c, heads, active, int(first[0]) if batch else length, shared, root.c)
+        self._run(x, c, heads, active, int(first[0]) if batch else length, shared, root.c if shared is not None
+                  else c[0])
         return Imagined(z, h, c, heads[..., 0], heads[..., 1], first)

@@ -28,7 +28,7 @@ from torch import nn
 from tqdm import tqdm
 
 from worldplan.config import TrainConfig
-from worldplan.files import write_atomic
+from worldplan.files import remove_stale_temporaries, write_atomic
 from worldplan.models.checkpoint import save_model
 
 STATE_FILE = "train_state.pt"
@@ -125,7 +125,11 @@ class Trainer:
         write_atomic(self.run_dir / STATE_FILE, buffer.getvalue())
 
     def resume(self) -> bool:
-        """Load ``train_state.pt`` if there is one; True if training continues from it."""
+        """Load ``train_state.pt`` if there is one; True if training continues from it. Temporary
+        files of a save that was killed midway are removed first."""
+        for name in (STATE_FILE, MODEL_FILE):
+            for stale in remove_stale_temporaries(self.run_dir, name):
+                self.log(f"removed {stale.name}, left by an interrupted save")
         path = self.run_dir / STATE_FILE
         if not path.exists():
             return False

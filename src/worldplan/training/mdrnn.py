@@ -14,7 +14,7 @@ from worldplan.config import Config, MdrnnConfig, check_and_write_run_config
 from worldplan.data.dataset import Dataset, data_id
 from worldplan.data.episode import Episode
 from worldplan.models.checkpoint import load_model
-from worldplan.models.mdrnn import MDRNN, dream_latents, mdrnn_loss
+from worldplan.models.mdrnn import MDRNN, mdrnn_loss
 from worldplan.models.vae import ConvVAE, to_input
 from worldplan.training.data import (
     EncodedEpisode,
@@ -135,16 +135,20 @@ def imagine(vae: ConvVAE, mdrnn: MDRNN, episode: Episode, context: int, horizon:
     """Sync the MDRNN on the first ``context`` real frames, then dream ``horizon`` steps with the
     episode's own actions. Returns (real future frames, imagined frames (H, 64, 64, 3) uint8,
     real rewards (H,), predicted rewards (H,))."""
+    from worldplan.planning.simulated_env import SimulatedEnv
+
     frames = torch.from_numpy(episode.frames)
     actions = torch.from_numpy(episode.actions)
     mu, _ = vae.encode(to_input(frames[: context + 1]))
-    state = mdrnn.initial_state(1)
+    model = SimulatedEnv(mdrnn, temperature, "float32", generator)
+    state = model.initial_state(mu[:1])
     for t in range(context):
-        _, state = mdrnn.step(mu[t:t + 1], actions[t:t + 1], state)
-    latents, rewards = dream_latents(mdrnn, mu[context:context + 1], actions[context:context + horizon], state,
-                                     temperature, generator)
+        state = model.observe(state, actions[t:t + 1])
+        state.z = mu[t + 1: t + 2]
+    imagined = model.imagine(actions[None, context:context + horizon], state)
     real = episode.frames[context + 1: context + 1 + horizon]
-    return real, vae.decode_frames(latents), episode.rewards[context:context + horizon], rewards
+    return real, vae.decode_frames(imagined.z[1:, 0]), episode.rewards[context:context + horizon], \
+        imagined.reward[:, 0].numpy()
 
 
 def imagination_figure(vae: ConvVAE, mdrnn: MDRNN, episode: Episode, path: Path, temperature: float,
