@@ -111,3 +111,13 @@ def test_garbage_side_files_are_clear_errors_or_skipped(tmp_path, capsys, tiny_c
     torch.save({"format": FORMAT, "kind": "mdrnn", "arch": [1, 2], "state_dict": {}}, damaged)
     assert main(["play", "--vae", str(vae), "--mdrnn", str(damaged), "--seed", "1", "--out", str(tmp_path / "p")]) == 2
     assert "damaged worldplan checkpoint" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", ["play", "benchmark"])
+def test_a_value_weight_without_a_value_head_is_one_line_error(command, tmp_path, capsys, tiny_checkpoints):
+    vae, mdrnn = tiny_checkpoints
+    argv = [command, "--preset", "tiny", "--vae", str(vae), "--mdrnn", str(mdrnn), "--set", "planner.value_weight=0.5",
+            "--out", str(tmp_path / "run")] + (["--seed", "1"] if command == "play" else ["--trials", "1"])
+    assert main(argv) == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if "error" in line]
+    assert len(err) == 1 and "no value head" in err[0] and "train-value" in err[0], err

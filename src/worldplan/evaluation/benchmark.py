@@ -98,7 +98,7 @@ def benchmark(cfg: Config, vae: Path, mdrnn: Path, out: Path, trials: int, track
         bar = tqdm(total=len(jobs), unit="trial", disable=not progress, desc=f"benchmark -> {out}")
         with JsonLinesWriter(out / TRIALS) as log, \
                 worker_pool(cfg.executor, min(workers, len(jobs)), setup_agent_worker,
-                            (cfg.env, *model_payload(vae, mdrnn)), log=bar.write) as pool:
+                            (cfg.env, *model_payload(vae, mdrnn, cfg.planner)), log=bar.write) as pool:
             scores = [t["score"] for t in read_trials(out / TRIALS)]
             for outcome in pool.map(_trial, jobs):
                 bar.update(1)

@@ -44,9 +44,15 @@ def worker_agent(cfg: PlannerConfig) -> Any:
     return seeded_agent(_state["vae"], _state["mdrnn"], _state["simulators"][key], cfg)
 
 
-def model_payload(vae: Any, mdrnn: Any) -> tuple[ModelBytes, ModelBytes]:
+def model_payload(vae: Any, mdrnn: Any, planner: PlannerConfig | None = None) -> tuple[ModelBytes, ModelBytes]:
     """Read both checkpoints into memory and check here, in the parent, that they load and fit
-    together, so a bad file is one clear error rather than every worker failing to start."""
+    together (and have the value head ``planner`` needs), so a bad file is one clear error rather
+    than every worker or every task failing."""
+    from worldplan.planning.base import check_value
+    from worldplan.planning.simulated_env import SimulatedEnv
+
     payload = ModelBytes.read(vae), ModelBytes.read(mdrnn)
-    load_world_model(*payload)
+    _, mdrnn_model = load_world_model(*payload)
+    if planner is not None:
+        check_value(planner, SimulatedEnv(mdrnn_model))
     return payload

@@ -8,7 +8,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from worldplan.config import PlannerConfig
+from worldplan.config import ConfigError, PlannerConfig
 from worldplan.planning.operators import decode
 from worldplan.planning.simulated_env import LatentState
 
@@ -34,9 +34,9 @@ class ForwardModel(Protocol):
 
 
 def check_value(cfg: PlannerConfig, model: ForwardModel) -> None:
-    """A planner that weighs a value needs a model that has one."""
+    """A planner that weighs a value needs a model that has one (a ConfigError: one line, exit 2)."""
     if cfg.value_weight > 0 and not getattr(model, "has_value", False):
-        raise ValueError(f"planner.value_weight is {cfg.value_weight} but the world model has no value head; "
+        raise ConfigError(f"planner.value_weight is {cfg.value_weight} but the world model has no value head; "
                          "train one with `worldplan train-value`, or set planner.value_weight = 0")
 
 
