@@ -21,7 +21,7 @@ RUNS=${RUNS:-runs/value}
 STAGES=${STAGES:-collect train benchmark}
 TRACKS=${TRACKS:-100}
 FIRST_SEED=${FIRST_SEED:-0}
-WEIGHT=${WEIGHT:-1}
+WEIGHT=${WEIGHT:-0.1}   # chosen on tracks 5000-5003 (docs/results.md)
 GAMMA=${GAMMA:-0.99}
 SHIPPED=src/worldplan/pretrained
 mkdir -p "$RUNS"
@@ -45,5 +45,5 @@ if [[ " $STAGES " == *" benchmark "* ]]; then
       --out "$RUNS/rhea-value$weight-seed$FIRST_SEED" --no-progress > "$RUNS/rhea-value$weight-seed$FIRST_SEED.log" 2>&1 &
   done
   wait
-  python benchmarks/paired.py "$RUNS/rhea-value0-seed$FIRST_SEED" "$RUNS/rhea-value$WEIGHT-seed$FIRST_SEED"
+  .venv/bin/python benchmarks/paired.py "$RUNS/rhea-value0-seed$FIRST_SEED" "$RUNS/rhea-value$WEIGHT-seed$FIRST_SEED"
 fi
