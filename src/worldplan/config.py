@@ -191,8 +191,8 @@ class PlannerConfig:
     gamma: float = param(0.95, "discount for fitness='discounted', and of the value past the horizon", low=0.0,
                          high=1.0)
     value_weight: float = param(0.0, "weight w of the learned value past the horizon: fitness + w gamma^T V(s_T), "
-                                     "steps masked by the terminal head (0: no value; needs an MDRNN with a value "
-                                     "head)", low=0.0)
+                                     "steps masked by the terminal head (MCTS: the value of its leaves; 0: no "
+                                     "value; needs an MDRNN with a value head)", low=0.0)
     mutation: str = param("uniform_subset", "which genes a mutation resamples",
                           choices=("uniform_1", "uniform_all", "uniform_subset"))
     genetic_operator: str = param("both", "how children are made", choices=("crossover", "mutation", "both"))
@@ -213,7 +213,7 @@ class PlannerConfig:
                                    "int8 where the CPU has VNNI, else bfloat16 where it has AVX-512 BF16, else float32",
                            choices=("auto", "float32", "bfloat16", "int8"))
     reuse_prefixes: bool = param(True, "start each plan where it first differs from a plan already imagined for this "
-                                       "decision (same fitness at float32, fewer model steps)")
+                                       "decision (same fitness at float32 and temperature 0, fewer model steps)")
     cem_elites: int = param(4, "CEM: plans the next sampling distribution is fitted to", low=1)
     mcts_actions: int = param(3, "MCTS: steering values of the discrete action set (times 2 pedal values)",
                               low=2, high=9)

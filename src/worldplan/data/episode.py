@@ -161,16 +161,15 @@ def validate(episode: Episode, path: Path | str) -> None:
         if array.dtype != dtype or array.shape != expected:
             raise EpisodeFileError(path, f"{name} is {array.dtype}{list(array.shape)}, expected "
                                          f"{np.dtype(dtype)}{list(expected)}")
-    if episode.frames.shape[2] != size or size not in FRAME_SIZES:
-        raise EpisodeFileError(path, f"frames are {size}x{episode.frames.shape[2]}, expected square frames of "
-                                     f"{' or '.join(map(str, FRAME_SIZES))} pixels")
+    if size not in FRAME_SIZES:
+        raise EpisodeFileError(path, f"frames are {size}x{size} pixels, expected {' or '.join(map(str, FRAME_SIZES))}")
     for name in ("actions", "rewards"):
         bad = ~np.isfinite(getattr(episode, name))
         if bad.any():
             step = int(np.argwhere(bad)[0][0])
             raise EpisodeFileError(path, f"{name} hold {int(bad.sum())} NaN or infinite values (the first at step "
                                          f"{step})")
-    if episode.terminated[:-1].any() or (episode.truncated[:-1] & ~episode.terminated[:-1]).any():
+    if episode.terminated[:-1].any() or episode.truncated[:-1].any():
         raise EpisodeFileError(path, "the episode ends (terminated or truncated) before its last step")
     if "length" in episode.meta and episode.meta["length"] != length:
         raise EpisodeFileError(path, f"meta.json says {episode.meta['length']} steps, the arrays hold {length}")

@@ -81,7 +81,8 @@ class PlanEvaluator:
     along every plan scored since the last :meth:`clear` (from the same start state) are kept: a
     new plan starts from the state where it first differs from the one it shares the longest
     prefix with (a child of crossover or mutation shares its parent's genes up to the first
-    change), and a plan already scored costs nothing. At float32 this changes no fitness."""
+    change), and a plan already scored costs nothing. At float32 and temperature 0 this changes
+    no fitness (with temperature > 0 a shared prefix keeps the noise it was imagined with)."""
 
     def __init__(self, cfg: PlannerConfig, model: ForwardModel, rng: np.random.Generator):
         check_value(cfg, model)

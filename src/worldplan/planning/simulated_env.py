@@ -240,6 +240,7 @@ class SimulatedEnv:
         self._run(x, c, heads, [batch], 0, None, c[0])
         return LatentState(x[1, :, :n_z], x[1, :, n_z + 3:], c[1]), heads[0, :, 0], heads[0, :, 1]
 
+    @torch.no_grad()
     def imagine(self, actions: torch.Tensor, root: LatentState, first: np.ndarray | None = None,
                 starts: LatentState | None = None) -> Imagined:
         """Imagine N plans of T steps, actions (N, T, 3), from ``root``: one state all plans share
