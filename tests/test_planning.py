@@ -18,7 +18,7 @@ TARGET = torch.tensor([[0.5, 0.3, 0.0], [-0.5, 0.0, 0.6], [0.2, 0.15, 0.0]])  # 
 
 @dataclass
 class ToyState:
-    t: torch.Tensor  # (B,) time step
+    t: torch.Tensor  # (B,) the toy's one number per state: a time step, or (CliffModel) a position
 
     def __len__(self):
         return len(self.t)
@@ -333,20 +333,6 @@ def test_every_scored_plan_is_kept_for_plots():
 # -- a value past the horizon ------------------------------------------------------------------
 
 
-@dataclass
-class CliffState:
-    x: torch.Tensor  # (B,) how far right
-
-    def __len__(self):
-        return len(self.x)
-
-    def repeat(self, batch):
-        return CliffState(self.x.expand(batch).clone())
-
-    def rows(self, index):
-        return CliffState(self.x[index])
-
-
 class CliffModel:
     """Steering right pays 0.1 a step within the horizon, but beyond it lies a cliff: the value
     of a state falls by 1 per unit right. The best plan within the horizon steers right; the best
@@ -358,10 +344,10 @@ class CliffModel:
         self.terminal = terminal
 
     def step(self, actions, state):
-        return CliffState(state.x + actions[:, 0]), 0.1 * actions[:, 0], torch.full((len(state),), self.terminal)
+        return ToyState(state.t + actions[:, 0]), 0.1 * actions[:, 0], torch.full((len(state),), self.terminal)
 
     def value(self, state):
-        return -state.x
+        return -state.t
 
 
 @pytest.mark.parametrize("name", ["rhea", "rmhc", "cem", "random_shooting", "mcts"])
@@ -370,7 +356,7 @@ def test_a_value_shows_the_planner_an_optimum_beyond_its_horizon(name):
     for weight in (0.0, 1.0):
         cfg = toy_cfg(name=name, value_weight=weight, gamma=1.0, generations=60 if name == "rmhc" else 20,
                       mcts_iterations=200)
-        steer[weight] = make_planner(cfg, CliffModel(), np.random.default_rng(0)).act(CliffState(torch.zeros(1)))[0]
+        steer[weight] = make_planner(cfg, CliffModel(), np.random.default_rng(0)).act(ToyState(torch.zeros(1)))[0]
     assert steer[0.0] > 0.3 and steer[1.0] < -0.3, steer
 
 
@@ -379,9 +365,9 @@ def test_the_terminal_head_masks_the_future_and_the_value():
 
     genomes = np.full((1, 3, 2), 0.5)  # steer 0.5 for 3 steps: rewards 0.05 each, value -1.5
     cfg = toy_cfg(value_weight=1.0, gamma=1.0)
-    alive = PlanEvaluator(cfg, CliffModel(-30.0), np.random.default_rng(0))(genomes, CliffState(torch.zeros(1)))
+    alive = PlanEvaluator(cfg, CliffModel(-30.0), np.random.default_rng(0))(genomes, ToyState(torch.zeros(1)))
     assert np.allclose(alive, 3 * 0.05 - 1.5, atol=1e-6)
-    ended = PlanEvaluator(cfg, CliffModel(30.0), np.random.default_rng(0))(genomes, CliffState(torch.zeros(1)))
+    ended = PlanEvaluator(cfg, CliffModel(30.0), np.random.default_rng(0))(genomes, ToyState(torch.zeros(1)))
     assert np.allclose(ended, 0.05, atol=1e-6)  # the game surely ends after the first step: nothing after counts
     with pytest.raises(ValueError, match="no value head"):
         make_planner(cfg, ToyModel())

@@ -99,7 +99,8 @@ class PlanEvaluator:
 
     def _clear_memory(self, root: Any) -> None:
         self._root = root  # the start state the memory's plans were imagined from
-        self._genomes: list[np.ndarray] = []  # per scored batch (n, H, G), in its rows' order
+        self._known: np.ndarray | None = None  # (M, H, G) every genome imagined, batch after batch
+        self._entry_ends: list[int] = []  # per scored batch: where its rows end in _known
         self._imagined: list[Any] = []  # per scored batch: Imagined
         self._returns: list[tuple] = []  # per scored batch: return, log chance of no terminal before step t
 
@@ -122,7 +123,7 @@ class PlanEvaluator:
         actions = torch.from_numpy(self.actions(genomes))
         batch, length = actions.shape[:2]
         if self.reuse:
-            returns, log_alive, final = self._imagine(genomes, actions, state)
+            fitness, log_alive, final = self._imagine(genomes, actions, state)
         else:
             s, rewards, terminals = state.repeat(batch), [], []
             for t in range(length):
@@ -133,10 +134,9 @@ class PlanEvaluator:
             nothing_before = torch.zeros(batch)
             returns, log_alive = self._accumulate(torch.stack(rewards), torch.stack(terminals),
                                                   np.zeros(batch, dtype=np.int64), nothing_before, nothing_before)
-            final = s
-        fitness = returns[-1]
+            fitness, log_alive, final = returns[-1], log_alive[-1], s
         if self.cfg.value_weight > 0:
-            fitness = fitness + self.cfg.value_weight * self.cfg.gamma ** length * log_alive[-1].exp() \
+            fitness = fitness + self.cfg.value_weight * self.cfg.gamma ** length * log_alive.exp() \
                 * self.model.value(final)
         if self.cfg.mc_rollouts:
             fitness += self._discounts(length + 1)[-1] * self._monte_carlo(final)
@@ -160,9 +160,9 @@ class PlanEvaluator:
         return returns, log_alive
 
     def _imagine(self, genomes: np.ndarray, actions: torch.Tensor, root: Any) -> tuple[torch.Tensor, torch.Tensor, Any]:
-        """Returns and log chances of no terminal (T + 1, B) and final states of ``genomes``
-        through ``model.imagine``, each plan started after its longest prefix shared with a plan
-        in memory."""
+        """Return and log chance of no terminal over the whole plan (B,) and final states of
+        ``genomes`` through ``model.imagine``, each plan started after its longest prefix shared
+        with a plan in memory."""
         if root is not self._root:
             self._clear_memory(root)
         batch, length = actions.shape[:2]
@@ -175,25 +175,25 @@ class PlanEvaluator:
         self.latent_steps += int((length - first).sum())
         returns, log_alive = self._accumulate(imagined.reward, imagined.terminal_logit, first, before_return,
                                               before_log_alive)
-        self._genomes.append(genomes[order])
+        self._known = genomes[order] if self._known is None else np.concatenate([self._known, genomes[order]])
+        self._entry_ends.append(len(self._known))
         self._imagined.append(imagined)
         self._returns.append((returns, log_alive))
         unsort = torch.from_numpy(np.argsort(order))
-        return returns[:, unsort], log_alive[:, unsort], imagined.final().rows(unsort)
+        return returns[-1, unsort], log_alive[-1, unsort], imagined.final().rows(unsort)
 
     def _longest_prefixes(self, genomes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """For each genome: genes shared with the plan in memory of the longest common prefix,
         and that plan's (batch entry, row); (0, -1, -1) when memory is empty."""
         batch = len(genomes)
-        if not self._genomes:
+        if self._known is None:
             return np.zeros(batch, dtype=np.int64), np.full(batch, -1), np.full(batch, -1)
-        known = np.concatenate(self._genomes)  # (M, H, G)
-        same = (genomes[:, None] == known[None]).all(-1)  # (B, M, H)
+        same = (genomes[:, None] == self._known[None]).all(-1)  # (B, M, H)
         prefix = np.cumprod(same, axis=2).sum(2)  # (B, M) genes shared from the start
         best = prefix.argmax(1)
-        sizes = np.array([len(g) for g in self._genomes])
-        entry = np.searchsorted(np.cumsum(sizes), best, side="right")
-        row = best - np.concatenate([[0], np.cumsum(sizes)])[entry]
+        ends = np.array(self._entry_ends)
+        entry = np.searchsorted(ends, best, side="right")
+        row = best - np.concatenate([[0], ends])[entry]
         return prefix[np.arange(batch), best].astype(np.int64), entry, row
 
     def _states_at(self, first: np.ndarray, entry: np.ndarray, row: np.ndarray,
