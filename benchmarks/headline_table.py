@@ -1,15 +1,19 @@
-"""The headline table and plots from the runs of benchmarks/headline.sh (thesis table 5.6).
+"""The headline table and plots (thesis table 5.6) from benchmark runs or their committed records.
 
-    python benchmarks/headline_table.py                  # reads runs/headline, writes table + plots
-    python benchmarks/headline_table.py --runs DIR --out DIR
-    python benchmarks/headline_table.py --previous runs/headline-speed   # also an earlier model's rows
+    python benchmarks/headline_table.py                          # live runs under runs/
+    python benchmarks/headline_table.py --runs benchmarks/results --out /tmp/table   # committed records only
+    python benchmarks/headline_table.py --save benchmarks/results  # write compact records of the live runs
+    python benchmarks/headline_table.py --previous runs-old       # also an earlier model's rows
 
-Prints a markdown table (mean +- std over the trials each run holds, median, min, max, how many
-scored below 0 and at least 900, median ms per decision; with ``--previous`` the earlier model's
-mean and trials in a last column) beside the thesis's reference numbers,
-and writes ``headline.md``, ``headline.json``, ``headline.png`` (scores per row) and
-``horizon.png`` (the horizon sweep) into ``--out``. Rows whose runs do not exist yet are left
-out, so it can be rerun while benchmarks are going.
+Each row is a run of ``benchmarks/headline.sh`` (``headline/<row>-<tracks>``) or
+``benchmarks/train_value.sh`` (``value/...``) under ``--runs``: a ``worldplan benchmark`` output
+directory or a compact record ``<path>.json`` (``worldplan.evaluation.records``), the first of a
+row's paths that exists. Prints a markdown table (mean +- std over the trials each run holds,
+median, min, max, how many scored below 0 and at least 900, median ms per decision; with
+``--previous`` the earlier model's mean and trials in a last column) beside the thesis's reference
+numbers, and writes ``headline.md``, ``headline.json``, ``headline.png`` (scores per row) and
+``horizon.png`` (the horizon sweeps) into ``--out``. Rows whose runs do not exist are left out, so
+it can be rerun while benchmarks are going.
 """
 
 from __future__ import annotations
@@ -18,29 +22,37 @@ import argparse
 import json
 from pathlib import Path
 
-import numpy as np
 from matplotlib.figure import Figure
 
-from worldplan.files import read_json_lines
+from worldplan.evaluation.records import RecordError, load_run, save_record, summarise
 from worldplan.training.figures import save_figure
 
-ROWS = [  # (run directory, label)
-    ("rhea-tuned-random", "RHEA, tuned (NTBEA)"),
-    ("rmhc-tuned-random", "RMHC, tuned (NTBEA)"),
-    ("rhea-preliminary-random", "RHEA, thesis preliminary parameters"),
-    ("rmhc-preliminary-random", "RMHC, thesis preliminary parameters"),
-    ("thesis-best-random", "RHEA, the thesis's best parameters"),
-    ("random_shooting-random", "random shooting, equal compute"),
-    ("cem-random", "CEM, equal compute"),
-    ("mcts-random", "MCTS, equal compute"),
-    ("rhea-tuned-simple", "RHEA, tuned: simple track"),
-    ("rmhc-tuned-simple", "RMHC, tuned: simple track"),
-    ("rhea-preliminary-simple", "RHEA, preliminary: simple track"),
-    ("rmhc-preliminary-simple", "RMHC, preliminary: simple track"),
-    ("shift-true-random", "RHEA, thesis's best, shift buffer on (off: the thesis's best row)"),
-] + [(f"horizon{h}-random", f"RHEA, thesis's best, horizon {h}") for h in (5, 15, 20, 30)] + [
-    (f"repeat{r}-random", f"RHEA, tuned, each action held {r} model step{'s' if r > 1 else ''}") for r in (1, 3)]
-SWEEP_DIRS = {h: "thesis-best-random" if h == 10 else f"horizon{h}-random" for h in (5, 10, 15, 20, 30)}
+VALUE = "value/rhea-value0.1"
+ROWS = [  # (label, paths under --runs: the first that exists)
+    ("RHEA, tuned (NTBEA)", ("headline/rhea-tuned-random", "value/rhea-value0-seed0")),
+    ("RHEA, tuned, with the learned value (w 0.1, gamma 0.99)", (f"{VALUE}-seed0",)),
+    ("RMHC, tuned (NTBEA)", ("headline/rmhc-tuned-random",)),
+    ("RHEA, thesis preliminary parameters", ("headline/rhea-preliminary-random",)),
+    ("RMHC, thesis preliminary parameters", ("headline/rmhc-preliminary-random",)),
+    ("RHEA, the thesis's best parameters", ("headline/thesis-best-random",)),
+    ("random shooting, equal compute", ("headline/random_shooting-random",)),
+    ("CEM, equal compute", ("headline/cem-random",)),
+    ("MCTS, equal compute", ("headline/mcts-random",)),
+    ("RHEA, tuned: simple track", ("headline/rhea-tuned-simple",)),
+    ("RMHC, tuned: simple track", ("headline/rmhc-tuned-simple",)),
+    ("RHEA, preliminary: simple track", ("headline/rhea-preliminary-simple",)),
+    ("RMHC, preliminary: simple track", ("headline/rmhc-preliminary-simple",)),
+    ("RHEA, thesis's best, shift buffer on (off: the thesis's best row)", ("headline/shift-true-random",)),
+] + [(f"RHEA, thesis's best, horizon {h}", (f"headline/horizon{h}-random",)) for h in (5, 15, 20, 30)] + [
+    (f"RHEA, tuned, with the value, horizon {h}", (f"{VALUE}-h{h}-seed0",)) for h in (5, 10, 20)] + [
+    (f"RHEA, tuned, each action held {r} model step{'s' if r > 1 else ''}", (f"headline/repeat{r}-random",))
+    for r in (1, 3)]
+SWEEPS = {  # legend -> {horizon: row label}
+    "the thesis's best RHEA": {h: f"RHEA, thesis's best, horizon {h}" for h in (5, 15, 20, 30)}
+    | {10: "RHEA, the thesis's best parameters"},
+    "tuned RHEA with the value": {h: ROWS[1][0] if h == 15 else f"RHEA, tuned, with the value, horizon {h}"
+                                  for h in (5, 10, 15, 20)},
+}
 
 THESIS = [  # thesis table 5.6, random tracks
     ("thesis model M (random data only) + RHEA", "64 +- 5", 64),
@@ -52,47 +64,56 @@ THESIS = [  # thesis table 5.6, random tracks
 ]
 
 
-def summarise(trials: list[dict]) -> dict:
-    scores = np.array([t["score"] for t in trials])
-    ms = np.array([t["ms_per_decision_p50"] for t in trials])
-    planner = trials[0]["config"]["planner"]
-    return {"n": len(scores), "mean": float(scores.mean()), "std": float(scores.std()),
-            "median": float(np.median(scores)), "min": float(scores.min()), "max": float(scores.max()),
-            "ms_per_decision": float(np.median(ms)), "below_zero": int((scores < 0).sum()),
-            "solved": int((scores >= 900).sum()), "planner": planner, "git": trials[0].get("git")}
+def find(runs: Path, paths: tuple[str, ...]) -> tuple[str, dict] | None:
+    """(path, run) of the first of a row's runs that exists under ``runs`` (directory or compact
+    record)."""
+    for path in paths:
+        for candidate in (runs / path, runs / f"{path}.json"):
+            if candidate.exists():
+                try:
+                    return path, load_run(candidate, name=Path(path).name)
+                except RecordError:
+                    continue
+    return None
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", type=Path, default=Path("runs/headline"))
-    parser.add_argument("--out", type=Path, default=None, help="default: the --runs directory")
+    parser.add_argument("--runs", type=Path, default=Path("runs"),
+                        help="where the rows' runs or records are (headline/..., value/...)")
+    parser.add_argument("--out", type=Path, default=None, help="default: RUNS/headline")
+    parser.add_argument("--save", type=Path, metavar="DIR",
+                        help="write each row's compact record to DIR/<path>.json (commit them: benchmarks/results)")
     parser.add_argument("--previous", type=Path, help="runs of an earlier shipped model (headline.sh with OUT=...): "
                                                       "its mean score per row goes in a column of its own")
     parser.add_argument("--previous-label", default="previous model",
                         help="the heading of that column")
     args = parser.parse_args()
-    out = args.out or args.runs
+    out = args.out or args.runs / "headline"
     out.mkdir(parents=True, exist_ok=True)
-    found = {}  # run name -> summary; an earlier model's under "previous/" + name
+    found = {}  # label -> summary; an earlier model's under "previous/" + label
     sources = [(args.runs, "")] + ([(args.previous, "previous/")] if args.previous else [])
     for runs, key in sources:
-        for name, label in ROWS:
-            path = runs / name / "trials.jsonl"
-            trials = read_json_lines(path) if path.is_file() else []
-            if trials:
-                found[key + name] = {"label": label} | summarise(trials)
-    rows = [(name, label, found.get(name), found.get("previous/" + name)) for name, label in ROWS
-            if name in found or "previous/" + name in found]
+        for label, paths in ROWS:
+            hit = find(runs, paths)
+            if hit is None:
+                continue
+            path, run = hit
+            found[key + label] = {"run": path, "git": run.get("git")} | summarise(run["trials"])
+            if args.save and not key:
+                save_record(run, args.save / f"{path}.json")
+    rows = [(label, found.get(label), found.get("previous/" + label)) for label, _ in ROWS
+            if label in found or "previous/" + label in found]
     previous = f" | {args.previous_label}" if args.previous else ""
     lines = ["| method | score | trials | median | min | max | < 0 | >= 900 | ms / decision" + previous + " |",
              "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---:"
              + (" | ---" if args.previous else "") + " |"]
-    for _name, label, now, before in rows:
-        cells = ([f"{now['mean']:.0f} +- {now['std']:.0f}", now["n"], f"{now['median']:.0f}", f"{now['min']:.0f}",
-                  f"{now['max']:.0f}", now["below_zero"], now["solved"], f"{now['ms_per_decision']:.1f}"]
+    for label, now, before in rows:
+        cells = ([f"{now['mean']:.0f} +- {now['std']:.0f}", now["tracks"], f"{now['median']:.0f}", f"{now['min']:.0f}",
+                  f"{now['max']:.0f}", now["below_0"], now["solved"], f"{now['ms_per_decision']:.1f}"]
                  if now else ["not run"] + [""] * 7)
         if args.previous:
-            cells.append(f"{before['mean']:.0f} +- {before['std']:.0f} ({before['n']})" if before else "")
+            cells.append(f"{before['mean']:.0f} +- {before['std']:.0f} ({before['tracks']})" if before else "")
         lines.append(f"| {label} | " + " | ".join(str(c) for c in cells) + " |")
     empty = " |" * (7 + bool(args.previous))  # the cells after the thesis's score
     lines += [f"| {label} | {text} |" + empty for label, text, _ in THESIS]
@@ -101,12 +122,12 @@ def main() -> None:
     (out / "headline.md").write_text(table + "\n")
     (out / "headline.json").write_text(json.dumps(found, indent=2))
 
-    labels = [label for _, label, _, _ in rows] + [label for label, _, _ in THESIS]
+    labels = [label for label, _, _ in rows] + [label for label, _, _ in THESIS]
     fig = Figure(figsize=(9, 0.45 * len(labels) + 1))
     ax = fig.add_subplot(1, 1, 1)
-    series = [("shipped model", [now for _, _, now, _ in rows], "tab:blue")]
+    series = [("shipped model", [now for _, now, _ in rows], "tab:blue")]
     if args.previous:
-        series.append((args.previous_label, [before for _, _, _, before in rows], "lightsteelblue"))
+        series.append((args.previous_label, [before for _, _, before in rows], "lightsteelblue"))
     width = 0.8 / len(series)
     for k, (legend, summaries, colour) in enumerate(series):
         ran = [(i + k * width, r) for i, r in enumerate(summaries) if r]
@@ -121,21 +142,25 @@ def main() -> None:
     ax.legend(fontsize=7, loc="lower right")
     save_figure(fig, out / "headline.png", dpi=110)
 
-    fig = Figure(figsize=(5, 3.2))
+    fig = Figure(figsize=(5.5, 3.4))
     ax = fig.add_subplot(1, 1, 1)
     swept = False
-    for prefix, legend in (("", "shipped model"), ("previous/", args.previous_label)):
-        sweep = [(h, found[prefix + d]) for h, d in SWEEP_DIRS.items() if prefix + d in found]
-        if sweep:
-            swept = True
-            ax.errorbar([h for h, _ in sweep], [r["mean"] for _, r in sweep], yerr=[r["std"] for _, r in sweep],
-                        marker="o", capsize=3, label=f"{legend} ({sweep[0][1]['n']} random tracks)")
+    for prefix, model in (("", "shipped model"), ("previous/", args.previous_label)):
+        for legend, points in SWEEPS.items():
+            sweep = [(h, found[prefix + label]) for h, label in sorted(points.items()) if prefix + label in found]
+            if len(sweep) > 1:
+                swept = True
+                ax.errorbar([h for h, _ in sweep], [r["mean"] for _, r in sweep],
+                            yerr=[r["std"] / r["tracks"] ** 0.5 for _, r in sweep], marker="o", capsize=3,
+                            label=f"{legend}, {model} ({min(r['tracks'] for _, r in sweep)}+ tracks)")
     if swept:
-        ax.set_xlabel("horizon (the thesis's best RHEA otherwise)")
-        ax.set_ylabel("mean score (+- std)")
+        ax.set_xlabel("horizon (genes)")
+        ax.set_ylabel("mean score (+- standard error)")
         ax.legend(fontsize=7)
         save_figure(fig, out / "horizon.png", dpi=110)
     print(f"wrote {out}/headline.md, headline.json, headline.png" + (", horizon.png" if swept else ""))
+    if args.save:
+        print(f"wrote the rows' records under {args.save}")
 
 
 if __name__ == "__main__":

@@ -9,16 +9,20 @@
 #   3. fit the value head of the shipped MDRNN (frozen) to their returns: worldplan train-value
 #   4. the tuned RHEA with and without the value on the same TRACKS random tracks, both at once
 #      (one worker each), then the paired comparison (benchmarks/paired.py)
+#   5. sweep: the tuned RHEA with the value at other horizons (HORIZONS, genes of ACTION_REPEAT
+#      frames each; the tuned one is 15) on the same tracks, two workers, paired with stage 4's run
 #
 #   bash benchmarks/train_value.sh                   # all stages
 #   STAGES="collect train" bash benchmarks/train_value.sh
 #   TRACKS=20 FIRST_SEED=5000 STAGES=benchmark bash benchmarks/train_value.sh   # tracks outside 0..99
+#   STAGES=sweep HORIZONS="10 20 5" bash benchmarks/train_value.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
 WP=.venv/bin/worldplan
 DATA=${DATA:-data/value}
 RUNS=${RUNS:-runs/value}
-STAGES=${STAGES:-collect train benchmark}
+STAGES=${STAGES:-collect train benchmark sweep}
+HORIZONS=${HORIZONS:-10 20 5}
 TRACKS=${TRACKS:-100}
 FIRST_SEED=${FIRST_SEED:-0}
 WEIGHT=${WEIGHT:-0.1}   # chosen on tracks 5000-5003 (docs/results.md)
@@ -46,4 +50,14 @@ if [[ " $STAGES " == *" benchmark "* ]]; then
   done
   wait
   .venv/bin/python benchmarks/paired.py "$RUNS/rhea-value0-seed$FIRST_SEED" "$RUNS/rhea-value$WEIGHT-seed$FIRST_SEED"
+fi
+if [[ " $STAGES " == *" sweep "* ]]; then
+  for horizon in $HORIZONS; do
+    run="$RUNS/rhea-value$WEIGHT-h$horizon-seed$FIRST_SEED"
+    "$WP" benchmark --trials "$TRACKS" --first-seed "$FIRST_SEED" --workers 2 --planner rhea \
+      --vae $SHIPPED/vae.pt --mdrnn "$RUNS/train/model.pt" --config $SHIPPED/rhea.toml \
+      --set planner.value_weight="$WEIGHT" --set planner.gamma="$GAMMA" --set planner.horizon="$horizon" \
+      --out "$run" --no-progress > "$run.log" 2>&1
+    .venv/bin/python benchmarks/paired.py "$RUNS/rhea-value$WEIGHT-seed$FIRST_SEED" "$run"
+  done
 fi

@@ -7,8 +7,9 @@ import worldplan
 
 PACKAGE = Path(worldplan.__file__).parent
 # the only modules that may read privileged state (docs/design.md): the module itself, the
-# expert driver and the policy factory that hands it over, and evaluation scenarios
-ALLOWED = {"env/privileged.py", "policies/expert.py", "policies/__init__.py"}
+# expert driver and the policy factory that hands it over, the collector (it records the probe's
+# labels beside each episode, for measuring), and evaluation scenarios
+ALLOWED = {"env/privileged.py", "policies/expert.py", "policies/__init__.py", "data/collector.py"}
 ALLOWED_PREFIXES = ("evaluation/",)
 
 
@@ -30,7 +31,7 @@ def test_only_the_expert_and_scenarios_import_privileged_state():
         if rel in ALLOWED or rel.startswith(ALLOWED_PREFIXES):
             continue
         if any(m == "worldplan.env.privileged" or m.startswith("gymnasium.envs.box2d")
-               for m in imported_modules(path)) and rel != "env/car_racing.py":
+               for m in imported_modules(path)) and rel not in ("env/car_racing.py", "env/render.py"):
             offenders.append(rel)
     assert not offenders, f"privileged simulator state imported by {offenders}"
 
@@ -54,3 +55,11 @@ def test_nothing_imports_the_cli():
     for path in PACKAGE.rglob("*.py"):
         if path.name not in ("cli.py", "__main__.py"):
             assert "worldplan.cli" not in imported_modules(path), path
+
+
+def test_nothing_the_agent_learns_from_reads_the_probe_labels():
+    for path in PACKAGE.rglob("*.py"):
+        rel = path.relative_to(PACKAGE).as_posix()
+        if rel.startswith(AGENT_PACKAGES) or rel.startswith("policies/"):
+            names = {n.attr for n in ast.walk(ast.parse(path.read_text())) if isinstance(n, ast.Attribute)}
+            assert "labels" not in names, f"{rel} reads the privileged labels"

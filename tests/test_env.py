@@ -152,3 +152,52 @@ def test_privileged_state_is_read_only(env):
         track.centre[0, 0] = 0.0
     with pytest.raises(AttributeError):
         car.speed = 3.0
+
+
+def test_the_fast_rotation_is_pygames_to_the_bit():
+    import math
+
+    import pygame
+
+    from worldplan.env.render import rotation
+
+    rng = np.random.default_rng(0)
+    right = [k * math.pi / 2 + d for k in range(-8, 9) for d in (0.0, 1e-7, -1e-7, 1e-5)]
+    for angle in list(rng.uniform(-20, 20, 2000)) + right:
+        cos, sin = rotation(float(angle))
+        for x, y in rng.normal(0, 300, (3, 2)):
+            v = pygame.math.Vector2(float(x), float(y)).rotate_rad(float(angle))
+            assert (cos * x - sin * y, sin * x + cos * y) == (v[0], v[1]), angle
+
+
+def _raw_frames(renderer, seed, start, policy, steps):
+    cfg = load_config()
+    cfg.env.renderer = renderer
+    env = make_env(cfg.env)
+    driver = make_policy(policy, cfg, env)
+    frame, _ = env.reset(seed=seed, options={"start": start})
+    driver.reset(np.random.default_rng(seed))
+    frames = [env.raw_frame.copy()]
+    for _ in range(steps):
+        frame, _, term, trunc, _ = env.step(driver.act(frame))
+        frames.append(env.raw_frame.copy())
+        if term or trunc:
+            break
+    env.close()
+    return np.stack(frames)
+
+
+@pytest.mark.parametrize("seed, start, policy, steps", [(5, "random", "brownian", 120),
+                                                        (11, "corner", "noisy_expert", 120)])
+def test_the_fast_renderer_draws_the_stock_games_frames(seed, start, policy, steps):
+    fast = _raw_frames("fast", seed, start, policy, steps)
+    assert np.array_equal(fast, _raw_frames("stock", seed, start, policy, steps))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed, start, policy", [(2, "default", "expert"), (9, "random", "brownian"),
+                                                 (13, "corner", "noisy_expert")])
+def test_the_fast_renderer_draws_the_stock_games_frames_over_whole_episodes(seed, start, policy):
+    fast = _raw_frames("fast", seed, start, policy, 2000)
+    assert len(fast) == 1000 - 50 + 1 or policy == "expert"  # the time limit ends them (the expert may finish)
+    assert np.array_equal(fast, _raw_frames("stock", seed, start, policy, 2000))

@@ -136,3 +136,37 @@ def test_well_formed_files_that_are_wrong_inside_are_refused(tmp_path, spoil, re
 
     entries, set_aside = reconcile(data)  # what collect's resume does: set it aside, collect it again
     assert entries == {} and set_aside == ["ep_000000.npz"] and (data / "ep_000000.npz.bad").exists()
+
+
+def labelled(length=12, seed=0):
+    episode = make_episode(length, seed)
+    episode.labels = np.random.default_rng(seed).normal(size=(length + 1, 2)).astype(np.float32)
+    episode.meta["label_names"] = ["speed", "offset"]
+    return episode
+
+
+def test_labels_round_trip_and_format_1_files_stay_readable(tmp_path, monkeypatch):
+    from worldplan.data import episode as episode_module
+
+    save_episode(labelled(), tmp_path / "ep_000000.npz")
+    loaded = load_episode(tmp_path / "ep_000000.npz")
+    assert np.array_equal(loaded.labels, labelled().labels) and loaded.meta["version"] == 2
+    monkeypatch.setattr(episode_module, "VERSION", 1)  # a file written before labels existed
+    save_episode(make_episode(), tmp_path / "ep_000001.npz")
+    monkeypatch.undo()
+    old = load_episode(tmp_path / "ep_000001.npz")
+    assert old.labels is None and old.meta["version"] == 1
+    assert len(list(Dataset([tmp_path]))) == 2
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda e: e.labels.__setitem__((3, 1), np.nan), "labels hold NaN"),
+    (lambda e: setattr(e, "labels", e.labels[:-1]), r"expected float32\[13, 2\]"),
+    (lambda e: setattr(e, "labels", e.labels.astype(np.float64)), "expected float32"),
+    (lambda e: e.meta.pop("label_names"), "label_names"),
+])
+def test_bad_labels_are_refused(tmp_path, change, message):
+    episode = labelled()
+    change(episode)
+    with pytest.raises(EpisodeFileError, match=message):
+        save_episode(episode, tmp_path / "ep_000000.npz")

@@ -196,6 +196,23 @@ def _train_value(args: argparse.Namespace, cfg: Config) -> int:
     return 0
 
 
+def _probe_arguments(p: argparse.ArgumentParser) -> None:
+    _data_arguments(p)
+    _model_arguments(p)
+    p.add_argument("--out", type=Path, metavar="DIR", help="where probe.json and probe.png go (default: "
+                   "runs/probe-pretrained for the shipped model, else probe/ beside the MDRNN)")
+
+
+def _probe(args: argparse.Namespace, cfg: Config) -> int:
+    from worldplan.evaluation.probe import FIGURE_FILE, RESULT_FILE, run_probe, table
+
+    out = args.out or (Path("runs/probe-pretrained") if _is_shipped(args) else args.mdrnn.parent / "probe")
+    results = run_probe(cfg, args.data, args.vae, args.mdrnn, out, skip_bad=args.skip_bad)
+    print(table(results))
+    print(f"wrote {out}/{RESULT_FILE}, {out}/{FIGURE_FILE}")
+    return 0
+
+
 def _eval_model_arguments(p: argparse.ArgumentParser) -> None:
     _data_arguments(p)
     p.add_argument("--vae", type=Path, required=True, metavar="PATH", help="VAE checkpoint")
@@ -495,6 +512,8 @@ COMMANDS = [
             _train_mdrnn),
     Command("train-value", "fit the MDRNN's value head V(z, h) to real returns (TD(lambda), frozen world model)",
             _train_value_arguments, _train_value, uses_model=True),
+    Command("probe", "what the model knows: probes from z and (z, h) to true speed, grass, angle, offset",
+            _probe_arguments, _probe, uses_model=True),
     Command("eval-model", "evaluate a VAE + MDRNN on held-out episodes against two baselines",
             _eval_model_arguments, _eval_model),
     Command("dream", "drive inside the learned model only and write a video", _dream_arguments, _dream),

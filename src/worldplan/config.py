@@ -57,6 +57,9 @@ class EnvConfig:
                                low=0.1, high=3.2)
     corner_span: int = param(12, "tiles over which a corner's heading change is measured", low=2)
     corner_lead: int = param(10, "a corner start puts the car this many tiles before the corner", low=1)
+    renderer: str = param("fast", "how the road and grass are drawn: 'fast' (vectorised, byte-identical frames) or "
+                                  "gymnasium's own 'stock' code; worldplan benchmark always drives the stock game",
+                          choices=("fast", "stock"))
 
 
 @dataclass
@@ -269,6 +272,22 @@ class PlayConfig:
 
 
 @dataclass
+class ProbeConfig:
+    """``worldplan probe``: linear and MLP probes from the model's latent state to privileged labels."""
+
+    test_fraction: float = param(0.25, "share of episodes held out to score the probes (split by episode)",
+                                 low=0.05, high=0.9)
+    seed: int = param(0, "seed of the split, the probes' initial weights and their batches", low=0)
+    epochs: int = param(20, "passes over the training frames per MLP probe (the linear probe is solved exactly)",
+                        low=1)
+    hidden: int = param(128, "units of each of the MLP probe's two hidden layers", low=1, high=4096)
+    lr: float = param(1e-3, "Adam learning rate", low=1e-6, high=1.0)
+    weight_decay: float = param(1e-4, "L2 penalty: the MLP's Adam weight decay; the linear probe's ridge (per "
+                                      "frame)", low=0.0)
+    batch_size: int = param(512, "frames per batch", low=1)
+
+
+@dataclass
 class ExecutorConfig:
     """Where the parallel work of collect, benchmark, test-planner and tune runs."""
 
@@ -298,6 +317,7 @@ class Config:
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     tune: TuneConfig = field(default_factory=TuneConfig)
     iterate: IterateConfig = field(default_factory=IterateConfig)
+    probe: ProbeConfig = field(default_factory=ProbeConfig)
     executor: ExecutorConfig = field(default_factory=ExecutorConfig)
     benchmark: BenchmarkConfig = field(default_factory=BenchmarkConfig)
     play: PlayConfig = field(default_factory=PlayConfig)

@@ -79,6 +79,7 @@ def plan_episodes(cfg: Config) -> list[EpisodeTask]:
 class _Worker:
     cfg: Config
     env: Any
+    labeller: Any  # the probe's labels of every frame, recorded for measuring only
     policies: dict[str, Any] = field(default_factory=dict)
 
 
@@ -88,8 +89,10 @@ _worker: _Worker | None = None  # one per worker, built by _init_worker
 def _init_worker(cfg: Config) -> None:
     global _worker
     from worldplan.env import make_env
+    from worldplan.env.privileged import DriveLabels, PrivilegedView
 
-    _worker = _Worker(cfg=cfg, env=make_env(cfg.env))
+    env = make_env(cfg.env)
+    _worker = _Worker(cfg=cfg, env=env, labeller=DriveLabels(PrivilegedView(env)))
 
 
 def run_episode_task(task: EpisodeTask) -> tuple[dict[str, Any], bytes]:
@@ -102,7 +105,7 @@ def run_episode_task(task: EpisodeTask) -> tuple[dict[str, Any], bytes]:
         _worker.policies[task.policy] = make_policy(task.policy, _worker.cfg, _worker.env)
     rng = np.random.default_rng([_worker.cfg.collect.seed, task.index, 1])
     episode = rollout(_worker.env, _worker.policies[task.policy], task.seed, task.start,
-                      _worker.cfg.collect.max_steps, rng)
+                      _worker.cfg.collect.max_steps, rng, _worker.labeller)
     episode.meta["index"] = task.index
     name = episode_file(task.index)
     validate(episode, Path(name))
@@ -190,7 +193,7 @@ def collect(cfg: Config, out: Path, progress: bool = True, run_task: TaskFn | No
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     check_and_write_run_config(out, cfg, ("env", "brownian", "expert", "collect"),
-                               resumable=("collect.episodes", "collect.workers"))
+                               resumable=("collect.episodes", "collect.workers", "env.renderer"))
     present, set_aside = reconcile(out)
     tasks = [t for t in plan_episodes(cfg) if t.index not in present]
     report = CollectReport(out=out, requested=cfg.collect.episodes,

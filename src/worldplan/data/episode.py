@@ -1,7 +1,10 @@
 """One episode on disk: a compressed, self-checking, byte-reproducible file.
 
 The file is a zip archive (readable by ``numpy.load`` too) holding ``frames.npy``,
-``actions.npy``, ``rewards.npy``, ``terminated.npy``, ``truncated.npy`` and ``meta.json``. Members
+``actions.npy``, ``rewards.npy``, ``terminated.npy``, ``truncated.npy``, ``meta.json`` and, from
+format version 2 on, optionally ``labels.npy``: privileged measurements of every frame (true speed,
+wheels on the grass, ...; their names in ``meta["label_names"]``) for probes of what the models
+know. No trainer reads them. Version 1 files (no labels) stay readable. Members
 carry a fixed timestamp, so the same episode always gives the same bytes; zip's CRC-32 per member
 catches corruption, the central directory at the end catches truncation, and ``meta.json``'s
 ``format`` tag tells a foreign file from ours. Files are written under a temporary name, fsynced
@@ -26,7 +29,8 @@ import numpy as np
 from worldplan.files import write_atomic
 
 FORMAT = "worldplan-episode"
-VERSION = 1
+VERSION = 2
+READABLE_VERSIONS = (1, 2)
 FRAME_SIZES = (64, 96)  # env.frame_size: resized or raw
 _ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 _ARRAYS = {  # name -> (dtype, trailing shape given the frame size)
@@ -69,6 +73,7 @@ class Episode:
     terminated: np.ndarray  # (T,) bool
     truncated: np.ndarray  # (T,) bool
     meta: dict[str, Any] = field(default_factory=dict)  # seed, policy, start_tile, score, length, ...
+    labels: np.ndarray | None = None  # (T + 1, K) float32 privileged labels of each frame, for probes only
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -86,9 +91,12 @@ def _npy_bytes(array: np.ndarray) -> bytes:
 def episode_bytes(episode: Episode) -> bytes:
     """The file content of ``episode``; identical episodes give identical bytes."""
     meta = dict(episode.meta, format=FORMAT, version=VERSION, length=len(episode))
+    arrays = episode.arrays()
+    if episode.labels is not None:
+        arrays["labels"] = episode.labels
     buffer = io.BytesIO()
     with zipfile.ZipFile(buffer, "w") as archive:
-        for name, array in episode.arrays().items():
+        for name, array in arrays.items():
             info = zipfile.ZipInfo(f"{name}.npy", date_time=_ZIP_TIME)
             info.compress_type = zipfile.ZIP_DEFLATED
             archive.writestr(info, _npy_bytes(array))
@@ -133,8 +141,9 @@ def _parse_meta(archive: zipfile.ZipFile, path: Path) -> dict[str, Any]:
     tag = meta.get("format") if isinstance(meta, dict) else None
     if tag != FORMAT:
         raise EpisodeFileError(path, f"not a worldplan episode (format tag {tag!r})")
-    if meta.get("version") != VERSION:
-        raise EpisodeFileError(path, f"episode format version {meta.get('version')!r}, this reader knows {VERSION}")
+    if meta.get("version") not in READABLE_VERSIONS:
+        raise EpisodeFileError(path, f"episode format version {meta.get('version')!r}, this reader knows "
+                                     f"{', '.join(map(str, READABLE_VERSIONS))}")
     if not isinstance(meta.get("length"), int) or meta["length"] < 1:
         raise EpisodeFileError(path, f"meta.json has a bad length {meta.get('length')!r}")
     return meta
@@ -176,6 +185,25 @@ def validate(episode: Episode, path: Path | str) -> None:
     if "frame_size" in episode.meta and episode.meta["frame_size"] != size:
         raise EpisodeFileError(path, f"meta.json says frames of {episode.meta['frame_size']} pixels, the file holds "
                                      f"{size}")
+    if episode.labels is not None:
+        names = episode.meta.get("label_names")
+        if not (isinstance(names, list) and all(isinstance(n, str) for n in names)):
+            raise EpisodeFileError(path, f"labels without a list of their names in meta.json (label_names {names!r})")
+        expected = (length + 1, len(names))
+        if episode.labels.dtype != np.float32 or episode.labels.shape != expected:
+            raise EpisodeFileError(path, f"labels are {episode.labels.dtype}{list(episode.labels.shape)}, expected "
+                                         f"float32{list(expected)}")
+        if not np.isfinite(episode.labels).all():
+            raise EpisodeFileError(path, "labels hold NaN or infinite values")
+
+
+def _read_labels(archive: zipfile.ZipFile, path: Path) -> np.ndarray | None:
+    if "labels.npy" not in archive.namelist():
+        return None
+    try:
+        return np.lib.format.read_array(io.BytesIO(_read_member(archive, path, "labels.npy")), allow_pickle=False)
+    except (ValueError, EOFError) as err:
+        raise EpisodeFileError(path, f"member labels.npy is not a valid array ({err})") from None
 
 
 def check_episode_file(path: Path | str) -> dict[str, Any]:
@@ -201,7 +229,8 @@ def check_episode_file(path: Path | str) -> dict[str, Any]:
                 raise EpisodeFileError(path, f"member {name}.npy is missing") from None
             except (ValueError, EOFError, zipfile.BadZipFile, zlib.error, OSError) as err:
                 raise EpisodeFileError(path, f"member {name}.npy is not a valid array ({err})") from None
-    validate(Episode(meta=meta, **arrays), path)
+        labels = _read_labels(archive, path)
+    validate(Episode(meta=meta, labels=labels, **arrays), path)
     return meta
 
 
@@ -217,6 +246,7 @@ def load_episode(path: Path | str) -> Episode:
                 arrays[name] = np.lib.format.read_array(io.BytesIO(raw), allow_pickle=False)
             except (ValueError, EOFError) as err:
                 raise EpisodeFileError(path, f"member {name}.npy is not a valid array ({err})") from None
-    episode = Episode(meta=meta, **arrays)
+        labels = _read_labels(archive, path)
+    episode = Episode(meta=meta, labels=labels, **arrays)
     validate(episode, path)
     return episode

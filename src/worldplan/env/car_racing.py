@@ -7,6 +7,8 @@ Two pieces:
   so that the chosen tile becomes tile 0, and the car is created there by the parent's own
   ``reset``. Tile indices, the lap-completion rule (touch tile 0 after 95% of the tiles) and the
   +1000/N reward therefore work exactly as in an episode that starts at the game's own start.
+  With ``renderer="fast"`` the road and grass are drawn by :mod:`worldplan.env.render`: the same
+  pixels, a fraction of the time.
 * :class:`CarRacingEnv` is a ``gymnasium.Wrapper`` that runs the camera's zoom-in on purpose and
   turns the 96x96 render into the observation the agent sees.
 
@@ -28,6 +30,7 @@ from gymnasium.envs.box2d.car_racing import CarRacing
 from PIL import Image
 
 from worldplan.config import EnvConfig
+from worldplan.env.render import RoadRenderer
 
 NO_OP = np.zeros(3, dtype=np.float32)
 ACTION_LOW = np.array([-1.0, 0.0, 0.0], dtype=np.float32)
@@ -64,13 +67,21 @@ class StartableCarRacing(CarRacing):
     """
 
     def __init__(self, corner_turn: float = 0.7, corner_span: int = 12, corner_lead: int = 10,
-                 render_mode: str | None = None):
+                 render_mode: str | None = None, renderer: str = "stock"):
         super().__init__(render_mode=render_mode, continuous=True)
         self.corner_turn = corner_turn
         self.corner_span = corner_span
         self.corner_lead = corner_lead
         self.start_tile = 0
         self._start_request: str | int = "default"
+        if renderer not in ("stock", "fast"):
+            raise ValueError(f"renderer must be 'stock' or 'fast', got {renderer!r}")
+        self._road_renderer = RoadRenderer() if renderer == "fast" else None
+
+    def _render_road(self, zoom, translation, angle):
+        if self._road_renderer is None:
+            return super()._render_road(zoom, translation, angle)
+        self._road_renderer.draw(self, zoom, translation, angle)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         options = dict(options or {})
@@ -119,7 +130,7 @@ class CarRacingEnv(gym.Wrapper):
 
     def __init__(self, cfg: EnvConfig, render_mode: str | None = None):
         super().__init__(StartableCarRacing(cfg.corner_turn, cfg.corner_span, cfg.corner_lead,
-                                            render_mode=render_mode))
+                                            render_mode=render_mode, renderer=cfg.renderer))
         self.cfg = cfg
         self.observation_space = gym.spaces.Box(0, 255, (cfg.frame_size, cfg.frame_size, 3), np.uint8)
         self.action_space = gym.spaces.Box(ACTION_LOW, ACTION_HIGH, dtype=np.float32)

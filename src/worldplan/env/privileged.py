@@ -86,3 +86,43 @@ class PrivilegedView:
             wheels_on_grass=_frozen([len(w.tiles) == 0 for w in car.wheels]),
             tiles_visited=_frozen([t.road_visited for t in self._game.road]),
         )
+
+
+PROBE_LABELS = ("speed", "grass_wheels", "angle", "offset")
+
+
+def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
+    """Angles in radians mapped to [-pi, pi)."""
+    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
+
+
+class DriveLabels:
+    """The probe's labels of the current step, read from the simulator: for measuring only (they
+    are recorded beside each episode; nothing the agent learns from may read them).
+
+    ``speed``: |velocity| in world units per second; ``grass_wheels``: 0-4 wheels off the road;
+    ``angle``: the car's heading minus the road's at the nearest centre-line point, in [-pi, pi)
+    (0: along the road, +-pi: backwards); ``offset``: the signed distance from that point across
+    the road, in road half-widths (> 0: left of the centre line, |offset| > 1: off the road).
+    """
+
+    names = PROBE_LABELS
+
+    def __init__(self, view: PrivilegedView):
+        self.view = view
+        self._track: TrackGeometry | None = None
+
+    def reset(self) -> None:
+        """Read the new episode's track (call after every ``env.reset``)."""
+        self._track = self.view.track()
+
+    def __call__(self) -> np.ndarray:
+        """(4,) float32 in the order of :data:`PROBE_LABELS`."""
+        assert self._track is not None, "DriveLabels.reset() after env.reset()"
+        car, track = self.view.car(), self._track
+        nearest = int(np.argmin(np.linalg.norm(track.centre - car.position, axis=1)))
+        road = track.heading[nearest]
+        left = np.array([-np.cos(road), -np.sin(road)])  # the road's direction turned 90 degrees left
+        offset = float((car.position - track.centre[nearest]) @ left) / track.half_width
+        angle = float(wrap_angle(car.heading - road))
+        return np.array([car.speed, car.wheels_on_grass.sum(), angle, offset], dtype=np.float32)

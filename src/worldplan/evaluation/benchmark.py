@@ -19,7 +19,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from tqdm import tqdm
 
-from worldplan.config import Config, PlannerConfig, check_and_write_run_config
+from worldplan.config import Config, EnvConfig, PlannerConfig, check_and_write_run_config
 from worldplan.evaluation.episode import SIMPLE_TRACK_SEED
 from worldplan.evaluation.workers import model_payload, setup_agent_worker, take_setup_seconds, worker_agent, worker_env
 from worldplan.executors import Task, worker_pool
@@ -72,6 +72,12 @@ def _trial(cfg: PlannerConfig, index: int, seed: int) -> dict:
     return {"trial": index} | result | {"longest_still_steps": meter.longest_still, "grass_steps": meter.on_grass}
 
 
+def stock_game(env: EnvConfig) -> EnvConfig:
+    """Scores are measured on gymnasium's own rendering code, whatever ``env.renderer`` says (the
+    fast renderer draws the same frames, but a benchmark should not have to take that on trust)."""
+    return replace(env, renderer="stock")
+
+
 def read_trials(path: Path) -> list[dict]:
     """The finished trials of a ``trials.jsonl``: records with a trial index and a score; other
     lines (garbage, another tool's records) are skipped."""
@@ -86,7 +92,8 @@ def benchmark(cfg: Config, vae: Path, mdrnn: Path, out: Path, trials: int, track
     trials that failed after their retries: a rerun tries them again)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    check_and_write_run_config(out, cfg, ("env", "planner"))
+    cfg = replace(cfg, env=stock_game(cfg.env))
+    check_and_write_run_config(out, cfg, ("env", "planner"), resumable=("env.renderer",))  # same frames either way
     done = {t["trial"] for t in read_trials(out / TRIALS)}
     todo = [(i, s) for i, s in enumerate(trial_seeds(tracks, trials, first_seed)) if i not in done]
     failures: list[str] = []

@@ -21,13 +21,9 @@ from __future__ import annotations
 import numpy as np
 
 from worldplan.config import ExpertConfig
-from worldplan.env.privileged import PrivilegedView
+from worldplan.env.privileged import PrivilegedView, wrap_angle
 
 _NEAREST_BEHIND, _NEAREST_AHEAD = 5, 40  # tiles searched around the last known position
-
-
-def _wrap(angle: np.ndarray | float) -> np.ndarray | float:
-    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
 
 
 class ExpertDriver:
@@ -49,7 +45,7 @@ class ExpertDriver:
         gaps = np.linalg.norm(np.roll(track.centre, -1, axis=0) - track.centre, axis=1)
         self._spacing = float(gaps.mean())
         w = self.cfg.curvature_window
-        turn = np.abs(_wrap(np.roll(track.heading, -w) - np.roll(track.heading, w)))
+        turn = np.abs(wrap_angle(np.roll(track.heading, -w) - np.roll(track.heading, w)))
         curvature = turn / (2 * w * self._spacing)  # (N,) 1 / radius, centred on each point
         self._corner_speed = np.minimum(self.cfg.max_speed,
                                         np.sqrt(self.cfg.lateral_accel / np.maximum(curvature, 1e-6)))
@@ -95,7 +91,7 @@ class ExpertDriver:
         lookahead = self.cfg.lookahead + self.cfg.lookahead_per_speed * car.speed + off_centre
         target = self._centre[(self._index + max(1, round(lookahead / self._spacing))) % self._n]
         dx, dy = target - car.position
-        alpha = float(_wrap(np.arctan2(-dx, dy) - car.heading))  # > 0: target is to the left
+        alpha = float(wrap_angle(np.arctan2(-dx, dy) - car.heading))  # > 0: target is to the left
         # steer on the angle expected a moment from now, which damps spins and overshoot
         steer = float(np.clip(-self.cfg.steer_gain * (alpha - self.cfg.yaw_damping * car.angular_velocity),
                               -1.0, 1.0))
