@@ -29,8 +29,8 @@ from worldplan.training.figures import save_figure
 
 VALUE = "value/rhea-value0.1"
 ROWS = [  # (label, paths under --runs: the first that exists)
-    ("RHEA, tuned (NTBEA)", ("headline/rhea-tuned-random", "value/rhea-value0-seed0")),
-    ("RHEA, tuned, with the learned value (w 0.1, gamma 0.99)", (f"{VALUE}-seed0",)),
+    ("RHEA, tuned (NTBEA), shipped: with the learned value (w 0.1)", ("headline/rhea-tuned-random", f"{VALUE}-seed0")),
+    ("RHEA, tuned, without the value (w 0)", ("value/rhea-value0-seed0",)),
     ("RMHC, tuned (NTBEA)", ("headline/rmhc-tuned-random",)),
     ("RHEA, thesis preliminary parameters", ("headline/rhea-preliminary-random",)),
     ("RMHC, thesis preliminary parameters", ("headline/rmhc-preliminary-random",)),
@@ -50,7 +50,7 @@ ROWS = [  # (label, paths under --runs: the first that exists)
 SWEEPS = {  # legend -> {horizon: row label}
     "the thesis's best RHEA": {h: f"RHEA, thesis's best, horizon {h}" for h in (5, 15, 20, 30)}
     | {10: "RHEA, the thesis's best parameters"},
-    "tuned RHEA with the value": {h: ROWS[1][0] if h == 15 else f"RHEA, tuned, with the value, horizon {h}"
+    "tuned RHEA with the value": {h: ROWS[0][0] if h == 15 else f"RHEA, tuned, with the value, horizon {h}"
                                   for h in (5, 10, 15, 20)},
 }
 

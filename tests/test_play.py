@@ -114,6 +114,7 @@ def test_the_shipped_model_drives_a_real_track_by_default(tmp_path, capsys):
     assert pretrained.available() and pretrained.tuned_planner("rhea") is not None
     assert sum(p.stat().st_size for p in pretrained.FOLDER.glob("*.pt")) <= 30e6
     assert read_checkpoint(pretrained.MDRNN)["arch"]["hidden"] == 512
+    assert read_checkpoint(pretrained.MDRNN)["arch"]["value_hidden"] > 0  # rhea.toml plans with its value
     assert main(["play", "--seed", "4", "--steps", "4", "--no-video", "--out", str(tmp_path),
                  "--set", "planner.population=2", "--set", "planner.generations=1"]) == 0
     assert "score" in capsys.readouterr().out

@@ -31,7 +31,7 @@ from worldplan.training.value import episode_states
 
 RESULT_FILE = "probe.json"
 FIGURE_FILE = "probe.png"
-OFFSET_CLIP = 4.0  # road half-widths: beyond this the car is "far off the road" and the exact distance is noise
+NEAR_ROAD = 1.5  # road half-widths from the centre line: the road is in view, so angle and offset are knowable
 
 
 @dataclass(frozen=True)
@@ -41,15 +41,18 @@ class Target:
     name: str
     kind: str  # "regression" (scored by R^2) or "classification" (accuracy)
     doc: str
+    near_road: bool = False  # probed only on the frames within NEAR_ROAD of the centre line
 
     def values(self, labels: np.ndarray, names: list[str]) -> np.ndarray:
         """(F,) float32 targets from (F, K) recorded labels."""
         column = labels[:, names.index(self.source)]
-        if self.name == "on_grass":
-            return (column >= 4).astype(np.float32)
-        if self.name == "offset":
-            return np.clip(column, -OFFSET_CLIP, OFFSET_CLIP)
-        return column
+        return (column >= 4).astype(np.float32) if self.name == "on_grass" else column
+
+    def frames(self, labels: np.ndarray, names: list[str]) -> np.ndarray:
+        """(F,) bool: the frames this target is probed on."""
+        if not self.near_road:
+            return np.ones(len(labels), bool)
+        return np.abs(labels[:, names.index("offset")]) < NEAR_ROAD
 
     @property
     def source(self) -> str:
@@ -59,9 +62,10 @@ class Target:
 TARGETS = (
     Target("speed", "regression", "true speed (the HUD's bar shows it)"),
     Target("on_grass", "classification", "all four wheels off the road"),
-    Target("angle", "regression", "the car's heading minus the road's, radians"),
-    Target("offset", "regression", f"signed distance from the centre line in road half-widths (clipped at "
-                                   f"+-{OFFSET_CLIP:g})"),
+    Target("angle", "regression", f"the car's heading minus the road's, radians (frames within {NEAR_ROAD:g} "
+                                  f"half-widths of the centre line: the road in view)", near_road=True),
+    Target("offset", "regression", f"signed distance from the centre line in road half-widths (frames within "
+                                   f"{NEAR_ROAD:g})", near_road=True),
 )
 FEATURES = ("z", "z+h")
 PROBES = ("linear", "mlp")
@@ -74,6 +78,7 @@ class ProbeData:
     z: torch.Tensor  # (F, N_z) VAE posterior mean of each frame
     h: torch.Tensor  # (F, hidden) LSTM state on reaching that frame (real latents and actions before it)
     targets: dict[str, torch.Tensor]  # name -> (F,)
+    masks: dict[str, torch.Tensor]  # name -> (F,) bool: the frames the target is probed on
 
     def features(self, which: str) -> torch.Tensor:
         return self.z if which == "z" else torch.cat([self.z, self.h], 1)
@@ -85,7 +90,9 @@ def probe_data(vae, mdrnn, episodes) -> ProbeData:
     frames = torch.arange(states.z.shape[1])[None] <= states.lengths[:, None]  # (E, T + 1): T + 1 frames each
     labels = {t.name: np.concatenate([t.values(e.labels, e.meta["label_names"]) for e in episodes])
               for t in TARGETS}
-    return ProbeData(states.z[frames], states.h[frames], {k: torch.from_numpy(v) for k, v in labels.items()})
+    masks = {t.name: np.concatenate([t.frames(e.labels, e.meta["label_names"]) for e in episodes]) for t in TARGETS}
+    return ProbeData(states.z[frames], states.h[frames], {k: torch.from_numpy(v) for k, v in labels.items()},
+                     {k: torch.from_numpy(v) for k, v in masks.items()})
 
 
 def _mlp(n_in: int, hidden: int) -> nn.Module:
@@ -162,9 +169,10 @@ def headline(target: Target, metrics: dict[str, float]) -> float:
     return metrics["r2"] if target.kind == "regression" else metrics["balanced_accuracy"]
 
 
-def probe_figure(results: dict, test: ProbeData, speed_predictions: torch.Tensor, path: Path) -> Path:
+def probe_figure(results: dict, test: ProbeData, speed: dict[str, torch.Tensor], path: Path) -> Path:
     """Left: the headline score of every (label, features, probe); right: predicted against true
-    speed on the test frames (the best probe from z alone)."""
+    speed on the test frames, by the MLP from z alone and from (z, h) (``speed``: features ->
+    predictions)."""
     fig = Figure(figsize=(12, 4.2))
     bars, scatter = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
     combos = [(f, p) for f in FEATURES for p in PROBES]
@@ -181,12 +189,16 @@ def probe_figure(results: dict, test: ProbeData, speed_predictions: torch.Tensor
     bars.legend(fontsize=8, loc="lower left")
     truth = test.targets["speed"].numpy()
     pick = np.random.default_rng(0).permutation(len(truth))[:5000]
-    scatter.scatter(truth[pick], speed_predictions.numpy()[pick], s=2, alpha=0.3)
+    for features, prediction in speed.items():
+        r2 = results["targets"]["speed"][features]["mlp"]["r2"]
+        scatter.scatter(truth[pick], prediction.numpy()[pick], s=2, alpha=0.25,
+                        label=f"MLP on {features} (R² {r2:.2f})")
     top = float(max(truth.max(), 1.0))
     scatter.plot([0, top], [0, top], color="black", linewidth=0.6)
     scatter.set_xlabel("true speed")
     scatter.set_ylabel("probed speed")
-    scatter.set_title("speed from z alone (best probe), test frames")
+    scatter.set_title("speed, test frames")
+    scatter.legend(fontsize=8, markerscale=4)
     return save_figure(fig, path)
 
 
@@ -217,22 +229,26 @@ def run_probe(cfg: Config, data_dirs: list[Path], vae_path: Path, mdrnn_path: Pa
                "train_episodes": len(labelled[0]), "test_episodes": len(labelled[1]),
                "train_frames": len(train.z), "test_frames": len(test.z), "config": asdict(c),
                "targets": {}}
-    best_speed, best_r2 = None, -np.inf
+    speed = {}
     for target in TARGETS:
         entry = results["targets"][target.name] = {"kind": target.kind, "doc": target.doc}
         for features in FEATURES:
             entry[features] = {}
             for kind in PROBES:
-                prediction = fit_probe(kind, target, train.features(features), train.targets[target.name],
-                                       test.features(features), c)
-                metrics = score(target, prediction, test.targets[target.name])
+                seen, scored = train.masks[target.name], test.masks[target.name]
+                if seen.sum() < 2 or scored.sum() < 2:
+                    raise ConfigError(f"probe: too few frames for {target.name} ({int(seen.sum())} training, "
+                                      f"{int(scored.sum())} test); collect more episodes")
+                prediction = fit_probe(kind, target, train.features(features)[seen], train.targets[target.name][seen],
+                                       test.features(features)[scored], c)
+                metrics = score(target, prediction, test.targets[target.name][scored]) | {"frames": int(scored.sum())}
                 entry[features][kind] = metrics
                 log(f"  {target.name:<9}{kind:>7} on {features:<4} {headline(target, metrics):7.3f}")
-                if target.name == "speed" and features == "z" and metrics["r2"] > best_r2:
-                    best_speed, best_r2 = prediction, metrics["r2"]
+                if target.name == "speed" and kind == "mlp":
+                    speed[features] = prediction
     out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / RESULT_FILE, results)
-    probe_figure(results, test, best_speed, out / FIGURE_FILE)
+    probe_figure(results, test, speed, out / FIGURE_FILE)
     return results
 
 
