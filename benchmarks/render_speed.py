@@ -23,6 +23,7 @@ import torch  # noqa: E402
 
 from worldplan.config import BrownianConfig, load_config  # noqa: E402
 from worldplan.env import make_env  # noqa: E402
+from worldplan.planning.precision import cpu_summary  # noqa: E402
 from worldplan.policies.brownian import BrownianPolicy  # noqa: E402
 
 
@@ -46,8 +47,8 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=300)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    print(f"machine: {platform.machine()}, {platform.processor() or 'cpu'}, {os.cpu_count()} cores, "
-          f"python {platform.python_version()}; one process")
+    print(f"cpu: {cpu_summary()}; {platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}; "
+          f"one process")
     envs = {}
     for renderer in ("stock", "fast"):
         cfg = load_config()

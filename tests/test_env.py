@@ -130,7 +130,7 @@ def test_explicit_start_tile_and_bad_start():
     _, info = env.reset(seed=4, options={"start": 42})
     assert info["start_tile"] == 42
     with pytest.raises(ValueError, match="start must be"):
-        env.reset(seed=4, options={"start": "grass"})
+        env.reset(seed=4, options={"start": "sky"})
 
 
 def test_actions_are_checked_and_clipped(env):
@@ -201,3 +201,21 @@ def test_the_fast_renderer_draws_the_stock_games_frames_over_whole_episodes(seed
     fast = _raw_frames("fast", seed, start, policy, 2000)
     assert len(fast) == 1000 - 50 + 1 or policy == "expert"  # the time limit ends them (the expert may finish)
     assert np.array_equal(fast, _raw_frames("stock", seed, start, policy, 2000))
+
+
+def test_a_grass_start_puts_the_car_off_the_road_facing_any_way(env):
+    from worldplan.env.privileged import DriveLabels
+
+    labels = DriveLabels(PrivilegedView(env))
+    headings = []
+    for seed in range(6):
+        frame, info = env.reset(seed=seed, options={"start": "grass"})
+        labels.reset()
+        speed, grass, angle, offset = labels()
+        assert grass == 4 and abs(offset) > 1.2 and speed < 1, (seed, grass, offset)
+        headings.append(angle)
+        env.step(np.array([0.0, 1.0, 0.0], dtype=np.float32))  # it drives like any car
+    again, _ = env.reset(seed=0, options={"start": "grass"})
+    labels.reset()
+    assert labels()[2] == headings[0]  # the same seed, the same start
+    assert np.ptp(headings) > 2.0  # facing every way, not along the road

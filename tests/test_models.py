@@ -5,7 +5,7 @@ import torch
 from torch.distributions import Categorical, Independent, MixtureSameFamily, Normal
 
 from worldplan.models.checkpoint import CheckpointError, load_model, load_world_model, save_model
-from worldplan.models.gmm import gmm_log_prob, gmm_nll, gmm_sample
+from worldplan.models.gmm import gmm_log_prob, gmm_nll
 from worldplan.models.mdrnn import MDRNN, mdrnn_loss
 from worldplan.models.vae import ConvVAE, to_input, vae_loss
 
@@ -59,19 +59,6 @@ def test_gmm_stays_finite_for_extreme_inputs():
     mu.requires_grad_(True)
     gmm_nll(far, mu, tiny_sigma, one_hot).backward()
     assert torch.isfinite(mu.grad).all()
-
-
-def test_temperature_zero_returns_the_most_likely_mean_and_sampling_follows_weights():
-    mu = torch.tensor([[[0.0, 0.0], [5.0, 5.0]]])
-    log_sigma = torch.zeros(1, 2, 2)
-    log_pi = torch.log(torch.tensor([[0.3, 0.7]]))
-    assert torch.equal(gmm_sample(mu, log_sigma, log_pi, 0.0), torch.tensor([[5.0, 5.0]]))
-    g = torch.Generator().manual_seed(0)
-    near_zero = gmm_sample(mu.expand(2000, 2, 2), log_sigma.expand(2000, 2, 2), log_pi.expand(2000, 2), 1e-4, g)
-    assert (near_zero - 5.0).abs().max() < 0.1  # low temperature: the dominant component, tight
-    draws = gmm_sample(mu.expand(4000, 2, 2), log_sigma.expand(4000, 2, 2), log_pi.expand(4000, 2), 1.0, g)
-    share = float((draws[:, 0] > 2.5).float().mean())
-    assert 0.66 < share < 0.74
 
 
 def test_mdrnn_step_reproduces_the_sequence_module():

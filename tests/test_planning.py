@@ -275,14 +275,24 @@ def test_prefix_reuse_chooses_the_same_plans_with_fewer_model_steps(mdrnn, name,
 
 
 def test_sampling_temperature_in_the_fast_step(mdrnn):
+    """At temperature 1 the kernel draws next z from the MDRNN's mixture (mean and variance per
+    dimension within sampling error); at 0 it returns the likeliest component's mean."""
     g = torch.Generator().manual_seed(0)
+    n = 4000
     env = SimulatedEnv(mdrnn, 1.0, "float32", generator=g)
-    state = env.initial_state(torch.randn(1, 32)).repeat(200)
-    a = torch.zeros(200, 3)
-    nxt, _, _ = env.step(a, state)
-    assert nxt.z.std(0).mean() > 1e-3  # samples differ
-    mode, _, _ = SimulatedEnv(mdrnn, 0.0, "float32").step(a, state)
-    assert (mode.z.std(0) < 1e-6).all()
+    z0, a = torch.randn(1, 32, generator=g), torch.rand(1, 3, generator=g)
+    state = env.initial_state(z0).repeat(n)
+    draws = env.step(a.expand(n, 3), state)[0].z
+    with torch.no_grad():
+        law, _ = mdrnn.step(z0, a, mdrnn.initial_state(1))
+    pi = law.log_pi.exp()[0][:, None]  # (K, 1)
+    mu, var = law.mu[0], (2 * law.log_sigma[0]).exp()  # (K, N_z)
+    mean = (pi * mu).sum(0)
+    variance = (pi * (var + mu ** 2)).sum(0) - mean ** 2
+    assert ((draws.mean(0) - mean).abs() < 5 * (variance / n).sqrt()).all()
+    assert ((draws.var(0) / variance - 1).abs() < 0.15).all()
+    mode, _, _ = SimulatedEnv(mdrnn, 0.0, "float32").step(a.expand(n, 3), state)
+    assert torch.allclose(mode.z[0], mu[law.log_pi[0].argmax()], atol=1e-5) and (mode.z.std(0) < 1e-6).all()
 
 
 class CountingModel(ToyModel):

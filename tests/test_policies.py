@@ -113,6 +113,41 @@ def test_expert_with_speed_changes_drives_stops_and_varies_its_pedals():
     assert not (actions[:, 1] * actions[:, 2]).any()  # never gas and brake at once
 
 
+def _expert_run(overrides, policy, seed, steps, rng_seed=1):
+    from worldplan.env import make_env
+
+    cfg = load_config(overrides=overrides)
+    env = make_env(cfg.env)
+    driver, view = make_policy(policy, cfg, env), PrivilegedView(env)
+    frame, _ = env.reset(seed=seed)
+    driver.reset(np.random.default_rng(rng_seed))
+    speeds, grass = [], []
+    for _ in range(steps):
+        frame, *_ = env.step(driver.act(frame))
+        speeds.append(view.car().speed)
+        grass.append(bool(view.car().wheels_on_grass.all()))
+    return np.array(speeds), np.array(grass), env.tiles[0]
+
+
+@pytest.mark.slow
+def test_a_reckless_expert_enters_corners_too_fast_and_brakes_back_onto_the_road():
+    _, careful_grass, _ = _expert_run([], "expert", seed=12, steps=500)
+    speeds, grass, tiles = _expert_run(["expert.overspeed_prob=0.05"], "expert", seed=12, steps=500)
+    assert not careful_grass.any() and grass.any()  # the same expert, reckless, leaves the road
+    first_off = int(np.argmax(grass))
+    assert (np.convolve(~grass[first_off:], np.ones(50), "valid") == 50).any()  # and gets back on it
+    assert tiles > 80
+
+
+@pytest.mark.slow
+def test_a_drift_out_can_end_in_a_stall_and_the_noisy_expert_drives_on():
+    speeds, grass, tiles = _expert_run(["expert.drift_prob=0.02", "expert.stall_prob=1", "expert.stall_steps=60"],
+                                       "noisy_expert", seed=12, steps=600)
+    still = np.convolve(speeds < 1, np.ones(30), "valid") == 30
+    assert still.any()  # a stall of 30 steps or more ...
+    assert speeds[int(np.argmax(still)) + 90:].max() > 20 and tiles > 50  # ... and then it drives again
+
+
 def test_passive_stands_still(env):
     off_road, speeds = _drive(env, "passive", seed=0, steps=50)
     assert speeds.max() < 1e-3

@@ -24,7 +24,7 @@ import tomli_w
 from worldplan.files import write_atomic
 
 POLICY_NAMES = ("brownian", "expert", "noisy_expert", "passive", "agent")
-START_MODES = ("default", "random", "corner")
+START_MODES = ("default", "random", "corner", "grass")
 
 
 class ConfigError(ValueError):
@@ -94,6 +94,13 @@ class ExpertConfig:
     drift_prob: float = param(0.004, "noisy_expert: chance per step of starting a drift-out", low=0.0, high=1.0)
     drift_steps: int = param(15, "noisy_expert: length of a drift-out (hard steer and full gas) in steps",
                              low=1)
+    stall_prob: float = param(0.0, "noisy_expert: chance that a drift-out ends in a stop on the spot (brake "
+                                   "until standing, wait stall_steps, then drive back to the road)", low=0.0, high=1.0)
+    stall_steps: int = param(60, "noisy_expert: steps a stall after a drift-out lasts", low=1)
+    overspeed_prob: float = param(0.0, "chance per step of starting a reckless stretch: full gas up to the speed "
+                                       "cap, no braking for corners, so corners are entered too fast; once off "
+                                       "the road it brakes and drives back (recorded)", low=0.0, high=1.0)
+    overspeed_steps: int = param(100, "length of a reckless stretch in steps", low=1)
     speed_change_prob: float = param(0.0, "chance per step of drawing a new speed cap and new pedal strengths "
                                           "(0: always the full profile); varied speeds teach the model what "
                                           "gas and brake do", low=0.0, high=1.0)

@@ -117,6 +117,10 @@ def summary(dataset: Dataset) -> str:
     for ref in dataset.episodes:
         starts[str(ref.meta.get("start"))] = starts.get(str(ref.meta.get("start")), 0) + 1
     lines.append("  starts: " + ", ".join(f"{k} {v}" for k, v in sorted(starts.items())))
+    labelled = sum("label_names" in ref.meta for ref in dataset.episodes)
+    lines.append(f"  probe labels: {labelled} of {len(dataset)} episodes"
+                 + (f" ({', '.join(next(r.meta['label_names'] for r in dataset.episodes if 'label_names' in r.meta))})"
+                    if labelled else ""))
     return "\n".join(lines)
 
 

@@ -26,16 +26,18 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.envs.box2d.car_dynamics import Car
 from gymnasium.envs.box2d.car_racing import CarRacing
 from PIL import Image
 
-from worldplan.config import EnvConfig
+from worldplan.config import START_MODES, EnvConfig
 from worldplan.env.render import RoadRenderer
 
 NO_OP = np.zeros(3, dtype=np.float32)
 ACTION_LOW = np.array([-1.0, 0.0, 0.0], dtype=np.float32)
 ACTION_HIGH = np.array([1.0, 1.0, 1.0], dtype=np.float32)
 RAW_SIZE = 96
+GRASS_CLEARANCE = 40 / 6.0  # the game's TRACK_WIDTH: centre line to road edge, in world units
 
 
 def resize_frame(raw: np.ndarray, size: int) -> np.ndarray:
@@ -62,8 +64,9 @@ class StartableCarRacing(CarRacing):
 
     ``reset(options={"start": s})`` with ``s`` one of ``"default"`` (the game's start),
     ``"random"`` (a uniformly drawn tile), ``"corner"`` (``corner_lead`` tiles before a randomly
-    chosen corner) or an ``int`` tile index. Draws use the env's seeded ``np_random``, so a seed
-    and a start mode always give the same start tile.
+    chosen corner), ``"grass"`` (beside a random tile, off the road, facing any way) or an
+    ``int`` tile index. Draws use the env's seeded ``np_random``, so a seed and a start mode
+    always give the same start.
     """
 
     def __init__(self, corner_turn: float = 0.7, corner_span: int = 12, corner_lead: int = 10,
@@ -86,16 +89,35 @@ class StartableCarRacing(CarRacing):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         options = dict(options or {})
         start = options.pop("start", "default")
-        if not (isinstance(start, (int, np.integer)) or start in ("default", "random", "corner")):
-            raise ValueError(f"start must be 'default', 'random', 'corner' or a tile index, got {start!r}")
+        if not (isinstance(start, (int, np.integer)) or start in START_MODES):
+            raise ValueError(f"start must be one of {', '.join(START_MODES)} or a tile index, got {start!r}")
         self._start_request = start
-        return super().reset(seed=seed, options=options)
+        frame, info = super().reset(seed=seed, options=options)
+        if start == "grass":
+            self._put_car_on_grass()
+            frame = self.step(None)[0]  # the frame with the car where it now is (no time passes)
+        return frame, info
+
+    def _put_car_on_grass(self) -> None:
+        """Move the new car off the road beside the start tile: 1.5 to 4 road half-widths to a side
+        drawn at random, clear of every part of the track, with its heading drawn uniformly."""
+        centre = np.array([(t[2], t[3]) for t in self.track])
+        x, y = centre[0]
+        beta = self.track[0][1]
+        across = np.array([np.cos(beta), np.sin(beta)])  # perpendicular to the road at the start tile
+        for _ in range(20):
+            side = self.np_random.choice([-1.0, 1.0])
+            spot = np.array([x, y]) + side * self.np_random.uniform(1.5, 4.0) * GRASS_CLEARANCE * across
+            if np.linalg.norm(centre - spot, axis=1).min() > 1.3 * GRASS_CLEARANCE:
+                break
+        self.car.destroy()
+        self.car = Car(self.world, float(self.np_random.uniform(-np.pi, np.pi)), float(spot[0]), float(spot[1]))
 
     def _choose_start(self, n_tiles: int) -> int:
         start = self._start_request
         if isinstance(start, (int, np.integer)):
             return int(start) % n_tiles
-        if start == "random":
+        if start in ("random", "grass"):
             return int(self.np_random.integers(n_tiles))
         if start == "corner":
             headings = np.array([t[1] for t in self.track])

@@ -1,4 +1,4 @@
-"""Diagonal Gaussian mixtures over z: log-likelihood (logsumexp) and tempered sampling."""
+"""Diagonal Gaussian mixtures over z: the log-likelihood (logsumexp) and the NLL the MDRNN trains on."""
 
 from __future__ import annotations
 
@@ -20,20 +20,3 @@ def gmm_log_prob(z: torch.Tensor, mu: torch.Tensor, log_sigma: torch.Tensor, log
 def gmm_nll(z: torch.Tensor, mu: torch.Tensor, log_sigma: torch.Tensor, log_pi: torch.Tensor) -> torch.Tensor:
     """Mean negative log-likelihood per latent dimension (a scalar); shapes as gmm_log_prob."""
     return -gmm_log_prob(z, mu, log_sigma, log_pi).mean() / z.shape[-1]
-
-
-def gmm_sample(mu: torch.Tensor, log_sigma: torch.Tensor, log_pi: torch.Tensor, temperature: float = 1.0,
-               generator: torch.Generator | None = None) -> torch.Tensor:
-    """Draw z from the mixture with a temperature: the weights become softmax(log_pi / tau) and
-    sigma is scaled by sqrt(tau). As tau -> 0 this returns the most likely component's mean.
-
-    mu, log_sigma: (B, K, N); log_pi: (B, K) -> z: (B, N).
-    """
-    if temperature <= 0:
-        index = log_pi.argmax(-1)
-        return mu[torch.arange(mu.shape[0]), index]
-    probs = torch.softmax(log_pi / temperature, dim=-1)
-    index = torch.multinomial(probs, 1, generator=generator).squeeze(-1)
-    rows = torch.arange(mu.shape[0])
-    noise = torch.randn(mu[rows, index].shape, generator=generator, dtype=mu.dtype, device=mu.device)
-    return mu[rows, index] + noise * log_sigma[rows, index].exp() * math.sqrt(temperature)

@@ -27,7 +27,9 @@ _NEAREST_BEHIND, _NEAREST_AHEAD = 5, 40  # tiles searched around the last known 
 
 
 class ExpertDriver:
-    """Pure pursuit with a curvature speed profile; ``noisy=True`` adds mistakes and recoveries."""
+    """Pure pursuit with a curvature speed profile; ``noisy=True`` adds mistakes and recoveries
+    (drift-outs, some ending in a stall on the spot). With ``overspeed_prob`` > 0 either driver
+    has reckless stretches that take corners at full gas and brake only once off the road."""
 
     def __init__(self, view: PrivilegedView, cfg: ExpertConfig, noisy: bool = False):
         self.view = view
@@ -55,6 +57,8 @@ class ExpertDriver:
         self._drift_left = 0
         self._drift_steer = 0.0
         self._lost = False
+        self._stall_left = 0
+        self._reckless_left = 0
         self._speed_cap = self.cfg.max_speed
         self._gas, self._brake = self.cfg.gas, self.cfg.brake
         if self.cfg.speed_change_prob > 0:  # start in a drawn regime too: sometimes standing still
@@ -95,13 +99,15 @@ class ExpertDriver:
         # steer on the angle expected a moment from now, which damps spins and overshoot
         steer = float(np.clip(-self.cfg.steer_gain * (alpha - self.cfg.yaw_damping * car.angular_velocity),
                               -1.0, 1.0))
-        target_speed = min(self._target_speed(self._index, car.speed), self._speed_cap)
+        reckless = self._reckless_left > 0
+        target_speed = self._speed_cap if reckless else min(self._target_speed(self._index, car.speed), self._speed_cap)
         self._lost = off_centre > self._half_width or abs(alpha) > 0.6
         if self._lost:  # slow down until back on the road and aligned
             target_speed = min(target_speed, self.cfg.recovery_speed)
         gas = brake = 0.0
         if car.speed < target_speed:
-            gas = self._gas * (1.0 - 0.5 * abs(steer))  # rear-wheel drive: less gas when turning
+            pedal = 1.0 if reckless and not self._lost else self._gas
+            gas = pedal * (1.0 - 0.5 * abs(steer))  # rear-wheel drive: less gas when turning
         elif car.speed > target_speed + 2.0:
             brake = self._brake
         return np.array([steer, gas, brake], dtype=np.float32)
@@ -109,14 +115,23 @@ class ExpertDriver:
     def act(self, frame: np.ndarray) -> np.ndarray:
         if self.cfg.speed_change_prob > 0 and self._rng.random() < self.cfg.speed_change_prob:
             self._vary_speed()
+        if self._reckless_left > 0:
+            self._reckless_left -= 1
+        elif self.cfg.overspeed_prob > 0 and self._rng.random() < self.cfg.overspeed_prob:
+            self._reckless_left = self.cfg.overspeed_steps
         action = self.clean_action()
         if not self.noisy:
             return action
+        if self._stall_left > 0:  # standing where the drift-out left the car
+            self._stall_left -= 1
+            return np.array([0.0, 0.0, 1.0], dtype=np.float32)
         if self._drift_left == 0 and not self._lost and self._rng.random() < self.cfg.drift_prob:
             self._drift_left = self.cfg.drift_steps
             self._drift_steer = float(self._rng.choice([-1.0, 1.0]) * self._rng.uniform(0.6, 1.0))
         if self._drift_left > 0:
             self._drift_left -= 1
+            if self._drift_left == 0 and self.cfg.stall_prob > 0 and self._rng.random() < self.cfg.stall_prob:
+                self._stall_left = self.cfg.stall_steps
             return np.array([self._drift_steer, 1.0, 0.0], dtype=np.float32)
         self._noise = 0.9 * self._noise + np.sqrt(1 - 0.9 ** 2) * self.cfg.steer_noise * self._rng.standard_normal()
         action[0] = np.clip(action[0] + self._noise, -1.0, 1.0)
