@@ -121,3 +121,29 @@ def test_mismatched_checkpoints_are_refused_clearly(tmp_path):
         load_model(tmp_path / "junk.pt")
     with pytest.raises(CheckpointError, match="does not exist"):
         load_model(tmp_path / "none.pt")
+
+
+def test_pixel_weights_mark_the_indicator_strip_and_edges():
+    from worldplan.models.vae import HUD_ROWS, pixel_weights
+
+    x = torch.zeros(2, 3, 64, 64)
+    assert pixel_weights(x) is None  # the plain objective
+    x[:, 1, :, 32:] = 0.5  # one vertical edge between columns 31 and 32
+    w = pixel_weights(x, hud_weight=10.0, edge_weight=2.0)
+    assert w.shape == (2, 1, 64, 64)
+    assert torch.equal(w[0, 0, 10, 30:34], torch.tensor([1.0, 3.0, 3.0, 1.0]))  # both sides of the edge
+    assert (w[0, 0, -HUD_ROWS:, :5] == 10.0).all() and (w[0, 0, :-HUD_ROWS, :5] == 1.0).all()
+
+
+def test_free_bits_floor_the_kl_term_and_weights_change_only_the_fit():
+    from worldplan.models.vae import vae_loss
+
+    x, recon = torch.rand(4, 3, 64, 64), torch.rand(4, 3, 64, 64)
+    mu, logvar = torch.zeros(4, 16, requires_grad=True), torch.zeros(4, 16)
+    loss, mse, kl = vae_loss(recon, x, mu, logvar, kl_tolerance=0.5)
+    assert kl == 0 and torch.isclose(loss, mse + 0.5 * 16)  # floored at 0.5 nats a dimension
+    loss.backward()
+    assert (mu.grad == 0).all()  # below the floor the prior does not pull on z
+    weights = torch.full((4, 1, 64, 64), 2.0)
+    weighted, mse_w, _ = vae_loss(recon, x, mu.detach(), logvar, weights=weights)
+    assert torch.isclose(mse_w, mse) and torch.isclose(weighted, 2 * mse)  # mse stays comparable

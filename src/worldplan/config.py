@@ -136,6 +136,14 @@ class VaeConfig:
 
     n_z: int = param(32, "latent size N_z", choices=(32, 64))
     kl_weight: float = param(1.0, "weight of the KL term against the per-image summed MSE", low=0.0)
+    kl_tolerance: float = param(0.0, "free bits: the KL term is floored at this many nats per latent dimension "
+                                     "(World Models: 0.5), so z may keep detail the prior would squeeze out",
+                                low=0.0, high=10.0)
+    hud_weight: float = param(1.0, "reconstruction weight of the indicator strip (the bottom 8 of 64 rows: the "
+                                   "true-speed bar among them)", low=0.0, high=1000.0)
+    edge_weight: float = param(0.0, "extra reconstruction weight of pixels that differ from a neighbour (road "
+                                    "edges, the grass squares' borders, the strip's bars): weight 1 + this",
+                               low=0.0, high=1000.0)
 
 
 @dataclass

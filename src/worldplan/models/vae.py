@@ -78,11 +78,43 @@ def to_input(frames: torch.Tensor) -> torch.Tensor:
     return frames.permute(0, 3, 1, 2).float().div_(255.0)
 
 
-def vae_loss(recon: torch.Tensor, x: torch.Tensor, mu: torch.Tensor, logvar: torch.Tensor,
-             kl_weight: float = 1.0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Per-image summed MSE + kl_weight * KL(q(z|x) || N(0, I)), averaged over the batch.
+HUD_ROWS = 8  # the bottom 8 of 64 rows: the game's indicator strip (5/40 of the window), true speed among them
 
-    Returns (loss, mse, kl), each a scalar; mse is the per-image sum of squared errors."""
-    mse = F.mse_loss(recon, x, reduction="none").flatten(1).sum(1).mean()
+
+def pixel_weights(x: torch.Tensor, hud_weight: float = 1.0, edge_weight: float = 0.0,
+                  edge_threshold: float = 8 / 255) -> torch.Tensor | None:
+    """Reconstruction weight of every pixel of the targets x (B, 3, 64, 64), or None for all
+    ones: ``hud_weight`` on the indicator strip, and 1 + ``edge_weight`` on pixels that differ from
+    a neighbour by more than ``edge_threshold`` in some channel (road edges, the grass squares'
+    borders, the bars of the strip). Returns (B, 1, 64, 64)."""
+    if hud_weight == 1.0 and edge_weight == 0.0:
+        return None
+    weight = torch.ones(x.shape[0], 1, *x.shape[2:], dtype=x.dtype, device=x.device)
+    if edge_weight:
+        dx = (x[..., :, 1:] - x[..., :, :-1]).abs().amax(1, keepdim=True) > edge_threshold
+        dy = (x[..., 1:, :] - x[..., :-1, :]).abs().amax(1, keepdim=True) > edge_threshold
+        edge = torch.zeros_like(weight, dtype=torch.bool)
+        edge[..., :, 1:] |= dx
+        edge[..., :, :-1] |= dx
+        edge[..., 1:, :] |= dy
+        edge[..., :-1, :] |= dy
+        weight = weight + edge_weight * edge
+    if hud_weight != 1.0:
+        weight[..., -HUD_ROWS:, :] *= hud_weight
+    return weight
+
+
+def vae_loss(recon: torch.Tensor, x: torch.Tensor, mu: torch.Tensor, logvar: torch.Tensor,
+             kl_weight: float = 1.0, kl_tolerance: float = 0.0, weights: torch.Tensor | None = None
+             ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Per-image summed (weighted) squared error + kl_weight * max(KL, kl_tolerance * N_z), the
+    KL of q(z|x) against N(0, I) floored as World Models' "free bits" do; averaged over the batch.
+    ``weights`` (B, 1, H, W) from :func:`pixel_weights` or None.
+
+    Returns (loss, mse, kl), each a scalar; mse is the per-image sum of unweighted squared errors
+    (comparable across weightings) and kl the unfloored KL."""
+    squared = F.mse_loss(recon, x, reduction="none")
+    mse = squared.flatten(1).sum(1).mean()
+    fit = mse if weights is None else (squared * weights).flatten(1).sum(1).mean()
     kl = (-0.5 * (1 + logvar - mu.pow(2) - logvar.exp()).sum(1)).mean()
-    return mse + kl_weight * kl, mse, kl
+    return fit + kl_weight * kl.clamp_min(kl_tolerance * mu.shape[1]), mse, kl

@@ -196,7 +196,7 @@ def world_model_report(vae: ConvVAE, mdrnn: MDRNN, cfg: Config, train: SequenceS
     model = evaluate_mdrnn(mdrnn, test, cfg.mdrnn, cfg.train_mdrnn.batch_size)
     base = baselines(train, test, cfg.train_mdrnn.batch_size)
     return {
-        "vae": {"test_mse": evaluate_vae(vae, stack_frames(test_eps), cfg.vae.kl_weight)["mse"]},
+        "vae": {"test_mse": evaluate_vae(vae, stack_frames(test_eps), cfg.vae)["mse"]},
         "mdrnn": {"nll_per_dim": model["gmm"], "reward_mse": model["reward"], "reward_corr": model["reward_corr"],
                   "terminal_accuracy": model["terminal_accuracy"], "terminal_bce": model["terminal"]},
         "baselines": {"next_z_equals_z": {"nll_per_dim": base["copy_z"]["gmm"]},

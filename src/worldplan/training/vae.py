@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from worldplan.config import Config, check_and_write_run_config
+from worldplan.config import Config, VaeConfig, check_and_write_run_config
 from worldplan.data.dataset import Dataset, data_id
 from worldplan.models.checkpoint import load_model
-from worldplan.models.vae import ConvVAE, to_input, vae_loss
+from worldplan.models.vae import ConvVAE, pixel_weights, to_input, vae_loss
 from worldplan.training.data import load_split, stack_frames
 from worldplan.training.figures import image_rows, loss_curves
 from worldplan.training.logging import open_writer
@@ -25,12 +25,12 @@ PIXELS = 64 * 64 * 3
 class VaeObjective:
     """Batches of frames; the loss is the per-image MSE + KL objective."""
 
-    def __init__(self, train: torch.Tensor, test: torch.Tensor, batch_size: int, kl_weight: float,
+    def __init__(self, train: torch.Tensor, test: torch.Tensor, batch_size: int, vae: VaeConfig,
                  batches_per_epoch: int = 0):
         if len(train) == 0 or len(test) == 0:
             raise ValueError("the VAE needs frames on both sides of the train/test split")
         self.train, self.test = train, test
-        self.batch_size, self.kl_weight, self.cap = batch_size, kl_weight, batches_per_epoch
+        self.batch_size, self.vae, self.cap = batch_size, vae, batches_per_epoch
 
     def n_batches(self) -> int:
         n = math.ceil(len(self.train) / self.batch_size)
@@ -48,23 +48,31 @@ class VaeObjective:
     def loss(self, model: ConvVAE, batch) -> dict[str, torch.Tensor]:
         x, generator = batch
         recon, mu, logvar = model(x, generator=generator)
-        loss, mse, kl = vae_loss(recon, x, mu, logvar, self.kl_weight)
+        loss, mse, kl = objective(recon, x, mu, logvar, self.vae)
         return {"loss": loss, "mse": mse / PIXELS, "kl": kl}
 
     @torch.no_grad()
     def evaluate(self, model: ConvVAE) -> dict[str, float]:
-        return evaluate_vae(model, self.test, self.kl_weight)
+        return evaluate_vae(model, self.test, self.vae)
+
+
+def objective(recon: torch.Tensor, x: torch.Tensor, mu: torch.Tensor, logvar: torch.Tensor, vae: VaeConfig):
+    """The training loss of ``vae``'s settings: (loss, unweighted mse, kl)."""
+    return vae_loss(recon, x, mu, logvar, vae.kl_weight, vae.kl_tolerance,
+                    pixel_weights(x, vae.hud_weight, vae.edge_weight))
 
 
 @torch.no_grad()
-def evaluate_vae(model: ConvVAE, frames: torch.Tensor, kl_weight: float = 1.0, batch_size: int = 256) -> dict:
-    """Test metrics with the posterior mean: per-pixel MSE (frames in [0, 1]), KL and the loss."""
+def evaluate_vae(model: ConvVAE, frames: torch.Tensor, vae: VaeConfig | None = None, batch_size: int = 256) -> dict:
+    """Test metrics with the posterior mean: per-pixel MSE (frames in [0, 1], unweighted), KL and
+    the loss of ``vae``'s settings (default: the plain objective)."""
+    vae = vae or VaeConfig()
     sums = {"loss": 0.0, "mse": 0.0, "kl": 0.0}
     device = model_device(model)
     for start in range(0, len(frames), batch_size):
         x = to_input(frames[start:start + batch_size]).to(device)
         mu, logvar = model.encode(x)
-        loss, mse, kl = vae_loss(model.decode(mu), x, mu, logvar, kl_weight)
+        loss, mse, kl = objective(model.decode(mu), x, mu, logvar, vae)
         for key, value in (("loss", loss), ("mse", mse / PIXELS), ("kl", kl)):
             sums[key] += float(value) * len(x)
     return {k: v / len(frames) for k, v in sums.items()}
@@ -94,12 +102,12 @@ def train_vae(cfg: Config, data_dirs: list[Path], out: Path, skip_bad: bool = Fa
     model = ConvVAE(cfg.vae.n_z)
     if init is not None:
         model.load_state_dict(load_model(init, "vae", n_z=cfg.vae.n_z).state_dict())
-    task = VaeObjective(train, test, cfg.train_vae.batch_size, cfg.vae.kl_weight, cfg.train_vae.batches_per_epoch)
+    task = VaeObjective(train, test, cfg.train_vae.batch_size, cfg.vae, cfg.train_vae.batches_per_epoch)
     with open_writer(out) as writer:
         history = Trainer(model, task, cfg.train_vae, out, cfg.to_dict(), writer=writer, progress=progress,
                           log=log, data_id=data_id(dataset)).run()
     best = load_model(out / MODEL_FILE, "vae")
-    metrics = evaluate_vae(best, test, cfg.vae.kl_weight)
+    metrics = evaluate_vae(best, test, cfg.vae)
     result = {"vae": {"test_mse": metrics["mse"], "test_kl": metrics["kl"], "test_loss": metrics["loss"],
                       "epochs": len(history), "train_frames": len(train), "test_frames": len(test)}}
     reconstruction_figure(best, test, out / "reconstructions.png")
