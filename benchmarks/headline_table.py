@@ -47,6 +47,7 @@ ROWS = [  # (label, paths under --runs: the first that exists)
     (f"RHEA, tuned, with the value, horizon {h}", (f"{VALUE}-h{h}-seed0",)) for h in (5, 10, 20)] + [
     (f"RHEA, tuned, each action held {r} model step{'s' if r > 1 else ''}", (f"headline/repeat{r}-random",))
     for r in (1, 3)]
+VALUED = {ROWS[0][0]: True, ROWS[1][0]: False}  # rows that must (not) plan with the learned value
 SWEEPS = {  # legend -> {horizon: row label}
     "the thesis's best RHEA": {h: f"RHEA, thesis's best, horizon {h}" for h in (5, 15, 20, 30)}
     | {10: "RHEA, the thesis's best parameters"},
@@ -64,16 +65,23 @@ THESIS = [  # thesis table 5.6, random tracks
 ]
 
 
-def find(runs: Path, paths: tuple[str, ...]) -> tuple[str, dict] | None:
+def plans_with_value(run: dict) -> bool:
+    return float(run["config"].get("planner", {}).get("value_weight", 0.0)) > 0
+
+
+def find(runs: Path, label: str, paths: tuple[str, ...]) -> tuple[str, dict] | None:
     """(path, run) of the first of a row's runs that exists under ``runs`` (directory or compact
-    record)."""
+    record) and, for the rows about the value, planned with it (or without) as the label says."""
     for path in paths:
         for candidate in (runs / path, runs / f"{path}.json"):
             if candidate.exists():
                 try:
-                    return path, load_run(candidate, name=Path(path).name)
+                    run = load_run(candidate, name=Path(path).name)
                 except RecordError:
                     continue
+                if label in VALUED and plans_with_value(run) != VALUED[label]:
+                    continue  # e.g. a headline run from before the value was shipped
+                return path, run
     return None
 
 
@@ -95,7 +103,7 @@ def main() -> None:
     sources = [(args.runs, "")] + ([(args.previous, "previous/")] if args.previous else [])
     for runs, key in sources:
         for label, paths in ROWS:
-            hit = find(runs, paths)
+            hit = find(runs, label, paths)
             if hit is None:
                 continue
             path, run = hit

@@ -21,6 +21,7 @@ from pathlib import Path
 import torch
 
 from worldplan import pretrained
+from worldplan.evaluation.records import load_run
 from worldplan.models.checkpoint import load_model, read_checkpoint, save_model
 
 SECTION = "## Value head"
@@ -34,9 +35,19 @@ def main() -> None:
     parser.add_argument("--evidence", type=Path, required=True, help="paired.py's comparison (JSON) to quote")
     args = parser.parse_args()
     shipped, trained = read_checkpoint(pretrained.MDRNN), read_checkpoint(args.value / "model.pt")
+    if not trained["arch"].get("value_hidden"):
+        raise SystemExit(f"{args.value}/model.pt has no value head (run worldplan train-value first)")
     for name, tensor in shipped["state_dict"].items():
-        if not torch.equal(tensor.float(), trained["state_dict"][name].float()):
+        theirs = trained["state_dict"].get(name)
+        if theirs is None or not torch.equal(tensor.float(), theirs.float()):
             raise SystemExit(f"{args.value}/model.pt is not the shipped MDRNN with a value head: {name} differs")
+    result = json.loads(args.evidence.read_text())
+    measured = load_run(args.evidence.parent / f"{result['b']}.json")
+    planner = measured["config"]["planner"]
+    if (planner["value_weight"], planner["gamma"]) != (args.weight, args.gamma):
+        raise SystemExit(f"the evidence's run {result['b']} planned with value_weight {planner['value_weight']}, "
+                         f"gamma {planner['gamma']}, not {args.weight}, {args.gamma}")
+    seeds = [t["seed"] for t in measured["trials"]]
     value_cfg = json.loads((args.value / "eval.json").read_text())
     model = load_model(args.value / "model.pt", "mdrnn")
     config = shipped["config"] | {k: trained["config"][k] for k in ("value", "train_value")}
@@ -51,22 +62,21 @@ def main() -> None:
             text = text.replace("[planner]\n", f"[planner]\n{line}\n", 1)
     rhea.write_text(text)
 
-    result = json.loads(args.evidence.read_text())
     a, b = result["a_summary"], result["b_summary"]
     section = f"""{SECTION}
 
 `mdrnn.pt` holds a value head V(z, h) ({trained['arch']['value_hidden']} hidden units) fitted by
 `worldplan train-value` (`bash benchmarks/train_value.sh`, stages collect and train) to TD(lambda)
 returns (gamma {value_cfg['gamma']}, lambda {value_cfg['lam']}) of {value_cfg['train_steps']:,} real steps
-(76 new episodes: 60 driven at many speeds on tracks 2000..2059, 16 of the tuned RHEA's own
-driving on tracks 2100..2115), the LSTM and heads frozen. Held-out value MSE
+(the data of `benchmarks/train_value.sh`: mixed driving at many speeds and the tuned RHEA's own,
+on tracks outside every benchmark), the LSTM and heads frozen. Held-out value MSE
 {value_cfg['value_mse']:.0f} against the discounted returns (the mean return: {value_cfg['mean_return_mse']:.0f}),
 correlation {value_cfg['value_corr']:.3f}. All of `mdrnn.pt` is stored in float32 since the head was
 added (the LSTM and heads hold the float16 values they had).
 
 `rhea.toml` plans with it: `value_weight = {args.weight}`, `gamma = {args.gamma}`. On the same
-{result['tracks']} random tracks (0..{result['tracks'] - 1}) the tuned RHEA scored {a['mean']:.1f} +- {a['std']:.1f}
-without the value and {b['mean']:.1f} +- {b['std']:.1f} with it (paired difference
+{result['tracks']} random tracks (seeds {min(seeds)}..{max(seeds)}) the tuned RHEA scored
+{a['mean']:.1f} +- {a['std']:.1f} without the value and {b['mean']:.1f} +- {b['std']:.1f} with it (paired difference
 {result['difference_mean']:+.1f} +- {result['difference_se']:.1f}, median {result['difference_median']:+.1f});
 tracks below 0: {a['below_0']} -> {b['below_0']}; tracks where the car stood still for over 100
 steps: {a['still_over_100']} -> {b['still_over_100']}; ms per decision x{result['ms_ratio']:.2f}.

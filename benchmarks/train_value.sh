@@ -32,8 +32,10 @@ mkdir -p "$RUNS"
 
 if [[ " $STAGES " == *" collect "* ]]; then
   "$WP" collect --config benchmarks/pretrained-speed.toml --episodes 60 --seed 2000 --out "$DATA-speed" --no-progress
+  # the tuned RHEA as it was before the value was shipped (its own driving is what the value judges)
   "$WP" collect --config $SHIPPED/rhea.toml --policy agent --start mixed --episodes 16 --workers 2 --seed 2100 \
     --set collect.agent_vae=$SHIPPED/vae.pt --set collect.agent_mdrnn=$SHIPPED/mdrnn.pt \
+    --set planner.value_weight=0 --set planner.gamma=0.95 \
     --set collect.max_steps=1000 --out "$DATA-agent" --no-progress
 fi
 if [[ " $STAGES " == *" train "* ]]; then

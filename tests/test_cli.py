@@ -121,3 +121,18 @@ def test_a_value_weight_without_a_value_head_is_one_line_error(command, tmp_path
     assert main(argv) == 2
     err = [line for line in capsys.readouterr().err.splitlines() if "error" in line]
     assert len(err) == 1 and "no value head" in err[0] and "train-value" in err[0], err
+
+
+@pytest.mark.parametrize("command", ["train-vae", "probe"])
+def test_a_dataset_too_small_to_split_is_a_one_line_error(command, tmp_path, capsys, tiny_checkpoints):
+    from test_episode import make_episode
+
+    from worldplan.data.episode import save_episode
+
+    (tmp_path / "data").mkdir()
+    save_episode(make_episode(), tmp_path / "data" / "ep_000000.npz")
+    vae, mdrnn = tiny_checkpoints
+    models = ["--vae", str(vae), "--mdrnn", str(mdrnn)] if command == "probe" else []
+    assert main([command, "--preset", "tiny", str(tmp_path / "data"), *models, "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "need at least 2 episodes" in err[0], err

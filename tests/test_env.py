@@ -194,6 +194,21 @@ def test_the_fast_renderer_draws_the_stock_games_frames(seed, start, policy, ste
     assert np.array_equal(fast, _raw_frames("stock", seed, start, policy, steps))
 
 
+def test_the_fast_renderer_matches_over_resets_of_one_env():
+    """The collector's case: one env, track after track (the road's vertices are restacked)."""
+    cfg = load_config()
+    envs = {}
+    for renderer in ("fast", "stock"):
+        cfg.env.renderer = renderer
+        envs[renderer] = make_env(cfg.env)
+    for seed, start in ((21, "grass"), (22, "random"), (21, "default")):
+        for env in envs.values():
+            env.reset(seed=seed, options={"start": start})
+            for _ in range(15):
+                env.step(np.array([0.4, 0.6, 0.0], dtype=np.float32))
+        assert np.array_equal(envs["fast"].raw_frame, envs["stock"].raw_frame), (seed, start)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("seed, start, policy", [(2, "default", "expert"), (9, "random", "brownian"),
                                                  (13, "corner", "noisy_expert")])
@@ -212,7 +227,8 @@ def test_a_grass_start_puts_the_car_off_the_road_facing_any_way(env):
         frame, info = env.reset(seed=seed, options={"start": "grass"})
         labels.reset()
         speed, grass, angle, offset = labels()
-        assert grass == 4 and abs(offset) > 1.2 and speed < 1, (seed, grass, offset)
+        assert grass == 4 and abs(offset) > 1.4 and speed < 1, (seed, grass, offset)
+        assert env.tiles[0] == 0 and info["zoom_reward"] == pytest.approx(-0.1 * env.cfg.zoom_frames)  # no tile
         headings.append(angle)
         env.step(np.array([0.0, 1.0, 0.0], dtype=np.float32))  # it drives like any car
     again, _ = env.reset(seed=0, options={"start": "grass"})

@@ -144,6 +144,12 @@ def test_free_bits_floor_the_kl_term_and_weights_change_only_the_fit():
     assert kl == 0 and torch.isclose(loss, mse + 0.5 * 16)  # floored at 0.5 nats a dimension
     loss.backward()
     assert (mu.grad == 0).all()  # below the floor the prior does not pull on z
+    mixed = torch.zeros(4, 16)
+    mixed[0] = 3.0  # one image far above the floor, three at 0: each is floored on its own
+    _, _, kl_mixed = vae_loss(recon, x, mixed, logvar)
+    floored, _, _ = vae_loss(recon, x, mixed, logvar, kl_tolerance=0.5)
+    assert torch.isclose(floored, mse + (4.5 * 16 + 3 * 0.5 * 16) / 4)
+    assert torch.isclose(kl_mixed, torch.tensor(4.5 * 16 / 4))
     weights = torch.full((4, 1, 64, 64), 2.0)
     weighted, mse_w, _ = vae_loss(recon, x, mu.detach(), logvar, weights=weights)
     assert torch.isclose(mse_w, mse) and torch.isclose(weighted, 2 * mse)  # mse stays comparable

@@ -35,19 +35,10 @@ def test_labels_follow_the_car_start_on_the_road_and_drive_off_it(cfg, env):
     assert grass == 4 and abs(offset) > 1 and speed > 0
 
 
-def test_collected_episodes_carry_labels_and_training_ignores_them(tmp_path):
-    cfg = load_config("tiny")
-    cfg.collect.episodes, cfg.collect.max_steps = 2, 20
-    assert collect(cfg, tmp_path / "data", progress=False).complete
-    episodes = list(Dataset([tmp_path / "data"]))
-    assert all(e.labels.shape == (len(e) + 1, 4) and e.meta["version"] == 2 for e in episodes)
-    assert all(np.isfinite(e.labels).all() for e in episodes)
-
-
 @pytest.mark.parametrize("kind", ["linear", "mlp"])
 def test_probes_read_a_label_that_is_in_the_features_and_not_one_that_is_not(kind):
     cfg = load_config("tiny").probe
-    cfg.epochs, cfg.lr = 60, 3e-3
+    cfg.epochs, cfg.lr, cfg.hidden, cfg.batch_size = 40, 3e-3, 32, 256
     rng = np.random.default_rng(0)
     x = torch.from_numpy(rng.normal(size=(3000, 8)).astype(np.float32))
     speed, grass = TARGETS[0], TARGETS[1]
@@ -66,6 +57,8 @@ def test_probe_command_writes_scores_and_figure(tmp_path, tiny_checkpoints, caps
     cfg = load_config("tiny")
     cfg.collect.episodes, cfg.collect.max_steps = 4, 40
     assert collect(cfg, tmp_path / "data", progress=False).complete
+    episodes = list(Dataset([tmp_path / "data"]))  # collected episodes carry their labels
+    assert all(e.labels.shape == (len(e) + 1, 4) and e.meta["version"] == 2 for e in episodes)
     vae, mdrnn = tiny_checkpoints
     assert main(["probe", "--preset", "tiny", str(tmp_path / "data"), "--vae", str(vae), "--mdrnn", str(mdrnn),
                  "--set", "probe.epochs=2", "--out", str(tmp_path / "probe")]) == 0

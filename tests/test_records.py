@@ -45,3 +45,10 @@ def test_empty_or_foreign_records_are_refused(tmp_path):
     (tmp_path / "x.json").write_text("[1, 2]")
     with pytest.raises(RecordError, match="not a benchmark record"):
         load_run(tmp_path / "x.json")
+
+
+def test_a_record_whose_trials_lack_a_field_is_refused(tmp_path):
+    run = load_run(write_run(tmp_path / "a", [1.0, 2.0]))
+    del run["trials"][1]["ms_per_decision_p50"]
+    with pytest.raises(RecordError, match="lacks one of"):
+        load_run(save_record(run, tmp_path / "a.json"))

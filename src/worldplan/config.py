@@ -94,9 +94,9 @@ class ExpertConfig:
     drift_prob: float = param(0.004, "noisy_expert: chance per step of starting a drift-out", low=0.0, high=1.0)
     drift_steps: int = param(15, "noisy_expert: length of a drift-out (hard steer and full gas) in steps",
                              low=1)
-    stall_prob: float = param(0.0, "noisy_expert: chance that a drift-out ends in a stop on the spot (brake "
-                                   "until standing, wait stall_steps, then drive back to the road)", low=0.0, high=1.0)
-    stall_steps: int = param(60, "noisy_expert: steps a stall after a drift-out lasts", low=1)
+    stall_prob: float = param(0.0, "noisy_expert: chance that a drift-out ends in a stall on the spot (full "
+                                   "brake for stall_steps steps, then drive back to the road)", low=0.0, high=1.0)
+    stall_steps: int = param(60, "noisy_expert: steps of full brake a stall after a drift-out lasts", low=1)
     overspeed_prob: float = param(0.0, "chance per step of starting a reckless stretch: full gas up to the speed "
                                        "cap, no braking for corners, so corners are entered too fast; once off "
                                        "the road it brakes and drives back (recorded)", low=0.0, high=1.0)
@@ -136,8 +136,9 @@ class VaeConfig:
 
     n_z: int = param(32, "latent size N_z", choices=(32, 64))
     kl_weight: float = param(1.0, "weight of the KL term against the per-image summed MSE", low=0.0)
-    kl_tolerance: float = param(0.0, "free bits: the KL term is floored at this many nats per latent dimension "
-                                     "(World Models: 0.5), so z may keep detail the prior would squeeze out",
+    kl_tolerance: float = param(0.0, "free bits: each image's KL is floored at this many nats per latent "
+                                     "dimension times N_z (World Models: 0.5), so z may keep detail the prior "
+                                     "would squeeze out",
                                 low=0.0, high=10.0)
     hud_weight: float = param(1.0, "reconstruction weight of the indicator strip (the bottom 8 of 64 rows: the "
                                    "true-speed bar among them)", low=0.0, high=1000.0)

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from worldplan.config import ConfigError
 from worldplan.data.episode import Episode, EpisodeFileError, episode_index, load_episode, read_meta
 
 
@@ -37,7 +38,7 @@ class Dataset:
     def __init__(self, dirs: Sequence[Path | str], skip_bad: bool = False,
                  warn: Callable[[str], None] = _stderr):
         if not dirs:
-            raise ValueError("no dataset directory given")
+            raise ConfigError("no dataset directory given")
         self.skip_bad = skip_bad
         self._warn = warn
         self.skipped: list[EpisodeFileError] = []

@@ -26,8 +26,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium.envs.box2d.car_dynamics import Car
-from gymnasium.envs.box2d.car_racing import CarRacing
+from gymnasium.envs.box2d.car_racing import TRACK_WIDTH, CarRacing
 from PIL import Image
 
 from worldplan.config import START_MODES, EnvConfig
@@ -37,7 +36,7 @@ NO_OP = np.zeros(3, dtype=np.float32)
 ACTION_LOW = np.array([-1.0, 0.0, 0.0], dtype=np.float32)
 ACTION_HIGH = np.array([1.0, 1.0, 1.0], dtype=np.float32)
 RAW_SIZE = 96
-GRASS_CLEARANCE = 40 / 6.0  # the game's TRACK_WIDTH: centre line to road edge, in world units
+TRACK_HALF_WIDTH = TRACK_WIDTH  # the game's TRACK_WIDTH is the distance from the centre line to the road edge
 
 
 def resize_frame(raw: np.ndarray, size: int) -> np.ndarray:
@@ -77,6 +76,7 @@ class StartableCarRacing(CarRacing):
         self.corner_lead = corner_lead
         self.start_tile = 0
         self._start_request: str | int = "default"
+        self._lent_start: tuple | None = None  # track[0] while a grass start lends it the car's pose
         if renderer not in ("stock", "fast"):
             raise ValueError(f"renderer must be 'stock' or 'fast', got {renderer!r}")
         self._road_renderer = RoadRenderer() if renderer == "fast" else None
@@ -92,26 +92,29 @@ class StartableCarRacing(CarRacing):
         if not (isinstance(start, (int, np.integer)) or start in START_MODES):
             raise ValueError(f"start must be one of {', '.join(START_MODES)} or a tile index, got {start!r}")
         self._start_request = start
-        frame, info = super().reset(seed=seed, options=options)
-        if start == "grass":
-            self._put_car_on_grass()
-            frame = self.step(None)[0]  # the frame with the car where it now is (no time passes)
-        return frame, info
+        try:
+            return super().reset(seed=seed, options=options)
+        finally:  # a grass start lent track[0] the car's pose for the parent's Car(...): give it back
+            if self._lent_start is not None:
+                self.track[0], self._lent_start = self._lent_start, None
 
-    def _put_car_on_grass(self) -> None:
-        """Move the new car off the road beside the start tile: 1.5 to 4 road half-widths to a side
-        drawn at random, clear of every part of the track, with its heading drawn uniformly."""
+    def _grass_pose(self) -> tuple[float, float, float]:
+        """(heading, x, y) off the road beside the start tile: 1.5 to 4 road half-widths from the
+        centre line to a side drawn at random, at least 1.5 half-widths from every centre-line
+        point (the best of 20 tries if none is), heading drawn uniformly."""
         centre = np.array([(t[2], t[3]) for t in self.track])
-        x, y = centre[0]
         beta = self.track[0][1]
         across = np.array([np.cos(beta), np.sin(beta)])  # perpendicular to the road at the start tile
+        best, clearance = centre[0], -1.0
         for _ in range(20):
             side = self.np_random.choice([-1.0, 1.0])
-            spot = np.array([x, y]) + side * self.np_random.uniform(1.5, 4.0) * GRASS_CLEARANCE * across
-            if np.linalg.norm(centre - spot, axis=1).min() > 1.3 * GRASS_CLEARANCE:
+            spot = centre[0] + side * self.np_random.uniform(1.5, 4.0) * TRACK_HALF_WIDTH * across
+            gap = float(np.linalg.norm(centre - spot, axis=1).min())
+            if gap > clearance:
+                best, clearance = spot, gap
+            if gap > 1.5 * TRACK_HALF_WIDTH:
                 break
-        self.car.destroy()
-        self.car = Car(self.world, float(self.np_random.uniform(-np.pi, np.pi)), float(spot[0]), float(spot[1]))
+        return float(self.np_random.uniform(-np.pi, np.pi)), float(best[0]), float(best[1])
 
     def _choose_start(self, n_tiles: int) -> int:
         start = self._start_request
@@ -138,6 +141,9 @@ class StartableCarRacing(CarRacing):
             for i, tile in enumerate(self.road):
                 tile.idx = i
         self.start_tile = k
+        if self._start_request == "grass":  # the parent creates the car from track[0][1:4]
+            heading, x, y = self._grass_pose()
+            self._lent_start, self.track[0] = self.track[0], (self.track[0][0], heading, x, y)
         return True
 
 

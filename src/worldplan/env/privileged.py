@@ -15,9 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from worldplan.env.car_racing import CarRacingEnv, StartableCarRacing
-
-TRACK_HALF_WIDTH = 40 / 6.0  # gymnasium's TRACK_WIDTH (40 / SCALE): centre line to road edge
+from worldplan.env.car_racing import TRACK_HALF_WIDTH, CarRacingEnv, StartableCarRacing
 
 
 def _frozen(array: np.ndarray) -> np.ndarray:

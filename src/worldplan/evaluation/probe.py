@@ -202,6 +202,12 @@ def probe_figure(results: dict, test: ProbeData, speed: dict[str, torch.Tensor],
     return save_figure(fig, path)
 
 
+def _shown(path: Path) -> str:
+    """A path as a record shows it: relative to the working directory when under it."""
+    path = Path(path).resolve()
+    return str(path.relative_to(Path.cwd())) if path.is_relative_to(Path.cwd()) else str(path)
+
+
 def run_probe(cfg: Config, data_dirs: list[Path], vae_path: Path, mdrnn_path: Path, out: Path,
               skip_bad: bool = False, log=print) -> dict:
     """Fit every probe on the labelled episodes of ``data_dirs``; write ``probe.json`` and
@@ -225,7 +231,7 @@ def run_probe(cfg: Config, data_dirs: list[Path], vae_path: Path, mdrnn_path: Pa
     vae, mdrnn = load_world_model(vae_path, mdrnn_path)
     vae.eval(), mdrnn.eval()
     train, test = probe_data(vae, mdrnn, labelled[0]), probe_data(vae, mdrnn, labelled[1])
-    results = {"vae": str(vae_path), "mdrnn": str(mdrnn_path), "data": [str(d) for d in data_dirs],
+    results = {"vae": _shown(vae_path), "mdrnn": _shown(mdrnn_path), "data": [_shown(d) for d in data_dirs],
                "train_episodes": len(labelled[0]), "test_episodes": len(labelled[1]),
                "train_frames": len(train.z), "test_frames": len(test.z), "config": asdict(c),
                "targets": {}}

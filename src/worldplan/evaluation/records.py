@@ -18,7 +18,12 @@ from worldplan.files import read_json_lines
 
 TRIAL_FIELDS = ("trial", "seed", "score", "tiles_visited", "track_tiles", "steps", "ms_per_decision_p50",
                 "longest_still_steps", "grass_steps", "seconds")
+REQUIRED = ("trial", "seed", "score", "ms_per_decision_p50")  # what every table reads
 TIME_PARTS = ("encode", "plan", "sync", "game", "episode")
+
+
+def _complete(trial) -> bool:
+    return isinstance(trial, dict) and all(isinstance(trial.get(k), (int, float)) for k in REQUIRED)
 
 
 class RecordError(ValueError):
@@ -36,9 +41,10 @@ def load_run(path: Path | str, name: str | None = None) -> dict:
             raise RecordError(f"{path}: not a benchmark record ({err})") from None
         if not isinstance(record, dict) or not isinstance(record.get("trials"), list) or not record["trials"]:
             raise RecordError(f"{path}: not a benchmark record (no trials)")
+        if not all(_complete(t) for t in record["trials"]):
+            raise RecordError(f"{path}: a trial lacks one of {', '.join(REQUIRED)}")
         return record | {"name": name} if name else record
-    lines = [t for t in read_json_lines(path / "trials.jsonl")
-             if isinstance(t.get("trial"), int) and isinstance(t.get("score"), (int, float))]
+    lines = [t for t in read_json_lines(path / "trials.jsonl") if _complete(t)]
     if not lines:
         raise RecordError(f"{path}: no finished trials")
     trials = sorted(({k: t[k] for k in TRIAL_FIELDS if k in t} for t in lines), key=lambda t: t["trial"])

@@ -107,14 +107,14 @@ def pixel_weights(x: torch.Tensor, hud_weight: float = 1.0, edge_weight: float =
 def vae_loss(recon: torch.Tensor, x: torch.Tensor, mu: torch.Tensor, logvar: torch.Tensor,
              kl_weight: float = 1.0, kl_tolerance: float = 0.0, weights: torch.Tensor | None = None
              ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Per-image summed (weighted) squared error + kl_weight * max(KL, kl_tolerance * N_z), the
-    KL of q(z|x) against N(0, I) floored as World Models' "free bits" do; averaged over the batch.
-    ``weights`` (B, 1, H, W) from :func:`pixel_weights` or None.
+    """Per-image summed (weighted) squared error + kl_weight * max(KL, kl_tolerance * N_z): each
+    image's KL of q(z|x) against N(0, I), floored per image as World Models' "free bits" do;
+    averaged over the batch. ``weights`` (B, 1, H, W) from :func:`pixel_weights` or None.
 
     Returns (loss, mse, kl), each a scalar; mse is the per-image sum of unweighted squared errors
     (comparable across weightings) and kl the unfloored KL."""
     squared = F.mse_loss(recon, x, reduction="none")
     mse = squared.flatten(1).sum(1).mean()
     fit = mse if weights is None else (squared * weights).flatten(1).sum(1).mean()
-    kl = (-0.5 * (1 + logvar - mu.pow(2) - logvar.exp()).sum(1)).mean()
-    return fit + kl_weight * kl.clamp_min(kl_tolerance * mu.shape[1]), mse, kl
+    kl = -0.5 * (1 + logvar - mu.pow(2) - logvar.exp()).sum(1)  # (B,)
+    return fit + kl_weight * kl.clamp_min(kl_tolerance * mu.shape[1]).mean(), mse, kl.mean()

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from worldplan.config import ConfigError
 from worldplan.data.dataset import Dataset
 from worldplan.data.episode import Episode
 from worldplan.models.vae import ConvVAE
@@ -30,7 +31,7 @@ def load_split(dataset: Dataset, test_fraction: float, seed: int) -> tuple[list[
     episodes of the others on the test side. Single-episode directories train, unless that would
     leave nothing to test on, in which case all episodes are split together."""
     if len(dataset) < 2:
-        raise ValueError(f"need at least 2 episodes to hold some out for testing, the dataset has {len(dataset)}")
+        raise ConfigError(f"need at least 2 episodes to hold some out for testing, the dataset has {len(dataset)}")
     groups: dict[Path, list[int]] = {}
     for i, ref in enumerate(dataset.episodes):
         groups.setdefault(ref.path.parent, []).append(i)
@@ -94,7 +95,7 @@ class SequenceSampler:
         self.dropped = len(episodes) - len(self.episodes)
         if not self.episodes:
             longest = max((len(e) for e in episodes), default=0)
-            raise ValueError(f"no episode is as long as train_mdrnn.seq_len={seq_len} (longest: {longest} steps)")
+            raise ConfigError(f"no episode is as long as train_mdrnn.seq_len={seq_len} (longest: {longest} steps)")
 
     def windows(self, rng: np.random.Generator) -> list[tuple[int, int]]:
         """(episode, start) pairs covering each episode about once, at random offsets, shuffled."""

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from worldplan.config import Config, VaeConfig, check_and_write_run_config
+from worldplan.config import Config, ConfigError, VaeConfig, check_and_write_run_config
 from worldplan.data.dataset import Dataset, data_id
 from worldplan.models.checkpoint import load_model
 from worldplan.models.vae import ConvVAE, pixel_weights, to_input, vae_loss
@@ -28,7 +28,7 @@ class VaeObjective:
     def __init__(self, train: torch.Tensor, test: torch.Tensor, batch_size: int, vae: VaeConfig,
                  batches_per_epoch: int = 0):
         if len(train) == 0 or len(test) == 0:
-            raise ValueError("the VAE needs frames on both sides of the train/test split")
+            raise ConfigError("the VAE needs frames on both sides of the train/test split")
         self.train, self.test = train, test
         self.batch_size, self.vae, self.cap = batch_size, vae, batches_per_epoch
 
