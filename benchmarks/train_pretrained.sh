@@ -14,6 +14,7 @@
 #   8. a round of the planner's own driving (the iterative trainer's idea, thesis 7.1): the tuned
 #      RHEA on that model drives 32 episodes, and the MDRNN is fine-tuned on all three datasets
 #   9. the model tests of the final MDRNN, and export it (the planner parameters of stage 6 are kept)
+#  10. the value head: bash benchmarks/train_value.sh, then python benchmarks/ship_value.py (docs/results.md)
 # Training runs on CUDA when torch sees a GPU (train_*.device=auto) and says which it used.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -65,7 +66,7 @@ timed export .venv/bin/python benchmarks/export_pretrained.py --work "$WORK" --m
 timed collect-agent1 "$WP" collect --config src/worldplan/pretrained/rhea.toml --policy agent --start mixed \
   --episodes 32 --workers 2 --seed 1300 --set collect.agent_vae=src/worldplan/pretrained/vae.pt \
   --set collect.agent_mdrnn=src/worldplan/pretrained/mdrnn.pt --set collect.max_steps=1000 --out "$DATA-agent1" \
-  --no-progress
+  --set planner.value_weight=0 --set planner.gamma=0.95 --no-progress
 [ -f "$WORK/mdrnn-agent1/eval.json" ] || timed fine-tune-agent1 "$WP" train-mdrnn --config "$CONFIG" "$DATA" \
   "$DATA-speed" "$DATA-agent1" --vae "$WORK/vae/model.pt" --init "$WORK/mdrnn-speed/model.pt" \
   --out "$WORK/mdrnn-agent1" "${FINE_TUNE[@]}" --no-progress
@@ -73,4 +74,5 @@ timed collect-agent1 "$WP" collect --config src/worldplan/pretrained/rhea.toml -
   --vae "$WORK/vae/model.pt" --mdrnn "$WORK/mdrnn-agent1/model.pt" --out "$WORK/model_test-agent1" || true
 timed export-agent1 .venv/bin/python benchmarks/export_pretrained.py --work "$WORK" --mdrnn-run mdrnn-agent1 \
   --model-test model_test-agent1 --tuned-with mdrnn-speed --data "$DATA" "$DATA-speed" "$DATA-agent1"
-echo "[$(stamp)] done: src/worldplan/pretrained/ holds the model, its card and the tuned planner configs"
+echo "[$(stamp)] done: src/worldplan/pretrained/ holds the model, its card and the tuned planner configs;"
+echo "  its value head: bash benchmarks/train_value.sh, then python benchmarks/ship_value.py (docs/results.md)"
