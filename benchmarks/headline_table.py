@@ -3,7 +3,7 @@
     python benchmarks/headline_table.py                          # live runs under runs/
     python benchmarks/headline_table.py --runs benchmarks/results --out /tmp/table   # committed records only
     python benchmarks/headline_table.py --save benchmarks/results  # write compact records of the live runs
-    python benchmarks/headline_table.py --previous runs-old       # also an earlier model's rows
+    python benchmarks/headline_table.py --previous runs/headline-speed   # also an earlier model's rows
 
 Each row is a run of ``benchmarks/headline.sh`` (``headline/<row>-<tracks>``) or
 ``benchmarks/train_value.sh`` (``value/...``) under ``--runs``: a ``worldplan benchmark`` output
@@ -72,8 +72,9 @@ def plans_with_value(run: dict) -> bool:
 def find(runs: Path, label: str, paths: tuple[str, ...]) -> tuple[str, dict] | None:
     """(path, run) of the first of a row's runs that exists under ``runs`` (directory or compact
     record) and, for the rows about the value, planned with it (or without) as the label says."""
-    for path in paths:
-        for candidate in (runs / path, runs / f"{path}.json"):
+    for path in paths:  # under runs/ as the scripts lay them out, or a headline.sh OUT directory's rows
+        name = Path(path).name
+        for candidate in (runs / path, runs / f"{path}.json", runs / name, runs / f"{name}.json"):
             if candidate.exists():
                 try:
                     run = load_run(candidate, name=Path(path).name)
@@ -92,8 +93,9 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=None, help="default: RUNS/headline")
     parser.add_argument("--save", type=Path, metavar="DIR",
                         help="write each row's compact record to DIR/<path>.json (commit them: benchmarks/results)")
-    parser.add_argument("--previous", type=Path, help="runs of an earlier shipped model (headline.sh with OUT=...): "
-                                                      "its mean score per row goes in a column of its own")
+    parser.add_argument("--previous", type=Path, help="runs of an earlier shipped model (headline.sh with OUT=DIR, "
+                                                      "or a --save directory): its mean score per row goes in a "
+                                                      "column of its own")
     parser.add_argument("--previous-label", default="previous model",
                         help="the heading of that column")
     args = parser.parse_args()
