@@ -3,7 +3,9 @@
 ``benchmarks/train_pretrained.sh`` trains it from nothing on a 2-core CPU and
 ``benchmarks/export_pretrained.py`` writes this folder: ``vae.pt`` and ``mdrnn.pt`` (half-precision
 weights, loaded into float32 models), ``rhea.toml`` / ``rmhc.toml`` (the NTBEA-tuned planner
-parameters) and ``CARD.md`` (data, configuration, training time, test metrics). ``play``,
+parameters) and ``CARD.md`` (data, configuration, training time, test metrics);
+``benchmarks/ship_value.py`` then adds the value head to ``mdrnn.pt`` (stored in float32 since)
+and the value's weight to ``rhea.toml``. ``play``,
 ``benchmark``, ``test-model``, ``test-planner`` and ``tune`` use it when no ``--vae/--mdrnn`` is given.
 """
 
