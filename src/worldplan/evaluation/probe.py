@@ -236,6 +236,7 @@ def run_probe(cfg: Config, data_dirs: list[Path], vae_path: Path, mdrnn_path: Pa
                "train_frames": len(train.z), "test_frames": len(test.z), "config": asdict(c),
                "targets": {}}
     speed = {}
+    features_of = {f: (train.features(f), test.features(f)) for f in FEATURES}  # built once, not per probe
     for target in TARGETS:
         entry = results["targets"][target.name] = {"kind": target.kind, "doc": target.doc}
         for features in FEATURES:
@@ -245,8 +246,8 @@ def run_probe(cfg: Config, data_dirs: list[Path], vae_path: Path, mdrnn_path: Pa
                 if seen.sum() < 2 or scored.sum() < 2:
                     raise ConfigError(f"probe: too few frames for {target.name} ({int(seen.sum())} training, "
                                       f"{int(scored.sum())} test); collect more episodes")
-                prediction = fit_probe(kind, target, train.features(features)[seen], train.targets[target.name][seen],
-                                       test.features(features)[scored], c)
+                x_train, x_test = features_of[features]
+                prediction = fit_probe(kind, target, x_train[seen], train.targets[target.name][seen], x_test[scored], c)
                 metrics = score(target, prediction, test.targets[target.name][scored]) | {"frames": int(scored.sum())}
                 entry[features][kind] = metrics
                 log(f"  {target.name:<9}{kind:>7} on {features:<4} {headline(target, metrics):7.3f}")
