@@ -1,5 +1,6 @@
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -11,6 +12,13 @@ def test_presets_exist_and_resolve():
     assert {"tiny", "thesis"} <= set(preset_names())
     assert load_config("tiny").collect.max_steps < load_config("thesis").collect.max_steps
     assert load_config("thesis").collect.episodes == 10000
+
+
+@pytest.mark.parametrize("path", sorted(Path(__file__).parents[1].glob("benchmarks/**/*.toml")), ids=lambda p: p.name)
+def test_every_benchmark_config_loads(path):
+    """The recipes of the benchmarks (the shipped models' training configs among them) name only
+    real keys with valid values."""
+    load_config(config_file=path)
 
 
 def test_overrides_apply_in_order_and_parse_toml_values(tmp_path):

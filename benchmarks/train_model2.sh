@@ -1,0 +1,77 @@
+#!/usr/bin/env bash
+# The second world model (issue 17), trained from nothing with the project's own commands and
+# judged by driving, every stage resumable (rerun the script and it goes on where it stopped):
+#
+#   1. collect  320 episodes of benchmarks/pretrained2.toml (tracks 7000..7319): the expert at many
+#               speeds, reckless corner entries and the braking that saves them, drift-outs that
+#               stall on the grass, Brownian with exclusive pedals; road, corner and grass starts
+#   2. vae      the ConvVAE with the objective that keeps the speed bar in z (HUD strip x10, edges
+#               x2, free bits 0.5: benchmarks/vae_variants.sh)
+#   3. mdrnn    the MDRNN (512 units, sequences of 500) on its z
+#   4. test     the scripted model tests
+#   5. value    the value head on the frozen MDRNN (the same episodes)
+#   6. probe    what its z and h know (benchmarks/probe.sh: the same labelled episodes as the shipped model's)
+#   7. select   the proxy: the shipped planner parameters (src/worldplan/pretrained/rhea.toml, with
+#               the value) on SELECT random tracks outside every benchmark (8000..), this model and
+#               the shipped one side by side, one worker each, then the paired comparison
+#   8. benchmark  100 random tracks 0..99, paired with the shipped model's committed record
+#
+#   bash benchmarks/train_model2.sh
+#   STAGES="select benchmark" bash benchmarks/train_model2.sh
+#   VAE=benchmarks/models/model2/vae.pt MDRNN=benchmarks/models/model2/mdrnn.pt STAGES=benchmark \
+#     bash benchmarks/train_model2.sh        # the committed weights of this recipe, without training
+# Training runs on CUDA when torch sees a GPU (train_*.device=auto).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+WP=${WP:-.venv/bin/worldplan}
+CONFIG=benchmarks/pretrained2.toml
+DATA=${DATA:-data/model2}
+WORK=${WORK:-runs/model2}
+STAGES=${STAGES:-collect vae mdrnn test value probe select benchmark}
+SELECT=${SELECT:-20}
+SHIPPED=src/worldplan/pretrained
+BASELINE=${BASELINE:-benchmarks/results/value/rhea-value0.1-seed0.json}   # the shipped model, tracks 0..99
+mkdir -p "$WORK"
+has() { [[ " $STAGES " == *" $1 "* ]]; }
+timed() {  # timed NAME command...: run, append the wall time to $WORK/timings.tsv
+  local name=$1; shift
+  local start; start=$(date +%s)
+  "$@"
+  echo -e "$name\t$(( $(date +%s) - start ))\t$(date -u +%FT%TZ)" >> "$WORK/timings.tsv"
+}
+VAE=${VAE:-$WORK/vae/model.pt}
+MDRNN=${MDRNN:-$WORK/value/model.pt}   # the MDRNN with its value head
+
+has collect && timed collect "$WP" collect --config "$CONFIG" --out "$DATA" --no-progress
+if has vae && [ ! -f "$WORK/vae/eval.json" ]; then
+  timed train-vae "$WP" train-vae --config "$CONFIG" "$DATA" --out "$WORK/vae" --no-progress
+fi
+if has mdrnn && [ ! -f "$WORK/mdrnn/eval.json" ]; then
+  timed train-mdrnn "$WP" train-mdrnn --config "$CONFIG" "$DATA" --vae "$WORK/vae/model.pt" --out "$WORK/mdrnn" \
+    --no-progress
+fi
+if has test && [ ! -f "$WORK/model_test/model_test.json" ]; then
+  # a failed rank order is a finding, not a stop
+  timed test-model "$WP" test-model --vae "$WORK/vae/model.pt" --mdrnn "$WORK/mdrnn/model.pt" --out "$WORK/model_test" || true
+fi
+if has value && [ ! -f "$WORK/value/eval.json" ]; then
+  timed train-value "$WP" train-value "$DATA" --vae "$WORK/vae/model.pt" --mdrnn "$WORK/mdrnn/model.pt" \
+    --set value.gamma=0.99 --out "$WORK/value" --no-progress
+fi
+if has probe && [ ! -f "$WORK/probe/probe.json" ]; then
+  VAE="$VAE" MDRNN="$MDRNN" OUT="$WORK/probe" bash benchmarks/probe.sh
+fi
+if has select; then
+  # both models at once, one worker each, so that a run cut short still has paired tracks
+  "$WP" benchmark --trials "$SELECT" --first-seed 8000 --workers 1 --planner rhea --vae "$VAE" --mdrnn "$MDRNN" \
+    --config $SHIPPED/rhea.toml --out "$WORK/select-model2" --no-progress > "$WORK/select-model2.log" 2>&1 &
+  "$WP" benchmark --trials "$SELECT" --first-seed 8000 --workers 1 --planner rhea \
+    --config $SHIPPED/rhea.toml --out "$WORK/select-shipped" --no-progress > "$WORK/select-shipped.log" 2>&1 &
+  wait
+  .venv/bin/python benchmarks/paired.py "$WORK/select-shipped" "$WORK/select-model2"
+fi
+if has benchmark; then
+  timed benchmark "$WP" benchmark --trials 100 --first-seed 0 --workers 2 --planner rhea --vae "$VAE" \
+    --mdrnn "$MDRNN" --config $SHIPPED/rhea.toml --out "$WORK/rhea-seed0" --no-progress
+  .venv/bin/python benchmarks/paired.py "$BASELINE" "$WORK/rhea-seed0"
+fi
