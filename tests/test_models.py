@@ -1,5 +1,7 @@
 import math
+from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from torch.distributions import Categorical, Independent, MixtureSameFamily, Normal
@@ -153,3 +155,14 @@ def test_free_bits_floor_the_kl_term_and_weights_change_only_the_fit():
     weights = torch.full((4, 1, 64, 64), 2.0)
     weighted, mse_w, _ = vae_loss(recon, x, mu.detach(), logvar, weights=weights)
     assert torch.isclose(mse_w, mse) and torch.isclose(weighted, 2 * mse)  # mse stays comparable
+
+
+@pytest.mark.parametrize("folder", sorted(p.parent for p in (Path(__file__).parents[1] / "benchmarks" / "models").glob(
+    "*/vae.pt")), ids=lambda p: p.name)
+def test_committed_candidate_models_load_and_plan_with_their_value(folder):
+    """The candidate world models kept under benchmarks/models load as a pair and carry the value
+    head their records were driven with."""
+    vae, mdrnn = load_world_model(folder / "vae.pt", folder / "mdrnn.pt")
+    assert mdrnn.value_head is not None and (folder / "CARD.md").is_file()
+    z = vae.encode_frame(np.zeros((64, 64, 3), np.uint8))
+    assert z.shape == (1, vae.n_z) and torch.isfinite(z).all()

@@ -233,7 +233,9 @@ def test_auto_precision_follows_the_cpu_flags():
 
 
 def test_a_rollout_started_mid_plan_continues_exactly(mdrnn):
-    """Rows started from remembered states at step first[i] end where the full rollout ends."""
+    """Rows started from remembered states at step first[i] end where the full rollout ends (to
+    float32 rounding: the BLAS of some CPUs, AVX2-only ones among them, rounds a row's product
+    differently with the number of rows beside it, so only the rows themselves are exact)."""
     env = SimulatedEnv(mdrnn, 0.0, "float32")
     root = LatentState(torch.randn(1, 32), torch.randn(1, 64) * 0.3, torch.randn(1, 64) * 0.3)
     actions = torch.rand(5, 7, 3)
@@ -248,8 +250,9 @@ def test_a_rollout_started_mid_plan_continues_exactly(mdrnn):
     rows = torch.arange(5)
     starts = LatentState(full.z[first, rows], full.h[first, rows], full.c[first, rows])
     part = env.imagine(actions, root, first, starts)
-    assert torch.equal(part.final().h, full.final().h) and torch.equal(part.final().z, full.final().z)
-    assert torch.equal(part.reward[3:, 2:4], full.reward[3:, 2:4]) and (part.reward[:3, 2:] == 0).all()
+    assert torch.allclose(part.final().h, full.final().h, atol=1e-6)
+    assert torch.allclose(part.final().z, full.final().z, atol=1e-5)
+    assert torch.allclose(part.reward[3:, 2:4], full.reward[3:, 2:4], atol=1e-6) and (part.reward[:3, 2:] == 0).all()
 
 
 @pytest.mark.parametrize("name, mutation", [("rhea", "uniform_all"), ("rhea", "uniform_subset"), ("rmhc", "uniform_1")])
