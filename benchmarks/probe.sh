@@ -19,13 +19,14 @@ VAE=${VAE:-$SHIPPED/vae.pt}
 MDRNN=${MDRNN:-$SHIPPED/mdrnn.pt}
 OUT=${OUT:-runs/probe/pretrained}
 
-if [[ " $STAGES " == *" collect "* ]]; then
+source benchmarks/stages.sh   # has
+if has collect; then
   "$WP" collect --config benchmarks/probe.toml --out "$DATA-mixed" --no-progress
   "$WP" collect --config $SHIPPED/rhea.toml --policy agent --start mixed --episodes 8 --workers 2 --seed 3100 \
     --set collect.agent_vae=$SHIPPED/vae.pt --set collect.agent_mdrnn=$SHIPPED/mdrnn.pt \
     --set planner.value_weight=0 --set planner.gamma=0.95 \
     --set collect.max_steps=500 --out "$DATA-agent" --no-progress
 fi
-if [[ " $STAGES " == *" probe "* ]]; then
+if has probe; then
   "$WP" probe "$DATA-mixed" "$DATA-agent" --vae "$VAE" --mdrnn "$MDRNN" --out "$OUT"
 fi

@@ -32,13 +32,7 @@ SELECT=${SELECT:-20}
 SHIPPED=src/worldplan/pretrained
 BASELINE=${BASELINE:-benchmarks/results/value/rhea-value0.1-seed0.json}   # the shipped model, tracks 0..99
 mkdir -p "$WORK"
-has() { [[ " $STAGES " == *" $1 "* ]]; }
-timed() {  # timed NAME command...: run, append the wall time to $WORK/timings.tsv
-  local name=$1; shift
-  local start; start=$(date +%s)
-  "$@"
-  echo -e "$name\t$(( $(date +%s) - start ))\t$(date -u +%FT%TZ)" >> "$WORK/timings.tsv"
-}
+source benchmarks/stages.sh   # has, timed
 VAE=${VAE:-$WORK/vae/model.pt}
 MDRNN=${MDRNN:-$WORK/value/model.pt}   # the MDRNN with its value head
 

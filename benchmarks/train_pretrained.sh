@@ -27,12 +27,7 @@ RMHC_EVALS=${RMHC_EVALS:-12}
 REPEAT=${REPEAT:-2}            # planner.action_repeat held fixed while tuning (benchmarks/headline.sh: the sweep)
 mkdir -p "$WORK"
 stamp() { date -u +%FT%TZ; }
-timed() {  # timed NAME command...: run, append the wall time to $WORK/timings.tsv
-  local name=$1; shift
-  local start; start=$(date +%s)
-  "$@"
-  echo -e "$name\t$(( $(date +%s) - start ))\t$(stamp)" >> "$WORK/timings.tsv"
-}
+source benchmarks/stages.sh   # timed
 
 echo "[$(stamp)] torch sees: $(.venv/bin/python -c 'import torch; print("cuda " + torch.cuda.get_device_name(0) if torch.cuda.is_available() else "cpu only")')"
 timed collect "$WP" collect --config "$CONFIG" --out "$DATA" --no-progress

@@ -30,7 +30,8 @@ GAMMA=${GAMMA:-0.99}
 SHIPPED=src/worldplan/pretrained
 mkdir -p "$RUNS"
 
-if [[ " $STAGES " == *" collect "* ]]; then
+source benchmarks/stages.sh   # has
+if has collect; then
   "$WP" collect --config benchmarks/pretrained-speed.toml --episodes 60 --seed 2000 --out "$DATA-speed" --no-progress
   # the tuned RHEA as it was before the value was shipped (its own driving is what the value judges)
   "$WP" collect --config $SHIPPED/rhea.toml --policy agent --start mixed --episodes 16 --workers 2 --seed 2100 \
@@ -38,11 +39,11 @@ if [[ " $STAGES " == *" collect "* ]]; then
     --set planner.value_weight=0 --set planner.gamma=0.95 \
     --set collect.max_steps=1000 --out "$DATA-agent" --no-progress
 fi
-if [[ " $STAGES " == *" train "* ]]; then
+if has train; then
   "$WP" train-value "$DATA-speed" "$DATA-agent" --vae $SHIPPED/vae.pt --mdrnn $SHIPPED/mdrnn.pt \
     --set value.gamma="$GAMMA" --out "$RUNS/train" --no-progress
 fi
-if [[ " $STAGES " == *" benchmark "* ]]; then
+if has benchmark; then
   # both conditions at once, one worker each, so that a run cut short still has paired tracks
   for weight in 0 "$WEIGHT"; do
     "$WP" benchmark --trials "$TRACKS" --first-seed "$FIRST_SEED" --workers 1 --planner rhea \
@@ -53,7 +54,7 @@ if [[ " $STAGES " == *" benchmark "* ]]; then
   wait
   .venv/bin/python benchmarks/paired.py "$RUNS/rhea-value0-seed$FIRST_SEED" "$RUNS/rhea-value$WEIGHT-seed$FIRST_SEED"
 fi
-if [[ " $STAGES " == *" sweep "* ]]; then
+if has sweep; then
   for horizon in $HORIZONS; do
     run="$RUNS/rhea-value$WEIGHT-h$horizon-seed$FIRST_SEED"
     "$WP" benchmark --trials "$TRACKS" --first-seed "$FIRST_SEED" --workers 2 --planner rhea \

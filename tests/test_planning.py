@@ -235,7 +235,7 @@ def test_auto_precision_follows_the_cpu_flags():
 def test_a_rollout_started_mid_plan_continues_exactly(mdrnn):
     """Rows started from remembered states at step first[i] end where the full rollout ends (to
     float32 rounding: the BLAS of some CPUs, AVX2-only ones among them, rounds a row's product
-    differently with the number of rows beside it, so only the rows themselves are exact)."""
+    differently with the number of rows beside it, so a row may differ in its last bits)."""
     env = SimulatedEnv(mdrnn, 0.0, "float32")
     root = LatentState(torch.randn(1, 32), torch.randn(1, 64) * 0.3, torch.randn(1, 64) * 0.3)
     actions = torch.rand(5, 7, 3)
