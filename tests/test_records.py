@@ -5,7 +5,15 @@ import json
 import numpy as np
 import pytest
 
-from worldplan.evaluation.records import RecordError, load_run, paired, save_record, summarise
+from worldplan.evaluation.records import (
+    RecordError,
+    load_run,
+    paired,
+    save_record,
+    score_matrix,
+    subset_agreement,
+    summarise,
+)
 
 
 def write_run(path, scores, seeds=None, extra=None):
@@ -52,3 +60,27 @@ def test_a_record_whose_trials_lack_a_field_is_refused(tmp_path):
     del run["trials"][1]["ms_per_decision_p50"]
     with pytest.raises(RecordError, match="lacks one of"):
         load_run(save_record(run, tmp_path / "a.json"))
+
+
+def test_subset_agreement_ranks_runs_that_differ_and_refuses_sizes_beyond_the_tracks():
+    rng = np.random.default_rng(0)
+    noise = rng.normal(0, 50, (1, 100))
+    # three runs on the same tracks, 100 apart: every subset ranks them; a fourth equal to the third
+    # except for noise of its own is not resolved against it
+    scores = np.concatenate([noise + 100, noise + 200, noise + 300, noise + 300 + rng.normal(0, 1, (1, 100))])
+    result = subset_agreement(scores, [1, 10, 100], draws=50)
+    assert result["pairs"] == 6 and result["resolved_pairs"] == 5
+    for row in result["rows"]:
+        assert row["pair_sign_agreement"] == 1.0 and row["closest_pair_sign_agreement"] == 1.0
+    assert result["rows"][-1]["spearman_mean"] > 0.7
+    with pytest.raises(RecordError, match="101 tracks"):
+        subset_agreement(scores, [101])
+
+
+def test_score_matrix_keeps_the_tracks_every_run_finished(tmp_path):
+    a = load_run(write_run(tmp_path / "a", [1.0, 2.0, 3.0], seeds=[5, 6, 7]))
+    b = load_run(write_run(tmp_path / "b", [10.0, 30.0], seeds=[7, 5]))
+    scores, seeds = score_matrix([a, b])
+    assert seeds == [5, 7] and scores.tolist() == [[1.0, 3.0], [30.0, 10.0]]
+    with pytest.raises(RecordError, match="fewer than 2"):
+        score_matrix([a, load_run(write_run(tmp_path / "c", [0.0], seeds=[9]))])

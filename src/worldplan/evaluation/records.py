@@ -94,3 +94,50 @@ def paired(a: dict, b: dict) -> dict:
             "difference_se": float(diff.std(ddof=1) / np.sqrt(len(diff))) if len(diff) > 1 else float("nan"),
             "difference_median": float(np.median(diff)), "b_higher": int((diff > 0).sum()),
             "ms_ratio": second["ms_per_decision"] / first["ms_per_decision"]}
+
+
+def score_matrix(runs: list[dict]) -> tuple[np.ndarray, list[int]]:
+    """(R runs, T tracks) scores on the tracks every run finished, and those seeds (ascending)."""
+    by_seed = [{t["seed"]: t["score"] for t in run["trials"]} for run in runs]
+    seeds = sorted(set.intersection(*(set(s) for s in by_seed)))
+    if len(seeds) < 2:
+        raise RecordError("the runs share fewer than 2 finished tracks")
+    return np.array([[s[seed] for seed in seeds] for s in by_seed], dtype=float), seeds
+
+
+def _spearman(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Rank correlation along the last axis: a (..., R), b (R,) -> (...); ties broken by order."""
+    ra = np.argsort(np.argsort(a, axis=-1), axis=-1).astype(float)
+    rb = np.argsort(np.argsort(b)).astype(float)
+    ra, rb = ra - ra.mean(-1, keepdims=True), rb - rb.mean()
+    return (ra * rb).sum(-1) / np.sqrt((ra ** 2).sum(-1) * (rb ** 2).sum())
+
+
+def subset_agreement(scores: np.ndarray, sizes: list[int], draws: int = 2000, seed: int = 0) -> dict:
+    """How well n of the tracks stand in for all of them. scores (R runs, T tracks); per n in
+    ``sizes``, over ``draws`` random sets of n tracks (one set for all runs): the Spearman
+    correlation of the set's means with the full means (mean, 10th percentile), and, over the pairs
+    of runs whose full paired difference is at least 2 standard errors, how often the set's
+    difference has the same sign (mean over pairs, and the closest pair's)."""
+    n_runs, n_tracks = scores.shape
+    full = scores.mean(1)
+    resolved = []
+    for i in range(n_runs):
+        for j in range(i + 1, n_runs):
+            diff = scores[j] - scores[i]
+            if abs(diff.mean()) >= 2 * diff.std(ddof=1) / np.sqrt(n_tracks):
+                resolved.append((i, j))
+    rng = np.random.default_rng(seed)
+    rows = []
+    for n in sizes:
+        if not 1 <= n <= n_tracks:
+            raise RecordError(f"a subset of {n} tracks: there are {n_tracks}")
+        sets = np.stack([rng.choice(n_tracks, n, replace=False) for _ in range(draws)])  # (D, n)
+        means = scores[:, sets].mean(-1).T  # (D, R)
+        rho = _spearman(means, full) if n_runs > 2 else np.full(draws, np.nan)
+        agree = [float(np.mean(np.sign(means[:, j] - means[:, i]) == np.sign(full[j] - full[i])))
+                 for i, j in resolved]
+        rows.append({"tracks": n, "spearman_mean": float(rho.mean()), "spearman_p10": float(np.quantile(rho, 0.1)),
+                     "pair_sign_agreement": float(np.mean(agree)) if agree else None,
+                     "closest_pair_sign_agreement": float(min(agree)) if agree else None})
+    return {"resolved_pairs": len(resolved), "pairs": n_runs * (n_runs - 1) // 2, "rows": rows}
