@@ -6,7 +6,8 @@
 Each argument is a ``worldplan benchmark`` output directory (its ``trials.jsonl``) or a compact
 record written by ``--save``. Only tracks both runs finished are compared. Per run: mean +- std,
 median, tracks below 0 and below 100, tracks where the car stood still (speed < 1) for more than
-100 steps in a row, median ms per decision; then B - A per track: the mean difference +- its
+100 steps in a row, median ms per decision, the planning precision (int8, bfloat16, float32: it
+changes the plans, so compare runs of one precision); then B - A per track: the mean difference +- its
 standard error, the median difference and how often B scored higher. ``--save DIR`` writes each
 run as one compact JSON file (the config once; per track seed, score, tiles, steps, ms, the
 longest standstill and the steps on the grass), so the table regenerates without driving.
@@ -22,12 +23,13 @@ from worldplan.evaluation.records import RecordError, load_run, paired, save_rec
 
 
 def markdown(result: dict) -> str:
-    rows = ["| run | tracks | mean +- std | median | < 0 | < 100 | still > 100 steps | ms / decision |",
-            "| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: |"]
+    rows = ["| run | tracks | mean +- std | median | < 0 | < 100 | still > 100 steps | ms / decision | precision |",
+            "| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | --- |"]
     for key in ("a", "b"):
         s = result[f"{key}_summary"]
         rows.append(f"| {result[key]} | {s['tracks']} | {s['mean']:.1f} +- {s['std']:.1f} | {s['median']:.1f} | "
-                    f"{s['below_0']} | {s['below_100']} | {s['still_over_100']} | {s['ms_per_decision']:.1f} |")
+                    f"{s['below_0']} | {s['below_100']} | {s['still_over_100']} | {s['ms_per_decision']:.1f} | "
+                    f"{', '.join(s.get('precisions', ['not recorded']))} |")
     rows.append("")
     for key in ("a", "b"):
         t = result[f"{key}_summary"]["seconds_per_track"]

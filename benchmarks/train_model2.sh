@@ -14,11 +14,17 @@
 #   7. select   the proxy: the shipped planner parameters (src/worldplan/pretrained/rhea.toml, with
 #               the value) on SELECT random tracks outside every benchmark (8000..), this model and
 #               the shipped one side by side, one worker each, then the paired comparison
-#   8. benchmark  100 random tracks 0..99, paired with the shipped model's committed record
+#   8. benchmark  100 random tracks 0..99, paired with the shipped model's committed record; the
+#               records go to $WORK/records. With the committed weights on a CPU that plans in
+#               float32, a run that an earlier session left unfinished (its trials committed in
+#               $PARTIAL) goes on where it stopped
+#   9. ship     benchmarks/ship_model.py: this model becomes the shipped one if stage 8 measured it
+#               at least 2 standard errors above the shipped model over 100 tracks (else it says
+#               why not); the model before goes to benchmarks/models/model1
 #
-#   bash benchmarks/train_model2.sh
+#   bash benchmarks/train_model2.sh          # stages 1-8; ship is never implied
 #   STAGES="select benchmark" bash benchmarks/train_model2.sh
-#   VAE=benchmarks/models/model2/vae.pt MDRNN=benchmarks/models/model2/mdrnn.pt STAGES=benchmark \
+#   VAE=benchmarks/models/model2/vae.pt MDRNN=benchmarks/models/model2/mdrnn.pt STAGES="benchmark ship" \
 #     bash benchmarks/train_model2.sh        # the committed weights of this recipe, without training
 # Training runs on CUDA when torch sees a GPU (train_*.device=auto).
 set -euo pipefail
@@ -31,6 +37,7 @@ STAGES=${STAGES:-collect vae mdrnn test value probe select benchmark}
 SELECT=${SELECT:-20}
 SHIPPED=src/worldplan/pretrained
 BASELINE=${BASELINE:-benchmarks/results/value/rhea-value0.1-seed0.json}   # the shipped model, tracks 0..99
+PARTIAL=benchmarks/results/model2/rhea-seed0-run   # trials of the committed weights, float32, cut short
 mkdir -p "$WORK"
 source benchmarks/stages.sh   # has, timed
 VAE=${VAE:-$WORK/vae/model.pt}
@@ -65,7 +72,17 @@ if has select; then
   .venv/bin/python benchmarks/paired.py "$WORK/select-shipped" "$WORK/select-model2"
 fi
 if has benchmark; then
+  here=$(.venv/bin/python -c 'from worldplan.planning.precision import resolve; print(resolve("auto"))')
+  if [ ! -d "$WORK/rhea-seed0" ] && [ -d "$PARTIAL" ] && [ "$here" = float32 ] \
+     && [ "$VAE" = benchmarks/models/model2/vae.pt ] && [ "$MDRNN" = benchmarks/models/model2/mdrnn.pt ]; then
+    cp -r "$PARTIAL" "$WORK/rhea-seed0"   # the same weights and precision: the run goes on
+  fi
   timed benchmark "$WP" benchmark --trials 100 --first-seed 0 --workers 2 --planner rhea --vae "$VAE" \
     --mdrnn "$MDRNN" --config $SHIPPED/rhea.toml --out "$WORK/rhea-seed0" --no-progress
-  .venv/bin/python benchmarks/paired.py "$BASELINE" "$WORK/rhea-seed0"
+  .venv/bin/python benchmarks/paired.py "$BASELINE" "$WORK/rhea-seed0" --save "$WORK/records"
+fi
+if has ship; then
+  .venv/bin/python benchmarks/ship_model.py --vae "$VAE" --mdrnn "$MDRNN" \
+    --evidence "$WORK/records/$(basename "$BASELINE" .json)-vs-rhea-seed0.json" \
+    --card benchmarks/results/model2/card.md --retire benchmarks/models/model1
 fi

@@ -12,6 +12,7 @@ from worldplan.env import make_env
 from worldplan.evaluation.benchmark import TRIALS, read_trials
 from worldplan.evaluation.episode import run_episode
 from worldplan.planning.agent import load_agent
+from worldplan.planning.precision import cpu_summary, resolve
 
 
 @pytest.fixture
@@ -56,6 +57,7 @@ def test_benchmark_is_resumable_and_replays(checkpoints, tmp_path, capsys):
     first = sorted(read_trials(tmp_path / TRIALS), key=lambda t: t["trial"])  # lines in finishing order
     assert [t["seed"] for t in first] == [0, 1] and all(t["steps"] == 20 for t in first)
     assert {"score", "tiles_visited", "ms_per_decision_p50", "ms_per_decision_p95", "git", "config"} <= set(first[0])
+    assert first[0]["precision"] == resolve("auto") and first[0]["cpu"] == cpu_summary()  # what changes the plans
     assert main([*args[:6], "3", *args[7:]]) == 0  # one more trial: only that one runs
     trials = sorted(read_trials(tmp_path / TRIALS), key=lambda t: t["trial"])
     assert len(trials) == 3 and trials[:2] == first

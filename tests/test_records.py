@@ -33,7 +33,8 @@ def test_a_run_directory_and_its_record_give_the_same_table(tmp_path):
     assert again == run
     s = summarise(again["trials"])
     assert (s["tracks"], s["below_0"], s["below_100"], s["solved"], s["still_over_100"]) == (3, 1, 1, 1, 1)
-    assert s["median"] == 100.0 and s["ms_per_decision"] == 31.0
+    assert s["median"] == 100.0 and s["ms_per_decision"] == 31.0 and s["precisions"] == ["not recorded"]
+    assert summarise([t | {"precision": "int8"} for t in again["trials"]])["precisions"] == ["int8"]
 
 
 def test_paired_compares_only_the_shared_tracks(tmp_path):

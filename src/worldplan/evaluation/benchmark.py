@@ -24,6 +24,7 @@ from worldplan.evaluation.episode import SIMPLE_TRACK_SEED
 from worldplan.evaluation.workers import model_payload, setup_agent_worker, take_setup_seconds, worker_agent, worker_env
 from worldplan.executors import Task, worker_pool
 from worldplan.files import JsonLinesWriter, read_json_lines, write_json_atomic
+from worldplan.planning.precision import cpu_summary, resolve
 from worldplan.training.figures import save_figure
 
 TRIALS = "trials.jsonl"
@@ -62,14 +63,15 @@ class DriveMeter:
 
 def _trial(cfg: PlannerConfig, index: int, seed: int) -> dict:
     """One trial on a worker: a fresh agent (planner seeded by planner.seed + trial index) on track
-    ``seed``."""
+    ``seed``; the result names the precision it planned in and the worker's CPU (they change the plans)."""
     from worldplan.evaluation.episode import run_episode
 
     agent = worker_agent(replace(cfg, seed=cfg.seed + index))
     meter = DriveMeter(worker_env())
     result = run_episode(worker_env(), agent, seed, on_step=meter).summary()
     result["seconds"]["worker_setup"] = round(take_setup_seconds(), 3)
-    return {"trial": index} | result | {"longest_still_steps": meter.longest_still, "grass_steps": meter.on_grass}
+    return {"trial": index} | result | {"longest_still_steps": meter.longest_still, "grass_steps": meter.on_grass,
+                                        "precision": resolve(cfg.precision), "cpu": cpu_summary()}
 
 
 def stock_game(env: EnvConfig) -> EnvConfig:

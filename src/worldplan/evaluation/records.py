@@ -17,7 +17,7 @@ import numpy as np
 from worldplan.files import read_json_lines
 
 TRIAL_FIELDS = ("trial", "seed", "score", "tiles_visited", "track_tiles", "steps", "ms_per_decision_p50",
-                "longest_still_steps", "grass_steps", "seconds")
+                "longest_still_steps", "grass_steps", "seconds", "precision", "cpu")
 REQUIRED = ("trial", "seed", "score", "ms_per_decision_p50")  # what every table reads
 TIME_PARTS = ("encode", "plan", "sync", "game", "episode")
 
@@ -68,7 +68,8 @@ def seconds_per_track(trials: list[dict]) -> dict[str, float]:
 
 def summarise(trials: list[dict]) -> dict:
     """Mean +- std, median, extremes, tracks below 0 and 100 and at 900 or more, tracks with a
-    standstill over 100 steps (None if not recorded), median ms per decision, time per track."""
+    standstill over 100 steps (None if not recorded), median ms per decision, time per track, the
+    planning precisions of the tracks (a run resumed on another CPU may mix them)."""
     scores = np.array([t["score"] for t in trials], dtype=float)
     still = [t.get("longest_still_steps") for t in trials]
     return {"tracks": len(scores), "mean": float(scores.mean()), "std": float(scores.std()),
@@ -77,7 +78,8 @@ def summarise(trials: list[dict]) -> dict:
             "solved": int((scores >= 900).sum()),
             "still_over_100": None if None in still else int(sum(s > 100 for s in still)),
             "ms_per_decision": float(np.median([t["ms_per_decision_p50"] for t in trials])),
-            "seconds_per_track": seconds_per_track(trials)}
+            "seconds_per_track": seconds_per_track(trials),
+            "precisions": sorted({t.get("precision") or "not recorded" for t in trials})}
 
 
 def paired(a: dict, b: dict) -> dict:

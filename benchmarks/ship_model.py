@@ -1,0 +1,161 @@
+"""Make a trained world model the shipped one, only if it drove better on the benchmark tracks.
+
+    python benchmarks/ship_model.py --vae runs/model2/vae/model.pt --mdrnn runs/model2/value/model.pt \\
+        --evidence runs/model2/records/rhea-value0.1-seed0-vs-rhea-seed0.json \\
+        --card benchmarks/results/model2/card.md --retire benchmarks/models/model1
+
+``--evidence`` is ``benchmarks/paired.py --save``'s comparison: run a is the shipped model, run b
+the candidate (its record lies beside it). The script refuses, with the reason, unless
+
+- the pairing covers at least ``--min-tracks`` tracks (100) and b beats a by at least
+  ``--min-se`` standard errors of the paired difference (2);
+- b drove these very files (the record's model paths, where they exist, hold the same bytes) with
+  the planner of the shipped ``rhea.toml`` (what ``play`` and ``benchmark`` will use);
+- the VAE and MDRNN load as a pair, the MDRNN has the value head ``rhea.toml`` plans with, and
+  the weights fit in ``--max-mb`` (30).
+
+Then it moves the shipped weights and card to ``--retire`` (with a copy of the planner files, so
+the old records replay from there, and a line atop the card saying when it was retired), copies
+the candidate's files in byte for byte (so planning with the shipped files is planning with the
+benchmarked model), and writes ``CARD.md``: the recipe's card (``--card``, what its training and
+tests measured) and a section on the benchmark from the evidence; ``card.json`` holds the files'
+sha256, their sizes and the evidence's numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import shutil
+from datetime import date
+from pathlib import Path
+
+from worldplan import pretrained
+from worldplan.config import load_config
+from worldplan.evaluation.records import RecordError, load_run
+from worldplan.models.checkpoint import CheckpointError, load_world_model
+
+SECTION = "## Benchmark: the tuned RHEA on the random tracks"
+
+
+def sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+class Refused(Exception):
+    """A check failed: nothing was written."""
+
+
+def check(args: argparse.Namespace, folder: Path) -> tuple[dict, dict]:
+    """(the paired comparison, the candidate's record), or Refused saying what is wrong."""
+    try:
+        result = json.loads(args.evidence.read_text())
+        candidate = load_run(args.evidence.parent / f"{result['b']}.json")
+        diff, se, tracks = result["difference_mean"], result["difference_se"], result["tracks"]
+    except (OSError, json.JSONDecodeError, KeyError, TypeError, RecordError) as err:
+        raise Refused(f"{args.evidence}: not paired.py --save's comparison with its records beside it ({err})") \
+            from None
+    if tracks < args.min_tracks:
+        raise Refused(f"the evidence pairs {tracks} tracks; shipping needs {args.min_tracks}")
+    if not diff >= args.min_se * se:
+        raise Refused(f"{result['b']} - {result['a']} = {diff:+.1f} +- {se:.1f} over {tracks} tracks: "
+                      f"not {args.min_se} standard errors above the shipped model")
+    for kind, given in (("vae", args.vae), ("mdrnn", args.mdrnn)):
+        driven = Path(candidate.get(kind) or "")
+        if driven.is_file() and sha256(driven) != sha256(given):
+            raise Refused(f"the evidence's run drove {driven}, whose bytes differ from {given}")
+        if not driven.is_file() and driven.resolve() != given.resolve():
+            raise Refused(f"the evidence's run drove {driven}, which is not here to compare with {given}")
+    tuned = folder / "rhea.toml"
+    shipped_planner = load_config(base_file=tuned) if tuned.is_file() else None
+    if shipped_planner is None or candidate["config"].get("planner") != shipped_planner.to_dict()["planner"]:
+        raise Refused(f"the evidence's run did not plan with {tuned}: ship the planner it used")
+    planner = shipped_planner.planner
+    try:
+        _, mdrnn = load_world_model(args.vae, args.mdrnn)
+    except CheckpointError as err:
+        raise Refused(str(err)) from None
+    if planner.value_weight > 0 and mdrnn.value_head is None:
+        raise Refused(f"rhea.toml plans with value_weight {planner.value_weight}, and {args.mdrnn} has no value head")
+    size = (args.vae.stat().st_size + args.mdrnn.stat().st_size) / 1e6
+    if size > args.max_mb:
+        raise Refused(f"the weights are {size:.1f} MB, over the {args.max_mb} MB limit")
+    if not args.card.is_file():
+        raise Refused(f"{args.card}: the recipe's card is missing")
+    return result, candidate
+
+
+def benchmark_section(result: dict, candidate: dict) -> str:
+    a, b = result["a_summary"], result["b_summary"]
+    seeds = sorted(t["seed"] for t in candidate["trials"])
+    rows = ["| model | mean +- std | median | < 100 | still > 100 steps | ms / decision |",
+            "| --- | --- | ---: | ---: | ---: | ---: |"]
+    for name, s in ((result["a"] + " (shipped before)", a), (result["b"] + " (this model)", b)):
+        rows.append(f"| {name} | {s['mean']:.1f} +- {s['std']:.1f} | {s['median']:.1f} | {s['below_100']} | "
+                    f"{s['still_over_100']} | {s['ms_per_decision']:.1f} |")
+    return f"""{SECTION}
+
+`rhea.toml` on {result['tracks']} random tracks (seeds {seeds[0]}..{seeds[-1]}), paired with the model shipped
+before (the ms per decision are each run's own, on its own machine):
+
+{chr(10).join(rows)}
+
+Paired difference {result['difference_mean']:+.1f} +- {result['difference_se']:.1f} (standard error),
+median {result['difference_median']:+.1f}; this model scored higher on {result['b_higher']} of
+{result['tracks']} tracks. Records: `{result['b']}.json` and `{result['a']}.json`, the comparison
+`{result['a']}-vs-{result['b']}.json`.
+"""
+
+
+def ship(args: argparse.Namespace, folder: Path, result: dict, candidate: dict) -> None:
+    args.retire.mkdir(parents=True, exist_ok=True)
+    for name in ("vae.pt", "mdrnn.pt", "CARD.md", "card.json"):
+        if (folder / name).is_file():
+            shutil.move(folder / name, args.retire / name)
+    for name in ("rhea.toml", "rmhc.toml"):
+        if (folder / name).is_file():
+            shutil.copy2(folder / name, args.retire / name)
+    retired_card = args.retire / "CARD.md"
+    if retired_card.is_file():
+        retired_card.write_text(f"> Shipped until {date.today().isoformat()}, when the model trained as {args.mdrnn} "
+                                f"replaced it. Records of this model name its files by their old place, "
+                                f"src/worldplan/pretrained/: they are here now.\n\n" + retired_card.read_text())
+    shutil.copyfile(args.vae, folder / "vae.pt")
+    shutil.copyfile(args.mdrnn, folder / "mdrnn.pt")
+    card = args.card.read_text().rstrip("\n") + "\n\n" + benchmark_section(result, candidate)
+    (folder / "CARD.md").write_text(card)
+    files = {name: {"sha256": sha256(folder / name), "bytes": (folder / name).stat().st_size}
+             for name in ("vae.pt", "mdrnn.pt")}
+    facts = {"files": files, "trained_as": {"vae": str(args.vae), "mdrnn": str(args.mdrnn)},
+             "benchmark": {k: result[k] for k in ("a", "b", "tracks", "difference_mean", "difference_se",
+                                                  "difference_median", "b_higher")}
+             | {"mean": result["b_summary"]["mean"], "std": result["b_summary"]["std"]},
+             "retired_to": str(args.retire)}
+    (folder / "card.json").write_text(json.dumps(facts, indent=1) + "\n")
+    print(card)
+    print(f"shipped {args.vae} and {args.mdrnn} into {folder}; the model before is in {args.retire}")
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--vae", type=Path, required=True)
+    parser.add_argument("--mdrnn", type=Path, required=True, help="the MDRNN with its value head")
+    parser.add_argument("--evidence", type=Path, required=True, help="paired.py --save's comparison (JSON)")
+    parser.add_argument("--card", type=Path, required=True, help="the recipe's card (Markdown)")
+    parser.add_argument("--retire", type=Path, required=True, help="where the model shipped before goes")
+    parser.add_argument("--folder", type=Path, default=pretrained.FOLDER, help="the shipped folder")
+    parser.add_argument("--min-tracks", type=int, default=100)
+    parser.add_argument("--min-se", type=float, default=2.0)
+    parser.add_argument("--max-mb", type=float, default=30.0)
+    args = parser.parse_args(argv)
+    folder = args.folder.resolve()
+    try:
+        result, candidate = check(args, folder)
+    except Refused as err:
+        raise SystemExit(f"not shipped: {err}") from None
+    ship(args, folder, result, candidate)
+
+
+if __name__ == "__main__":
+    main()

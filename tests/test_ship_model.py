@@ -1,0 +1,113 @@
+"""benchmarks/ship_model.py: a model becomes the shipped one only on evidence, and nothing is lost."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from worldplan.config import load_config
+from worldplan.evaluation.records import paired, save_record
+from worldplan.models.checkpoint import save_model
+from worldplan.models.mdrnn import MDRNN
+from worldplan.models.vae import ConvVAE
+
+SCRIPT = Path(__file__).parents[1] / "benchmarks" / "ship_model.py"
+_spec = importlib.util.spec_from_file_location("ship_model", SCRIPT)
+ship_model = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(ship_model)
+RHEA = '[planner]\nname = "rhea"\nhorizon = 6\nvalue_weight = 0.1\n'
+
+
+def record(name, scores, planner, vae, mdrnn):
+    trials = [{"trial": i, "seed": i, "score": s, "ms_per_decision_p50": 30.0, "longest_still_steps": 0}
+              for i, s in enumerate(scores)]
+    return {"name": name, "config": {"planner": planner}, "git": "x", "vae": str(vae), "mdrnn": str(mdrnn),
+            "trials": trials}
+
+
+@pytest.fixture
+def setup(tmp_path):
+    """A shipped folder (old model, card, rhea.toml) and a candidate with a value head."""
+    torch.manual_seed(0)
+    shipped = tmp_path / "pretrained"
+    shipped.mkdir()
+    save_model(shipped / "vae.pt", ConvVAE(8))
+    save_model(shipped / "mdrnn.pt", MDRNN(8, 16, 2, value_hidden=4))
+    (shipped / "CARD.md").write_text("# the old model\n")
+    (shipped / "card.json").write_text("{}\n")
+    (shipped / "rhea.toml").write_text(RHEA)
+    candidate = tmp_path / "candidate"
+    candidate.mkdir()
+    save_model(candidate / "vae.pt", ConvVAE(8))
+    save_model(candidate / "mdrnn.pt", MDRNN(8, 16, 2, value_hidden=4))
+    (tmp_path / "card.md").write_text("# the new model\n\nIts training.\n")
+    return tmp_path, shipped, candidate
+
+
+def evidence(root, candidate, tracks, gain, planner=None):
+    """Records of both runs and their comparison, as paired.py --save writes them."""
+    planner = planner or load_config(base_file=root / "pretrained" / "rhea.toml").to_dict()["planner"]
+    base = [100.0 + 37 * (i % 7) for i in range(tracks)]
+    a = record("old", base, planner, "old/vae.pt", "old/mdrnn.pt")
+    b = record("new", [s + gain + 10 * (i % 3 - 1) for i, s in enumerate(base)], planner,
+               candidate / "vae.pt", candidate / "mdrnn.pt")
+    folder = root / "records"
+    save_record(a, folder / "old.json")
+    save_record(b, folder / "new.json")
+    (folder / "old-vs-new.json").write_text(json.dumps(paired(a, b)))
+    return folder / "old-vs-new.json"
+
+
+def ship(root, candidate, proof):
+    """Run the script; the refusal's message, or None when it shipped."""
+    try:
+        ship_model.main(["--vae", str(candidate / "vae.pt"), "--mdrnn", str(candidate / "mdrnn.pt"),
+                         "--evidence", str(proof), "--card", str(root / "card.md"), "--retire", str(root / "retired"),
+                         "--folder", str(root / "pretrained")])
+    except SystemExit as refusal:
+        return str(refusal)
+    return None
+
+
+def test_a_model_that_drove_better_on_100_tracks_is_shipped_and_the_old_one_retired(setup):
+    root, shipped, candidate = setup
+    old_bytes = (shipped / "mdrnn.pt").read_bytes()
+    assert ship(root, candidate, evidence(root, candidate, 100, 50.0)) is None
+    for name in ("vae.pt", "mdrnn.pt"):
+        assert (shipped / name).read_bytes() == (candidate / name).read_bytes()
+    assert (root / "retired" / "mdrnn.pt").read_bytes() == old_bytes
+    assert (root / "retired" / "CARD.md").read_text().startswith("> Shipped until")
+    assert (root / "retired" / "CARD.md").read_text().endswith("# the old model\n")
+    assert (root / "retired" / "rhea.toml").read_text() == RHEA == (shipped / "rhea.toml").read_text()
+    card = (shipped / "CARD.md").read_text()
+    assert card.startswith("# the new model") and "## Benchmark" in card and "+50.0" in card
+    facts = json.loads((shipped / "card.json").read_text())
+    assert facts["benchmark"]["tracks"] == 100 and len(facts["files"]["mdrnn.pt"]["sha256"]) == 64
+
+
+@pytest.mark.parametrize("tracks, gain, planner, reason", [
+    (20, 50.0, None, "pairs 20 tracks; shipping needs 100"),
+    (100, 0.5, None, "not 2.0 standard errors above"),
+    (100, 50.0, {"name": "rhea", "horizon": 9}, "did not plan with"),
+])
+def test_weak_or_mismatched_evidence_ships_nothing(setup, tracks, gain, planner, reason):
+    root, shipped, candidate = setup
+    before = {p.name: p.read_bytes() for p in shipped.iterdir()}
+    refusal = ship(root, candidate, evidence(root, candidate, tracks, gain, planner))
+    assert refusal.startswith("not shipped") and reason in refusal
+    assert {p.name: p.read_bytes() for p in shipped.iterdir()} == before
+    assert not (root / "retired").exists()
+
+
+def test_evidence_driven_with_other_weights_is_refused(setup):
+    root, shipped, candidate = setup
+    proof = evidence(root, candidate, 100, 50.0)
+    other = root / "other"
+    other.mkdir()
+    torch.manual_seed(1)
+    save_model(other / "mdrnn.pt", MDRNN(8, 16, 2, value_hidden=4))
+    (other / "vae.pt").write_bytes((candidate / "vae.pt").read_bytes())
+    refusal = ship(root, other, proof)
+    assert "whose bytes differ from" in refusal and "mdrnn.pt" in refusal
