@@ -10,7 +10,8 @@ the candidate (its record lies beside it). The script refuses, with the reason, 
 - the pairing covers at least ``--min-tracks`` tracks (100) and b beats a by at least
   ``--min-se`` standard errors of the paired difference (2);
 - b drove these very files (the record's model paths, where they exist, hold the same bytes) with
-  the planner of the shipped ``rhea.toml`` (what ``play`` and ``benchmark`` will use);
+  the planner it ships with (``--rhea``, which replaces the shipped ``rhea.toml``; without it the
+  shipped ``rhea.toml`` stays): what ``play`` and ``benchmark`` will use;
 - the VAE and MDRNN load as a pair, the MDRNN has the value head ``rhea.toml`` plans with, and
   the weights fit in ``--max-mb`` (30).
 
@@ -67,7 +68,7 @@ def check(args: argparse.Namespace, folder: Path) -> tuple[dict, dict]:
             raise Refused(f"the evidence's run drove {driven}, whose bytes differ from {given}")
         if not driven.is_file() and driven.resolve() != given.resolve():
             raise Refused(f"the evidence's run drove {driven}, which is not here to compare with {given}")
-    tuned = folder / "rhea.toml"
+    tuned = args.rhea or folder / "rhea.toml"
     shipped_planner = load_config(base_file=tuned) if tuned.is_file() else None
     if shipped_planner is None or candidate["config"].get("planner") != shipped_planner.to_dict()["planner"]:
         raise Refused(f"the evidence's run did not plan with {tuned}: ship the planner it used")
@@ -96,8 +97,8 @@ def benchmark_section(result: dict, candidate: dict) -> str:
                     f"{s['still_over_100']} | {s['ms_per_decision']:.1f} |")
     return f"""{SECTION}
 
-`rhea.toml` on {result['tracks']} random tracks (seeds {seeds[0]}..{seeds[-1]}), paired with the model shipped
-before (the ms per decision are each run's own, on its own machine):
+The tuned RHEA (`rhea.toml`) on {result['tracks']} random tracks (seeds {seeds[0]}..{seeds[-1]}), paired with
+the model shipped before (the ms per decision are each run's own, on its own machine):
 
 {chr(10).join(rows)}
 
@@ -116,6 +117,8 @@ def ship(args: argparse.Namespace, folder: Path, result: dict, candidate: dict) 
     for name in ("rhea.toml", "rmhc.toml"):
         if (folder / name).is_file():
             shutil.copy2(folder / name, args.retire / name)
+    if args.rhea:
+        shutil.copyfile(args.rhea, folder / "rhea.toml")
     retired_card = args.retire / "CARD.md"
     if retired_card.is_file():
         retired_card.write_text(f"> Shipped until {date.today().isoformat()}, when the model trained as {args.mdrnn} "
@@ -144,6 +147,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--evidence", type=Path, required=True, help="paired.py --save's comparison (JSON)")
     parser.add_argument("--card", type=Path, required=True, help="the recipe's card (Markdown)")
     parser.add_argument("--retire", type=Path, required=True, help="where the model shipped before goes")
+    parser.add_argument("--rhea", type=Path, help="the RHEA parameters the evidence used, shipped as rhea.toml "
+                                                  "(default: the shipped rhea.toml, unchanged)")
     parser.add_argument("--folder", type=Path, default=pretrained.FOLDER, help="the shipped folder")
     parser.add_argument("--min-tracks", type=int, default=100)
     parser.add_argument("--min-se", type=float, default=2.0)

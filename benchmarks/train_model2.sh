@@ -14,6 +14,10 @@
 #   7. select   the proxy: the shipped planner parameters (src/worldplan/pretrained/rhea.toml, with
 #               the value) on SELECT random tracks outside every benchmark (8000..), this model and
 #               the shipped one side by side, one worker each, then the paired comparison
+#   gas        (not among the default stages) the gas cap: the thesis capped the planner's gas at
+#               0.3 because its model had never seen fast driving and its drift (thesis 5.4); this
+#               model's data has both. For each cap in GAS_CAPS, this model with rhea.toml and that
+#               cap on the SELECT tracks (two workers), paired with stage 7's run (cap 0.3)
 #   8. benchmark  100 random tracks 0..99, paired with the shipped model's committed record; the
 #               records go to $WORK/records. With the committed weights on a CPU that plans in
 #               float32, a run that an earlier session left unfinished (its trials committed in
@@ -35,6 +39,7 @@ DATA=${DATA:-data/model2}
 WORK=${WORK:-runs/model2}
 STAGES=${STAGES:-collect vae mdrnn test value probe select benchmark}
 SELECT=${SELECT:-20}
+GAS_CAPS=${GAS_CAPS:-0.5 1.0}
 SHIPPED=src/worldplan/pretrained
 BASELINE=${BASELINE:-benchmarks/results/value/rhea-value0.1-seed0.json}   # the shipped model, tracks 0..99
 PARTIAL=benchmarks/results/model2/rhea-seed0-run   # trials of the committed weights, float32, cut short
@@ -70,6 +75,16 @@ if has select; then
     --config $SHIPPED/rhea.toml --out "$WORK/select-shipped" --no-progress > "$WORK/select-shipped.log" 2>&1 &
   wait
   .venv/bin/python benchmarks/paired.py "$WORK/select-shipped" "$WORK/select-model2"
+fi
+if has gas; then
+  # stage 7's run at cap 0.3, or its committed record
+  base="$WORK/select-model2"; [ -d "$base" ] || base=benchmarks/results/model2/select-model2.json
+  for cap in $GAS_CAPS; do
+    timed "gas$cap" "$WP" benchmark --trials "$SELECT" --first-seed 8000 --workers 2 --planner rhea --vae "$VAE" \
+      --mdrnn "$MDRNN" --config $SHIPPED/rhea.toml --set planner.gas_cap="$cap" --out "$WORK/select-gas$cap" \
+      --no-progress
+    .venv/bin/python benchmarks/paired.py "$base" "$WORK/select-gas$cap" --save "$WORK/records"
+  done
 fi
 if has benchmark; then
   here=$(.venv/bin/python -c 'from worldplan.planning.precision import resolve; print(resolve("auto"))')

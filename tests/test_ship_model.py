@@ -49,6 +49,7 @@ def setup(tmp_path):
 def evidence(root, candidate, tracks, gain, planner=None):
     """Records of both runs and their comparison, as paired.py --save writes them."""
     planner = planner or load_config(base_file=root / "pretrained" / "rhea.toml").to_dict()["planner"]
+    planner = load_config(base_file=planner).to_dict()["planner"] if isinstance(planner, Path) else planner
     base = [100.0 + 37 * (i % 7) for i in range(tracks)]
     a = record("old", base, planner, "old/vae.pt", "old/mdrnn.pt")
     b = record("new", [s + gain + 10 * (i % 3 - 1) for i, s in enumerate(base)], planner,
@@ -60,12 +61,12 @@ def evidence(root, candidate, tracks, gain, planner=None):
     return folder / "old-vs-new.json"
 
 
-def ship(root, candidate, proof):
+def ship(root, candidate, proof, *extra):
     """Run the script; the refusal's message, or None when it shipped."""
     try:
         ship_model.main(["--vae", str(candidate / "vae.pt"), "--mdrnn", str(candidate / "mdrnn.pt"),
                          "--evidence", str(proof), "--card", str(root / "card.md"), "--retire", str(root / "retired"),
-                         "--folder", str(root / "pretrained")])
+                         "--folder", str(root / "pretrained"), *extra])
     except SystemExit as refusal:
         return str(refusal)
     return None
@@ -111,3 +112,14 @@ def test_evidence_driven_with_other_weights_is_refused(setup):
     (other / "vae.pt").write_bytes((candidate / "vae.pt").read_bytes())
     refusal = ship(root, other, proof)
     assert "whose bytes differ from" in refusal and "mdrnn.pt" in refusal
+
+
+def test_a_model_ships_with_the_planner_parameters_it_was_measured_with(setup):
+    root, shipped, candidate = setup
+    faster = root / "rhea-gas.toml"
+    faster.write_text(RHEA + "gas_cap = 0.5\n")
+    proof = evidence(root, candidate, 100, 50.0, planner=faster)
+    assert "did not plan with" in ship(root, candidate, proof)  # not with the shipped rhea.toml
+    assert ship(root, candidate, proof, "--rhea", str(faster)) is None
+    assert (shipped / "rhea.toml").read_text() == faster.read_text()
+    assert (root / "retired" / "rhea.toml").read_text() == RHEA
