@@ -15,12 +15,12 @@ the candidate (its record lies beside it). The script refuses, with the reason, 
 - the VAE and MDRNN load as a pair, the MDRNN has the value head ``rhea.toml`` plans with, and
   the weights fit in ``--max-mb`` (30).
 
-Then it moves the shipped weights and card to ``--retire`` (with a copy of the planner files, so
-the old records replay from there, and a line atop the card saying when it was retired), copies
-the candidate's files in byte for byte (so planning with the shipped files is planning with the
-benchmarked model), and writes ``CARD.md``: the recipe's card (``--card``, what its training and
-tests measured) and a section on the benchmark from the evidence; ``card.json`` holds the files'
-sha256, their sizes and the evidence's numbers.
+Then it copies the shipped weights, card and planner files to ``--retire`` (a new folder, so
+that the old records replay from there; a line atop the card says when it was retired), and puts
+the candidate's files in byte for byte, each replaced atomically (planning with the shipped files
+is planning with the benchmarked model); ``CARD.md`` becomes the recipe's card (``--card``, what
+its training and tests measured) and a section on the benchmark from the evidence;
+``card.json`` holds the files' sha256, their sizes and the evidence's numbers.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import os
 import shutil
 from datetime import date
 from pathlib import Path
@@ -38,6 +39,7 @@ from worldplan.evaluation.records import RecordError, load_run
 from worldplan.models.checkpoint import CheckpointError, load_world_model
 
 SECTION = "## Benchmark: the tuned RHEA on the random tracks"
+ROOT = Path(__file__).resolve().parent.parent  # records name their models relative to it
 
 
 def sha256(path: Path) -> str:
@@ -64,6 +66,7 @@ def check(args: argparse.Namespace, folder: Path) -> tuple[dict, dict]:
                       f"not {args.min_se} standard errors above the shipped model")
     for kind, given in (("vae", args.vae), ("mdrnn", args.mdrnn)):
         driven = Path(candidate.get(kind) or "")
+        driven = driven if driven.is_absolute() else ROOT / driven
         if driven.is_file() and sha256(driven) != sha256(given):
             raise Refused(f"the evidence's run drove {driven}, whose bytes differ from {given}")
         if not driven.is_file() and driven.resolve() != given.resolve():
@@ -84,6 +87,9 @@ def check(args: argparse.Namespace, folder: Path) -> tuple[dict, dict]:
         raise Refused(f"the weights are {size:.1f} MB, over the {args.max_mb} MB limit")
     if not args.card.is_file():
         raise Refused(f"{args.card}: the recipe's card is missing")
+    held = [n for n in ("vae.pt", "mdrnn.pt", "CARD.md") if (args.retire / n).exists()]
+    if held:
+        raise Refused(f"{args.retire} already holds {', '.join(held)}: retire the shipped model to a new folder")
     return result, candidate
 
 
@@ -109,25 +115,34 @@ median {result['difference_median']:+.1f}; this model scored higher on {result['
 """
 
 
+def _install(folder: Path, name: str, source: Path | None = None, text: str | None = None) -> None:
+    """folder/name <- source's bytes or text, atomically: a crash leaves the old file or the new."""
+    partial = folder / f".{name}.partial"
+    if source is not None:
+        shutil.copyfile(source, partial)
+    else:
+        partial.write_text(text)
+    os.replace(partial, folder / name)
+
+
 def ship(args: argparse.Namespace, folder: Path, result: dict, candidate: dict) -> None:
+    """Copy the shipped model to --retire first (it stays in place until then), then replace the
+    files one by one."""
     args.retire.mkdir(parents=True, exist_ok=True)
-    for name in ("vae.pt", "mdrnn.pt", "CARD.md", "card.json"):
-        if (folder / name).is_file():
-            shutil.move(folder / name, args.retire / name)
-    for name in ("rhea.toml", "rmhc.toml"):
+    for name in ("vae.pt", "mdrnn.pt", "card.json", "rhea.toml", "rmhc.toml"):
         if (folder / name).is_file():
             shutil.copy2(folder / name, args.retire / name)
+    if (folder / "CARD.md").is_file():
+        (args.retire / "CARD.md").write_text(
+            f"> Shipped until {date.today().isoformat()}, when the model trained as {args.mdrnn} replaced it. "
+            f"Records of this model name its files by their old place, src/worldplan/pretrained/: they are "
+            f"here now.\n\n" + (folder / "CARD.md").read_text())
+    _install(folder, "vae.pt", args.vae)
+    _install(folder, "mdrnn.pt", args.mdrnn)
     if args.rhea:
-        shutil.copyfile(args.rhea, folder / "rhea.toml")
-    retired_card = args.retire / "CARD.md"
-    if retired_card.is_file():
-        retired_card.write_text(f"> Shipped until {date.today().isoformat()}, when the model trained as {args.mdrnn} "
-                                f"replaced it. Records of this model name its files by their old place, "
-                                f"src/worldplan/pretrained/: they are here now.\n\n" + retired_card.read_text())
-    shutil.copyfile(args.vae, folder / "vae.pt")
-    shutil.copyfile(args.mdrnn, folder / "mdrnn.pt")
+        _install(folder, "rhea.toml", args.rhea)
     card = args.card.read_text().rstrip("\n") + "\n\n" + benchmark_section(result, candidate)
-    (folder / "CARD.md").write_text(card)
+    _install(folder, "CARD.md", text=card)
     files = {name: {"sha256": sha256(folder / name), "bytes": (folder / name).stat().st_size}
              for name in ("vae.pt", "mdrnn.pt")}
     facts = {"files": files, "trained_as": {"vae": str(args.vae), "mdrnn": str(args.mdrnn)},
@@ -135,7 +150,7 @@ def ship(args: argparse.Namespace, folder: Path, result: dict, candidate: dict) 
                                                   "difference_median", "b_higher")}
              | {"mean": result["b_summary"]["mean"], "std": result["b_summary"]["std"]},
              "retired_to": str(args.retire)}
-    (folder / "card.json").write_text(json.dumps(facts, indent=1) + "\n")
+    _install(folder, "card.json", text=json.dumps(facts, indent=1) + "\n")
     print(card)
     print(f"shipped {args.vae} and {args.mdrnn} into {folder}; the model before is in {args.retire}")
 

@@ -123,3 +123,12 @@ def test_a_model_ships_with_the_planner_parameters_it_was_measured_with(setup):
     assert ship(root, candidate, proof, "--rhea", str(faster)) is None
     assert (shipped / "rhea.toml").read_text() == faster.read_text()
     assert (root / "retired" / "rhea.toml").read_text() == RHEA
+
+
+def test_a_folder_that_holds_a_retired_model_is_never_overwritten(setup):
+    root, shipped, candidate = setup
+    (root / "retired").mkdir()
+    (root / "retired" / "mdrnn.pt").write_bytes(b"an older model")
+    refusal = ship(root, candidate, evidence(root, candidate, 100, 50.0))
+    assert "already holds mdrnn.pt" in refusal
+    assert (root / "retired" / "mdrnn.pt").read_bytes() == b"an older model"
