@@ -26,7 +26,7 @@ import tomli_w
 from worldplan import pretrained
 from worldplan.config import load_config
 from worldplan.evaluation.planner_test import run_planner_tests
-from worldplan.evaluation.records import RecordError, load_run, score_matrix
+from worldplan.evaluation.records import RecordError, load_run, score_matrix, spearman
 from worldplan.planning.precision import cpu_summary, resolve
 
 
@@ -36,11 +36,6 @@ def planner_config(record: dict, folder: Path):
     path = folder / f"{record['name']}.toml"
     path.write_text(tomli_w.dumps({"planner": planner}))
     return load_config(config_file=path)
-
-
-def spearman(a: list[float], b: list[float]) -> float:
-    ra, rb = np.argsort(np.argsort(a)).astype(float), np.argsort(np.argsort(b)).astype(float)
-    return float(np.corrcoef(ra, rb)[0, 1])
 
 
 def main() -> None:
@@ -77,7 +72,7 @@ def main() -> None:
                          "vae": str(vae), "mdrnn": str(mdrnn)})
             print(f"{run['name']:<28} 100-track mean {mean:7.1f}  cases {result['total']:7.1f}  {rows[-1]['cases']}",
                   flush=True)
-    rho = spearman([r["cases_total"] for r in rows], [r["mean_score"] for r in rows])
+    rho = float(spearman(np.array([r["cases_total"] for r in rows]), np.array([r["mean_score"] for r in rows])))
     print(f"Spearman between the cases' sum ({args.steps} steps each) and the mean over {len(seeds)} tracks: "
           f"{rho:.2f} over {len(rows)} runs")
     if args.save:

@@ -107,7 +107,7 @@ def score_matrix(runs: list[dict]) -> tuple[np.ndarray, list[int]]:
     return np.array([[s[seed] for seed in seeds] for s in by_seed], dtype=float), seeds
 
 
-def _spearman(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def spearman(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Rank correlation along the last axis: a (..., R), b (R,) -> (...); ties broken by order."""
     ra = np.argsort(np.argsort(a, axis=-1), axis=-1).astype(float)
     rb = np.argsort(np.argsort(b)).astype(float)
@@ -136,7 +136,7 @@ def subset_agreement(scores: np.ndarray, sizes: list[int], draws: int = 2000, se
             raise RecordError(f"a subset of {n} tracks: there are {n_tracks}")
         sets = np.stack([rng.choice(n_tracks, n, replace=False) for _ in range(draws)])  # (D, n)
         means = scores[:, sets].mean(-1).T  # (D, R)
-        rho = _spearman(means, full) if n_runs > 2 else np.full(draws, np.nan)
+        rho = spearman(means, full) if n_runs > 2 else np.full(draws, np.nan)
         agree = [float(np.mean(np.sign(means[:, j] - means[:, i]) == np.sign(full[j] - full[i])))
                  for i, j in resolved]
         rows.append({"tracks": n, "spearman_mean": float(rho.mean()), "spearman_p10": float(np.quantile(rho, 0.1)),
