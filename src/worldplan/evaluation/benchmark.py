@@ -24,7 +24,7 @@ from worldplan.evaluation.episode import SIMPLE_TRACK_SEED
 from worldplan.evaluation.workers import model_payload, setup_agent_worker, take_setup_seconds, worker_agent, worker_env
 from worldplan.executors import Task, worker_pool
 from worldplan.files import JsonLinesWriter, read_json_lines, write_json_atomic
-from worldplan.planning.precision import cpu_summary, resolve
+from worldplan.planning.precision import cpu_summary
 from worldplan.training.figures import save_figure
 
 TRIALS = "trials.jsonl"
@@ -71,7 +71,7 @@ def _trial(cfg: PlannerConfig, index: int, seed: int) -> dict:
     result = run_episode(worker_env(), agent, seed, on_step=meter).summary()
     result["seconds"]["worker_setup"] = round(take_setup_seconds(), 3)
     return {"trial": index} | result | {"longest_still_steps": meter.longest_still, "grass_steps": meter.on_grass,
-                                        "precision": resolve(cfg.precision), "cpu": cpu_summary()}
+                                        "precision": agent.model.precision, "cpu": cpu_summary()}
 
 
 def stock_game(env: EnvConfig) -> EnvConfig:
