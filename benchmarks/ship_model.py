@@ -9,7 +9,10 @@ the candidate (its record lies beside it). The script refuses, with the reason, 
 
 - the pairing covers at least ``--min-tracks`` tracks (100) and b beats a by at least
   ``--min-se`` standard errors of the paired difference (2);
-- b drove these very files (the record's model paths, where they exist, hold the same bytes) with
+- a drove the shipped files, where its record carries their sha256 (records before the benchmark
+  hashed its models carry none, and pass);
+- b drove these very files (the sha256 its record carries, or in older records the files its model
+  paths name, hold the same bytes) with
   the planner it ships with (``--rhea``, which replaces the shipped ``rhea.toml``; without it the
   shipped ``rhea.toml`` stays): what ``play`` and ``benchmark`` will use;
 - the VAE and MDRNN load as a pair, the MDRNN has the value head ``rhea.toml`` plans with, and
@@ -64,8 +67,21 @@ def check(args: argparse.Namespace, folder: Path) -> tuple[dict, dict]:
     if not diff >= args.min_se * se:
         raise Refused(f"{result['b']} - {result['a']} = {diff:+.1f} +- {se:.1f} over {tracks} tracks: "
                       f"not {args.min_se} standard errors above the shipped model")
+    try:
+        baseline = load_run(args.evidence.parent / f"{result['a']}.json")
+    except RecordError as err:
+        raise Refused(f"the shipped model's record: {err}") from None
     for kind, given in (("vae", args.vae), ("mdrnn", args.mdrnn)):
-        driven = Path(candidate.get(kind) or "")
+        drove_shipped = baseline.get(f"{kind}_sha256")
+        if drove_shipped and (folder / f"{kind}.pt").is_file() and drove_shipped != sha256(folder / f"{kind}.pt"):
+            raise Refused(f"the evidence's run {result['a']} did not drive the shipped {kind}.pt: compare with "
+                          f"a benchmark of the model in {folder}")
+        drove = candidate.get(f"{kind}_sha256")
+        if drove:  # recorded by the benchmark itself: the strongest evidence
+            if drove != sha256(given):
+                raise Refused(f"the evidence's run drove a {kind} whose bytes differ from {given}")
+            continue
+        driven = Path(candidate.get(kind) or "")  # an older record: compare the file its path names
         driven = driven if driven.is_absolute() else ROOT / driven
         if driven.is_file() and sha256(driven) != sha256(given):
             raise Refused(f"the evidence's run drove {driven}, whose bytes differ from {given}")

@@ -1,5 +1,6 @@
 """A tiny-model agent on real tracks: play and benchmark end to end."""
 
+import hashlib
 import json
 
 import numpy as np
@@ -58,11 +59,17 @@ def test_benchmark_is_resumable_and_replays(checkpoints, tmp_path, capsys):
     assert [t["seed"] for t in first] == [0, 1] and all(t["steps"] == 20 for t in first)
     assert {"score", "tiles_visited", "ms_per_decision_p50", "ms_per_decision_p95", "git", "config"} <= set(first[0])
     assert first[0]["precision"] == resolve("auto") and first[0]["cpu"] == cpu_summary()  # what changes the plans
+    assert first[0]["mdrnn_sha256"] == hashlib.sha256(mdrnn.read_bytes()).hexdigest()  # which weights drove
     assert main([*args[:6], "3", *args[7:]]) == 0  # one more trial: only that one runs
     trials = sorted(read_trials(tmp_path / TRIALS), key=lambda t: t["trial"])
     assert len(trials) == 3 and trials[:2] == first
     assert (tmp_path / "scores.png").is_file()
-    capsys.readouterr()
+    other = tmp_path / "retrained" / mdrnn.name  # the same name, other bytes: not the same run
+    other.parent.mkdir()
+    other.write_bytes(mdrnn.read_bytes() + b"\0")
+    assert main([*args[:4], str(other), *args[5:]]) == 2
+    assert "trials of a mdrnn with sha256" in capsys.readouterr().err
+    assert len(read_trials(tmp_path / TRIALS)) == 3
     assert main(["benchmark", "--replay", str(tmp_path / TRIALS)]) == 0
     assert "random_shooting on 3 random tracks: mean" in capsys.readouterr().out
 

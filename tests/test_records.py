@@ -37,6 +37,22 @@ def test_a_run_directory_and_its_record_give_the_same_table(tmp_path):
     assert summarise([t | {"precision": "int8"} for t in again["trials"]])["precisions"] == ["int8"]
 
 
+def test_a_run_names_its_model_bytes_only_when_every_trial_drove_the_same(tmp_path):
+    same = {"vae_sha256": "a" * 64, "mdrnn_sha256": "b" * 64}
+    run = load_run(write_run(tmp_path / "same", [1.0, 2.0], extra=same))
+    assert (run["vae_sha256"], run["mdrnn_sha256"]) == ("a" * 64, "b" * 64)
+    older = write_run(tmp_path / "older", [1.0, 2.0])  # a run resumed across the change: some trials unhashed
+    with (older / "trials.jsonl").open("a") as f:
+        f.write(json.dumps({"trial": 2, "seed": 2, "score": 3.0, "ms_per_decision_p50": 30.0} | same) + "\n")
+    assert load_run(older)["mdrnn_sha256"] is None
+    mixed = write_run(tmp_path / "mixed", [1.0], extra=same)
+    with (mixed / "trials.jsonl").open("a") as f:
+        f.write(json.dumps({"trial": 1, "seed": 1, "score": 3.0, "ms_per_decision_p50": 30.0,
+                            "vae_sha256": "a" * 64, "mdrnn_sha256": "c" * 64}) + "\n")
+    with pytest.raises(RecordError, match="2 different files"):
+        load_run(mixed)
+
+
 def test_paired_compares_only_the_shared_tracks(tmp_path):
     a = load_run(write_run(tmp_path / "a", [100.0, 200.0, 300.0, 400.0]))
     b = load_run(write_run(tmp_path / "b", [150.0, 180.0, 330.0], seeds=[0, 1, 2]))

@@ -46,14 +46,20 @@ def setup(tmp_path):
     return tmp_path, shipped, candidate
 
 
-def evidence(root, candidate, tracks, gain, planner=None):
-    """Records of both runs and their comparison, as paired.py --save writes them."""
+def hashes(folder):
+    return {f"{kind}_sha256": ship_model.sha256(folder / f"{kind}.pt") for kind in ("vae", "mdrnn")}
+
+
+def evidence(root, candidate, tracks, gain, planner=None, a_hashes=None, b_hashes=None):
+    """Records of both runs and their comparison, as paired.py --save writes them (the sha256 of
+    the models they drove where given, as benchmarks record them now)."""
     planner = planner or load_config(base_file=root / "pretrained" / "rhea.toml").to_dict()["planner"]
     planner = load_config(base_file=planner).to_dict()["planner"] if isinstance(planner, Path) else planner
     base = [100.0 + 37 * (i % 7) for i in range(tracks)]
     a = record("old", base, planner, "old/vae.pt", "old/mdrnn.pt")
     b = record("new", [s + gain + 10 * (i % 3 - 1) for i, s in enumerate(base)], planner,
                candidate / "vae.pt", candidate / "mdrnn.pt")
+    a, b = a | (a_hashes or {}), b | (b_hashes or {})
     folder = root / "records"
     save_record(a, folder / "old.json")
     save_record(b, folder / "new.json")
@@ -132,3 +138,17 @@ def test_a_folder_that_holds_a_retired_model_is_never_overwritten(setup):
     refusal = ship(root, candidate, evidence(root, candidate, 100, 50.0))
     assert "already holds mdrnn.pt" in refusal
     assert (root / "retired" / "mdrnn.pt").read_bytes() == b"an older model"
+
+
+def test_the_model_hashes_in_the_records_must_be_the_shipped_and_the_candidate_files(setup):
+    root, shipped, candidate = setup
+    other = {"mdrnn_sha256": "0" * 64}
+    refusal = ship(root, candidate, evidence(root, candidate, 100, 50.0, a_hashes=hashes(shipped),
+                                             b_hashes=hashes(candidate) | other))
+    assert "drove a mdrnn whose bytes differ" in refusal  # the path matches, the recorded bytes do not
+    refusal = ship(root, candidate, evidence(root, candidate, 100, 50.0, a_hashes=hashes(shipped) | other,
+                                             b_hashes=hashes(candidate)))
+    assert "did not drive the shipped mdrnn.pt" in refusal  # the baseline was some other model
+    assert not (root / "retired").exists()
+    assert ship(root, candidate, evidence(root, candidate, 100, 50.0, a_hashes=hashes(shipped),
+                                          b_hashes=hashes(candidate))) is None

@@ -1,8 +1,9 @@
 """``worldplan benchmark``: many real tracks driven by an agent, in parallel, resumable.
 
 Each finished trial is one JSON line in ``DIR/trials.jsonl`` (seed, score, steps, tiles, ms per
-decision p50/p95, the full config, the git revision), appended by the parent alone, so a killed
-run loses only the trials in flight and a rerun skips the finished ones. Trials run on
+decision p50/p95, the full config, the git revision, the sha256 of both model files), appended by
+the parent alone, so a killed run loses only the trials in flight and a rerun skips the finished
+ones; a rerun with other model bytes (a retrained file at the same path) is refused. Trials run on
 ``cfg.executor`` (local processes or a Ray cluster); the models travel to each worker once, and
 each plans with ``executor.threads`` threads. A trial that fails after its retries is reported
 and left out; the rerun tries it again.
@@ -10,6 +11,7 @@ and left out; the rerun tries it again.
 
 from __future__ import annotations
 
+import hashlib
 import subprocess
 import time
 from dataclasses import replace
@@ -19,7 +21,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from tqdm import tqdm
 
-from worldplan.config import Config, EnvConfig, PlannerConfig, check_and_write_run_config
+from worldplan.config import Config, ConfigError, EnvConfig, PlannerConfig, check_and_write_run_config
 from worldplan.evaluation.episode import SIMPLE_TRACK_SEED
 from worldplan.evaluation.workers import model_payload, setup_agent_worker, take_setup_seconds, worker_agent, worker_env
 from worldplan.executors import Task, worker_pool
@@ -37,6 +39,21 @@ def git_revision() -> str:
                               cwd=Path(__file__).parent, timeout=5).stdout.strip() or "unknown"
     except (OSError, subprocess.SubprocessError):
         return "unknown"
+
+
+def model_hashes(vae: Path, mdrnn: Path) -> dict[str, str]:
+    """{"vae_sha256", "mdrnn_sha256"}: which weights a run drove, whatever their paths are called later."""
+    return {f"{kind}_sha256": hashlib.sha256(Path(path).read_bytes()).hexdigest()
+            for kind, path in (("vae", vae), ("mdrnn", mdrnn))}
+
+
+def check_same_models(trials: list[dict], hashes: dict[str, str], out: Path) -> None:
+    """Refuse to add trials of other weights to a run (trials from before hashes were recorded pass)."""
+    for trial in trials:
+        for key, value in hashes.items():
+            if trial.get(key, value) != value:
+                raise ConfigError(f"{out} holds trials of a {key.split('_')[0]} with sha256 {trial[key][:12]}..., "
+                                  f"not {value[:12]}...; use another --out, or the same model files to resume")
 
 
 def trial_seeds(tracks: str, trials: int, first_seed: int) -> list[int]:
@@ -96,11 +113,13 @@ def benchmark(cfg: Config, vae: Path, mdrnn: Path, out: Path, trials: int, track
     out.mkdir(parents=True, exist_ok=True)
     cfg = replace(cfg, env=stock_game(cfg.env))
     check_and_write_run_config(out, cfg, ("env", "planner"), resumable=("env.renderer",))  # same frames either way
+    hashes = model_hashes(vae, mdrnn)
+    check_same_models(read_trials(out / TRIALS), hashes, out)
     done = {t["trial"] for t in read_trials(out / TRIALS)}
     todo = [(i, s) for i, s in enumerate(trial_seeds(tracks, trials, first_seed)) if i not in done]
     failures: list[str] = []
     extra = {"tracks": tracks, "planner": cfg.planner.name, "vae": str(vae), "mdrnn": str(mdrnn),
-             "git": git_revision(), "config": cfg.to_dict()}
+             "git": git_revision(), "config": cfg.to_dict()} | hashes
     if todo:
         started = time.perf_counter()
         jobs = [Task((cfg.planner, i, s), f"trial {i} (track seed {s})") for i, s in todo]

@@ -1,8 +1,9 @@
 """Compact records of benchmark runs: what the docs cite, small enough to commit.
 
-A record is one JSON object: the run's name, its config once, the git revision and model paths,
-and per track only what a table needs (seed, score, tiles, steps, ms per decision, the longest
-standstill, the steps on the grass, where the time went). ``load_run`` reads a ``worldplan
+A record is one JSON object: the run's name, its config once, the git revision, the model paths
+and the sha256 of their bytes (where every trial recorded the same), and per track only what a
+table needs (seed, score, tiles, steps, ms per decision, the longest standstill, the steps on the
+grass, where the time went). ``load_run`` reads a ``worldplan
 benchmark`` output directory or a record file alike, so every table regenerates from committed
 records without driving.
 """
@@ -19,6 +20,7 @@ from worldplan.files import read_json_lines
 TRIAL_FIELDS = ("trial", "seed", "score", "tiles_visited", "track_tiles", "steps", "ms_per_decision_p50",
                 "longest_still_steps", "grass_steps", "seconds", "precision", "cpu")
 REQUIRED = ("trial", "seed", "score", "ms_per_decision_p50")  # what every table reads
+MODEL_HASHES = ("vae_sha256", "mdrnn_sha256")
 TIME_PARTS = ("encode", "plan", "sync", "game", "episode")
 
 
@@ -30,9 +32,19 @@ class RecordError(ValueError):
     """A run directory or record that holds no usable trials."""
 
 
+def _run_hash(lines: list[dict], key: str, path: Path) -> str | None:
+    """The model hash every trial recorded; None where some trials predate hashes; a run whose
+    trials drove different bytes is no record."""
+    values = {t.get(key) for t in lines}
+    if len(values - {None}) > 1:
+        raise RecordError(f"{path}: its trials drove {len(values - {None})} different files ({key})")
+    return None if None in values else values.pop()
+
+
 def load_run(path: Path | str, name: str | None = None) -> dict:
-    """{"name", "config", "git", "vae", "mdrnn", "trials": [compact trial, ...]} from a run
-    directory (its ``trials.jsonl``) or a compact record file; trials sorted by index."""
+    """{"name", "config", "git", "vae", "mdrnn", "vae_sha256", "mdrnn_sha256", "trials": [compact
+    trial, ...]} from a run directory (its ``trials.jsonl``) or a compact record file; trials
+    sorted by index; a hash is None where the trials do not all carry it (older runs)."""
     path = Path(path)
     if path.is_file():
         try:
@@ -50,7 +62,8 @@ def load_run(path: Path | str, name: str | None = None) -> dict:
     trials = sorted(({k: t[k] for k in TRIAL_FIELDS if k in t} for t in lines), key=lambda t: t["trial"])
     first = lines[0]
     return {"name": name or path.name, "config": first.get("config", {}), "git": first.get("git"),
-            "vae": first.get("vae"), "mdrnn": first.get("mdrnn"), "trials": trials}
+            "vae": first.get("vae"), "mdrnn": first.get("mdrnn"),
+            **{key: _run_hash(lines, key, path) for key in MODEL_HASHES}, "trials": trials}
 
 
 def save_record(run: dict, path: Path) -> Path:
