@@ -8,7 +8,7 @@ from torch.distributions import Categorical, Independent, MixtureSameFamily, Nor
 
 from worldplan.models.checkpoint import CheckpointError, load_model, load_world_model, save_model
 from worldplan.models.gmm import gmm_log_prob, gmm_nll
-from worldplan.models.mdrnn import MDRNN, mdrnn_loss
+from worldplan.models.mdrnn import MDRNN, mdrnn_loss, reward_loss, tile_constants
 from worldplan.models.vae import ConvVAE, to_input, vae_loss
 
 
@@ -90,6 +90,51 @@ def test_mdrnn_shapes_clamp_and_loss_parts():
     assert torch.allclose(pred.log_pi.exp().sum(-1), torch.ones(2, 4))
     losses = mdrnn_loss(pred, torch.randn(2, 4, 8), torch.zeros(2, 4), torch.zeros(2, 4), reward_weight=0.0)
     assert torch.isclose(losses["loss"], losses["gmm"] + losses["terminal"])
+
+
+def test_a_tile_event_head_learns_the_chance_of_a_tile_and_gives_the_expected_reward(tmp_path):
+    """Rewards +3.2 on a tile (a quarter of the steps, at random), else the -0.1 time penalty: the
+    classifier's expected reward converges to the mean reward (about 0.25 * 3.3 - 0.1), as the MSE
+    head's does; its constants come from the rewards and survive a checkpoint."""
+    gen = torch.Generator().manual_seed(0)
+    rewards = torch.where(torch.rand(64, 20, generator=gen) < 0.25, 3.2, -0.1)
+    constants = tile_constants(rewards)
+    assert constants["step_reward"] == pytest.approx(-0.1) and constants["tile_reward"] == pytest.approx(3.3)
+    z, a = torch.randn(64, 20, 8, generator=gen), torch.randn(64, 20, 3, generator=gen)
+    means = {}
+    for head in ("expected", "tile_event"):
+        torch.manual_seed(0)
+        model = MDRNN(8, 16, 2, reward_head=head, **(constants if head == "tile_event" else {}))
+        optimiser = torch.optim.Adam(model.parameters(), lr=0.02)
+        for _ in range(150):
+            pred, _ = model(z, a)
+            loss = mdrnn_loss(pred, torch.randn(64, 20, 8, generator=gen), rewards, torch.zeros(64, 20),
+                              gmm_weight=0.0, reward_head=head)["loss"]
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+        with torch.no_grad():
+            pred, _ = model(z, a)
+        means[head] = float(pred.reward.mean())
+        if head == "tile_event":
+            assert torch.allclose(pred.reward, torch.sigmoid(pred.reward_out) * 3.3 - 0.1)
+            save_model(tmp_path / "tile.pt", model)
+            loaded = load_model(tmp_path / "tile.pt")
+            assert loaded.arch() == model.arch() and loaded.reward_head == "tile_event"
+            assert torch.equal(loaded(z, a)[0].reward, pred.reward)
+    truth = float(rewards.mean())  # 0.25 * 3.3 - 0.1 = 0.725, give or take the draw
+    assert means["tile_event"] == pytest.approx(truth, abs=0.05) and means["expected"] == pytest.approx(truth, abs=0.05)
+    assert "reward_head" not in MDRNN(8, 16, 2).arch()  # the checkpoints of before read as they did
+    with pytest.raises(ValueError, match="reward_head"):
+        MDRNN(8, 16, 2, reward_head="sign")
+
+
+def test_the_reward_clip_caps_only_the_targets_above_it():
+    pred = MDRNN(8, 16, 2)(torch.zeros(1, 3, 8), torch.zeros(1, 3, 3))[0]
+    pred.reward = torch.zeros(1, 3)
+    rewards = torch.tensor([[5.0, -0.1, 2.0]])
+    assert float(reward_loss(pred, rewards, reward_clip=3.0)) == pytest.approx((9 + 0.01 + 4) / 3)
+    assert float(reward_loss(pred, rewards)) == pytest.approx((25 + 0.01 + 4) / 3)
 
 
 def test_checkpoint_round_trip_rebuilds_an_identical_model(tmp_path):

@@ -206,6 +206,28 @@ def test_float32_step_equals_the_mdrnn_module(mdrnn):
     assert torch.allclose(terminal, pred.terminal_logit, atol=1e-6)
 
 
+def test_a_tile_event_model_imagines_the_expected_reward_of_its_module():
+    """Planning reads the reward a tile-event head implies (chance x tile + penalty), step by step
+    as in whole plans; the steps before a row's first stay 0, which the planners' sums rely on."""
+    torch.manual_seed(0)
+    mdrnn = MDRNN(32, 64, 5, reward_head="tile_event", tile_reward=3.3, step_reward=-0.1).eval()
+    env = SimulatedEnv(mdrnn, 0.0, "float32")
+    state = LatentState(torch.randn(6, 32), torch.randn(6, 64) * 0.3, torch.randn(6, 64) * 0.3)
+    actions = torch.rand(6, 3)
+    _, reward, _ = env.step(actions, state)
+    with torch.no_grad():
+        pred, _ = mdrnn.step(state.z, actions, (state.h, state.c))
+    assert torch.allclose(reward, pred.reward, atol=1e-6) and (reward > -0.1).all() and (reward < 3.2).all()
+    root = LatentState(torch.randn(1, 32), torch.zeros(1, 64), torch.zeros(1, 64))
+    plans = torch.rand(4, 5, 3)
+    full = env.imagine(plans, root)
+    first = np.array([0, 0, 2, 5])
+    rows = torch.arange(4)
+    part = env.imagine(plans, root, first, LatentState(full.z[first, rows], full.h[first, rows], full.c[first, rows]))
+    assert torch.allclose(part.reward[2:, 2], full.reward[2:, 2], atol=1e-6)
+    assert (part.reward[:2, 2] == 0).all() and (part.reward[:, 3] == 0).all()
+
+
 @pytest.mark.parametrize("precision", ["auto", "bfloat16", "int8"])
 def test_low_precision_plans_rank_like_float32(mdrnn, precision):
     """Fitness of 64 random 10-step plans: each precision this CPU runs fast and faithfully (and

@@ -77,6 +77,20 @@ def test_fine_tuning_with_init_starts_from_the_given_mdrnn(world, tmp_path):
     assert first_test_loss("tuned") < trained[0]["test"]["loss"]  # it goes on from 30 epochs, not from 0
 
 
+def test_a_tile_event_reward_head_trains_from_the_data_and_fine_tunes_only_as_its_own_kind(world, tmp_path):
+    args = ["train-mdrnn", "--preset", "tiny", str(world / "data"), "--vae", str(world / "vae/model.pt"),
+            "--set", "train_mdrnn.epochs=1", "--no-progress"]
+    assert main(args + ["--set", "mdrnn.reward_head=tile_event", "--out", str(tmp_path / "tile")]) == 0
+    model = load_model(tmp_path / "tile/model.pt")
+    assert model.reward_head == "tile_event" and model.step_reward == pytest.approx(-0.1)
+    assert 1.0 < model.tile_reward < 10.0  # 1000 / tiles of a track, less the penalty it was counted from
+    result = json.loads((tmp_path / "tile/eval.json").read_text())
+    assert result["mdrnn"]["reward_mse"] > 0  # the expected reward's MSE, comparable with the MSE head's
+    refused = main(args + ["--init", str(world / "mdrnn/model.pt"), "--set", "mdrnn.reward_head=tile_event",
+                           "--out", str(tmp_path / "mixed")])
+    assert refused == 2
+
+
 def test_eval_model_and_dream_commands(world, tmp_path, capsys):
     out = tmp_path / "eval.json"
     assert main(["eval-model", "--preset", "tiny", str(world / "data"), "--vae", str(world / "vae/model.pt"),

@@ -156,7 +156,13 @@ class MdrnnConfig:
     log_sigma_min: float = param(-6.0, "lower clamp of the mixture's log sigma (guards collapsing components)")
     log_sigma_max: float = param(2.0, "upper clamp of the mixture's log sigma")
     gmm_weight: float = param(1.0, "loss weight of the GMM negative log-likelihood (per latent dim)", low=0.0)
-    reward_weight: float = param(1.0, "loss weight of the reward MSE", low=0.0)
+    reward_weight: float = param(1.0, "loss weight of the reward head's loss", low=0.0)
+    reward_head: str = param("expected", "what the reward head learns: the step's reward by MSE ('expected'), or "
+                                         "the chance the step reaches a new tile by BCE ('tile_event'; reward = "
+                                         "chance x tile reward + time penalty, both from the training data)",
+                             choices=("expected", "tile_event"))
+    reward_clip: float = param(0.0, "clip the 'expected' head's reward targets above at this (the thesis code: 3; "
+                                    "0: off)", low=0.0)
     terminal_weight: float = param(1.0, "loss weight of the terminal BCE", low=0.0)
     temperature: float = param(1.0, "sampling temperature of imagined rollouts (0: most likely mean)", low=0.0)
 

@@ -1,5 +1,12 @@
-"""MDRNN (thesis 4.4.2): an LSTM over [z_t, a_t] with a mixture-density head over z_{t+1}, an
-expected-reward head and a terminal logit.
+"""MDRNN (thesis 4.4.2): an LSTM over [z_t, a_t] with a mixture-density head over z_{t+1}, a
+reward head and a terminal logit.
+
+The reward head learns one of two things (``reward_head``): ``expected``, the step's reward by
+MSE (its expectation given the state), or ``tile_event``, the chance that the step reaches a new
+tile by binary cross-entropy; the step's expected reward is then that chance times the tile's
+reward plus the time penalty (two constants of the training data, kept in the architecture). The
+game's rewards are sparse (+1000/N on a tile, -0.1 a frame), and a regression to them learns
+the rare tile poorly where the car drives slowly; a classifier of the event keeps its sign right.
 
 One set of weights serves training and planning: :meth:`MDRNN.forward` runs the ``nn.LSTM`` over
 whole sequences (teacher forcing), :meth:`MDRNN.step` advances one step with the very same LSTM
@@ -35,14 +42,22 @@ class MDRNNOutput:
     log_pi: torch.Tensor  # (..., K), log-softmax normalised
     reward: torch.Tensor  # (...,) expected reward of the step
     terminal_logit: torch.Tensor  # (...,)
+    reward_out: torch.Tensor  # (...,) the reward head's own output: the expected reward, or the tile-event logit
+
+
+REWARD_HEADS = ("expected", "tile_event")
 
 
 class MDRNN(nn.Module):
     def __init__(self, n_z: int, hidden: int = 256, gaussians: int = 5, log_sigma_min: float = -6.0,
-                 log_sigma_max: float = 2.0, value_hidden: int = 0):
+                 log_sigma_max: float = 2.0, value_hidden: int = 0, reward_head: str = "expected",
+                 tile_reward: float = 0.0, step_reward: float = 0.0):
         super().__init__()
+        if reward_head not in REWARD_HEADS:
+            raise ValueError(f"reward_head {reward_head!r} is not one of {', '.join(REWARD_HEADS)}")
         self.n_z, self.hidden, self.gaussians = n_z, hidden, gaussians
         self.log_sigma_min, self.log_sigma_max = log_sigma_min, log_sigma_max
+        self.reward_head, self.tile_reward, self.step_reward = reward_head, float(tile_reward), float(step_reward)
         self.lstm = nn.LSTM(n_z + ACTION_SIZE, hidden, batch_first=True)
         self.head = nn.Linear(hidden, gaussians * (2 * n_z + 1) + 2)
         self.value_hidden = value_hidden
@@ -52,7 +67,15 @@ class MDRNN(nn.Module):
     def arch(self) -> dict:
         arch = {"n_z": self.n_z, "hidden": self.hidden, "gaussians": self.gaussians,
                 "log_sigma_min": self.log_sigma_min, "log_sigma_max": self.log_sigma_max}
+        if self.reward_head != "expected":
+            arch |= {"reward_head": self.reward_head, "tile_reward": self.tile_reward, "step_reward": self.step_reward}
         return arch | ({"value_hidden": self.value_hidden} if self.value_hidden else {})
+
+    def expected_reward(self, reward_out: torch.Tensor) -> torch.Tensor:
+        """The reward head's output (any shape) -> the step's expected reward (same shape)."""
+        if self.reward_head == "expected":
+            return reward_out
+        return torch.sigmoid(reward_out) * self.tile_reward + self.step_reward
 
     def head_rows(self) -> dict[str, slice]:
         """Where each prediction sits in the head's output: the one layout every reader uses."""
@@ -68,7 +91,9 @@ class MDRNN(nn.Module):
         log_sigma = out[..., rows["log_sigma"]].reshape(*lead, k, n)
         log_sigma = log_sigma.clamp(self.log_sigma_min, self.log_sigma_max)
         log_pi = F.log_softmax(out[..., rows["logits"]], dim=-1)
-        return MDRNNOutput(mu, log_sigma, log_pi, out[..., rows["reward"]][..., 0], out[..., rows["terminal"]][..., 0])
+        reward_out = out[..., rows["reward"]][..., 0]
+        return MDRNNOutput(mu, log_sigma, log_pi, self.expected_reward(reward_out), out[..., rows["terminal"]][..., 0],
+                           reward_out)
 
     def initial_state(self, batch: int) -> tuple[torch.Tensor, torch.Tensor]:
         """Zero (h, c), each (B, hidden)."""
@@ -111,13 +136,32 @@ class MDRNN(nn.Module):
         return self.value_head(torch.cat([z, h], -1))[..., 0]
 
 
+def reward_loss(pred: MDRNNOutput, reward: torch.Tensor, reward_head: str = "expected",
+                reward_clip: float = 0.0) -> torch.Tensor:
+    """The reward head's loss: MSE to the rewards (B, T), clipped above at ``reward_clip`` when it
+    is > 0 (the thesis code's +3), or BCE to the tile events (a step whose reward is > 0)."""
+    if reward_head == "tile_event":
+        return F.binary_cross_entropy_with_logits(pred.reward_out, (reward > 0).float())
+    return F.mse_loss(pred.reward, reward.clamp(max=reward_clip) if reward_clip > 0 else reward)
+
+
+def tile_constants(rewards: torch.Tensor) -> dict[str, float]:
+    """{"tile_reward", "step_reward"} of a ``tile_event`` head from training rewards (any shape):
+    the time penalty is the commonest reward, a tile's reward the mean excess of the positive ones."""
+    values, counts = torch.unique(rewards, return_counts=True)
+    step = float(values[counts.argmax()])
+    tiles = rewards[rewards > 0]
+    return {"step_reward": step, "tile_reward": float(tiles.mean()) - step if len(tiles) else 0.0}
+
+
 def mdrnn_loss(pred: MDRNNOutput, z_next: torch.Tensor, reward: torch.Tensor, terminal: torch.Tensor,
-               gmm_weight: float = 1.0, reward_weight: float = 1.0, terminal_weight: float = 1.0) -> dict:
-    """Weighted GMM NLL (per latent dimension) + reward MSE + terminal BCE.
+               gmm_weight: float = 1.0, reward_weight: float = 1.0, terminal_weight: float = 1.0,
+               reward_head: str = "expected", reward_clip: float = 0.0) -> dict:
+    """Weighted GMM NLL (per latent dimension) + reward loss (:func:`reward_loss`) + terminal BCE.
 
     z_next: (B, T, N_z); reward, terminal: (B, T). Returns {"loss", "gmm", "reward", "terminal"}."""
     gmm = gmm_nll(z_next, pred.mu, pred.log_sigma, pred.log_pi)
-    reward_mse = F.mse_loss(pred.reward, reward)
+    reward_part = reward_loss(pred, reward, reward_head, reward_clip)
     terminal_bce = F.binary_cross_entropy_with_logits(pred.terminal_logit, terminal.float())
-    loss = gmm_weight * gmm + reward_weight * reward_mse + terminal_weight * terminal_bce
-    return {"loss": loss, "gmm": gmm, "reward": reward_mse, "terminal": terminal_bce}
+    loss = gmm_weight * gmm + reward_weight * reward_part + terminal_weight * terminal_bce
+    return {"loss": loss, "gmm": gmm, "reward": reward_part, "terminal": terminal_bce}

@@ -238,7 +238,8 @@ class SimulatedEnv:
         x, c, heads = self._buffers(batch, 1, actions[:, None])
         x[0, :, :n_z], x[0, :, n_z + 3:], c[0] = state.z, state.h, state.c
         self._run(x, c, heads, [batch], 0, None, c[0])
-        return LatentState(x[1, :, :n_z], x[1, :, n_z + 3:], c[1]), heads[0, :, 0], heads[0, :, 1]
+        return LatentState(x[1, :, :n_z], x[1, :, n_z + 3:], c[1]), self.mdrnn.expected_reward(heads[0, :, 0]), \
+            heads[0, :, 1]
 
     @torch.no_grad()
     def imagine(self, actions: torch.Tensor, root: LatentState, first: np.ndarray | None = None,
@@ -266,4 +267,8 @@ class SimulatedEnv:
             shared = _matmul(torch.cat([root.z, torch.zeros(1, 3), root.h], 1), *self._lstm.args())
         self._run(x, c, heads, active, int(first[0]) if batch else length, shared, root.c if shared is not None
                   else c[0])
-        return Imagined(z, h, c, heads[..., 0], heads[..., 1], first)
+        reward = heads[..., 0]
+        if self.mdrnn.reward_head != "expected":  # steps before a row's first stay 0, as the planners expect
+            computed = torch.arange(length)[:, None] >= torch.from_numpy(first)[None]
+            reward = torch.where(computed, self.mdrnn.expected_reward(reward), 0.0)
+        return Imagined(z, h, c, reward, heads[..., 1], first)

@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from worldplan.config import Config, MdrnnConfig, check_and_write_run_config
+from worldplan.config import Config, ConfigError, MdrnnConfig, check_and_write_run_config
 from worldplan.data.dataset import Dataset, data_id
 from worldplan.data.episode import Episode
 from worldplan.models.checkpoint import load_model
-from worldplan.models.mdrnn import MDRNN, mdrnn_loss
+from worldplan.models.mdrnn import MDRNN, mdrnn_loss, tile_constants
 from worldplan.models.vae import ConvVAE, to_input
 from worldplan.training.data import (
     EncodedEpisode,
@@ -33,7 +33,8 @@ EVAL_SEED = 12345  # fixed windows and latent samples for every evaluation
 
 
 def _weights(cfg: MdrnnConfig) -> dict:
-    return {"gmm_weight": cfg.gmm_weight, "reward_weight": cfg.reward_weight, "terminal_weight": cfg.terminal_weight}
+    return {"gmm_weight": cfg.gmm_weight, "reward_weight": cfg.reward_weight, "terminal_weight": cfg.terminal_weight,
+            "reward_head": cfg.reward_head, "reward_clip": cfg.reward_clip}
 
 
 class MdrnnObjective:
@@ -71,7 +72,8 @@ def _eval_batches(sampler: SequenceSampler, batch_size: int) -> Iterator[Sequenc
 
 @torch.no_grad()
 def evaluate_mdrnn(model: MDRNN, sampler: SequenceSampler, cfg: MdrnnConfig, batch_size: int = 16) -> dict:
-    """Loss parts, reward correlation and terminal accuracy on fixed windows of ``sampler``."""
+    """Loss parts, the expected reward's MSE and correlation, terminal accuracy on fixed windows
+    of ``sampler``."""
     sums: dict[str, float] = {}
     count = 0
     rewards, predicted, terminal_hits, steps = [], [], 0, 0
@@ -90,6 +92,7 @@ def evaluate_mdrnn(model: MDRNN, sampler: SequenceSampler, cfg: MdrnnConfig, bat
         steps += batch.terminals.numel()
     out = {key: value / count for key, value in sums.items()}
     real, guess = torch.cat(rewards), torch.cat(predicted)
+    out["reward_mse"] = float((real - guess).pow(2).mean())  # whatever the head's loss: comparable across heads
     out["reward_corr"] = _corr(real, guess)
     out["terminal_accuracy"] = terminal_hits / steps
     return out
@@ -197,14 +200,14 @@ def world_model_report(vae: ConvVAE, mdrnn: MDRNN, cfg: Config, train: SequenceS
     base = baselines(train, test, cfg.train_mdrnn.batch_size)
     return {
         "vae": {"test_mse": evaluate_vae(vae, stack_frames(test_eps), cfg.vae)["mse"]},
-        "mdrnn": {"nll_per_dim": model["gmm"], "reward_mse": model["reward"], "reward_corr": model["reward_corr"],
+        "mdrnn": {"nll_per_dim": model["gmm"], "reward_mse": model["reward_mse"], "reward_corr": model["reward_corr"],
                   "terminal_accuracy": model["terminal_accuracy"], "terminal_bce": model["terminal"]},
         "baselines": {"next_z_equals_z": {"nll_per_dim": base["copy_z"]["gmm"]},
                       "reward_equals_training_mean": {"reward_mse": base["mean_reward"]["reward"],
                                                       "reward_corr": 0.0, "mean": base["mean_reward"]["value"]},
                       "majority_terminal": base["majority_terminal"]},
         "margins": {"nll_per_dim_below_copy_z": base["copy_z"]["gmm"] - model["gmm"],
-                    "reward_mse_ratio_to_mean": model["reward"] / base["mean_reward"]["reward"]
+                    "reward_mse_ratio_to_mean": model["reward_mse"] / base["mean_reward"]["reward"]
                     if base["mean_reward"]["reward"] > 0 else None},
         "test_episodes": len(test_eps), "test_windows": len(test.windows(np.random.default_rng(EVAL_SEED))),
         "seq_len": cfg.train_mdrnn.seq_len,
@@ -227,9 +230,16 @@ def train_mdrnn(cfg: Config, data_dirs: list[Path], vae_path: Path, out: Path, s
         f"sequences of {cfg.train_mdrnn.seq_len} steps, z resampled from the posterior of {vae_path}")
     torch.manual_seed(cfg.train_mdrnn.seed)
     m = cfg.mdrnn
-    model = MDRNN(vae.n_z, m.hidden, m.gaussians, m.log_sigma_min, m.log_sigma_max)
+    constants = tile_constants(torch.cat([e.rewards for e in train.episodes])) if m.reward_head == "tile_event" else {}
+    model = MDRNN(vae.n_z, m.hidden, m.gaussians, m.log_sigma_min, m.log_sigma_max, reward_head=m.reward_head,
+                  **constants)
+    if constants:
+        log(f"reward head: tile events, a tile {constants['tile_reward']:+.3f}, a step {constants['step_reward']:+.3f}")
     if init is not None:
         start = load_model(init, "mdrnn", n_z=vae.n_z, hidden=m.hidden, gaussians=m.gaussians)
+        if start.reward_head != m.reward_head:
+            raise ConfigError(f"{init} has a reward head of kind {start.reward_head!r}, not mdrnn.reward_head = "
+                              f"{m.reward_head!r}: fine-tune it with its own kind")
         model.load_state_dict(start.state_dict())
     task = MdrnnObjective(train, test, cfg.train_mdrnn.batch_size, m, cfg.train_mdrnn.batches_per_epoch)
     ident = data_id(dataset) + [str(Path(vae_path).resolve())]
