@@ -27,6 +27,7 @@ from worldplan import pretrained
 from worldplan.config import load_config
 from worldplan.evaluation.planner_test import run_planner_tests
 from worldplan.evaluation.records import RecordError, load_run, score_matrix, spearman
+from worldplan.files import shown_path
 from worldplan.planning.precision import cpu_summary, resolve
 
 
@@ -69,7 +70,7 @@ def main() -> None:
                 raise SystemExit(f"{run['name']}: {'; '.join(result['failures'])}")
             rows.append({"run": run["name"], "mean_score": round(float(mean), 2), "cases_total": result["total"],
                          "cases": {c["case"]: round(c["reward"], 1) for c in result["cases"]},
-                         "vae": str(vae), "mdrnn": str(mdrnn)})
+                         "vae": shown_path(vae), "mdrnn": shown_path(mdrnn)})
             print(f"{run['name']:<28} 100-track mean {mean:7.1f}  cases {result['total']:7.1f}  {rows[-1]['cases']}",
                   flush=True)
     rho = float(spearman(np.array([r["cases_total"] for r in rows]), np.array([r["mean_score"] for r in rows])))

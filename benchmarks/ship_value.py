@@ -84,6 +84,9 @@ Records: `benchmarks/results/value/`.
 """
     card = pretrained.FOLDER / "CARD.md"
     body = card.read_text().split(f"\n{SECTION}\n")[0].rstrip("\n")
+    sizes = ", ".join(f"{p.name} {p.stat().st_size / 1e6:.1f} MB" for p in sorted(pretrained.FOLDER.glob("*.pt")))
+    body = re.sub(r"^Files: .*$", f"Files: {sizes} (the VAE's weights in float16; the MDRNN's in float32 since its "
+                  f"value head, below, the LSTM and heads holding their float16 values).", body, flags=re.M)
     card.write_text(body + "\n\n" + section)
     facts = pretrained.FOLDER / "card.json"
     data = json.loads(facts.read_text())

@@ -101,3 +101,13 @@ def test_score_matrix_keeps_the_tracks_every_run_finished(tmp_path):
     assert seeds == [5, 7] and scores.tolist() == [[1.0, 3.0], [30.0, 10.0]]
     with pytest.raises(RecordError, match="fewer than 2"):
         score_matrix([a, load_run(write_run(tmp_path / "c", [0.0], seeds=[9]))])
+
+
+def test_records_name_models_inside_the_working_directory_relative_to_it(tmp_path, monkeypatch):
+    from worldplan.files import shown_path
+
+    (tmp_path / "src").mkdir()
+    monkeypatch.chdir(tmp_path)
+    assert shown_path(tmp_path / "src" / "vae.pt") == "src/vae.pt"  # not this machine's absolute path
+    assert shown_path("src/vae.pt") == "src/vae.pt"
+    assert shown_path("/elsewhere/vae.pt") == "/elsewhere/vae.pt"

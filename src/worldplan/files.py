@@ -9,6 +9,16 @@ from pathlib import Path
 TMP_PREFIX = ".tmp-"
 
 
+def shown_path(path: Path | str) -> str:
+    """``path`` as a record names it: relative to the working directory where it lies inside it (a
+    run made in a checkout names ``src/worldplan/pretrained/vae.pt``, not the machine's absolute
+    path), else as given."""
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
+
+
 def write_atomic(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path``: under a temporary name, fsynced, then renamed into place, so
     ``path`` is either absent, its old content, or complete."""

@@ -25,7 +25,7 @@ from worldplan.config import Config, ConfigError, EnvConfig, PlannerConfig, chec
 from worldplan.evaluation.episode import SIMPLE_TRACK_SEED
 from worldplan.evaluation.workers import model_payload, setup_agent_worker, take_setup_seconds, worker_agent, worker_env
 from worldplan.executors import Task, worker_pool
-from worldplan.files import JsonLinesWriter, read_json_lines, write_json_atomic
+from worldplan.files import JsonLinesWriter, read_json_lines, shown_path, write_json_atomic
 from worldplan.planning.precision import cpu_summary
 from worldplan.training.figures import save_figure
 
@@ -118,7 +118,7 @@ def benchmark(cfg: Config, vae: Path, mdrnn: Path, out: Path, trials: int, track
     done = {t["trial"] for t in read_trials(out / TRIALS)}
     todo = [(i, s) for i, s in enumerate(trial_seeds(tracks, trials, first_seed)) if i not in done]
     failures: list[str] = []
-    extra = {"tracks": tracks, "planner": cfg.planner.name, "vae": str(vae), "mdrnn": str(mdrnn),
+    extra = {"tracks": tracks, "planner": cfg.planner.name, "vae": shown_path(vae), "mdrnn": shown_path(mdrnn),
              "git": git_revision(), "config": cfg.to_dict()} | hashes
     if todo:
         started = time.perf_counter()
