@@ -6,7 +6,7 @@ import torch
 from worldplan.cli import main
 from worldplan.config import EnvConfig
 from worldplan.env import make_env
-from worldplan.evaluation.model_test import RANK_ORDERS, SCENARIOS, rank_checks
+from worldplan.evaluation.model_test import RANK_ORDERS, SCENARIOS, cost_checks, rank_checks
 from worldplan.evaluation.scenarios import find_starts, play_actions, scripted
 from worldplan.models.checkpoint import save_model
 from worldplan.models.mdrnn import MDRNN
@@ -29,6 +29,16 @@ def test_rank_checks_on_hand_made_numbers():
     assert sum(checks.values()) == 6
 
 
+def test_cost_checks_ask_that_standing_and_the_grass_cost_where_slow_driving_pays():
+    game = {"still": -15.0, "grass": -3.9, "forward_slow": 36.9}  # the real rewards over 150 steps
+    assert all(c.holds for c in cost_checks(game))
+    model2 = {"still": -10.5, "grass": -9.9, "forward_slow": -10.2}  # costs, but slow driving costs more than grass
+    assert [str(c) for c in cost_checks(model2)] == ["0 >= still: kept", "0 >= grass: kept",
+                                                     "forward_slow > still: kept", "forward_slow > grass: BROKEN"]
+    model1 = {"still": 37.3, "grass": 35.3, "forward_slow": 58.9}  # standing still pays
+    assert [c.holds for c in cost_checks(model1)] == [False, False, True, True]
+
+
 @pytest.mark.slow
 def test_starts_are_fixed_and_the_real_game_keeps_the_forward_orders():
     starts = find_starts(EnvConfig())
@@ -47,5 +57,6 @@ def test_test_model_command_writes_results_and_gates_by_exit_code(tmp_path):
                  "--steps", "30", "--out", str(tmp_path / "mt")])
     result = json.loads((tmp_path / "mt/model_test.json").read_text())
     assert set(result["scenarios"]) == set(SCENARIOS) and result["of"] == 8
+    assert len(result["costs"]) == 4 and isinstance(result["costs_kept"], bool)
     assert code == (0 if result["passed"] else 1)
     assert (tmp_path / "mt/model_test.png").is_file() and (tmp_path / "mt/scenario_perfect_u.png").is_file()

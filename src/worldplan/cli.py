@@ -403,6 +403,7 @@ def _test_model(args: argparse.Namespace, cfg: Config) -> int:
     for line in result["rank_orders"]:
         print(f"  {line}")
     print(f"kept {result['kept']} of {result['of']} rank orders; wrote {out}/model_test.json, {out}/model_test.png")
+    print(f"costs ({'all kept' if result['costs_kept'] else 'not all kept'}): {'; '.join(result['costs'])}")
     if not result["real_rank_orders_hold"]:
         print("warning: the real rewards themselves break a rank order; the scenarios need attention", file=sys.stderr)
     return 0 if result["passed"] else 1

@@ -38,14 +38,23 @@ class Check:
     better: str
     worse: str
     holds: bool
+    relation: str = ">"
 
     def __str__(self) -> str:
-        return f"{self.better} > {self.worse}: {'kept' if self.holds else 'BROKEN'}"
+        return f"{self.better} {self.relation} {self.worse}: {'kept' if self.holds else 'BROKEN'}"
 
 
 def rank_checks(totals: dict[str, float]) -> list[Check]:
     """The thesis's rank orders on a ``{scenario: total reward}`` table."""
     return [Check(a, b, totals[a] > totals[b]) for a, b in RANK_ORDERS]
+
+
+def cost_checks(totals: dict[str, float]) -> list[Check]:
+    """Where the planner lives when it goes wrong: standing still and driving on the grass earn at
+    most 0 and less than driving slowly on the road (the game: -15, -4 and +37 over 150 steps)."""
+    return [Check("0", "still", totals["still"] <= 0, ">="), Check("0", "grass", totals["grass"] <= 0, ">="),
+            Check("forward_slow", "still", totals["forward_slow"] > totals["still"]),
+            Check("forward_slow", "grass", totals["forward_slow"] > totals["grass"])]
 
 
 @torch.no_grad()
@@ -99,8 +108,10 @@ def run_model_tests(cfg: Config, vae: ConvVAE, mdrnn: MDRNN, out: Path, steps: i
     model_checks = rank_checks({n: r["predicted"] for n, r in results.items()})
     real_checks = rank_checks({n: r["real"] for n, r in results.items()})
     kept = sum(c.holds for c in model_checks)
+    costs = cost_checks({n: r["predicted"] for n, r in results.items()})
     summary = {"scenarios": results, "rank_orders": [str(c) for c in model_checks],
                "kept": kept, "of": len(model_checks), "passed": kept == len(model_checks),
+               "costs": [str(c) for c in costs], "costs_kept": all(c.holds for c in costs),
                "real_rank_orders_hold": all(c.holds for c in real_checks), "steps": steps}
     bar_chart(results, out / "model_test.png", f"model kept {kept} of {len(model_checks)} rank orders")
     (out / "model_test.json").write_text(json.dumps(summary, indent=2))
