@@ -65,7 +65,7 @@ for v in $VARIANTS; do
   fi
   if has select; then
     timed "select-$v" "$WP" benchmark --trials "$SELECT" --first-seed 8000 --workers 2 --planner rhea --vae "$VAE" \
-      --mdrnn "$run/value/model.pt" --config $SHIPPED/rhea.toml --out "$run/select" --no-progress
-    .venv/bin/python benchmarks/paired.py "$base" "$run/select" --save "$WORK/records"
+      --mdrnn "$run/value/model.pt" --config $SHIPPED/rhea.toml --out "$WORK/select-$v" --no-progress
+    .venv/bin/python benchmarks/paired.py "$base" "$WORK/select-$v" --save "$WORK/records"
   fi
 done

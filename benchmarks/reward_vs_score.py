@@ -66,7 +66,7 @@ def main() -> None:
         scores = np.array([t["score"] for t in sorted(have, key=lambda t: t["trial"])[: args.trials]])
         with torch.no_grad():
             metrics = held_out_metrics(vae, load_model(ROOT / mdrnn_path, "mdrnn"), cfg, [args.data])
-        rows.append({"model": label, "reward_mse": float(metrics["reward"]), "nll_per_dim": float(metrics["gmm"]),
+        rows.append({"model": label, "reward_mse": float(metrics["reward_mse"]), "nll_per_dim": float(metrics["gmm"]),
                      "score_mean": float(scores.mean()), "score_std": float(scores.std()), "trials": len(scores)})
         print(json.dumps(rows[-1]))
     print("\n| model | held-out reward MSE | NLL / dim | mean score (tracks) |\n| --- | ---: | ---: | --- |")

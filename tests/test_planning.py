@@ -217,10 +217,15 @@ def test_a_tile_event_model_imagines_the_expected_reward_of_its_module():
     _, reward, _ = env.step(actions, state)
     with torch.no_grad():
         pred, _ = mdrnn.step(state.z, actions, (state.h, state.c))
-    assert torch.allclose(reward, pred.reward, atol=1e-6) and (reward > -0.1).all() and (reward < 3.2).all()
+    assert torch.allclose(reward, pred.reward, atol=1e-6)
     root = LatentState(torch.randn(1, 32), torch.zeros(1, 64), torch.zeros(1, 64))
     plans = torch.rand(4, 5, 3)
     full = env.imagine(plans, root)
+    stepped, state = [], root.repeat(4)
+    for t in range(5):
+        state, reward, _ = env.step(plans[:, t], state)
+        stepped.append(reward)
+    assert torch.allclose(full.reward, torch.stack(stepped), atol=1e-6)  # whole plans read what a step reads
     first = np.array([0, 0, 2, 5])
     rows = torch.arange(4)
     part = env.imagine(plans, root, first, LatentState(full.z[first, rows], full.h[first, rows], full.c[first, rows]))

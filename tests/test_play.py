@@ -12,6 +12,7 @@ from worldplan.config import EnvConfig, PlannerConfig
 from worldplan.env import make_env
 from worldplan.evaluation.benchmark import TRIALS, read_trials
 from worldplan.evaluation.episode import run_episode
+from worldplan.models.checkpoint import load_model, save_model
 from worldplan.planning.agent import load_agent
 from worldplan.planning.precision import cpu_summary, resolve
 
@@ -66,7 +67,7 @@ def test_benchmark_is_resumable_and_replays(checkpoints, tmp_path, capsys):
     assert (tmp_path / "scores.png").is_file()
     other = tmp_path / "retrained" / mdrnn.name  # the same name, other bytes: not the same run
     other.parent.mkdir()
-    other.write_bytes(mdrnn.read_bytes() + b"\0")
+    save_model(other, load_model(mdrnn), meta={"retrained": True})
     assert main([*args[:4], str(other), *args[5:]]) == 2
     assert "trials of a mdrnn with sha256" in capsys.readouterr().err
     assert len(read_trials(tmp_path / TRIALS)) == 3

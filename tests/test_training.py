@@ -77,7 +77,7 @@ def test_fine_tuning_with_init_starts_from_the_given_mdrnn(world, tmp_path):
     assert first_test_loss("tuned") < trained[0]["test"]["loss"]  # it goes on from 30 epochs, not from 0
 
 
-def test_a_tile_event_reward_head_trains_from_the_data_and_fine_tunes_only_as_its_own_kind(world, tmp_path):
+def test_a_tile_event_reward_head_trains_from_the_data_and_fine_tunes_only_as_its_own_kind(world, tmp_path, capsys):
     args = ["train-mdrnn", "--preset", "tiny", str(world / "data"), "--vae", str(world / "vae/model.pt"),
             "--set", "train_mdrnn.epochs=1", "--no-progress"]
     assert main(args + ["--set", "mdrnn.reward_head=tile_event", "--out", str(tmp_path / "tile")]) == 0
@@ -88,7 +88,10 @@ def test_a_tile_event_reward_head_trains_from_the_data_and_fine_tunes_only_as_it
     assert result["mdrnn"]["reward_mse"] > 0  # the expected reward's MSE, comparable with the MSE head's
     refused = main(args + ["--init", str(world / "mdrnn/model.pt"), "--set", "mdrnn.reward_head=tile_event",
                            "--out", str(tmp_path / "mixed")])
-    assert refused == 2
+    assert refused == 2 and "reward head of kind 'expected'" in capsys.readouterr().err
+    assert main(args + ["--set", "mdrnn.reward_head=tile_event", "--set", "mdrnn.reward_clip=3",
+                        "--out", str(tmp_path / "both")]) == 2
+    assert "set one or the other" in capsys.readouterr().err
 
 
 def test_eval_model_and_dream_commands(world, tmp_path, capsys):

@@ -41,10 +41,10 @@ def git_revision() -> str:
         return "unknown"
 
 
-def model_hashes(vae: Path, mdrnn: Path) -> dict[str, str]:
-    """{"vae_sha256", "mdrnn_sha256"}: which weights a run drove, whatever their paths are called later."""
-    return {f"{kind}_sha256": hashlib.sha256(Path(path).read_bytes()).hexdigest()
-            for kind, path in (("vae", vae), ("mdrnn", mdrnn))}
+def model_hashes(vae: bytes, mdrnn: bytes) -> dict[str, str]:
+    """{"vae_sha256", "mdrnn_sha256"} of the checkpoints' bytes: which weights a run drove, whatever
+    their paths are called later."""
+    return {f"{kind}_sha256": hashlib.sha256(data).hexdigest() for kind, data in (("vae", vae), ("mdrnn", mdrnn))}
 
 
 def check_same_models(trials: list[dict], hashes: dict[str, str], out: Path) -> None:
@@ -113,7 +113,8 @@ def benchmark(cfg: Config, vae: Path, mdrnn: Path, out: Path, trials: int, track
     out.mkdir(parents=True, exist_ok=True)
     cfg = replace(cfg, env=stock_game(cfg.env))
     check_and_write_run_config(out, cfg, ("env", "planner"), resumable=("env.renderer",))  # same frames either way
-    hashes = model_hashes(vae, mdrnn)
+    payload = model_payload(vae, mdrnn, cfg.planner)  # the bytes the workers get are the bytes hashed
+    hashes = model_hashes(*(model.data for model in payload))
     check_same_models(read_trials(out / TRIALS), hashes, out)
     done = {t["trial"] for t in read_trials(out / TRIALS)}
     todo = [(i, s) for i, s in enumerate(trial_seeds(tracks, trials, first_seed)) if i not in done]
@@ -126,7 +127,7 @@ def benchmark(cfg: Config, vae: Path, mdrnn: Path, out: Path, trials: int, track
         bar = tqdm(total=len(jobs), unit="trial", disable=not progress, desc=f"benchmark -> {out}")
         with JsonLinesWriter(out / TRIALS) as log, \
                 worker_pool(cfg.executor, min(workers, len(jobs)), setup_agent_worker,
-                            (cfg.env, *model_payload(vae, mdrnn, cfg.planner)), log=bar.write) as pool:
+                            (cfg.env, *payload), log=bar.write) as pool:
             scores = [t["score"] for t in read_trials(out / TRIALS)]
             for outcome in pool.map(_trial, jobs):
                 bar.update(1)

@@ -7,6 +7,8 @@ tile by binary cross-entropy; the step's expected reward is then that chance tim
 reward plus the time penalty (two constants of the training data, kept in the architecture). The
 game's rewards are sparse (+1000/N on a tile, -0.1 a frame), and a regression to them learns
 the rare tile poorly where the car drives slowly; a classifier of the event keeps its sign right.
+The game's -100 for leaving the playfield is no tile event: a tile_event head leaves that cost to
+the terminal head (with a value, a planner loses the value past a terminal step).
 
 One set of weights serves training and planning: :meth:`MDRNN.forward` runs the ``nn.LSTM`` over
 whole sequences (teacher forcing), :meth:`MDRNN.step` advances one step with the very same LSTM

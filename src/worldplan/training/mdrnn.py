@@ -81,7 +81,8 @@ def evaluate_mdrnn(model: MDRNN, sampler: SequenceSampler, cfg: MdrnnConfig, bat
     for batch in _eval_batches(sampler, batch_size):
         batch = to_device(batch, device)
         pred, _ = model(batch.z, batch.actions)
-        losses = mdrnn_loss(pred, batch.z_next, batch.rewards, batch.terminals, **_weights(cfg))
+        losses = mdrnn_loss(pred, batch.z_next, batch.rewards, batch.terminals,
+                            **_weights(cfg) | {"reward_head": model.reward_head})  # the model's own kind
         n = len(batch.z)
         for key, value in losses.items():
             sums[key] = sums.get(key, 0.0) + float(value) * n
@@ -231,6 +232,9 @@ def train_mdrnn(cfg: Config, data_dirs: list[Path], vae_path: Path, out: Path, s
     torch.manual_seed(cfg.train_mdrnn.seed)
     m = cfg.mdrnn
     constants = tile_constants(torch.cat([e.rewards for e in train.episodes])) if m.reward_head == "tile_event" else {}
+    if m.reward_head == "tile_event" and m.reward_clip > 0:
+        raise ConfigError("mdrnn.reward_clip clips the targets of the 'expected' reward head; a tile_event head "
+                          "learns the tile event itself: set one or the other")
     model = MDRNN(vae.n_z, m.hidden, m.gaussians, m.log_sigma_min, m.log_sigma_max, reward_head=m.reward_head,
                   **constants)
     if constants:
