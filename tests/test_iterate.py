@@ -30,3 +30,76 @@ def test_two_rounds_end_to_end_and_resume(tmp_path, capsys):
     assert main(["iterate", "--preset", "tiny", "--out", str(out), "--no-progress", *FAST]) == 0
     assert (out / "rounds.jsonl").read_text() == before  # finished rounds are not redone
     assert "round" in capsys.readouterr().out
+
+
+def test_a_refinement_round_is_kept_only_by_its_paired_gain():
+    from worldplan.refine import paired_gain
+
+    best = [{"seed": 1, "score": 100.0}, {"seed": 2, "score": 300.0}]
+    assert paired_gain(best, [{"seed": 2, "score": 350.0}, {"seed": 1, "score": 80.0}]) == (15.0, 2)
+    with pytest.raises(ValueError, match="share no track"):
+        paired_gain(best, [{"seed": 3, "score": 0.0}])
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """A tiny dataset and a model with a value head to refine: (vae, mdrnn, data)."""
+    import torch
+
+    from worldplan.config import load_config
+    from worldplan.data.collector import collect
+    from worldplan.models.checkpoint import save_model
+    from worldplan.models.mdrnn import MDRNN
+    from worldplan.models.vae import ConvVAE
+
+    root = tmp_path_factory.mktemp("trained")
+    assert collect(load_config("tiny"), root / "data", progress=False).complete
+    torch.manual_seed(0)
+    save_model(root / "vae.pt", ConvVAE(32))
+    save_model(root / "mdrnn.pt", MDRNN(32, 32, 3).with_value_head(16))
+    return root / "vae.pt", root / "mdrnn.pt", root / "data"
+
+
+def refine_args(trained, out, margin):
+    vae, mdrnn, data = trained
+    return ["iterate", "--preset", "tiny", "--vae", str(vae), "--mdrnn", str(mdrnn), "--data", str(data),
+            "--out", str(out), "--no-progress", *FAST, "--set", "train_value.epochs=1",
+            "--set", "iterate.episodes_per_iteration=1", "--set", f"iterate.keep_margin={margin}",
+            "--set", "planner.value_weight=0.1", "--set", "planner.population=4", "--set", "planner.generations=2",
+            "--set", "collect.max_steps=40"]
+
+
+@pytest.mark.slow
+def test_refining_a_trained_model_fine_tunes_from_the_best_round_and_resumes(trained, tmp_path, capsys):
+    """Rounds from a given model with a value head: each collects with the best model so far,
+    fine-tunes its MDRNN, fits the value again and drives the check track; with a margin no round
+    can beat, every round starts again from the given model; a rerun redoes nothing."""
+    from worldplan.models.checkpoint import load_model
+
+    out = tmp_path / "refine"
+    args = refine_args(trained, out, 1e9)
+    assert main([*args, "--iterations", "3"]) == 0
+    rounds = [json.loads(line) for line in (out / "rounds.jsonl").read_text().splitlines()]
+    assert [(r["round"], r["kept"]) for r in rounds] == [(0, True), (1, False), (2, False)]
+    assert [r["best_before"] for r in rounds[1:]] == [0, 0] and rounds[2]["paired_tracks"] == 1
+    assert load_model(out / "round_02/value/model.pt").value_head is not None  # the value fitted again
+    assert str(trained[1]) in (out / "data/round_02/config.toml").read_text()  # the best drove
+    assert {e.meta["policy"] for e in Dataset([out / "data/round_01"])} == {"agent"}
+    assert "best: round 0" in capsys.readouterr().out
+    before = (out / "rounds.jsonl").read_text()
+    assert main([*args, "--iterations", "3"]) == 0
+    assert (out / "rounds.jsonl").read_text() == before
+    assert main(["iterate", "--preset", "tiny", "--vae", str(trained[0]), "--out", str(tmp_path / "x")]) == 2
+    assert "--vae, --mdrnn and --data together" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_kept_round_is_the_best_the_next_round_starts_from_even_after_a_restart(trained, tmp_path):
+    out = tmp_path / "refine"
+    args = refine_args(trained, out, -1e9)  # every round beats the best
+    assert main([*args, "--iterations", "2"]) == 0
+    assert main([*args, "--iterations", "3"]) == 0  # one more round, in a new process's place
+    rounds = [json.loads(line) for line in (out / "rounds.jsonl").read_text().splitlines()]
+    assert [(r["round"], r["kept"]) for r in rounds] == [(0, True), (1, True), (2, True)]
+    assert rounds[2]["best_before"] == 1
+    assert str(out / "round_01/value/model.pt") in (out / "data/round_02/config.toml").read_text()

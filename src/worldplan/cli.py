@@ -468,12 +468,36 @@ def _tune(args: argparse.Namespace, cfg: Config) -> int:
 def _iterate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--iterations", type=int, help="sets iterate.iterations")
     p.add_argument("--out", type=Path, metavar="DIR", help="default: runs/iterate-<preset>; resumed if it exists")
+    p.add_argument("--vae", type=Path, metavar="PATH", help="refine this trained model instead of starting from "
+                   "random data (with --mdrnn and --data): the planner's own driving, a round kept only if it "
+                   "drives better")
+    p.add_argument("--mdrnn", type=Path, metavar="PATH", help="the MDRNN to refine (its value head is fitted again "
+                   "each round)")
+    p.add_argument("--data", type=Path, nargs="+", metavar="DIR", help="the episodes the model was trained on")
     p.add_argument("--no-progress", action="store_true")
+
+
+def _refine(args: argparse.Namespace, cfg: Config) -> int:
+    from worldplan.refine import refine
+
+    if not (args.vae and args.mdrnn and args.data):
+        raise ConfigError("refining a trained model takes --vae, --mdrnn and --data together")
+    out = args.out or Path("runs") / "refine"
+    rounds = refine(cfg, out, args.vae, args.mdrnn, args.data, progress=not args.no_progress)
+    print(f"  {'round':<7}{'score':>9}{'against best':>14}  kept")
+    for r in rounds:
+        gain = f"{r['gain_over_best']:+.1f} ({r['best_before']})" if "gain_over_best" in r else ""
+        print(f"  {r['round']:<7}{r['score_mean']:>9.1f}{gain:>14}  {'yes' if r['kept'] else 'no'}")
+    best = [r for r in rounds if r["kept"]][-1]
+    print(f"best: round {best['round']}, {args.vae} with {best['mdrnn']}; wrote {out}/rounds.jsonl")
+    return 0
 
 
 def _iterate(args: argparse.Namespace, cfg: Config) -> int:
     from worldplan.iterate import iterate
 
+    if args.vae or args.mdrnn or args.data:
+        return _refine(args, cfg)
     out = args.out or Path("runs") / f"iterate-{args.preset or 'default'}"
     rounds = iterate(cfg, out, progress=not args.no_progress)
     print(f"  {'round':<7}{'frames':>8}{'score':>16}{'model tests':>13}{'reward MSE':>12}")
@@ -531,7 +555,8 @@ COMMANDS = [
     Command("tune", "tune RHEA / RMHC with NTBEA (or Optuna) on the planner test cases", _tune_arguments, _tune,
             {"planner": "planner.name", "evals": "tune.evals", "tuner": "tune.tuner", **EXECUTOR_FLAGS},
             uses_model=True),
-    Command("iterate", "from random data alone: plan with the model, collect, retrain, repeat", _iterate_arguments,
+    Command("iterate", "from random data alone (or from a trained model, --vae/--mdrnn/--data): plan with the "
+                       "model, collect, retrain, repeat", _iterate_arguments,
             _iterate, {"iterations": "iterate.iterations"}),
     Command("config", "print the resolved configuration (or every key with --docs)", _config_arguments, _config),
 ]

@@ -270,6 +270,10 @@ class IterateConfig:
     episodes_per_iteration: int = param(20, "episodes the agent collects after each round", low=1)
     fine_tune: bool = param(True, "start each round's models from the previous round's weights")
     benchmark_trials: int = param(4, "random tracks of the small benchmark after each round", low=1)
+    benchmark_seed: int = param(10_000, "track seed of the first of those tracks (the same tracks every round)",
+                                low=0)
+    keep_margin: float = param(0.0, "refining a trained model (iterate --vae --mdrnn): a round is kept when its "
+                                    "mean over the check tracks, paired, beats the best round's by more than this")
     model_test_steps: int = param(150, "steps per scripted scenario in the model tests", low=1)
     workers: int = param(2, "processes for collection and the benchmark", low=1)
 

@@ -64,7 +64,7 @@ def iterate(cfg: Config, out: Path, progress: bool = True, log=print) -> list[di
                 vae, mdrnn = load_world_model(run / "vae/model.pt", run / "mdrnn/model.pt")
                 tests = run_model_tests(cfg, vae, mdrnn, run / "model_test", it.model_test_steps)
                 trials, failures = benchmark(cfg, run / "vae/model.pt", run / "mdrnn/model.pt", run / "benchmark",
-                                             it.benchmark_trials, "random", it.workers, first_seed=10_000,
+                                             it.benchmark_trials, "random", it.workers, first_seed=it.benchmark_seed,
                                              progress=progress)
                 if failures:
                     raise RuntimeError(f"round {r}: benchmark trials failed ({'; '.join(failures)}); "

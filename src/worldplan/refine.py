@@ -1,0 +1,125 @@
+"""``worldplan iterate --vae V --mdrnn M --data DIR...``: refining a trained model with the
+planner's own driving, one round at a time, keeping a round only if it drives better.
+
+Round 0 is the given model: its agent drives the check tracks (``iterate.benchmark_trials``
+random tracks from ``iterate.benchmark_seed``). Every later round lets the best model so far
+collect ``iterate.episodes_per_iteration`` episodes with the planner of the config (exploration
+noise ``collect.agent_noise``), where it really goes: into corners too fast, off the road, stalled
+on the grass. The MDRNN is fine-tuned from the best one on the given data and every round's (the
+VAE is kept: the frames are of the same kind), its value head fitted again where the best model
+has one (the dynamics under it changed), then it runs the model tests and drives the same check
+tracks. It becomes the best model only if its mean over those tracks, paired track by track,
+beats the best one's by more than ``iterate.keep_margin``; else the next round starts from the
+best again, with the new episodes kept (the best model drove them).
+
+Layout of ``DIR``: ``data/round_01`` ... (the agent's episodes), ``round_00/benchmark`` and per
+later round ``round_NN/{mdrnn,value,model_test,benchmark}``; ``rounds.jsonl`` holds one line per
+finished round (its score, the paired difference with the best before it, whether it was kept,
+the model it names). A finished round is not redone: the same command goes on after any
+interruption.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from worldplan.config import Config, check_and_write_run_config
+from worldplan.data.collector import collect
+from worldplan.evaluation.benchmark import TRIALS, benchmark, read_trials
+from worldplan.evaluation.model_test import run_model_tests
+from worldplan.files import JsonLinesWriter, read_json_lines
+from worldplan.models.checkpoint import load_model, load_world_model
+from worldplan.training.mdrnn import train_mdrnn
+from worldplan.training.value import train_value
+
+ROUNDS = "rounds.jsonl"
+
+
+def paired_gain(best: list[dict], new: list[dict]) -> tuple[float, int]:
+    """(mean of new - best over the tracks both drove, how many): the score that keeps a round."""
+    scores = {t["seed"]: t["score"] for t in best}
+    diffs = [t["score"] - scores[t["seed"]] for t in new if t["seed"] in scores]
+    if not diffs:
+        raise ValueError("the two benchmarks share no track")
+    return float(np.mean(diffs)), len(diffs)
+
+
+def _check(cfg: Config, vae: Path, mdrnn: Path, out: Path, progress: bool) -> list[dict]:
+    """The check tracks driven by (vae, mdrnn) into ``out`` (resumed where it stopped)."""
+    it = cfg.iterate
+    trials, failures = benchmark(cfg, vae, mdrnn, out, it.benchmark_trials, "random", it.workers,
+                                 first_seed=it.benchmark_seed, progress=progress)
+    if failures:
+        raise RuntimeError(f"{out}: benchmark trials failed ({'; '.join(failures)}); run the same command again "
+                           f"to retry them")
+    return trials
+
+
+def refine(cfg: Config, out: Path, vae: Path, mdrnn: Path, data: list[Path], progress: bool = True,
+           log=print) -> list[dict]:
+    """Run the missing rounds (``iterate.iterations`` in all, round 0 the given model); returns
+    one entry per round, in order."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    check_and_write_run_config(out, cfg, ("env", "mdrnn", "train_mdrnn", "value", "train_value", "planner",
+                                          "iterate", "collect"), resumable=("iterate.iterations",))
+    it = cfg.iterate
+    done = {e["round"]: e for e in read_json_lines(out / ROUNDS) if "round" in e}
+    with_value = load_model(mdrnn, "mdrnn").value_head is not None
+    best = {"mdrnn": Path(mdrnn), "round": 0}
+    data = list(data)
+    with JsonLinesWriter(out / ROUNDS) as rounds_log:
+        if 0 not in done:
+            trials = _check(cfg, vae, mdrnn, out / "round_00/benchmark", progress)
+            done[0] = {"round": 0, "score_mean": float(np.mean([t["score"] for t in trials])), "kept": True,
+                       "mdrnn": str(mdrnn)}
+            rounds_log.add(done[0])
+        best_trials = read_trials(out / "round_00/benchmark" / TRIALS)
+        for r in range(1, it.iterations):
+            run = out / f"round_{r:02d}"
+            data.append(_collect_round(cfg, vae, best["mdrnn"], out / f"data/round_{r:02d}", r, progress))
+            if r in done:
+                if done[r]["kept"]:
+                    best = {"mdrnn": Path(done[r]["mdrnn"]), "round": r}
+                    best_trials = read_trials(run / "benchmark" / TRIALS)
+                continue
+            log(f"round {r}: fine-tuning the MDRNN of round {best['round']} on {len(data)} dataset(s)")
+            train_mdrnn(cfg, data, vae, run / "mdrnn", progress=progress, log=log, init=best["mdrnn"])
+            model = run / "mdrnn/model.pt"
+            if with_value:
+                train_value(cfg, data, vae, model, run / "value", progress=progress, log=log)
+                model = run / "value/model.pt"
+            tests = run_model_tests(cfg, *load_world_model(vae, model), run / "model_test", it.model_test_steps)
+            trials = _check(cfg, vae, model, run / "benchmark", progress)
+            gain, tracks = paired_gain(best_trials, trials)
+            kept = gain > it.keep_margin
+            entry = {"round": r, "score_mean": float(np.mean([t["score"] for t in trials])), "kept": kept,
+                     "gain_over_best": gain, "paired_tracks": tracks, "best_before": best["round"],
+                     "model_tests_kept": tests["kept"], "costs_kept": tests["costs_kept"], "mdrnn": str(model),
+                     "frames": sum(_frames(d) for d in data)}
+            rounds_log.add(entry)
+            done[r] = entry
+            log(f"round {r}: {entry['score_mean']:.1f} on {tracks} tracks, {gain:+.1f} against round "
+                f"{best['round']}: {'kept' if kept else 'dropped'}")
+            if kept:
+                best, best_trials = {"mdrnn": model, "round": r}, trials
+    return [done[r] for r in sorted(done)]
+
+
+def _collect_round(cfg: Config, vae: Path, mdrnn: Path, out: Path, r: int, progress: bool) -> Path:
+    """The best model's agent drives ``iterate.episodes_per_iteration`` episodes into ``out``
+    (resumed where it stopped; a finished collection is only checked)."""
+    c = replace(cfg.collect, policy="agent", episodes=cfg.iterate.episodes_per_iteration,
+                seed=cfg.collect.seed + 100_000 * r, workers=cfg.iterate.workers, agent_vae=str(vae),
+                agent_mdrnn=str(mdrnn))
+    report = collect(replace(cfg, collect=c), out, progress=progress)
+    if not report.complete:
+        raise RuntimeError(f"collection into {out} is incomplete: {report.failures}")
+    return out
+
+
+def _frames(directory: Path) -> int:
+    return sum(entry["length"] for entry in read_json_lines(directory / "manifest.jsonl"))
