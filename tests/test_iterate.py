@@ -56,7 +56,7 @@ def trained(tmp_path_factory):
     assert collect(load_config("tiny"), root / "data", progress=False).complete
     torch.manual_seed(0)
     save_model(root / "vae.pt", ConvVAE(32))
-    save_model(root / "mdrnn.pt", MDRNN(32, 32, 3).with_value_head(16))
+    save_model(root / "mdrnn.pt", MDRNN(32, 24, 3).with_value_head(8))  # not the tiny preset's 32 and 16 units
     return root / "vae.pt", root / "mdrnn.pt", root / "data"
 
 
@@ -82,7 +82,8 @@ def test_refining_a_trained_model_fine_tunes_from_the_best_round_and_resumes(tra
     rounds = [json.loads(line) for line in (out / "rounds.jsonl").read_text().splitlines()]
     assert [(r["round"], r["kept"]) for r in rounds] == [(0, True), (1, False), (2, False)]
     assert [r["best_before"] for r in rounds[1:]] == [0, 0] and rounds[2]["paired_tracks"] == 1
-    assert load_model(out / "round_02/value/model.pt").value_head is not None  # the value fitted again
+    refined = load_model(out / "round_02/value/model.pt")
+    assert refined.value_head is not None and (refined.hidden, refined.value_hidden) == (24, 8)  # as given
     assert str(trained[1]) in (out / "data/round_02/config.toml").read_text()  # the best drove
     assert {e.meta["policy"] for e in Dataset([out / "data/round_01"])} == {"agent"}
     assert "best: round 0" in capsys.readouterr().out

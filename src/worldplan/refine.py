@@ -8,7 +8,9 @@ noise ``collect.agent_noise``), where it really goes: into corners too fast, off
 on the grass. The MDRNN is fine-tuned from the best one on the given data and every round's (the
 VAE is kept: the frames are of the same kind), its value head fitted again where the best model
 has one (the dynamics under it changed), then it runs the model tests and drives the same check
-tracks. It becomes the best model only if its mean over those tracks, paired track by track,
+tracks (the MDRNN's architecture and reward head, and the value head's size, are the given
+model's whatever the config says; the training settings come from the config). It becomes the
+best model only if its mean over those tracks, paired track by track,
 beats the best one's by more than ``iterate.keep_margin``; else the next round starts from the
 best again, with the new episodes kept (the best model drove them).
 
@@ -32,6 +34,7 @@ from worldplan.evaluation.benchmark import TRIALS, benchmark, read_trials
 from worldplan.evaluation.model_test import run_model_tests
 from worldplan.files import JsonLinesWriter, read_json_lines
 from worldplan.models.checkpoint import load_model, load_world_model
+from worldplan.models.mdrnn import MDRNN
 from worldplan.training.mdrnn import train_mdrnn
 from worldplan.training.value import train_value
 
@@ -45,6 +48,13 @@ def paired_gain(best: list[dict], new: list[dict]) -> tuple[float, int]:
     if not diffs:
         raise ValueError("the two benchmarks share no track")
     return float(np.mean(diffs)), len(diffs)
+
+
+def model_architecture(mdrnn: MDRNN) -> dict:
+    """The ``mdrnn`` config keys a fine-tune of ``mdrnn`` must keep: its architecture and reward
+    head come from the checkpoint, whatever the config says (training settings still come from it)."""
+    return {"hidden": mdrnn.hidden, "gaussians": mdrnn.gaussians, "log_sigma_min": mdrnn.log_sigma_min,
+            "log_sigma_max": mdrnn.log_sigma_max, "reward_head": mdrnn.reward_head}
 
 
 def _check(cfg: Config, vae: Path, mdrnn: Path, out: Path, progress: bool) -> list[dict]:
@@ -64,11 +74,15 @@ def refine(cfg: Config, out: Path, vae: Path, mdrnn: Path, data: list[Path], pro
     one entry per round, in order."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    given = load_model(mdrnn, "mdrnn")
+    cfg = replace(cfg, mdrnn=replace(cfg.mdrnn, **model_architecture(given)))
     check_and_write_run_config(out, cfg, ("env", "mdrnn", "train_mdrnn", "value", "train_value", "planner",
                                           "iterate", "collect"), resumable=("iterate.iterations",))
     it = cfg.iterate
     done = {e["round"]: e for e in read_json_lines(out / ROUNDS) if "round" in e}
-    with_value = load_model(mdrnn, "mdrnn").value_head is not None
+    with_value = given.value_head is not None
+    if with_value:
+        cfg = replace(cfg, value=replace(cfg.value, hidden=given.value_hidden))
     best = {"mdrnn": Path(mdrnn), "round": 0}
     data = list(data)
     with JsonLinesWriter(out / ROUNDS) as rounds_log:
