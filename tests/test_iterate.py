@@ -104,3 +104,14 @@ def test_a_kept_round_is_the_best_the_next_round_starts_from_even_after_a_restar
     assert [(r["round"], r["kept"]) for r in rounds] == [(0, True), (1, True), (2, True)]
     assert rounds[2]["best_before"] == 1
     assert str(out / "round_01/value/model.pt") in (out / "data/round_02/config.toml").read_text()
+
+
+def test_the_refinement_config_of_model2_plans_with_the_shipped_planner():
+    from pathlib import Path
+
+    from worldplan.config import load_config
+
+    root = Path(__file__).parents[1]
+    refine = load_config(None, root / "benchmarks/refine_model2.toml", [])
+    assert refine.planner == load_config(base_file=root / "src/worldplan/pretrained/rhea.toml").planner
+    assert (refine.iterate.benchmark_trials, refine.iterate.benchmark_seed) == (20, 8000)  # the selection tracks
