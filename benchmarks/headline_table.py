@@ -31,6 +31,7 @@ VALUE = "value/rhea-value0.1"
 ROWS = [  # (label, paths under --runs: the first that exists)
     ("RHEA, tuned (NTBEA), shipped: with the learned value (w 0.1)", ("headline/rhea-tuned-random", f"{VALUE}-seed0")),
     ("RHEA, tuned, without the value (w 0)", ("value/rhea-value0-seed0",)),
+    ("RHEA, tuned, with the value: candidate model2", ("model2/rhea-seed0", "model2/rhea-seed0-run")),
     ("RMHC, tuned (NTBEA)", ("headline/rmhc-tuned-random",)),
     ("RHEA, thesis preliminary parameters", ("headline/rhea-preliminary-random",)),
     ("RMHC, thesis preliminary parameters", ("headline/rmhc-preliminary-random",)),
