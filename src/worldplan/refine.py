@@ -75,14 +75,13 @@ def refine(cfg: Config, out: Path, vae: Path, mdrnn: Path, data: list[Path], pro
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     given = load_model(mdrnn, "mdrnn")
-    cfg = replace(cfg, mdrnn=replace(cfg.mdrnn, **model_architecture(given)))
+    with_value = given.value_head is not None
+    cfg = replace(cfg, mdrnn=replace(cfg.mdrnn, **model_architecture(given)),
+                  value=replace(cfg.value, hidden=given.value_hidden) if with_value else cfg.value)
     check_and_write_run_config(out, cfg, ("env", "mdrnn", "train_mdrnn", "value", "train_value", "planner",
                                           "iterate", "collect"), resumable=("iterate.iterations",))
     it = cfg.iterate
     done = {e["round"]: e for e in read_json_lines(out / ROUNDS) if "round" in e}
-    with_value = given.value_head is not None
-    if with_value:
-        cfg = replace(cfg, value=replace(cfg.value, hidden=given.value_hidden))
     best = {"mdrnn": Path(mdrnn), "round": 0}
     data = list(data)
     with JsonLinesWriter(out / ROUNDS) as rounds_log:
