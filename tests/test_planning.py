@@ -206,6 +206,15 @@ def test_float32_step_equals_the_mdrnn_module(mdrnn):
     assert torch.allclose(terminal, pred.terminal_logit, atol=1e-6)
 
 
+def stepped_rewards(env, actions, root):
+    """Plans (N, T, 3) from one root state, one ``env.step`` at a time -> rewards (T, N), final state."""
+    rewards, state = [], root.repeat(len(actions))
+    for t in range(actions.shape[1]):
+        state, reward, _ = env.step(actions[:, t], state)
+        rewards.append(reward)
+    return torch.stack(rewards), state
+
+
 def test_a_tile_event_model_imagines_the_expected_reward_of_its_module():
     """Planning reads the reward a tile-event head implies (chance x tile + penalty), step by step
     as in whole plans; the steps before a row's first stay 0, which the planners' sums rely on."""
@@ -221,11 +230,7 @@ def test_a_tile_event_model_imagines_the_expected_reward_of_its_module():
     root = LatentState(torch.randn(1, 32), torch.zeros(1, 64), torch.zeros(1, 64))
     plans = torch.rand(4, 5, 3)
     full = env.imagine(plans, root)
-    stepped, state = [], root.repeat(4)
-    for t in range(5):
-        state, reward, _ = env.step(plans[:, t], state)
-        stepped.append(reward)
-    assert torch.allclose(full.reward, torch.stack(stepped), atol=1e-6)  # whole plans read what a step reads
+    assert torch.allclose(full.reward, stepped_rewards(env, plans, root)[0], atol=1e-6)  # as a step reads it
     first = np.array([0, 0, 2, 5])
     rows = torch.arange(4)
     part = env.imagine(plans, root, first, LatentState(full.z[first, rows], full.h[first, rows], full.c[first, rows]))
@@ -267,11 +272,8 @@ def test_a_rollout_started_mid_plan_continues_exactly(mdrnn):
     root = LatentState(torch.randn(1, 32), torch.randn(1, 64) * 0.3, torch.randn(1, 64) * 0.3)
     actions = torch.rand(5, 7, 3)
     full = env.imagine(actions, root)
-    stepped, state = [], root.repeat(5)
-    for t in range(7):
-        state, reward, _ = env.step(actions[:, t], state)
-        stepped.append(reward)
-    assert torch.allclose(full.reward, torch.stack(stepped), atol=1e-6)
+    stepped, state = stepped_rewards(env, actions, root)
+    assert torch.allclose(full.reward, stepped, atol=1e-6)
     assert torch.allclose(full.final().h, state.h, atol=1e-6)
     first = np.array([0, 0, 3, 3, 7])
     rows = torch.arange(5)
