@@ -34,7 +34,9 @@ def _read_rounds(path: Path) -> dict[int, dict]:
     return {entry["round"]: entry for entry in read_json_lines(path) if "round" in entry}
 
 
-def _collect(cfg: Config, out: Path, episodes: int, seed: int, progress: bool, **collect_fields) -> Path:
+def collect_episodes(cfg: Config, out: Path, episodes: int, seed: int, progress: bool, **collect_fields) -> Path:
+    """``episodes`` episodes from track ``seed`` on into ``out`` on ``iterate.workers`` (resumed where it
+    stopped), ``collect_fields`` replacing those of ``cfg.collect``; an incomplete collection raises."""
     c = replace(cfg.collect, episodes=episodes, seed=seed, workers=cfg.iterate.workers, **collect_fields)
     report = collect(replace(cfg, collect=c), out, progress=progress)
     if not report.complete:
@@ -48,7 +50,7 @@ def iterate(cfg: Config, out: Path, progress: bool = True, log=print) -> list[di
     check_and_write_run_config(out, cfg, ("env", "brownian", "vae", "mdrnn", "train_vae", "train_mdrnn", "planner",
                                           "iterate"), resumable=("iterate.iterations",))
     it = cfg.iterate
-    data = [_collect(cfg, out / "data/round_00", it.initial_episodes, cfg.collect.seed, progress,
+    data = [collect_episodes(cfg, out / "data/round_00", it.initial_episodes, cfg.collect.seed, progress,
                      policy="brownian", start="random")]
     done = _read_rounds(out / ROUNDS)
     with open_writer(out) as writer, JsonLinesWriter(out / ROUNDS) as rounds_log:
@@ -73,7 +75,7 @@ def iterate(cfg: Config, out: Path, progress: bool = True, log=print) -> list[di
                 entry = {"round": r, "score_mean": float(scores.mean()), "score_std": float(scores.std()),
                          "model_tests_kept": tests["kept"], "model_tests_of": tests["of"],
                          "reward_mse": metrics["mdrnn"]["reward_mse"], "nll_per_dim": metrics["mdrnn"]["nll_per_dim"],
-                         "datasets": len(data), "frames": sum(_frames(d) for d in data)}
+                         "datasets": len(data), "frames": sum(frames_in(d) for d in data)}
                 rounds_log.add(entry)
                 done[r] = entry
                 for key in ("score_mean", "model_tests_kept", "reward_mse", "nll_per_dim", "frames"):
@@ -82,11 +84,12 @@ def iterate(cfg: Config, out: Path, progress: bool = True, log=print) -> list[di
                 log(f"round {r}: score {entry['score_mean']:.1f} +- {entry['score_std']:.1f}, model tests kept "
                     f"{tests['kept']} of {tests['of']}")
             if r + 1 < it.iterations:  # the agent of this round collects the next round's data
-                data.append(_collect(cfg, out / f"data/round_{r + 1:02d}", it.episodes_per_iteration,
+                data.append(collect_episodes(cfg, out / f"data/round_{r + 1:02d}", it.episodes_per_iteration,
                                      cfg.collect.seed + 100_000 * (r + 1), progress, policy="agent", start="random",
                                      agent_vae=str(run / "vae/model.pt"), agent_mdrnn=str(run / "mdrnn/model.pt")))
     return [done[r] for r in sorted(done)]
 
 
-def _frames(directory: Path) -> int:
+def frames_in(directory: Path) -> int:
+    """Frames of a collected dataset, from its manifest."""
     return sum(entry["length"] for entry in read_json_lines(directory / "manifest.jsonl"))

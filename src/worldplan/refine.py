@@ -29,10 +29,10 @@ from pathlib import Path
 import numpy as np
 
 from worldplan.config import Config, check_and_write_run_config
-from worldplan.data.collector import collect
 from worldplan.evaluation.benchmark import TRIALS, benchmark, read_trials
 from worldplan.evaluation.model_test import run_model_tests
 from worldplan.files import JsonLinesWriter, read_json_lines
+from worldplan.iterate import collect_episodes, frames_in
 from worldplan.models.checkpoint import load_model, load_world_model
 from worldplan.models.mdrnn import MDRNN
 from worldplan.training.mdrnn import train_mdrnn
@@ -93,7 +93,9 @@ def refine(cfg: Config, out: Path, vae: Path, mdrnn: Path, data: list[Path], pro
         best_trials = read_trials(out / "round_00/benchmark" / TRIALS)
         for r in range(1, it.iterations):
             run = out / f"round_{r:02d}"
-            data.append(_collect_round(cfg, vae, best["mdrnn"], out / f"data/round_{r:02d}", r, progress))
+            data.append(collect_episodes(cfg, out / f"data/round_{r:02d}", it.episodes_per_iteration,
+                                         cfg.collect.seed + 100_000 * r, progress, policy="agent",
+                                         agent_vae=str(vae), agent_mdrnn=str(best["mdrnn"])))  # the best drives
             if r in done:
                 if done[r]["kept"]:
                     best = {"mdrnn": Path(done[r]["mdrnn"]), "round": r}
@@ -112,7 +114,7 @@ def refine(cfg: Config, out: Path, vae: Path, mdrnn: Path, data: list[Path], pro
             entry = {"round": r, "score_mean": float(np.mean([t["score"] for t in trials])), "kept": kept,
                      "gain_over_best": gain, "paired_tracks": tracks, "best_before": best["round"],
                      "model_tests_kept": tests["kept"], "costs_kept": tests["costs_kept"], "mdrnn": str(model),
-                     "frames": sum(_frames(d) for d in data)}
+                     "frames": sum(frames_in(d) for d in data)}
             rounds_log.add(entry)
             done[r] = entry
             log(f"round {r}: {entry['score_mean']:.1f} on {tracks} tracks, {gain:+.1f} against round "
@@ -120,19 +122,3 @@ def refine(cfg: Config, out: Path, vae: Path, mdrnn: Path, data: list[Path], pro
             if kept:
                 best, best_trials = {"mdrnn": model, "round": r}, trials
     return [done[r] for r in sorted(done)]
-
-
-def _collect_round(cfg: Config, vae: Path, mdrnn: Path, out: Path, r: int, progress: bool) -> Path:
-    """The best model's agent drives ``iterate.episodes_per_iteration`` episodes into ``out``
-    (resumed where it stopped; a finished collection is only checked)."""
-    c = replace(cfg.collect, policy="agent", episodes=cfg.iterate.episodes_per_iteration,
-                seed=cfg.collect.seed + 100_000 * r, workers=cfg.iterate.workers, agent_vae=str(vae),
-                agent_mdrnn=str(mdrnn))
-    report = collect(replace(cfg, collect=c), out, progress=progress)
-    if not report.complete:
-        raise RuntimeError(f"collection into {out} is incomplete: {report.failures}")
-    return out
-
-
-def _frames(directory: Path) -> int:
-    return sum(entry["length"] for entry in read_json_lines(directory / "manifest.jsonl"))
