@@ -6,7 +6,7 @@
 #   ROWS="rhea-tuned rmhc-tuned" bash benchmarks/headline.sh   # only some rows
 #
 # Random tracks are seeds 0..TRACKS-1 (never used for training: the shipped model's data are
-# tracks 1000..1119); the simple track is seed 10. Runs land in runs/headline/<row>-<tracks>/.
+# tracks 7000..7319); the simple track is seed 10. Runs land in runs/headline/<row>-<tracks>/.
 # Extra arguments (e.g. --executor ray --address auto) go to every `worldplan benchmark`.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -62,7 +62,7 @@ for row in $ROWS; do
                            --set planner.horizon=$h
                        done ;;
     # Macro actions: the tuned RHEA with each planned action held for 1 or 3 model steps (the tuned
-    # one holds each for $REPEAT, fixed while tuning by benchmarks/train_pretrained.sh).
+    # one holds each for $REPEAT, fixed while tuning by benchmarks/model1/train_pretrained.sh).
     repeat)            for r in 1 3; do
                          bench "repeat$r" "$SWEEP" random --planner rhea --set planner.action_repeat=$r
                        done ;;

@@ -5,11 +5,12 @@
     python benchmarks/headline_table.py --save benchmarks/results  # write compact records of the live runs
     python benchmarks/headline_table.py --previous runs/headline-speed   # also an earlier model's rows
 
-Each row is a run of ``benchmarks/headline.sh`` (``headline/<row>-<tracks>``) or
-``benchmarks/train_value.sh`` (``value/...``) under ``--runs``: a ``worldplan benchmark`` output
-directory or a compact record ``<path>.json`` (``worldplan.evaluation.records``), the first of a
-row's paths that exists. Prints a markdown table (mean +- std over the trials each run holds,
-median, min, max, how many scored below 0 and at least 900, median ms per decision; with
+Each row is a run of ``benchmarks/headline.sh`` (``headline/<row>-<tracks>``),
+``benchmarks/train_pretrained.sh`` (``model2/...``) or ``benchmarks/model1/train_value.sh``
+(``value/...``) under ``--runs``: a ``worldplan benchmark`` output directory or a compact record
+``<path>.json`` (``worldplan.evaluation.records``), the first of a row's paths that exists,
+labelled with the world model it drove (``model_of``). Prints a markdown table (mean +- std over
+the trials each run holds, median, min, max, how many scored below 0 and at least 900, median ms per decision; with
 ``--previous`` the earlier model's mean and trials in a last column) beside the thesis's reference
 numbers, and writes ``headline.md``, ``headline.json``, ``headline.png`` (scores per row) and
 ``horizon.png`` (the horizon sweeps) into ``--out``. Rows whose runs do not exist are left out, so
@@ -19,7 +20,9 @@ it can be rerun while benchmarks are going.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
+from functools import cache
 from pathlib import Path
 
 from matplotlib.figure import Figure
@@ -27,11 +30,13 @@ from matplotlib.figure import Figure
 from worldplan.evaluation.records import RecordError, load_run, save_record, summarise
 from worldplan.training.figures import save_figure
 
+ROOT = Path(__file__).resolve().parent.parent
+SHIPPED = ROOT / "src" / "worldplan" / "pretrained"
 VALUE = "value/rhea-value0.1"
 ROWS = [  # (label, paths under --runs: the first that exists)
-    ("RHEA, tuned (NTBEA), shipped: with the learned value (w 0.1)", ("headline/rhea-tuned-random", f"{VALUE}-seed0")),
+    ("RHEA, tuned (NTBEA), with the learned value (w 0.1)", ("headline/rhea-tuned-random", "model2/model2-rhea-seed0")),
+    ("RHEA, tuned, with the learned value (w 0.1)", (f"{VALUE}-seed0",)),
     ("RHEA, tuned, without the value (w 0)", ("value/rhea-value0-seed0",)),
-    ("RHEA, tuned, with the value: candidate model2", ("model2/rhea-seed0", "model2/rhea-seed0-run")),
     ("RMHC, tuned (NTBEA)", ("headline/rmhc-tuned-random",)),
     ("RHEA, thesis preliminary parameters", ("headline/rhea-preliminary-random",)),
     ("RMHC, thesis preliminary parameters", ("headline/rmhc-preliminary-random",)),
@@ -48,11 +53,11 @@ ROWS = [  # (label, paths under --runs: the first that exists)
     (f"RHEA, tuned, with the value, horizon {h}", (f"{VALUE}-h{h}-seed0",)) for h in (5, 10, 20)] + [
     (f"RHEA, tuned, each action held {r} model step{'s' if r > 1 else ''}", (f"headline/repeat{r}-random",))
     for r in (1, 3)]
-VALUED = {ROWS[0][0]: True, ROWS[1][0]: False}  # rows that must (not) plan with the learned value
+VALUED = {ROWS[0][0]: True, ROWS[1][0]: True, ROWS[2][0]: False}  # rows that must (not) plan with the value
 SWEEPS = {  # legend -> {horizon: row label}
     "the thesis's best RHEA": {h: f"RHEA, thesis's best, horizon {h}" for h in (5, 15, 20, 30)}
     | {10: "RHEA, the thesis's best parameters"},
-    "tuned RHEA with the value": {h: ROWS[0][0] if h == 15 else f"RHEA, tuned, with the value, horizon {h}"
+    "tuned RHEA with the value": {h: ROWS[1][0] if h == 15 else f"RHEA, tuned, with the value, horizon {h}"
                                   for h in (5, 10, 15, 20)},
 }
 
@@ -64,6 +69,30 @@ THESIS = [  # thesis table 5.6, random tracks
     ("thesis model L (512 units, seq 500, N_z 64) + RHEA", "695 +- 13", 695),
     ("World Models (learned controller, real rewards)", "906 +- 21 (100 trials)", 906),
 ]
+
+
+@cache
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def model_of(run: dict, shipped: Path = SHIPPED, models: Path = ROOT / "benchmarks" / "models") -> str:
+    """The world model a run drove: by the sha256 of its VAE where its trials carry it (the shipped
+    model by the name in its card.json, a retired or candidate one by its folder under ``models``),
+    else by the folder its VAE path names. Records from before the benchmark hashed its models that
+    name the shipped folder drove model1, shipped until then."""
+    digest = run.get("vae_sha256")
+    if digest:
+        if (shipped / "vae.pt").is_file() and _sha256(shipped / "vae.pt") == digest:
+            return json.loads((shipped / "card.json").read_text()).get("name", "shipped") + " (shipped)"
+        for vae in sorted(models.glob("*/vae.pt")):
+            if _sha256(vae) == digest:
+                return vae.parent.name
+        return "an unknown model"
+    folder = Path(str(run.get("vae") or "")).parent
+    if folder.parent.name == "models":
+        return folder.name
+    return "model1" if folder.parts[-3:] == ("src", "worldplan", "pretrained") else str(folder)
 
 
 def plans_with_value(run: dict) -> bool:
@@ -110,7 +139,7 @@ def main() -> None:
             if hit is None:
                 continue
             path, run = hit
-            found[key + label] = {"run": path, "git": run.get("git")} | summarise(run["trials"])
+            found[key + label] = {"run": path, "git": run.get("git"), "model": model_of(run)} | summarise(run["trials"])
             if args.save and not key:
                 save_record(run, args.save / f"{path}.json")
     rows = [(label, found.get(label), found.get("previous/" + label)) for label, _ in ROWS
@@ -125,7 +154,8 @@ def main() -> None:
                  if now else ["not run"] + [""] * 7)
         if args.previous:
             cells.append(f"{before['mean']:.0f} +- {before['std']:.0f} ({before['tracks']})" if before else "")
-        lines.append(f"| {label} | " + " | ".join(str(c) for c in cells) + " |")
+        model = (now or before)["model"]
+        lines.append(f"| {model}: {label} | " + " | ".join(str(c) for c in cells) + " |")
     empty = " |" * (7 + bool(args.previous))  # the cells after the thesis's score
     lines += [f"| {label} | {text} |" + empty for label, text, _ in THESIS]
     table = "\n".join(lines)
@@ -133,7 +163,7 @@ def main() -> None:
     (out / "headline.md").write_text(table + "\n")
     (out / "headline.json").write_text(json.dumps(found, indent=2))
 
-    labels = [label for label, _, _ in rows] + [label for label, _, _ in THESIS]
+    labels = [f"{(now or before)['model']}: {label}" for label, now, before in rows] + [label for label, _, _ in THESIS]
     fig = Figure(figsize=(9, 0.45 * len(labels) + 1))
     ax = fig.add_subplot(1, 1, 1)
     series = [("shipped model", [now for _, now, _ in rows], "tab:blue")]

@@ -60,6 +60,8 @@ def main() -> None:
     text = markdown(result)
     print(text)
     if args.save:
+        if a["name"] == b["name"]:
+            raise SystemExit(f"both runs are named {a['name']}: their records would be one file in {args.save}")
         args.save.mkdir(parents=True, exist_ok=True)
         for run in (a, b):
             save_record(run, args.save / f"{run['name']}.json")

@@ -4,9 +4,9 @@
     python benchmarks/reward_vs_score.py --trials 5 --out runs/headline/reward_vs_score.png
 
 For each model (VAE + MDRNN run directory): the reward MSE and NLL on the held-out episodes of
-the shipped model's first dataset (one split, which none of the models trained on; sequences of
+model1's first dataset (one split, which none of the models trained on; sequences of
 500 steps, so the numbers compare), and the
-mean score of the same planner (the tuned RHEA of the shipped model) on the same first
+mean score of the same planner (the tuned RHEA of model1) on the same first
 ``--trials`` random tracks, from a ``worldplan benchmark`` run it makes (resumable) or reuses.
 """
 
@@ -51,7 +51,7 @@ def main() -> None:
     parser.add_argument("--data", type=Path, default=ROOT / "data/pretrained")
     parser.add_argument("--out", type=Path, default=ROOT / "runs/headline/reward_vs_score.png")
     args = parser.parse_args()
-    cfg = load_config(config_file=ROOT / "benchmarks/pretrained.toml")
+    cfg = load_config(config_file=ROOT / "benchmarks/model1/pretrained.toml")
     vae = load_model(args.vae, "vae")
     rows = []
     for label, mdrnn_path, bench in MODELS:
@@ -60,7 +60,7 @@ def main() -> None:
         have = read_json_lines(trials_file) if trials_file.is_file() else []
         if len(have) < args.trials:
             subprocess.run([sys.executable, "-m", "worldplan", "benchmark", "--vae", str(args.vae), "--mdrnn",
-                            str(ROOT / mdrnn_path), "--config", str(ROOT / "src/worldplan/pretrained/rhea.toml"),
+                            str(ROOT / mdrnn_path), "--config", str(ROOT / "benchmarks/models/model1/rhea.toml"),
                             "--trials", str(args.trials), "--out", str(bench), "--no-progress"], check=True)
             have = read_json_lines(trials_file)
         scores = np.array([t["score"] for t in sorted(have, key=lambda t: t["trial"])[: args.trials]])

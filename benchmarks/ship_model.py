@@ -1,7 +1,7 @@
 """Make a trained world model the shipped one, only if it drove better on the benchmark tracks.
 
     python benchmarks/ship_model.py --vae runs/model2/vae/model.pt --mdrnn runs/model2/value/model.pt \\
-        --evidence runs/model2/records/rhea-value0.1-seed0-vs-rhea-seed0.json \\
+        --evidence runs/model2/records/rhea-value0.1-seed0-vs-model2-rhea-seed0.json \\
         --card benchmarks/results/model2/card.md --retire benchmarks/models/model1
 
 ``--evidence`` is ``benchmarks/paired.py --save``'s comparison: run a is the shipped model, run b
@@ -23,7 +23,8 @@ that the old records replay from there; a line atop the card says when it was re
 the candidate's files in byte for byte, each replaced atomically (planning with the shipped files
 is planning with the benchmarked model); ``CARD.md`` becomes the recipe's card (``--card``, what
 its training and tests measured) and a section on the benchmark from the evidence;
-``card.json`` holds the files' sha256, their sizes and the evidence's numbers.
+``card.json`` holds the model's name (``--name``, default the folder of ``--card``), the files' sha256,
+their sizes and the evidence's numbers.
 """
 
 from __future__ import annotations
@@ -164,7 +165,8 @@ def ship(args: argparse.Namespace, folder: Path, result: dict, candidate: dict) 
     _install(folder, "CARD.md", text=card)
     files = {name: {"sha256": sha256(folder / name), "bytes": (folder / name).stat().st_size}
              for name in ("vae.pt", "mdrnn.pt")}
-    facts = {"files": files, "trained_as": {"vae": str(args.vae), "mdrnn": str(args.mdrnn)},
+    facts = {"name": args.name or args.card.parent.name, "files": files,
+             "trained_as": {"vae": str(args.vae), "mdrnn": str(args.mdrnn)},
              "benchmark": {k: result[k] for k in ("a", "b", "tracks", "difference_mean", "difference_se",
                                                   "difference_median", "b_higher")}
              | {"mean": result["b_summary"]["mean"], "std": result["b_summary"]["std"]},
@@ -181,6 +183,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--evidence", type=Path, required=True, help="paired.py --save's comparison (JSON)")
     parser.add_argument("--card", type=Path, required=True, help="the recipe's card (Markdown)")
     parser.add_argument("--retire", type=Path, required=True, help="where the model shipped before goes")
+    parser.add_argument("--name", help="the model's name in card.json, which tables label its runs with "
+                                       "(default: the folder of --card)")
     parser.add_argument("--rhea", type=Path, help="the RHEA parameters the evidence used, shipped as rhea.toml "
                                                   "(default: the shipped rhea.toml, unchanged)")
     parser.add_argument("--folder", type=Path, default=pretrained.FOLDER, help="the shipped folder")

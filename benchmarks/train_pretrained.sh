@@ -1,73 +1,109 @@
 #!/usr/bin/env bash
-# Train the shipped world model from nothing with the project's own commands, then test and tune.
+# The shipped world model (model2, issue 17; model1's recipe: benchmarks/model1/), trained from nothing
+# with the project's own commands and judged by driving, every stage resumable (rerun the script and
+# it goes on where it stopped):
 #
-#   bash benchmarks/train_pretrained.sh            # everything; every stage resumes if rerun
-#   WORK=/tmp/wp bash benchmarks/train_pretrained.sh
+#   1. collect  320 episodes of benchmarks/pretrained2.toml (tracks 7000..7319): the expert at many
+#               speeds, reckless corner entries and the braking that saves them, drift-outs that
+#               stall on the grass, Brownian with exclusive pedals; road, corner and grass starts
+#   2. vae      the ConvVAE with the objective that keeps the speed bar in z (HUD strip x10, edges
+#               x2, free bits 0.5: benchmarks/vae_variants.sh)
+#   3. mdrnn    the MDRNN (512 units, sequences of 500) on its z
+#   4. test     the scripted model tests
+#   5. value    the value head on the frozen MDRNN (the same episodes)
+#   6. probe    what its z and h know (benchmarks/probe.sh: the same labelled episodes as the shipped model's)
+#   7. select   the proxy: the shipped planner parameters (src/worldplan/pretrained/rhea.toml, with
+#               the value) on SELECT random tracks outside every benchmark (8000..), this model and
+#               the shipped one side by side, one worker each, then the paired comparison
+#   gas        (not among the default stages) the gas cap: the thesis capped the planner's gas at
+#               0.3 because its model had never seen fast driving and its drift (thesis 5.4); this
+#               model's data has both. For each cap in GAS_CAPS, this model with rhea.toml and that
+#               cap on the SELECT tracks (two workers), paired with stage 7's run (cap 0.3)
+#   8. benchmark  100 random tracks 0..99, paired with BASELINE, the shipped model's committed record;
+#               the records go to $WORK/records. With the shipped weights on a CPU that plans in
+#               float32, their committed run ($PARTIAL, float32 on the AMD EPYC) is taken up: a
+#               finished one is only read again
+#   9. ship     benchmarks/ship_model.py: this model becomes the shipped one if stage 8 measured it
+#               at least 2 standard errors above BASELINE over 100 tracks (else it says why not);
+#               the model before goes to RETIRE
 #
-# Stages (each one is resumable: rerun the script after an interruption and it goes on):
-#   1. collect 120 mixed episodes (expert, noisy expert, Brownian, passive; mixed starts)
-#   2. train the ConvVAE (N_z 64)         3. train the MDRNN (512 units, sequences of 500)
-#   4. collect 168 episodes driven at many speeds (benchmarks/pretrained-speed.toml) and fine-tune
-#      the MDRNN on both datasets (the VAE is kept: the frames are of the same kind)
-#   5. the scripted model tests           6. tune RHEA and RMHC with NTBEA on the planner cases
-#   7. export: half-precision checkpoints + card into pretrained/
-#   8. a round of the planner's own driving (the iterative trainer's idea, thesis 7.1): the tuned
-#      RHEA on that model drives 32 episodes, and the MDRNN is fine-tuned on all three datasets
-#   9. the model tests of the final MDRNN, and export it (the planner parameters of stage 6 are kept)
-#  10. the value head: bash benchmarks/train_value.sh, then python benchmarks/ship_value.py (docs/results.md)
-# Training runs on CUDA when torch sees a GPU (train_*.device=auto) and says which it used.
+#   WORK=runs/model3 bash benchmarks/train_pretrained.sh   # stages 1-8; ship is never implied
+#   WORK=runs/model3 STAGES="select benchmark" bash benchmarks/train_pretrained.sh
+#   # the shipped weights on the 100 tracks, paired with the record of model1 that they replaced:
+#   VAE=src/worldplan/pretrained/vae.pt MDRNN=src/worldplan/pretrained/mdrnn.pt STAGES=benchmark \
+#     BASELINE=benchmarks/results/value/rhea-value0.1-seed0.json bash benchmarks/train_pretrained.sh
+# (stage 8's run is named by WORK, model2-rhea-seed0 for runs/model2, and paired.py refuses to save two
+# records of one name: give a new model another WORK.)
+# Training runs on CUDA when torch sees a GPU (train_*.device=auto).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 WP=${WP:-.venv/bin/worldplan}
-WORK=${WORK:-runs/pretrained}
-DATA=${DATA:-data/pretrained}
-CONFIG=benchmarks/pretrained.toml
-RHEA_EVALS=${RHEA_EVALS:-24}   # NTBEA evaluations (the thesis ran 100; each is 5 cases x 100 steps)
-RMHC_EVALS=${RMHC_EVALS:-12}
-REPEAT=${REPEAT:-2}            # planner.action_repeat held fixed while tuning (benchmarks/headline.sh: the sweep)
+CONFIG=benchmarks/pretrained2.toml
+DATA=${DATA:-data/model2}
+WORK=${WORK:-runs/model2}
+STAGES=${STAGES:-collect vae mdrnn test value probe select benchmark}
+SELECT=${SELECT:-20}
+GAS_CAPS=${GAS_CAPS:-0.5 1.0}
+SHIPPED=src/worldplan/pretrained
+BASELINE=${BASELINE:-benchmarks/results/model2/model2-rhea-seed0.json}   # the shipped model, tracks 0..99
+RETIRE=${RETIRE:-benchmarks/models/model2}   # where the shipped model goes when this one replaces it
+PARTIAL=benchmarks/results/model2/rhea-seed0-run   # the trials of the shipped weights, float32
+RUN="$WORK/$(basename "$WORK")-rhea-seed0"   # stage 8, named by WORK: runs/model2/model2-rhea-seed0
 mkdir -p "$WORK"
-stamp() { date -u +%FT%TZ; }
-source benchmarks/stages.sh   # timed
+source benchmarks/stages.sh   # has, timed
+VAE=${VAE:-$WORK/vae/model.pt}
+MDRNN=${MDRNN:-$WORK/value/model.pt}   # the MDRNN with its value head
 
-echo "[$(stamp)] torch sees: $(.venv/bin/python -c 'import torch; print("cuda " + torch.cuda.get_device_name(0) if torch.cuda.is_available() else "cpu only")')"
-timed collect "$WP" collect --config "$CONFIG" --out "$DATA" --no-progress
-# A finished stage (its eval.json / model_test.json written) is skipped; an interrupted one resumes.
-[ -f "$WORK/vae/eval.json" ] || timed train-vae "$WP" train-vae --config "$CONFIG" "$DATA" --out "$WORK/vae" \
-  --no-progress
-[ -f "$WORK/mdrnn/eval.json" ] || timed train-mdrnn "$WP" train-mdrnn --config "$CONFIG" "$DATA" \
-  --vae "$WORK/vae/model.pt" --out "$WORK/mdrnn" --no-progress
-timed collect-speeds "$WP" collect --config benchmarks/pretrained-speed.toml --out "$DATA-speed" --no-progress
-FINE_TUNE=(--set train_mdrnn.epochs=40 --set train_mdrnn.lr=0.0005 --set train_mdrnn.lr_patience=6
-           --set train_mdrnn.early_stop=20)
-[ -f "$WORK/mdrnn-speed/eval.json" ] || timed fine-tune-mdrnn "$WP" train-mdrnn --config "$CONFIG" "$DATA" \
-  "$DATA-speed" --vae "$WORK/vae/model.pt" --init "$WORK/mdrnn/model.pt" --out "$WORK/mdrnn-speed" \
-  "${FINE_TUNE[@]}" --no-progress
-MDRNN="$WORK/mdrnn-speed/model.pt"
-# The model tests pass or fail on their rank-order checks; a failed check is a finding, not a stop.
-[ -f "$WORK/model_test/model_test.json" ] || timed test-model "$WP" test-model --vae "$WORK/vae/model.pt" \
-  --mdrnn "$MDRNN" --out "$WORK/model_test" || true
-timed tune-rhea "$WP" tune --vae "$WORK/vae/model.pt" --mdrnn "$MDRNN" --planner rhea \
-  --set planner.action_repeat="$REPEAT" --evals "$RHEA_EVALS" --out "$WORK/tune-rhea" --no-progress
-timed tune-rmhc "$WP" tune --vae "$WORK/vae/model.pt" --mdrnn "$MDRNN" --planner rmhc \
-  --set planner.action_repeat="$REPEAT" --evals "$RMHC_EVALS" --out "$WORK/tune-rmhc" --no-progress
-timed export .venv/bin/python benchmarks/export_pretrained.py --work "$WORK" --mdrnn-run mdrnn-speed \
-  --data "$DATA" "$DATA-speed"
-
-# The planner's own episodes: where it really goes (into corners too fast, off the road, stalled on
-# the grass), which the expert and Brownian data hardly show. The tuned RHEA on the model exported
-# above (with the collector's exploration noise, collect.agent_noise) drives 32 episodes from mixed
-# starts on new tracks; the MDRNN is fine-tuned from mdrnn-speed on all three datasets and shipped.
-# (A second such round, the same commands with the new model driving, scored lower: README.)
-timed collect-agent1 "$WP" collect --config src/worldplan/pretrained/rhea.toml --policy agent --start mixed \
-  --episodes 32 --workers 2 --seed 1300 --set collect.agent_vae=src/worldplan/pretrained/vae.pt \
-  --set collect.agent_mdrnn=src/worldplan/pretrained/mdrnn.pt --set collect.max_steps=1000 --out "$DATA-agent1" \
-  --set planner.value_weight=0 --set planner.gamma=0.95 --no-progress
-[ -f "$WORK/mdrnn-agent1/eval.json" ] || timed fine-tune-agent1 "$WP" train-mdrnn --config "$CONFIG" "$DATA" \
-  "$DATA-speed" "$DATA-agent1" --vae "$WORK/vae/model.pt" --init "$WORK/mdrnn-speed/model.pt" \
-  --out "$WORK/mdrnn-agent1" "${FINE_TUNE[@]}" --no-progress
-[ -f "$WORK/model_test-agent1/model_test.json" ] || timed test-model-agent1 "$WP" test-model \
-  --vae "$WORK/vae/model.pt" --mdrnn "$WORK/mdrnn-agent1/model.pt" --out "$WORK/model_test-agent1" || true
-timed export-agent1 .venv/bin/python benchmarks/export_pretrained.py --work "$WORK" --mdrnn-run mdrnn-agent1 \
-  --model-test model_test-agent1 --tuned-with mdrnn-speed --data "$DATA" "$DATA-speed" "$DATA-agent1"
-echo "[$(stamp)] done: src/worldplan/pretrained/ holds the model, its card and the tuned planner configs;"
-echo "  its value head: bash benchmarks/train_value.sh, then python benchmarks/ship_value.py (docs/results.md)"
+has collect && timed collect "$WP" collect --config "$CONFIG" --out "$DATA" --no-progress
+if has vae && [ ! -f "$WORK/vae/eval.json" ]; then
+  timed train-vae "$WP" train-vae --config "$CONFIG" "$DATA" --out "$WORK/vae" --no-progress
+fi
+if has mdrnn && [ ! -f "$WORK/mdrnn/eval.json" ]; then
+  timed train-mdrnn "$WP" train-mdrnn --config "$CONFIG" "$DATA" --vae "$WORK/vae/model.pt" --out "$WORK/mdrnn" \
+    --no-progress
+fi
+if has test && [ ! -f "$WORK/model_test/model_test.json" ]; then
+  # a failed rank order is a finding, not a stop
+  timed test-model "$WP" test-model --vae "$WORK/vae/model.pt" --mdrnn "$WORK/mdrnn/model.pt" --out "$WORK/model_test" || true
+fi
+if has value && [ ! -f "$WORK/value/eval.json" ]; then
+  timed train-value "$WP" train-value "$DATA" --vae "$WORK/vae/model.pt" --mdrnn "$WORK/mdrnn/model.pt" \
+    --set value.gamma=0.99 --out "$WORK/value" --no-progress
+fi
+if has probe && [ ! -f "$WORK/probe/probe.json" ]; then
+  VAE="$VAE" MDRNN="$MDRNN" OUT="$WORK/probe" bash benchmarks/probe.sh
+fi
+if has select; then
+  # both models at once, one worker each, so that a run cut short still has paired tracks
+  "$WP" benchmark --trials "$SELECT" --first-seed 8000 --workers 1 --planner rhea --vae "$VAE" --mdrnn "$MDRNN" \
+    --config $SHIPPED/rhea.toml --out "$WORK/select-model2" --no-progress > "$WORK/select-model2.log" 2>&1 &
+  "$WP" benchmark --trials "$SELECT" --first-seed 8000 --workers 1 --planner rhea \
+    --config $SHIPPED/rhea.toml --out "$WORK/select-shipped" --no-progress > "$WORK/select-shipped.log" 2>&1 &
+  wait
+  .venv/bin/python benchmarks/paired.py "$WORK/select-shipped" "$WORK/select-model2"
+fi
+if has gas; then
+  # stage 7's run at cap 0.3, or its committed record
+  base="$WORK/select-model2"; [ -d "$base" ] || base=benchmarks/results/model2/select-model2.json
+  for cap in $GAS_CAPS; do
+    timed "gas$cap" "$WP" benchmark --trials "$SELECT" --first-seed 8000 --workers 2 --planner rhea --vae "$VAE" \
+      --mdrnn "$MDRNN" --config $SHIPPED/rhea.toml --set planner.gas_cap="$cap" --out "$WORK/select-gas$cap" \
+      --no-progress
+    .venv/bin/python benchmarks/paired.py "$base" "$WORK/select-gas$cap" --save "$WORK/records"
+  done
+fi
+if has benchmark; then
+  here=$(.venv/bin/python -c 'from worldplan.planning.precision import resolve; print(resolve("auto"))')
+  if [ ! -d "$RUN" ] && [ -d "$PARTIAL" ] && [ "$here" = float32 ] \
+     && [ "$VAE" = $SHIPPED/vae.pt ] && [ "$MDRNN" = $SHIPPED/mdrnn.pt ]; then
+    cp -r "$PARTIAL" "$RUN"   # the same weights and precision: the run is taken up
+  fi
+  timed benchmark "$WP" benchmark --trials 100 --first-seed 0 --workers 2 --planner rhea --vae "$VAE" \
+    --mdrnn "$MDRNN" --config $SHIPPED/rhea.toml --out "$RUN" --no-progress
+  .venv/bin/python benchmarks/paired.py "$BASELINE" "$RUN" --save "$WORK/records"
+fi
+if has ship; then
+  .venv/bin/python benchmarks/ship_model.py --vae "$VAE" --mdrnn "$MDRNN" \
+    --evidence "$WORK/records/$(basename "$BASELINE" .json)-vs-$(basename "$RUN").json" \
+    --card benchmarks/results/model2/card.md --retire "$RETIRE"
+fi

@@ -3,11 +3,11 @@
 # the speed in z? Same data, same budget per variant; judged by `worldplan probe` from z alone on
 # the labelled probe episodes (benchmarks/probe.sh makes them; tracks the VAEs never saw).
 #
-#   bash benchmarks/vae_variants.sh                  # needs data/value-speed (train_value.sh) and data/probe-*
-#   EPOCHS=6 BATCHES=1500 bash benchmarks/vae_variants.sh   # the shipped VAE's budget
+#   bash benchmarks/vae_variants.sh   # needs data/value-speed (benchmarks/model1/train_value.sh) and data/probe-*
+#   EPOCHS=6 BATCHES=1500 bash benchmarks/vae_variants.sh   # model1 VAE's budget
 #   VARIANTS="plain hud10" bash benchmarks/vae_variants.sh   # some of them (each run resumes)
 #
-# The probe's (z, h) columns use the shipped MDRNN, which was trained on the shipped VAE's z: only
+# The probe's (z, h) columns use model1's MDRNN, which was trained on model1's VAE's z: only
 # the z columns compare the variants.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -19,9 +19,9 @@ BATCHES=${BATCHES:-1000}
 VARIANTS=${VARIANTS:-plain hud10-edge2-freebits hud10}
 variant() {  # variant NAME --set ...
   local name=$1; shift
-  "$WP" train-vae --config benchmarks/pretrained.toml "$TRAIN" --out "$OUT/$name" --no-progress \
+  "$WP" train-vae --config benchmarks/model1/pretrained.toml "$TRAIN" --out "$OUT/$name" --no-progress \
     --set train_vae.epochs="$EPOCHS" --set train_vae.batches_per_epoch="$BATCHES" --set train_vae.early_stop="$EPOCHS" "$@"
-  "$WP" probe data/probe-mixed data/probe-agent --vae "$OUT/$name/model.pt" --mdrnn src/worldplan/pretrained/mdrnn.pt \
+  "$WP" probe data/probe-mixed data/probe-agent --vae "$OUT/$name/model.pt" --mdrnn benchmarks/models/model1/mdrnn.pt \
     --out "$OUT/$name/probe" | grep -E "^\| (speed|on_grass|angle|offset) "
 }
 for name in $VARIANTS; do

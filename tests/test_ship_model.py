@@ -92,6 +92,7 @@ def test_a_model_that_drove_better_on_100_tracks_is_shipped_and_the_old_one_reti
     assert card.startswith("# the new model") and "## Benchmark" in card and "+50.0" in card
     facts = json.loads((shipped / "card.json").read_text())
     assert facts["benchmark"]["tracks"] == 100 and len(facts["files"]["mdrnn.pt"]["sha256"]) == 64
+    assert facts["name"] == root.name  # the folder of --card, by default
 
 
 @pytest.mark.parametrize("tracks, gain, planner, reason", [

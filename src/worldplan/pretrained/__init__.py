@@ -1,12 +1,13 @@
 """The world model shipped with the package and the planner parameters tuned for it.
 
-``benchmarks/train_pretrained.sh`` trains it from nothing on a 2-core CPU and
-``benchmarks/export_pretrained.py`` writes this folder: ``vae.pt`` and ``mdrnn.pt`` (half-precision
-weights, loaded into float32 models), ``rhea.toml`` / ``rmhc.toml`` (the NTBEA-tuned planner
-parameters) and ``CARD.md`` (data, configuration, training time, test metrics);
-``benchmarks/ship_value.py`` then adds the value head to ``mdrnn.pt`` (stored in float32 since)
-and the value's weight to ``rhea.toml``. ``play``,
-``benchmark``, ``test-model``, ``test-planner`` and ``tune`` use it when no ``--vae/--mdrnn`` is given.
+``benchmarks/train_pretrained.sh`` trains it from nothing on a 2-core CPU, drives it on 100 random
+tracks, and ``benchmarks/ship_model.py`` puts it here only if it drove better than the model
+before (that one goes to ``benchmarks/models/``): ``vae.pt`` and ``mdrnn.pt`` (the training runs'
+own weights, the MDRNN with its value head), ``rhea.toml`` / ``rmhc.toml`` (planner parameters
+tuned with NTBEA on model1; the benchmark drove ``rhea.toml``), ``CARD.md`` (data, training,
+tests, the benchmark) and ``card.json`` (its name, the files' sha256, the benchmark's numbers).
+``play``, ``benchmark``, ``test-model``, ``test-planner`` and ``tune`` use it when no
+``--vae/--mdrnn`` is given.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
-"""Write the shipped model folder (worldplan/pretrained) from a finished train_pretrained.sh run.
+"""Write model1's folder (benchmarks/models/model1) from a finished benchmarks/model1/train_pretrained.sh run.
 
-    python benchmarks/export_pretrained.py --work runs/pretrained --mdrnn-run mdrnn-speed \
+    python benchmarks/model1/export_pretrained.py --work runs/pretrained --mdrnn-run mdrnn-speed \
         --data data/pretrained data/pretrained-speed
 
 Stores the VAE and MDRNN in half precision, checks on the held-out episodes that the
@@ -24,9 +24,9 @@ from worldplan.files import read_json_lines
 from worldplan.models.checkpoint import load_model, read_checkpoint, save_model
 from worldplan.training.mdrnn import held_out_metrics
 
-ROOT = Path(__file__).resolve().parent.parent
-OUT = ROOT / "src" / "worldplan" / "pretrained"
-CONFIG = ROOT / "benchmarks" / "pretrained.toml"
+ROOT = Path(__file__).resolve().parents[2]
+OUT = ROOT / "benchmarks" / "models" / "model1"  # shipped until model2 replaced it
+CONFIG = ROOT / "benchmarks" / "model1" / "pretrained.toml"
 
 
 def held_out(vae_path: Path, mdrnn_path: Path, data: list[Path], cfg) -> dict:
@@ -106,13 +106,12 @@ def main() -> None:
     machine = f"{platform.machine()} {platform.processor()}".strip()
     ev, base = evaluation["mdrnn"], evaluation["baselines"]
     metric_rows = "\n".join(f"| {k} | {full[k]:.4f} | {half[k]:.4f} |" for k in full)
-    card = f"""# The shipped world model
+    card = f"""# World model 1 (shipped until model2 replaced it)
 
-Trained from nothing by `bash benchmarks/train_pretrained.sh` with the project's own commands;
-this folder is written by `benchmarks/export_pretrained.py`. `play`, `benchmark`, `test-model`,
-`test-planner` and `tune` use it when no `--vae/--mdrnn` is given, with the planner parameters
-of `rhea.toml` and `rmhc.toml` (tuned with the MDRNN run `{tuned_with}`) under any
-`--preset/--config/--set` of the user.
+Trained from nothing by `bash benchmarks/model1/train_pretrained.sh` with the project's own
+commands; this folder is written by `benchmarks/model1/export_pretrained.py`. Drive it with
+`--vae/--mdrnn` and `--config` the planner parameters of `rhea.toml` or `rmhc.toml` (tuned with
+the MDRNN run `{tuned_with}`).
 
 ## Data
 
@@ -126,8 +125,8 @@ tests' 100, 101. The VAE saw the first dataset, the MDRNN all of them.
 
 ConvVAE N_z {vae_arch['n_z']}; MDRNN {mdrnn_arch['hidden']} LSTM units, {mdrnn_arch['gaussians']} Gaussians,
 trained on sequences of {cfg.train_mdrnn.seq_len} steps (thesis model L: 512 units, sequences of 500, N_z 64).
-Configuration: `benchmarks/pretrained.toml` (the fine-tuning stage's overrides are in
-`benchmarks/train_pretrained.sh`). Best epochs: VAE {meta['vae']['epoch']}, MDRNN
+Configuration: `benchmarks/model1/pretrained.toml` (the fine-tuning stage's overrides are in
+`benchmarks/model1/train_pretrained.sh`). Best epochs: VAE {meta['vae']['epoch']}, MDRNN
 {meta['mdrnn']['epoch']} (of the run `{args.mdrnn_run}`); trained on {meta['mdrnn'].get('device', 'cpu')}.
 Machine: {machine}, {torch.get_num_threads()} torch threads, torch {torch.__version__}.
 

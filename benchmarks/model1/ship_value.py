@@ -1,14 +1,14 @@
-"""Ship a value head with the shipped world model (after ``bash benchmarks/train_value.sh``).
+"""Add a value head to model1 (after ``bash benchmarks/model1/train_value.sh``).
 
-    python benchmarks/ship_value.py --value runs/value/train --weight 0.1 --gamma 0.99 \
+    python benchmarks/model1/ship_value.py --value runs/value/train --weight 0.1 --gamma 0.99 \
         --evidence benchmarks/results/value/rhea-value0-seed0-vs-rhea-value0.1-seed0.json
 
-Checks that the value run's MDRNN is the shipped one (every LSTM and head weight equal to the
-shipped file's), then writes ``pretrained/mdrnn.pt`` with the value head (all weights in
-float32: the LSTM and heads hold the float16 values of the file before, so planning with the
-shipped file is planning with the benchmarked model, bit for bit), sets ``planner.value_weight``
-and ``planner.gamma`` in ``pretrained/rhea.toml`` (the only planner the value was measured with),
-and adds the value's section to ``CARD.md`` and ``card.json``. Rerunning replaces the section.
+Checks that the value run's MDRNN is model1's (every LSTM and head weight equal to the file's
+in ``--folder``, benchmarks/models/model1), then writes its ``mdrnn.pt`` with the value head (all
+weights in float32: the LSTM and heads hold the float16 values of the file before, so planning
+with the file is planning with the benchmarked model, bit for bit), sets ``planner.value_weight``
+and ``planner.gamma`` in its ``rhea.toml`` (the only planner the value was measured with), and
+adds the value's section to ``CARD.md`` and ``card.json``. Rerunning replaces the section.
 """
 
 from __future__ import annotations
@@ -20,11 +20,11 @@ from pathlib import Path
 
 import torch
 
-from worldplan import pretrained
 from worldplan.evaluation.records import load_run
 from worldplan.models.checkpoint import load_model, read_checkpoint, save_model
 
 SECTION = "## Value head"
+FOLDER = Path(__file__).resolve().parents[2] / "benchmarks" / "models" / "model1"
 
 
 def main() -> None:
@@ -33,14 +33,16 @@ def main() -> None:
     parser.add_argument("--weight", type=float, required=True, help="planner.value_weight the evidence used")
     parser.add_argument("--gamma", type=float, required=True, help="planner.gamma the evidence used")
     parser.add_argument("--evidence", type=Path, required=True, help="paired.py's comparison (JSON) to quote")
+    parser.add_argument("--folder", type=Path, default=FOLDER, help="the model's folder (vae.pt, mdrnn.pt, rhea.toml)")
     args = parser.parse_args()
-    shipped, trained = read_checkpoint(pretrained.MDRNN), read_checkpoint(args.value / "model.pt")
+    folder = args.folder
+    shipped, trained = read_checkpoint(folder / "mdrnn.pt"), read_checkpoint(args.value / "model.pt")
     if not trained["arch"].get("value_hidden"):
         raise SystemExit(f"{args.value}/model.pt has no value head (run worldplan train-value first)")
     for name, tensor in shipped["state_dict"].items():
         theirs = trained["state_dict"].get(name)
         if theirs is None or not torch.equal(tensor.float(), theirs.float()):
-            raise SystemExit(f"{args.value}/model.pt is not the shipped MDRNN with a value head: {name} differs")
+            raise SystemExit(f"{args.value}/model.pt is not {folder / 'mdrnn.pt'} with a value head: {name} differs")
     result = json.loads(args.evidence.read_text())
     measured = load_run(args.evidence.parent / f"{result['b']}.json")
     planner = measured["config"]["planner"]
@@ -51,9 +53,9 @@ def main() -> None:
     value_cfg = json.loads((args.value / "eval.json").read_text())
     model = load_model(args.value / "model.pt", "mdrnn")
     config = shipped["config"] | {k: trained["config"][k] for k in ("value", "train_value")}
-    save_model(pretrained.MDRNN, model, config, shipped["meta"] | {"stored": "float32", "value": trained["meta"]})
+    save_model(folder / "mdrnn.pt", model, config, shipped["meta"] | {"stored": "float32", "value": trained["meta"]})
 
-    rhea = pretrained.tuned_planner("rhea")
+    rhea = folder / "rhea.toml"
     text = rhea.read_text()
     for key, value in (("value_weight", args.weight), ("gamma", args.gamma)):
         line = f"{key} = {value}"
@@ -66,9 +68,9 @@ def main() -> None:
     section = f"""{SECTION}
 
 `mdrnn.pt` holds a value head V(z, h) ({trained['arch']['value_hidden']} hidden units) fitted by
-`worldplan train-value` (`bash benchmarks/train_value.sh`, stages collect and train) to TD(lambda)
+`worldplan train-value` (`bash benchmarks/model1/train_value.sh`, stages collect and train) to TD(lambda)
 returns (gamma {value_cfg['gamma']}, lambda {value_cfg['lam']}) of {value_cfg['train_steps']:,} real steps
-(the data of `benchmarks/train_value.sh`: mixed driving at many speeds and the tuned RHEA's own,
+(the data of `benchmarks/model1/train_value.sh`: mixed driving at many speeds and the tuned RHEA's own,
 on tracks outside every benchmark), the LSTM and heads frozen. Held-out value MSE
 {value_cfg['value_mse']:.0f} against the discounted returns (the mean return: {value_cfg['mean_return_mse']:.0f}),
 correlation {value_cfg['value_corr']:.3f}. All of `mdrnn.pt` is stored in float32 since the head was
@@ -82,17 +84,17 @@ tracks below 0: {a['below_0']} -> {b['below_0']}; tracks where the car stood sti
 steps: {a['still_over_100']} -> {b['still_over_100']}; ms per decision x{result['ms_ratio']:.2f}.
 Records: `benchmarks/results/value/`.
 """
-    card = pretrained.FOLDER / "CARD.md"
+    card = folder / "CARD.md"
     body = card.read_text().split(f"\n{SECTION}\n")[0].rstrip("\n")
-    sizes = ", ".join(f"{p.name} {p.stat().st_size / 1e6:.1f} MB" for p in sorted(pretrained.FOLDER.glob("*.pt")))
+    sizes = ", ".join(f"{p.name} {p.stat().st_size / 1e6:.1f} MB" for p in sorted(folder.glob("*.pt")))
     body = re.sub(r"^Files: .*$", f"Files: {sizes} (the VAE's weights in float16; the MDRNN's in float32 since its "
                   f"value head, below, the LSTM and heads holding their float16 values).", body, flags=re.M)
     card.write_text(body + "\n\n" + section)
-    facts = pretrained.FOLDER / "card.json"
+    facts = folder / "card.json"
     data = json.loads(facts.read_text())
     data["value"] = {"eval": value_cfg, "planner": {"value_weight": args.weight, "gamma": args.gamma},
                      "evidence": {k: result[k] for k in ("tracks", "difference_mean", "difference_se")}}
-    data["sizes"] = {p.name: p.stat().st_size for p in sorted(pretrained.FOLDER.glob("*.pt"))}
+    data["sizes"] = {p.name: p.stat().st_size for p in sorted(folder.glob("*.pt"))}
     facts.write_text(json.dumps(data, indent=2))
     print(section)
 
