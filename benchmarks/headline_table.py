@@ -84,7 +84,9 @@ def model_of(run: dict, shipped: Path = SHIPPED, models: Path = ROOT / "benchmar
     digest = run.get("vae_sha256")
     if digest:
         if (shipped / "vae.pt").is_file() and _sha256(shipped / "vae.pt") == digest:
-            return json.loads((shipped / "card.json").read_text()).get("name", "shipped") + " (shipped)"
+            card = shipped / "card.json"
+            return (json.loads(card.read_text()).get("name", "the model") if card.is_file() else "the model") \
+                + " (shipped)"
         for vae in sorted(models.glob("*/vae.pt")):
             if _sha256(vae) == digest:
                 return vae.parent.name

@@ -63,7 +63,7 @@ def check(args: argparse.Namespace, folder: Path) -> tuple[dict, dict]:
     except (OSError, json.JSONDecodeError, KeyError, TypeError, RecordError) as err:
         raise Refused(f"{args.evidence}: not paired.py --save's comparison with its records beside it ({err})") \
             from None
-    missing = [str(p) for p in (args.vae, args.mdrnn) if not p.is_file()]
+    missing = [str(p) for p in (args.vae, args.mdrnn, args.card) if not p.is_file()]
     if missing:
         raise Refused(f"no such file: {', '.join(missing)}")
     if tracks < args.min_tracks:

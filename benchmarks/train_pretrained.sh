@@ -25,22 +25,25 @@
 #               finished one is only read again
 #   9. ship     benchmarks/ship_model.py: this model becomes the shipped one if stage 8 measured it
 #               at least 2 standard errors above BASELINE over 100 tracks (else it says why not);
-#               the model before goes to RETIRE
+#               the model before goes to RETIRE, and CARD (what the stages measured, written from
+#               their records: benchmarks/results/model2/card.md is model2's) becomes its CARD.md
 #
-#   WORK=runs/model3 bash benchmarks/train_pretrained.sh   # stages 1-8; ship is never implied
-#   WORK=runs/model3 STAGES="select benchmark" bash benchmarks/train_pretrained.sh
-#   # the shipped weights on the 100 tracks, paired with the record of model1 that they replaced:
-#   VAE=src/worldplan/pretrained/vae.pt MDRNN=src/worldplan/pretrained/mdrnn.pt STAGES=benchmark \
-#     BASELINE=benchmarks/results/value/rhea-value0.1-seed0.json bash benchmarks/train_pretrained.sh
-# (stage 8's run is named by WORK, model2-rhea-seed0 for runs/model2, and paired.py refuses to save two
-# records of one name: give a new model another WORK.)
+#   bash benchmarks/train_pretrained.sh           # stages 1-8 into runs/model3; ship is never implied
+#   STAGES="select benchmark" bash benchmarks/train_pretrained.sh
+#   STAGES=ship bash benchmarks/train_pretrained.sh   # ship it if it drove better, named model3
+#   # the shipped weights on the 100 tracks, paired with the record of model1 that they replaced, as
+#   # they were shipped (the run is taken up from $PARTIAL on a float32 CPU):
+#   WORK=runs/model2 VAE=src/worldplan/pretrained/vae.pt MDRNN=src/worldplan/pretrained/mdrnn.pt \
+#     BASELINE=benchmarks/results/value/rhea-value0.1-seed0.json STAGES=benchmark bash benchmarks/train_pretrained.sh
+# (stage 8's run is named by WORK, and the shipped model's record is model2-rhea-seed0: WORK=runs/model2
+# with the default BASELINE is refused, since their records would be one file.)
 # Training runs on CUDA when torch sees a GPU (train_*.device=auto).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 WP=${WP:-.venv/bin/worldplan}
 CONFIG=benchmarks/pretrained2.toml
 DATA=${DATA:-data/model2}
-WORK=${WORK:-runs/model2}
+WORK=${WORK:-runs/model3}   # a new model (model2 was trained in runs/model2; model1 in runs/pretrained)
 STAGES=${STAGES:-collect vae mdrnn test value probe select benchmark}
 SELECT=${SELECT:-20}
 GAS_CAPS=${GAS_CAPS:-0.5 1.0}
@@ -48,9 +51,17 @@ SHIPPED=src/worldplan/pretrained
 BASELINE=${BASELINE:-benchmarks/results/model2/model2-rhea-seed0.json}   # the shipped model, tracks 0..99
 RETIRE=${RETIRE:-benchmarks/models/model2}   # where the shipped model goes when this one replaces it
 PARTIAL=benchmarks/results/model2/rhea-seed0-run   # the trials of the shipped weights, float32
-RUN="$WORK/$(basename "$WORK")-rhea-seed0"   # stage 8, named by WORK: runs/model2/model2-rhea-seed0
+RUN="$WORK/$(basename "$WORK")-rhea-seed0"   # stage 8, named by WORK (runs/model2: model2-rhea-seed0)
+NAME=${NAME:-$(basename "$WORK")}   # the model's name in the shipped card.json (model3, ...)
+CARD=${CARD:-benchmarks/results/$NAME/card.md}   # what its training and tests measured (write it first)
 mkdir -p "$WORK"
 source benchmarks/stages.sh   # has, timed
+if has benchmark && [ "$(basename "$BASELINE" .json)" = "$(basename "$RUN")" ]; then
+  echo "BASELINE $BASELINE has the name of this run ($RUN): their records would be one file;" \
+       "give a new model another WORK (runs/model3), or pair model2 with the model before it:" \
+       "BASELINE=benchmarks/results/value/rhea-value0.1-seed0.json" >&2
+  exit 2
+fi
 VAE=${VAE:-$WORK/vae/model.pt}
 MDRNN=${MDRNN:-$WORK/value/model.pt}   # the MDRNN with its value head
 
@@ -96,7 +107,7 @@ if has benchmark; then
   here=$(.venv/bin/python -c 'from worldplan.planning.precision import resolve; print(resolve("auto"))')
   if [ ! -d "$RUN" ] && [ -d "$PARTIAL" ] && [ "$here" = float32 ] \
      && [ "$VAE" = $SHIPPED/vae.pt ] && [ "$MDRNN" = $SHIPPED/mdrnn.pt ]; then
-    cp -r "$PARTIAL" "$RUN"   # the same weights and precision: the run is taken up
+    cp -r "$PARTIAL" "$RUN"   # the same precision; its trials' sha256 make the benchmark refuse other weights
   fi
   timed benchmark "$WP" benchmark --trials 100 --first-seed 0 --workers 2 --planner rhea --vae "$VAE" \
     --mdrnn "$MDRNN" --config $SHIPPED/rhea.toml --out "$RUN" --no-progress
@@ -105,5 +116,5 @@ fi
 if has ship; then
   .venv/bin/python benchmarks/ship_model.py --vae "$VAE" --mdrnn "$MDRNN" \
     --evidence "$WORK/records/$(basename "$BASELINE" .json)-vs-$(basename "$RUN").json" \
-    --card benchmarks/results/model2/card.md --retire "$RETIRE"
+    --card "$CARD" --name "$NAME" --retire "$RETIRE"
 fi

@@ -155,8 +155,11 @@ def test_the_model_hashes_in_the_records_must_be_the_shipped_and_the_candidate_f
                                           b_hashes=hashes(candidate))) is None
 
 
-def test_a_missing_candidate_file_is_refused_not_a_traceback(setup):
+def test_a_missing_candidate_file_or_card_is_refused_not_a_traceback(setup):
     root, shipped, candidate = setup
     proof = evidence(root, candidate, 100, 50.0)
     (candidate / "mdrnn.pt").unlink()
     assert "no such file" in ship(root, candidate, proof) and not (root / "retired").exists()
+    (candidate / "mdrnn.pt").write_bytes(b"")
+    (root / "card.md").unlink()  # the card that would become CARD.md
+    assert "card.md" in ship(root, candidate, proof) and not (root / "retired").exists()
