@@ -34,7 +34,8 @@ ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = ROOT / "src" / "worldplan" / "pretrained"
 VALUE = "value/rhea-value0.1"
 ROWS = [  # (label, paths under --runs: the first that exists)
-    ("RHEA, tuned (NTBEA), with the learned value (w 0.1)", ("headline/rhea-tuned-random", "model2/model2-rhea-seed0")),
+    ("RHEA, tuned (NTBEA), with the learned value (w 0.1)",
+     ("headline/rhea-tuned-random", "model2/model2-rhea-seed0", "model2/rhea-seed0-run")),
     ("RHEA, tuned, with the learned value (w 0.1)", (f"{VALUE}-seed0",)),
     ("RHEA, tuned, without the value (w 0)", ("value/rhea-value0-seed0",)),
     ("RMHC, tuned (NTBEA)", ("headline/rmhc-tuned-random",)),

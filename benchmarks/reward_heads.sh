@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
-# The reward head options of issue 17 on the shipped model2's data and VAE, judged by the model tests' costs
+# The reward head options of issue 17 on model2's data and VAE, judged by the model tests' costs
 # and by driving; every stage resumable (rerun the script and it goes on where it stopped):
 #
 #   1. collect  model2's data (benchmarks/train_pretrained.sh's collect stage: the same 320 episodes)
 #   2. mdrnn    for each VARIANT, an MDRNN trained as model2's was (benchmarks/pretrained2.toml)
-#               with model2's VAE (the shipped one), but another reward head:
+#               with model2's committed VAE, but another reward head:
 #                 tile    mdrnn.reward_head = tile_event (the tile event by cross-entropy)
 #                 clip3   mdrnn.reward_clip = 3 (the MSE head on targets clipped at +3, the thesis code)
 #                 rw5     mdrnn.reward_weight = 5 (the MSE head, five times the weight in the loss)
@@ -26,8 +26,9 @@ WORK=${WORK:-runs/reward_heads}
 VARIANTS=${VARIANTS:-tile clip3 rw5}
 STAGES=${STAGES:-collect mdrnn test value select}
 SELECT=${SELECT:-20}
-SHIPPED=src/worldplan/pretrained   # model2
-VAE=$SHIPPED/vae.pt
+SHIPPED=src/worldplan/pretrained
+MODEL2=benchmarks/models/model2
+VAE=$MODEL2/vae.pt
 mkdir -p "$WORK"
 source benchmarks/stages.sh   # has, timed
 
@@ -47,7 +48,7 @@ base=benchmarks/results/model2/select-model2.json   # float32 on the AMD EPYC, 2
 if has select && [ "$here" != float32 ]; then
   base="$WORK/select-model2"
   "$WP" benchmark --trials "$SELECT" --first-seed 8000 --workers 2 --planner rhea --vae "$VAE" \
-    --mdrnn $SHIPPED/mdrnn.pt --config $SHIPPED/rhea.toml --out "$base" --no-progress
+    --mdrnn $MODEL2/mdrnn.pt --config $SHIPPED/rhea.toml --out "$base" --no-progress
 fi
 for v in $VARIANTS; do
   run="$WORK/$v"

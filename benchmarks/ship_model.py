@@ -18,13 +18,13 @@ the candidate (its record lies beside it). The script refuses, with the reason, 
 - the VAE and MDRNN load as a pair, the MDRNN has the value head ``rhea.toml`` plans with, and
   the weights fit in ``--max-mb`` (30).
 
-Then it copies the shipped weights, card and planner files to ``--retire`` (a new folder, so
-that the old records replay from there; a line atop the card says when it was retired), and puts
-the candidate's files in byte for byte, each replaced atomically (planning with the shipped files
-is planning with the benchmarked model); ``CARD.md`` becomes the recipe's card (``--card``, what
-its training and tests measured) and a section on the benchmark from the evidence;
-``card.json`` holds the model's name (``--name``, default the folder of ``--card``), the files' sha256,
-their sizes and the evidence's numbers.
+Then it copies the shipped weights, card and planner files to ``--retire`` (a new folder, or one
+that keeps the shipped weights already, byte for byte; the old records replay from there; a line
+atop the card says when it was retired), and puts the candidate's files in byte for byte, each
+replaced atomically (planning with the shipped files is planning with the benchmarked model);
+``CARD.md`` becomes the recipe's card (``--card``, what its training and tests measured) and a
+section on the benchmark from the evidence; ``card.json`` holds the model's name (``--name``,
+default the folder of ``--card``), the files' sha256, their sizes and the evidence's numbers.
 """
 
 from __future__ import annotations
@@ -63,7 +63,7 @@ def check(args: argparse.Namespace, folder: Path) -> tuple[dict, dict]:
     except (OSError, json.JSONDecodeError, KeyError, TypeError, RecordError) as err:
         raise Refused(f"{args.evidence}: not paired.py --save's comparison with its records beside it ({err})") \
             from None
-    missing = [str(p) for p in (args.vae, args.mdrnn, args.card) if not p.is_file()]
+    missing = [str(p) for p in (args.vae, args.mdrnn) if not p.is_file()]
     if missing:
         raise Refused(f"no such file: {', '.join(missing)}")
     if tracks < args.min_tracks:
@@ -108,8 +108,11 @@ def check(args: argparse.Namespace, folder: Path) -> tuple[dict, dict]:
     if not args.card.is_file():
         raise Refused(f"{args.card}: the recipe's card is missing")
     held = [n for n in ("vae.pt", "mdrnn.pt", "CARD.md") if (args.retire / n).exists()]
-    if held:
-        raise Refused(f"{args.retire} already holds {', '.join(held)}: retire the shipped model to a new folder")
+    keeps_it = all((args.retire / n).is_file() and (folder / n).is_file()
+                   and sha256(args.retire / n) == sha256(folder / n) for n in ("vae.pt", "mdrnn.pt"))
+    if held and not keeps_it:
+        raise Refused(f"{args.retire} already holds {', '.join(held)}: retire the shipped model to a new folder "
+                      f"(or to one that keeps its very weights)")
     return result, candidate
 
 

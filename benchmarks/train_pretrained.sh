@@ -20,9 +20,9 @@
 #               model's data has both. For each cap in GAS_CAPS, this model with rhea.toml and that
 #               cap on the SELECT tracks (two workers), paired with stage 7's run (cap 0.3)
 #   8. benchmark  100 random tracks 0..99, paired with BASELINE, the shipped model's committed record;
-#               the records go to $WORK/records. With the shipped weights on a CPU that plans in
-#               float32, their committed run ($PARTIAL, float32 on the AMD EPYC) is taken up: a
-#               finished one is only read again
+#               the records go to $WORK/records. With model2's weights on a CPU that plans in
+#               float32, their committed run ($PARTIAL, float32 on the AMD EPYC) is taken up where
+#               it stopped (a finished one is only read again)
 #   9. ship     benchmarks/ship_model.py: this model becomes the shipped one if stage 8 measured it
 #               at least 2 standard errors above BASELINE over 100 tracks (else it says why not);
 #               the model before goes to RETIRE, and CARD (what the stages measured, written from
@@ -31,12 +31,12 @@
 #   bash benchmarks/train_pretrained.sh           # stages 1-8 into runs/model3; ship is never implied
 #   STAGES="select benchmark" bash benchmarks/train_pretrained.sh
 #   STAGES=ship bash benchmarks/train_pretrained.sh   # ship it if it drove better, named model3
-#   # the shipped weights on the 100 tracks, paired with the record of model1 that they replaced, as
-#   # they were shipped (the run is taken up from $PARTIAL on a float32 CPU):
-#   WORK=runs/model2 VAE=src/worldplan/pretrained/vae.pt MDRNN=src/worldplan/pretrained/mdrnn.pt \
-#     BASELINE=benchmarks/results/value/rhea-value0.1-seed0.json STAGES=benchmark bash benchmarks/train_pretrained.sh
-# (stage 8's run is named by WORK, and the shipped model's record is model2-rhea-seed0: WORK=runs/model2
-# with the default BASELINE is refused, since their records would be one file.)
+#   # model2's committed weights on the 100 tracks (taken up from $PARTIAL on a float32 CPU), then
+#   # shipped if they drove better than model1:
+#   WORK=runs/model2 VAE=benchmarks/models/model2/vae.pt MDRNN=benchmarks/models/model2/mdrnn.pt \
+#     STAGES="benchmark ship" bash benchmarks/train_pretrained.sh
+# (stage 8's run is named by WORK; a BASELINE record of the same name is refused before driving,
+# since their records would be one file.)
 # Training runs on CUDA when torch sees a GPU (train_*.device=auto).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -48,8 +48,8 @@ STAGES=${STAGES:-collect vae mdrnn test value probe select benchmark}
 SELECT=${SELECT:-20}
 GAS_CAPS=${GAS_CAPS:-0.5 1.0}
 SHIPPED=src/worldplan/pretrained
-BASELINE=${BASELINE:-benchmarks/results/model2/model2-rhea-seed0.json}   # the shipped model, tracks 0..99
-RETIRE=${RETIRE:-benchmarks/models/model2}   # where the shipped model goes when this one replaces it
+BASELINE=${BASELINE:-benchmarks/results/value/rhea-value0.1-seed0.json}   # the shipped model (model1), tracks 0..99
+RETIRE=${RETIRE:-benchmarks/models/model1}   # where the shipped model is kept (its folder keeps it already)
 PARTIAL=benchmarks/results/model2/rhea-seed0-run   # the trials of the shipped weights, float32
 RUN="$WORK/$(basename "$WORK")-rhea-seed0"   # stage 8, named by WORK (runs/model2: model2-rhea-seed0)
 NAME=${NAME:-$(basename "$WORK")}   # the model's name in the shipped card.json (model3, ...)
@@ -105,9 +105,12 @@ if has gas; then
 fi
 if has benchmark; then
   here=$(.venv/bin/python -c 'from worldplan.planning.precision import resolve; print(resolve("auto"))')
-  if [ ! -d "$RUN" ] && [ -d "$PARTIAL" ] && [ "$here" = float32 ] \
-     && [ "$VAE" = $SHIPPED/vae.pt ] && [ "$MDRNN" = $SHIPPED/mdrnn.pt ]; then
-    cp -r "$PARTIAL" "$RUN"   # the same precision; its trials' sha256 make the benchmark refuse other weights
+  # the sha256 of the weights that drove $PARTIAL (its last trial's), and of these
+  drove=$(.venv/bin/python -c 'import json, sys; t = json.loads(open(sys.argv[1]).read().splitlines()[-1])
+print(t.get("vae_sha256"), t.get("mdrnn_sha256"))' "$PARTIAL/trials.jsonl")
+  given="$(sha256sum < "$VAE" | cut -d' ' -f1) $(sha256sum < "$MDRNN" | cut -d' ' -f1)"
+  if [ ! -d "$RUN" ] && [ "$here" = float32 ] && [ "$drove" = "$given" ]; then
+    cp -r "$PARTIAL" "$RUN"   # the same weights at the same precision: the run is taken up
   fi
   timed benchmark "$WP" benchmark --trials 100 --first-seed 0 --workers 2 --planner rhea --vae "$VAE" \
     --mdrnn "$MDRNN" --config $SHIPPED/rhea.toml --out "$RUN" --no-progress

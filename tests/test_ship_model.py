@@ -141,6 +141,17 @@ def test_a_folder_that_holds_a_retired_model_is_never_overwritten(setup):
     assert (root / "retired" / "mdrnn.pt").read_bytes() == b"an older model"
 
 
+def test_a_folder_that_keeps_the_shipped_weights_already_takes_it(setup):
+    root, shipped, candidate = setup
+    (root / "retired").mkdir()
+    for name in ("vae.pt", "mdrnn.pt"):
+        (root / "retired" / name).write_bytes((shipped / name).read_bytes())
+    (root / "retired" / "CARD.md").write_text("# the old model, kept\n")
+    assert ship(root, candidate, evidence(root, candidate, 100, 50.0)) is None
+    assert (root / "retired" / "CARD.md").read_text().startswith("> Shipped until")
+    assert (shipped / "mdrnn.pt").read_bytes() == (candidate / "mdrnn.pt").read_bytes()
+
+
 def test_the_model_hashes_in_the_records_must_be_the_shipped_and_the_candidate_files(setup):
     root, shipped, candidate = setup
     other = {"mdrnn_sha256": "0" * 64}
@@ -155,11 +166,15 @@ def test_the_model_hashes_in_the_records_must_be_the_shipped_and_the_candidate_f
                                           b_hashes=hashes(candidate))) is None
 
 
-def test_a_missing_candidate_file_or_card_is_refused_not_a_traceback(setup):
+def test_a_missing_candidate_file_is_refused_not_a_traceback(setup):
     root, shipped, candidate = setup
     proof = evidence(root, candidate, 100, 50.0)
     (candidate / "mdrnn.pt").unlink()
     assert "no such file" in ship(root, candidate, proof) and not (root / "retired").exists()
-    (candidate / "mdrnn.pt").write_bytes(b"")
-    (root / "card.md").unlink()  # the card that would become CARD.md
-    assert "card.md" in ship(root, candidate, proof) and not (root / "retired").exists()
+
+
+def test_a_missing_card_is_refused_before_anything_moves(setup):
+    root, shipped, candidate = setup
+    (root / "card.md").unlink()
+    assert "the recipe's card is missing" in ship(root, candidate, evidence(root, candidate, 100, 50.0))
+    assert not (root / "retired").exists()

@@ -25,7 +25,7 @@ from worldplan.models.checkpoint import load_model, read_checkpoint, save_model
 from worldplan.training.mdrnn import held_out_metrics
 
 ROOT = Path(__file__).resolve().parents[2]
-OUT = ROOT / "benchmarks" / "models" / "model1"  # shipped until model2 replaced it
+OUT = ROOT / "benchmarks" / "models" / "model1"
 CONFIG = ROOT / "benchmarks" / "model1" / "pretrained.toml"
 
 
@@ -106,7 +106,7 @@ def main() -> None:
     machine = f"{platform.machine()} {platform.processor()}".strip()
     ev, base = evaluation["mdrnn"], evaluation["baselines"]
     metric_rows = "\n".join(f"| {k} | {full[k]:.4f} | {half[k]:.4f} |" for k in full)
-    card = f"""# World model 1 (shipped until model2 replaced it)
+    card = f"""# World model 1: model1
 
 Trained from nothing by `bash benchmarks/model1/train_pretrained.sh` with the project's own
 commands; this folder is written by `benchmarks/model1/export_pretrained.py`. Drive it with
@@ -158,9 +158,9 @@ Float32 (training run) against the float16 weights shipped here, same held-out w
 {chr(10).join(tuned)}
 """
     (out / "CARD.md").write_text(card)
-    (out / "card.json").write_text(json.dumps({"data": datasets, "timings": timings, "eval": evaluation,
-                                               "held_out_float32": full, "held_out_float16": half,
-                                               "sizes": sizes}, indent=2))
+    (out / "card.json").write_text(json.dumps({"name": "model1", "data": datasets, "timings": timings,
+                                               "eval": evaluation, "held_out_float32": full,
+                                               "held_out_float16": half, "sizes": sizes}, indent=2))
     print(card)
     assert np.isfinite(list(half.values())).all()
 

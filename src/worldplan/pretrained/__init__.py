@@ -1,13 +1,12 @@
 """The world model shipped with the package and the planner parameters tuned for it.
 
-``benchmarks/train_pretrained.sh`` trains it from nothing on a 2-core CPU, drives it on 100 random
-tracks, and ``benchmarks/ship_model.py`` puts it here only if it drove better than the model
-before (that one goes to ``benchmarks/models/``): ``vae.pt`` and ``mdrnn.pt`` (the training runs'
-own weights, the MDRNN with its value head), ``rhea.toml`` / ``rmhc.toml`` (planner parameters
-tuned with NTBEA on model1; the benchmark drove ``rhea.toml``), ``CARD.md`` (data, training,
-tests, the benchmark) and ``card.json`` (its name, the files' sha256, the benchmark's numbers).
-``play``, ``benchmark``, ``test-model``, ``test-planner`` and ``tune`` use it when no
-``--vae/--mdrnn`` is given.
+``vae.pt`` and ``mdrnn.pt`` (the MDRNN with its value head), ``rhea.toml`` / ``rmhc.toml`` (planner
+parameters tuned with NTBEA), ``CARD.md`` (data, training, tests, benchmark) and ``card.json``
+(the model's name and numbers). ``play``, ``benchmark``, ``test-model``, ``test-planner`` and
+``tune`` use it when no ``--vae/--mdrnn`` is given. ``benchmarks/train_pretrained.sh`` trains a
+new model from nothing on a 2-core CPU and drives it on 100 random tracks; ``benchmarks/ship_model.py``
+puts it here only if it drove better than the model shipped before, which it keeps in
+``benchmarks/models/<name>/`` (model1, the first, was made by ``benchmarks/model1/``).
 """
 
 from __future__ import annotations
