@@ -19,6 +19,8 @@
 #               0.3 because its model had never seen fast driving and its drift (thesis 5.4); this
 #               model's data has both. For each cap in GAS_CAPS, this model with rhea.toml and that
 #               cap on the SELECT tracks (two workers), paired with stage 7's run (cap 0.3)
+#   planner    (not among the default stages) the same for each of PLANNER_SETTINGS, one planner key
+#               changed each ("planner.brake_cap=0.3 planner.horizon=20"): the run select-brake_cap0.3
 #   8. benchmark  100 random tracks 0..99, paired with BASELINE, the shipped model's committed record;
 #               the records go to $WORK/records. With model2's weights on a CPU that plans in
 #               float32, their committed run ($PARTIAL, float32 on the AMD EPYC) is taken up where
@@ -47,6 +49,7 @@ WORK=${WORK:-runs/model3}   # a new model (model2 was trained in runs/model2; mo
 STAGES=${STAGES:-collect vae mdrnn test value probe select benchmark}
 SELECT=${SELECT:-20}
 GAS_CAPS=${GAS_CAPS:-0.5 1.0}
+PLANNER_SETTINGS=${PLANNER_SETTINGS:-planner.brake_cap=0.3}
 SHIPPED=src/worldplan/pretrained
 BASELINE=${BASELINE:-benchmarks/results/value/rhea-value0.1-seed0.json}   # the shipped model (model1), tracks 0..99
 RETIRE=${RETIRE:-benchmarks/models/model1}   # where the shipped model is kept (its folder keeps it already)
@@ -93,14 +96,20 @@ if has select; then
   wait
   .venv/bin/python benchmarks/paired.py "$WORK/select-shipped" "$WORK/select-model2"
 fi
+select_with() {  # select_with NAME KEY=VALUE: stage 7's drive with one planner setting changed, paired with it
+  local base="$WORK/select-model2"   # stage 7's run, or model2's committed record
+  [ -d "$base" ] || base=benchmarks/results/model2/select-model2.json
+  timed "$1" "$WP" benchmark --trials "$SELECT" --first-seed 8000 --workers 2 --planner rhea --vae "$VAE" \
+    --mdrnn "$MDRNN" --config $SHIPPED/rhea.toml --set "$2" --out "$WORK/select-$1" --no-progress
+  .venv/bin/python benchmarks/paired.py "$base" "$WORK/select-$1" --save "$WORK/records"
+}
 if has gas; then
-  # stage 7's run at cap 0.3, or its committed record
-  base="$WORK/select-model2"; [ -d "$base" ] || base=benchmarks/results/model2/select-model2.json
-  for cap in $GAS_CAPS; do
-    timed "gas$cap" "$WP" benchmark --trials "$SELECT" --first-seed 8000 --workers 2 --planner rhea --vae "$VAE" \
-      --mdrnn "$MDRNN" --config $SHIPPED/rhea.toml --set planner.gas_cap="$cap" --out "$WORK/select-gas$cap" \
-      --no-progress
-    .venv/bin/python benchmarks/paired.py "$base" "$WORK/select-gas$cap" --save "$WORK/records"
+  for cap in $GAS_CAPS; do select_with "gas$cap" planner.gas_cap="$cap"; done
+fi
+if has planner; then
+  for setting in $PLANNER_SETTINGS; do
+    key=${setting%%=*}
+    select_with "${key#planner.}${setting#*=}" "$setting"   # planner.brake_cap=0.3 -> select-brake_cap0.3
   done
 fi
 if has benchmark; then

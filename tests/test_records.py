@@ -35,6 +35,11 @@ def test_a_run_directory_and_its_record_give_the_same_table(tmp_path):
     assert (s["tracks"], s["below_0"], s["below_100"], s["solved"], s["still_over_100"]) == (3, 1, 1, 1, 1)
     assert s["median"] == 100.0 and s["ms_per_decision"] == 31.0 and s["precisions"] == ["not recorded"]
     assert summarise([t | {"precision": "int8"} for t in again["trials"]])["precisions"] == ["int8"]
+    assert s["tiles_pct"] is None  # these trials recorded no grass steps
+    driven = summarise([t | {"grass_steps": g, "tiles_visited": v} for t, g, v in
+                        zip(again["trials"], (150, 950, 0), (80, 0, 300), strict=True)])
+    assert driven["tiles_pct"] == pytest.approx(100 * 380 / 900) and driven["grass_steps"] == pytest.approx(1100 / 3)
+    assert driven["tiles_per_road_step"] == pytest.approx((80 / 800 + 0 + 300 / 950) / 3) and driven["laps"] == 1
 
 
 def test_a_run_names_its_model_bytes_only_when_every_trial_drove_the_same(tmp_path):

@@ -79,13 +79,28 @@ def seconds_per_track(trials: list[dict]) -> dict[str, float]:
     return {p: float(np.mean([s.get(p, 0.0) for s in timed])) for p in TIME_PARTS} if timed else {}
 
 
+def driving(trials: list[dict]) -> dict:
+    """Where the score went, means over the tracks (None where the trials did not record it): the
+    share of the track's tiles driven, the steps with all wheels on the grass, the tiles per step
+    on the road (tiles / steps off the grass: the pace while on the road), and the laps finished."""
+    if not all({"tiles_visited", "track_tiles", "steps", "grass_steps"} <= t.keys() for t in trials):
+        return {"tiles_pct": None, "grass_steps": None, "tiles_per_road_step": None, "laps": None}
+    tiles = np.array([t["tiles_visited"] for t in trials], dtype=float)
+    road = np.array([max(t["steps"] - t["grass_steps"], 1) for t in trials], dtype=float)
+    return {"tiles_pct": float(100 * np.mean(tiles / [t["track_tiles"] for t in trials])),
+            "grass_steps": float(np.mean([t["grass_steps"] for t in trials])),
+            "tiles_per_road_step": float(np.mean(tiles / road)),
+            "laps": int(sum(t["tiles_visited"] >= t["track_tiles"] for t in trials))}
+
+
 def summarise(trials: list[dict]) -> dict:
     """Mean +- std, median, extremes, tracks below 0 and 100 and at 900 or more, tracks with a
     standstill over 100 steps (None if not recorded), median ms per decision, time per track, the
-    planning precisions of the tracks (a run resumed on another CPU may mix them)."""
+    planning precisions of the tracks (a run resumed on another CPU may mix them), and
+    :func:`driving`'s means."""
     scores = np.array([t["score"] for t in trials], dtype=float)
     still = [t.get("longest_still_steps") for t in trials]
-    return {"tracks": len(scores), "mean": float(scores.mean()), "std": float(scores.std()),
+    return driving(trials) | {"tracks": len(scores), "mean": float(scores.mean()), "std": float(scores.std()),
             "median": float(np.median(scores)), "min": float(scores.min()), "max": float(scores.max()),
             "below_0": int((scores < 0).sum()), "below_100": int((scores < 100).sum()),
             "solved": int((scores >= 900).sum()),
