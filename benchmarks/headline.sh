@@ -5,8 +5,8 @@
 #   TRACKS=20 SMALL=5 bash benchmarks/headline.sh   # fewer tracks (say so when quoting the numbers)
 #   ROWS="rhea-tuned rmhc-tuned" bash benchmarks/headline.sh   # only some rows
 #
-# Random tracks are seeds 0..TRACKS-1 (never used for training: the shipped model's data are
-# tracks 7000..7319); the simple track is seed 10. Runs land in runs/headline/<row>-<tracks>/.
+# Random tracks are seeds 0..TRACKS-1 (never used for training: model1's data are tracks
+# 1000..1331, model2's 7000..7319); the simple track is seed 10. Runs land in runs/headline/<row>-<tracks>/.
 # Extra arguments (e.g. --executor ray --address auto) go to every `worldplan benchmark`.
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -30,13 +30,14 @@ def markdown(result: dict) -> str:
         rows.append(f"| {result[key]} | {s['tracks']} | {s['mean']:.1f} +- {s['std']:.1f} | {s['median']:.1f} | "
                     f"{s['below_0']} | {s['below_100']} | {s['still_over_100']} | {s['ms_per_decision']:.1f} | "
                     f"{', '.join(s.get('precisions', ['not recorded']))} |")
-    rows += ["", "| run | tiles driven | steps on the grass | tiles per step on the road | laps finished |",
-             "| --- | ---: | ---: | ---: | ---: |"]
-    for key in ("a", "b"):
+    drove = [key for key in ("a", "b") if result[f"{key}_summary"].get("tiles_per_road_step") is not None]
+    if drove:
+        rows += ["", "| run | tiles driven | steps on the grass | tiles per step on the road | laps (> 95% tiles) |",
+                 "| --- | ---: | ---: | ---: | ---: |"]
+    for key in drove:
         s = result[f"{key}_summary"]
-        if s.get("tiles_pct") is not None:
-            rows.append(f"| {result[key]} | {s['tiles_pct']:.1f}% | {s['grass_steps']:.0f} | "
-                        f"{s['tiles_per_road_step']:.3f} | {s['laps']} |")
+        rows.append(f"| {result[key]} | {s['tiles_pct']:.1f}% | {s['grass_steps']:.0f} | "
+                    f"{s['tiles_per_road_step']:.3f} | {s['laps']} |")
     rows.append("")
     for key in ("a", "b"):
         t = result[f"{key}_summary"]["seconds_per_track"]

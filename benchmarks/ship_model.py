@@ -107,6 +107,8 @@ def check(args: argparse.Namespace, folder: Path) -> tuple[dict, dict]:
         raise Refused(f"the weights are {size:.1f} MB, over the {args.max_mb} MB limit")
     if not args.card.is_file():
         raise Refused(f"{args.card}: the recipe's card is missing")
+    if args.retire.resolve() == folder.resolve():
+        raise Refused(f"--retire {args.retire} is the shipped folder itself")
     held = [n for n in ("vae.pt", "mdrnn.pt", "CARD.md") if (args.retire / n).exists()]
     keeps_it = all((args.retire / n).is_file() and (folder / n).is_file()
                    and sha256(args.retire / n) == sha256(folder / n) for n in ("vae.pt", "mdrnn.pt"))

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The shipped world model (model2, issue 17; model1's recipe: benchmarks/model1/), trained from nothing
-# with the project's own commands and judged by driving, every stage resumable (rerun the script and
+# The recipe of model2 (issue 17; model1's: benchmarks/model1/), the candidate that ships once it has
+# driven better than model1: a world model trained from nothing with the project's own commands and judged by driving, every stage resumable (rerun the script and
 # it goes on where it stopped):
 #
 #   1. collect  320 episodes of benchmarks/pretrained2.toml (tracks 7000..7319): the expert at many
@@ -116,7 +116,7 @@ if has benchmark; then
   here=$(.venv/bin/python -c 'from worldplan.planning.precision import resolve; print(resolve("auto"))')
   # the sha256 of the weights that drove $PARTIAL (its last trial's), and of these
   drove=$(.venv/bin/python -c 'import json, sys; t = json.loads(open(sys.argv[1]).read().splitlines()[-1])
-print(t.get("vae_sha256"), t.get("mdrnn_sha256"))' "$PARTIAL/trials.jsonl")
+print(t.get("vae_sha256"), t.get("mdrnn_sha256"))' "$PARTIAL/trials.jsonl" 2> /dev/null || echo none)
   given="$(sha256sum < "$VAE" | cut -d' ' -f1) $(sha256sum < "$MDRNN" | cut -d' ' -f1)"
   if [ ! -d "$RUN" ] && [ "$here" = float32 ] && [ "$drove" = "$given" ]; then
     cp -r "$PARTIAL" "$RUN"   # the same weights at the same precision: the run is taken up

@@ -39,7 +39,7 @@ def test_a_run_directory_and_its_record_give_the_same_table(tmp_path):
     driven = summarise([t | {"grass_steps": g, "tiles_visited": v} for t, g, v in
                         zip(again["trials"], (150, 950, 0), (80, 0, 300), strict=True)])
     assert driven["tiles_pct"] == pytest.approx(100 * 380 / 900) and driven["grass_steps"] == pytest.approx(1100 / 3)
-    assert driven["tiles_per_road_step"] == pytest.approx((80 / 800 + 0 + 300 / 950) / 3) and driven["laps"] == 1
+    assert driven["tiles_per_road_step"] == pytest.approx(380 / 1750) and driven["laps"] == 1
 
 
 def test_a_run_names_its_model_bytes_only_when_every_trial_drove_the_same(tmp_path):

@@ -147,6 +147,8 @@ def test_a_folder_that_keeps_the_shipped_weights_already_takes_it(setup):
     for name in ("vae.pt", "mdrnn.pt"):
         (root / "retired" / name).write_bytes((shipped / name).read_bytes())
     (root / "retired" / "CARD.md").write_text("# the old model, kept\n")
+    proof = evidence(root, candidate, 100, 50.0)
+    assert "the shipped folder itself" in ship(root, candidate, proof, "--retire", str(shipped))
     assert ship(root, candidate, evidence(root, candidate, 100, 50.0)) is None
     assert (root / "retired" / "CARD.md").read_text().startswith("> Shipped until")
     assert (shipped / "mdrnn.pt").read_bytes() == (candidate / "mdrnn.pt").read_bytes()

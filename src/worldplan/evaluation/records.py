@@ -80,17 +80,18 @@ def seconds_per_track(trials: list[dict]) -> dict[str, float]:
 
 
 def driving(trials: list[dict]) -> dict:
-    """Where the score went, means over the tracks (None where the trials did not record it): the
-    share of the track's tiles driven, the steps with all wheels on the grass, the tiles per step
-    on the road (tiles / steps off the grass: the pace while on the road), and the laps finished."""
+    """Where the score went (None where the trials did not record it): the mean share of the
+    track's tiles driven, the mean steps with all wheels on the grass, the tiles per step on the
+    road (all tiles over all steps off the grass: the pace while on the road), and the laps: tracks
+    with over 95% of their tiles driven, as the game counts a lap."""
     if not all({"tiles_visited", "track_tiles", "steps", "grass_steps"} <= t.keys() for t in trials):
         return {"tiles_pct": None, "grass_steps": None, "tiles_per_road_step": None, "laps": None}
     tiles = np.array([t["tiles_visited"] for t in trials], dtype=float)
-    road = np.array([max(t["steps"] - t["grass_steps"], 1) for t in trials], dtype=float)
-    return {"tiles_pct": float(100 * np.mean(tiles / [t["track_tiles"] for t in trials])),
-            "grass_steps": float(np.mean([t["grass_steps"] for t in trials])),
-            "tiles_per_road_step": float(np.mean(tiles / road)),
-            "laps": int(sum(t["tiles_visited"] >= t["track_tiles"] for t in trials))}
+    share = tiles / np.array([t["track_tiles"] for t in trials], dtype=float)
+    road = sum(t["steps"] - t["grass_steps"] for t in trials)
+    return {"tiles_pct": float(100 * share.mean()), "grass_steps": float(np.mean([t["grass_steps"] for t in trials])),
+            "tiles_per_road_step": float(tiles.sum() / road) if road > 0 else None,
+            "laps": int((share > 0.95).sum())}
 
 
 def summarise(trials: list[dict]) -> dict:
