@@ -19,7 +19,7 @@ import argparse
 import json
 from pathlib import Path
 
-from worldplan.evaluation.records import RecordError, load_run, paired, save_record
+from worldplan.evaluation.records import RecordError, driving_table, load_run, paired, save_record
 
 
 def markdown(result: dict) -> str:
@@ -30,14 +30,8 @@ def markdown(result: dict) -> str:
         rows.append(f"| {result[key]} | {s['tracks']} | {s['mean']:.1f} +- {s['std']:.1f} | {s['median']:.1f} | "
                     f"{s['below_0']} | {s['below_100']} | {s['still_over_100']} | {s['ms_per_decision']:.1f} | "
                     f"{', '.join(s.get('precisions', ['not recorded']))} |")
-    drove = [key for key in ("a", "b") if result[f"{key}_summary"].get("tiles_per_road_step") is not None]
-    if drove:
-        rows += ["", "| run | tiles driven | steps on the grass | tiles per step on the road | laps (> 95% tiles) |",
-                 "| --- | ---: | ---: | ---: | ---: |"]
-    for key in drove:
-        s = result[f"{key}_summary"]
-        rows.append(f"| {result[key]} | {s['tiles_pct']:.1f}% | {s['grass_steps']:.0f} | "
-                    f"{s['tiles_per_road_step']:.3f} | {s['laps']} |")
+    driven = driving_table([(result[key], result[f"{key}_summary"]) for key in ("a", "b")])
+    rows += [""] + driven if driven else []
     rows.append("")
     for key in ("a", "b"):
         t = result[f"{key}_summary"]["seconds_per_track"]

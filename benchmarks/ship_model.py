@@ -39,7 +39,7 @@ from pathlib import Path
 
 from worldplan import pretrained
 from worldplan.config import load_config
-from worldplan.evaluation.records import RecordError, load_run
+from worldplan.evaluation.records import RecordError, driving_table, load_run
 from worldplan.models.checkpoint import CheckpointError, load_world_model
 
 SECTION = "## Benchmark: the tuned RHEA on the random tracks"
@@ -126,6 +126,8 @@ def benchmark_section(result: dict, candidate: dict) -> str:
     for name, s in ((result["a"] + " (shipped before)", a), (result["b"] + " (this model)", b)):
         rows.append(f"| {name} | {s['mean']:.1f} +- {s['std']:.1f} | {s['median']:.1f} | {s['below_100']} | "
                     f"{s['still_over_100']} | {s['ms_per_decision']:.1f} |")
+    driven = driving_table([(result["a"], a), (result["b"], b)])
+    rows += [""] + driven if driven else []
     return f"""{SECTION}
 
 The tuned RHEA (`rhea.toml`) on {result['tracks']} random tracks (seeds {seeds[0]}..{seeds[-1]}), paired with

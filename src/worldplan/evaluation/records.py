@@ -94,6 +94,18 @@ def driving(trials: list[dict]) -> dict:
             "laps": int((share > 0.95).sum())}
 
 
+def driving_table(named: list[tuple[str, dict]]) -> list[str]:
+    """Markdown lines of :func:`driving`'s numbers, a row per (name, summary) that recorded them
+    (none at all if no summary did)."""
+    drove = [(name, s) for name, s in named if s.get("tiles_per_road_step") is not None]
+    if not drove:
+        return []
+    return ["| run | tiles driven | steps on the grass | tiles per step on the road | laps (> 95% tiles) |",
+            "| --- | ---: | ---: | ---: | ---: |"] + [
+        f"| {name} | {s['tiles_pct']:.1f}% | {s['grass_steps']:.0f} | {s['tiles_per_road_step']:.3f} | {s['laps']} |"
+        for name, s in drove]
+
+
 def summarise(trials: list[dict]) -> dict:
     """Mean +- std, median, extremes, tracks below 0 and 100 and at 900 or more, tracks with a
     standstill over 100 steps (None if not recorded), median ms per decision, time per track, the
