@@ -94,7 +94,9 @@ def model_of(run: dict, shipped: Path = SHIPPED, models: Path = ROOT / "benchmar
         return "an unknown model"
     folder = Path(str(run.get("vae") or "")).parent
     if folder.parent.name == "models":
-        return folder.name
+        kept, now = models / folder.name / "vae.pt", shipped / "vae.pt"
+        same = kept.is_file() and now.is_file() and _sha256(kept) == _sha256(now)
+        return folder.name + (" (shipped)" if same else "")
     return "model1" if folder.parts[-3:] == ("src", "worldplan", "pretrained") else str(folder)
 
 

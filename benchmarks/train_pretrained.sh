@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The recipe of model2 (issue 17; model1's: benchmarks/model1/), the candidate that ships once it has
-# driven better than model1: a world model trained from nothing with the project's own commands and judged by driving, every stage resumable (rerun the script and
+# The recipe of the shipped world model, model2 (issue 17; model1's: benchmarks/model1/): a world
+# model trained from nothing with the project's own commands and judged by driving, every stage resumable (rerun the script and
 # it goes on where it stopped):
 #
 #   1. collect  320 episodes of benchmarks/pretrained2.toml (tracks 7000..7319): the expert at many
@@ -33,10 +33,10 @@
 #   bash benchmarks/train_pretrained.sh           # stages 1-8 into runs/model3; ship is never implied
 #   STAGES="select benchmark" bash benchmarks/train_pretrained.sh
 #   STAGES=ship bash benchmarks/train_pretrained.sh   # ship it if it drove better, named model3
-#   # model2's committed weights on the 100 tracks (taken up from $PARTIAL on a float32 CPU), then
-#   # shipped if they drove better than model1:
+#   # model2's weights on the 100 tracks (taken up from $PARTIAL on a float32 CPU), paired with model1,
+#   # the pairing they were shipped on:
 #   WORK=runs/model2 VAE=benchmarks/models/model2/vae.pt MDRNN=benchmarks/models/model2/mdrnn.pt \
-#     STAGES="benchmark ship" bash benchmarks/train_pretrained.sh
+#     BASELINE=benchmarks/results/value/rhea-value0.1-seed0.json STAGES=benchmark bash benchmarks/train_pretrained.sh
 # (stage 8's run is named by WORK; a BASELINE record of the same name is refused before driving,
 # since their records would be one file.)
 # Training runs on CUDA when torch sees a GPU (train_*.device=auto).
@@ -51,8 +51,8 @@ SELECT=${SELECT:-20}
 GAS_CAPS=${GAS_CAPS:-0.5 1.0}
 PLANNER_SETTINGS=${PLANNER_SETTINGS:-planner.brake_cap=0.3}
 SHIPPED=src/worldplan/pretrained
-BASELINE=${BASELINE:-benchmarks/results/value/rhea-value0.1-seed0.json}   # the shipped model (model1), tracks 0..99
-RETIRE=${RETIRE:-benchmarks/models/model1}   # where the shipped model is kept (its folder keeps it already)
+BASELINE=${BASELINE:-benchmarks/results/model2/model2-rhea-seed0.json}   # the shipped model (model2), tracks 0..99
+RETIRE=${RETIRE:-benchmarks/models/model2}   # where the shipped model is kept (its folder keeps it already)
 PARTIAL=benchmarks/results/model2/rhea-seed0-run   # the trials of the shipped weights, float32
 RUN="$WORK/$(basename "$WORK")-rhea-seed0"   # stage 8, named by WORK (runs/model2: model2-rhea-seed0)
 NAME=${NAME:-$(basename "$WORK")}   # the model's name in the shipped card.json (model3, ...)
