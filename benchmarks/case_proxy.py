@@ -8,8 +8,9 @@ test cases that NTBEA tunes with (``worldplan test-planner``: the forward, left,
 S-turn starts, ``--steps`` real steps each) are driven with the record's own planner parameters
 and world model, here; then the Spearman correlation between the cases' summed reward and the
 records' mean scores says whether the cheap fitness ranks them. ``--model NAME=VAE:MDRNN`` gives
-the model a record drove when it is not the shipped one (an older shipped model can be taken
-from git: ``git show REV:src/worldplan/pretrained/mdrnn.pt > FILE``). Planning runs at the
+the model a record drove when it is not model1 (``benchmarks/models/model1``, which the committed
+records of these runs drove; an older model can be taken from git: ``git show
+REV:src/worldplan/pretrained/mdrnn.pt > FILE``). Planning runs at the
 precision ``auto`` picks on this CPU, whatever the record's machine used.
 """
 
@@ -23,12 +24,13 @@ from pathlib import Path
 import numpy as np
 import tomli_w
 
-from worldplan import pretrained
 from worldplan.config import load_config
 from worldplan.evaluation.planner_test import run_planner_tests
 from worldplan.evaluation.records import RecordError, load_run, score_matrix, spearman
 from worldplan.files import shown_path
 from worldplan.planning.precision import cpu_summary, resolve
+
+MODEL1 = Path(__file__).resolve().parent / "models" / "model1"  # what the records compared here drove
 
 
 def planner_config(record: dict, folder: Path):
@@ -64,7 +66,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for run, mean in zip(runs, scores.mean(1), strict=True):
             cfg = planner_config(run, Path(tmp))
-            vae, mdrnn = models.get(run["name"], (pretrained.VAE, pretrained.MDRNN))
+            vae, mdrnn = models.get(run["name"], (MODEL1 / "vae.pt", MODEL1 / "mdrnn.pt"))
             result = run_planner_tests(cfg, vae, mdrnn, args.steps, args.workers)
             if result["failures"]:
                 raise SystemExit(f"{run['name']}: {'; '.join(result['failures'])}")
