@@ -20,7 +20,6 @@ it can be rerun while benchmarks are going.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 from functools import cache
 from pathlib import Path
@@ -28,6 +27,7 @@ from pathlib import Path
 from matplotlib.figure import Figure
 
 from worldplan.evaluation.records import RecordError, load_run, save_record, summarise
+from worldplan.files import sha256_file
 from worldplan.training.figures import save_figure
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -72,32 +72,31 @@ THESIS = [  # thesis table 5.6, random tracks
 ]
 
 
-@cache
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def model_of(run: dict, shipped: Path = SHIPPED, models: Path = ROOT / "benchmarks" / "models") -> str:
-    """The world model a run drove: by the sha256 of its VAE where its trials carry it (the shipped
-    model by the name in its card.json, a retired or candidate one by its folder under ``models``),
-    else by the folder its VAE path names. Records from before the benchmark hashed its models that
-    name the shipped folder drove model1, shipped until then."""
+    """The world model a run drove: by the sha256 of its VAE where its trials carry it, else by the
+    folder its VAE path names, each model named by its folder under ``models`` (the shipped one by
+    the name in its card.json, marked shipped). Records from before the benchmark hashed its models
+    that name the shipped folder drove model1, shipped until then."""
+    names = _model_names(shipped, models)
     digest = run.get("vae_sha256")
     if digest:
-        if (shipped / "vae.pt").is_file() and _sha256(shipped / "vae.pt") == digest:
-            card = shipped / "card.json"
-            return (json.loads(card.read_text()).get("name", "the model") if card.is_file() else "the model") \
-                + " (shipped)"
-        for vae in sorted(models.glob("*/vae.pt")):
-            if _sha256(vae) == digest:
-                return vae.parent.name
-        return "an unknown model"
+        return names.get(digest, "an unknown model")
     folder = Path(str(run.get("vae") or "")).parent
     if folder.parent.name == "models":
-        kept, now = models / folder.name / "vae.pt", shipped / "vae.pt"
-        same = kept.is_file() and now.is_file() and _sha256(kept) == _sha256(now)
-        return folder.name + (" (shipped)" if same else "")
+        kept = models / folder.name / "vae.pt"
+        return names.get(sha256_file(kept), folder.name) if kept.is_file() else folder.name
     return "model1" if folder.parts[-3:] == ("src", "worldplan", "pretrained") else str(folder)
+
+
+@cache
+def _model_names(shipped: Path, models: Path) -> dict[str, str]:
+    """{sha256 of a VAE: its model's name} for the kept models and the shipped one."""
+    names = {sha256_file(vae): vae.parent.name for vae in sorted(models.glob("*/vae.pt"))}
+    if (shipped / "vae.pt").is_file():
+        card = shipped / "card.json"
+        name = json.loads(card.read_text()).get("name", "the model") if card.is_file() else "the model"
+        names[sha256_file(shipped / "vae.pt")] = f"{name} (shipped)"
+    return names
 
 
 def plans_with_value(run: dict) -> bool:

@@ -30,7 +30,6 @@ default the folder of ``--card``), the files' sha256, their sizes and the eviden
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import os
 import shutil
@@ -40,14 +39,11 @@ from pathlib import Path
 from worldplan import pretrained
 from worldplan.config import load_config
 from worldplan.evaluation.records import RecordError, driving_table, load_run
+from worldplan.files import sha256_file as sha256
 from worldplan.models.checkpoint import CheckpointError, load_world_model
 
 SECTION = "## Benchmark: the tuned RHEA on the random tracks"
 ROOT = Path(__file__).resolve().parent.parent  # records name their models relative to it
-
-
-def sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 class Refused(Exception):
