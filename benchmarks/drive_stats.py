@@ -28,7 +28,7 @@ from matplotlib.figure import Figure
 from worldplan import pretrained
 from worldplan.config import load_config
 from worldplan.env.car_racing import make_env
-from worldplan.env.privileged import PrivilegedView
+from worldplan.evaluation.benchmark import DriveMeter
 from worldplan.evaluation.episode import run_episode
 from worldplan.executors import limit_threads
 from worldplan.models.checkpoint import load_world_model
@@ -38,18 +38,9 @@ from worldplan.policies import make_policy
 from worldplan.training.figures import save_figure
 
 
-class Recorder:
-    """``on_step`` callback of :func:`run_episode`: the car's speed, grass contact and the action."""
-
-    def __init__(self, env):
-        self.view = PrivilegedView(env)
-        self.speed, self.grass, self.actions = [], [], []
-
-    def __call__(self, t: int, frame: np.ndarray, action: np.ndarray) -> None:
-        car = self.view.car()
-        self.speed.append(car.speed)
-        self.grass.append(bool(car.wheels_on_grass.all()))
-        self.actions.append(np.asarray(action, dtype=np.float32))
+class Recorder(DriveMeter):
+    """The benchmark's driving record (``on_step`` of :func:`run_episode`), with the speed trace's
+    percentiles and the first step off the road."""
 
     def first_off_road(self, steps: int = 10) -> int:
         """The first step of the first run of ``steps`` steps with no wheel on the road (-1: none)."""
@@ -61,13 +52,11 @@ class Recorder:
         return -1
 
     def stats(self) -> dict:
-        actions, speed = np.array(self.actions), np.array(self.speed)
-        steer_sign = np.sign(actions[:, 0][np.abs(actions[:, 0]) > 0.1])
+        speed, meter = np.array(self.speed), super().stats()
         return {"mean_speed": float(speed.mean()), "p90_speed": float(np.percentile(speed, 90)),
                 "off_road_at": self.first_off_road(), "stopped_pct": 100.0 * float(np.mean(speed < 1.0)),
-                "grass_pct": 100.0 * float(np.mean(self.grass)), "mean_gas": float(actions[:, 1].mean()),
-                "brake_pct": 100.0 * float(np.mean(actions[:, 2] > 0)),
-                "reversals_per_100": 100.0 * float(np.sum(steer_sign[1:] != steer_sign[:-1])) / len(actions)}
+                "grass_pct": 100.0 * float(np.mean(self.grass))} | {
+                    key: meter[key] for key in ("road_speed", "mean_gas", "brake_pct", "reversals_per_100")}
 
 
 class ExpertAgent:
@@ -83,8 +72,15 @@ class ExpertAgent:
         return self.policy.act(frame)
 
 
-def _cell(column: str, value: float) -> str:
+def _cell(column: str, value: float | None) -> str:
+    if value is None:  # the road speed of a drive that never touched the road
+        return "-"
     return f"{value:.2f}" if column == "mean_gas" else f"{value:.0f}" if column == "off_road_at" else f"{value:.1f}"
+
+
+def _mean(values: list) -> float | None:
+    known = [v for v in values if v is not None]
+    return float(np.mean(known)) if known else None
 
 
 def main() -> None:
@@ -120,15 +116,15 @@ def main() -> None:
             print(f"{driver} on track {seed}: score {result.score:.1f}, {result.tiles_visited}/{result.track_tiles} "
                   f"tiles, mean speed {rows[-1]['mean_speed']:.1f}, {rows[-1]['grass_pct']:.0f}% on grass", flush=True)
         env.close()
-    columns = ["score", "tiles", "mean_speed", "p90_speed", "off_road_at", "stopped_pct", "grass_pct", "mean_gas",
-               "brake_pct", "reversals_per_100"]
+    columns = ["score", "tiles", "mean_speed", "road_speed", "p90_speed", "off_road_at", "stopped_pct", "grass_pct",
+               "mean_gas", "brake_pct", "reversals_per_100"]
     print(f"\n{platform.machine()}; steps per track: {args.steps or 'the whole game'}")
     print("| driver | track | " + " | ".join(columns) + " |\n|" + " --- |" * (len(columns) + 2))
     for r in rows:
         print(f"| {r['driver']} | {r['seed']} | " + " | ".join(_cell(c, r[c]) for c in columns) + " |")
     for driver in args.drivers:
         mine = [r for r in rows if r["driver"] == driver]
-        print(f"| {driver} | mean | " + " | ".join(_cell(c, np.mean([r[c] for r in mine])) for c in columns) + " |")
+        print(f"| {driver} | mean | " + " | ".join(_cell(c, _mean([r[c] for r in mine])) for c in columns) + " |")
     (args.out / "drive_stats.json").write_text(json.dumps({"overrides": args.overrides, "rows": rows,
                                                            "speed": traces}, indent=1))
     fig = Figure(figsize=(8, 3.2))

@@ -10,7 +10,7 @@ import torch
 from worldplan.cli import main
 from worldplan.config import EnvConfig, PlannerConfig
 from worldplan.env import make_env
-from worldplan.evaluation.benchmark import TRIALS, read_trials
+from worldplan.evaluation.benchmark import TRIALS, DriveMeter, read_trials
 from worldplan.evaluation.episode import run_episode
 from worldplan.models.checkpoint import load_model, save_model
 from worldplan.planning.agent import load_agent
@@ -49,6 +49,34 @@ def test_play_writes_video_map_and_result(checkpoints, tmp_path, capsys):
     assert result["torch_threads"] == threads + 1  # planned with a benchmark worker's threads
 
 
+class Scripted:
+    """A driver that plays a fixed list of actions (the agent interface of run_episode)."""
+
+    def __init__(self, actions):
+        self.actions, self.decision_ms, self.seconds = actions, [], {}
+
+    def reset(self):
+        self.step = 0
+
+    def act(self, frame):
+        self.step += 1
+        return self.actions[self.step - 1]
+
+
+def test_the_benchmark_records_how_the_car_drove():
+    env = make_env(EnvConfig())
+    weave = [np.array([0.5 if t // 10 % 2 == 0 else -0.5, 0.3, 0.0], dtype=np.float32) for t in range(40)]
+    actions = weave + [np.array([0.0, 0.0, 1.0], dtype=np.float32)] * 10 + [np.zeros(3, np.float32)] * 30
+    meter = DriveMeter(env)
+    assert run_episode(env, Scripted(actions), seed=3, max_steps=80, on_step=meter).steps == 80
+    drove = meter.stats()
+    assert drove["mean_gas"] == pytest.approx(0.3 * 40 / 80) and drove["brake_pct"] == pytest.approx(100 * 10 / 80)
+    assert drove["reversals_per_100"] == pytest.approx(100 * 3 / 80)  # +, -, +, -: three sign changes
+    assert drove["grass_steps"] == 0 and drove["road_speed"] > 1  # a weave at 0.3 gas stays on the road
+    assert drove["longest_still_steps"] >= 30  # braked to a standstill and stood there
+    assert meter.speed[0] < 1 < max(meter.speed[:40])
+
+
 @pytest.mark.slow
 def test_benchmark_is_resumable_and_replays(checkpoints, tmp_path, capsys):
     vae, mdrnn = checkpoints
@@ -58,7 +86,8 @@ def test_benchmark_is_resumable_and_replays(checkpoints, tmp_path, capsys):
     assert main(args) == 0
     first = sorted(read_trials(tmp_path / TRIALS), key=lambda t: t["trial"])  # lines in finishing order
     assert [t["seed"] for t in first] == [0, 1] and all(t["steps"] == 20 for t in first)
-    assert {"score", "tiles_visited", "ms_per_decision_p50", "ms_per_decision_p95", "git", "config"} <= set(first[0])
+    assert {"score", "tiles_visited", "ms_per_decision_p50", "ms_per_decision_p95", "git", "config", "grass_steps",
+            "road_speed", "mean_gas", "brake_pct", "reversals_per_100"} <= set(first[0])
     assert first[0]["precision"] == resolve("auto") and first[0]["cpu"] == cpu_summary()  # what changes the plans
     assert first[0]["mdrnn_sha256"] == hashlib.sha256(mdrnn.read_bytes()).hexdigest()  # which weights drove
     assert main([*args[:6], "3", *args[7:]]) == 0  # one more trial: only that one runs

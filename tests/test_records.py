@@ -7,6 +7,7 @@ import pytest
 
 from worldplan.evaluation.records import (
     RecordError,
+    driving_table,
     load_run,
     paired,
     save_record,
@@ -40,6 +41,14 @@ def test_a_run_directory_and_its_record_give_the_same_table(tmp_path):
                         zip(again["trials"], (150, 950, 0), (80, 0, 300), strict=True)])
     assert driven["tiles_pct"] == pytest.approx(100 * 380 / 900) and driven["grass_steps"] == pytest.approx(1100 / 3)
     assert driven["tiles_per_road_step"] == pytest.approx(380 / 1750) and driven["laps"] == 1
+    assert driven["mean_gas"] is None and "| - | - | - | - |" in driving_table([("older", driven)])[2]
+    pedals = [{"road_speed": v, "mean_gas": g, "brake_pct": b, "reversals_per_100": r}
+              for v, g, b, r in ((40.0, 0.1, 10.0, 2.0), (60.0, 0.2, 30.0, 4.0), (50.0, 0.3, 20.0, 6.0))]
+    measured = summarise([t | {"grass_steps": 0} | p for t, p in zip(again["trials"], pedals, strict=True)])
+    assert (measured["road_speed"], measured["mean_gas"], measured["brake_pct"], measured["reversals_per_100"]) == \
+        pytest.approx((50.0, 0.2, 20.0, 4.0))
+    assert driving_table([("new", measured)])[2].endswith("| 50.0 | 0.200 | 20.0% | 4.0 |")
+    assert summarise([t | p for t, p in zip(again["trials"], [{}] + pedals[1:], strict=True)])["mean_gas"] is None
 
 
 def test_a_run_names_its_model_bytes_only_when_every_trial_drove_the_same(tmp_path):

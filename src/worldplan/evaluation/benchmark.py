@@ -63,19 +63,40 @@ def trial_seeds(tracks: str, trials: int, first_seed: int) -> list[int]:
 
 class DriveMeter:
     """How the car drove, read from the simulator for the record only (the agent never sees it):
-    the longest run of steps below speed 1, and the steps with all four wheels on the grass."""
+    the car's speed, whether all four wheels are on the grass, and the action, each step."""
 
     def __init__(self, env):
         from worldplan.env.privileged import PrivilegedView
 
         self.view = PrivilegedView(env)
-        self.still = self.longest_still = self.on_grass = 0
+        self.speed, self.grass, self.actions = [], [], []
 
     def __call__(self, t: int, frame: np.ndarray, action: np.ndarray) -> None:
         car = self.view.car()
-        self.still = self.still + 1 if car.speed < 1 else 0
-        self.longest_still = max(self.longest_still, self.still)
-        self.on_grass += bool(car.wheels_on_grass.all())
+        self.speed.append(car.speed)
+        self.grass.append(bool(car.wheels_on_grass.all()))
+        self.actions.append(np.asarray(action, dtype=np.float32))
+
+    def longest_still(self) -> int:
+        """The longest run of steps below speed 1."""
+        longest = run = 0
+        for speed in self.speed:
+            run = run + 1 if speed < 1 else 0
+            longest = max(longest, run)
+        return longest
+
+    def stats(self) -> dict:
+        """The trial record's driving numbers: the longest standstill, the steps on the grass, the
+        mean speed on the road, the mean gas, the share of steps braking and the steering
+        reversals (sign changes of a steer over 0.1) per 100 steps."""
+        actions, speed, grass = np.array(self.actions).reshape(-1, 3), np.array(self.speed), np.array(self.grass)
+        steer_sign = np.sign(actions[:, 0][np.abs(actions[:, 0]) > 0.1])
+        steps = max(len(actions), 1)
+        return {"longest_still_steps": self.longest_still(), "grass_steps": int(grass.sum()),
+                "road_speed": round(float(speed[~grass].mean()), 2) if (~grass).any() else None,
+                "mean_gas": round(float(actions[:, 1].mean()), 4) if len(actions) else None,
+                "brake_pct": round(100.0 * float(np.mean(actions[:, 2] > 0)), 2) if len(actions) else None,
+                "reversals_per_100": round(100.0 * float(np.sum(steer_sign[1:] != steer_sign[:-1])) / steps, 2)}
 
 
 def _trial(cfg: PlannerConfig, index: int, seed: int) -> dict:
@@ -87,8 +108,7 @@ def _trial(cfg: PlannerConfig, index: int, seed: int) -> dict:
     meter = DriveMeter(worker_env())
     result = run_episode(worker_env(), agent, seed, on_step=meter).summary()
     result["seconds"]["worker_setup"] = round(take_setup_seconds(), 3)
-    return {"trial": index} | result | {"longest_still_steps": meter.longest_still, "grass_steps": meter.on_grass,
-                                        "precision": agent.model.precision, "cpu": cpu_summary()}
+    return {"trial": index} | result | meter.stats() | {"precision": agent.model.precision, "cpu": cpu_summary()}
 
 
 def stock_game(env: EnvConfig) -> EnvConfig:

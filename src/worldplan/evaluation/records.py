@@ -18,7 +18,9 @@ import numpy as np
 from worldplan.files import read_json_lines
 
 TRIAL_FIELDS = ("trial", "seed", "score", "tiles_visited", "track_tiles", "steps", "ms_per_decision_p50",
-                "longest_still_steps", "grass_steps", "seconds", "precision", "cpu")
+                "longest_still_steps", "grass_steps", "road_speed", "mean_gas", "brake_pct", "reversals_per_100",
+                "seconds", "precision", "cpu")
+PEDALS = ("road_speed", "mean_gas", "brake_pct", "reversals_per_100")  # recorded since 2026-12-17
 REQUIRED = ("trial", "seed", "score", "ms_per_decision_p50")  # what every table reads
 MODEL_HASHES = ("vae_sha256", "mdrnn_sha256")
 TIME_PARTS = ("encode", "plan", "sync", "game", "episode")
@@ -82,28 +84,40 @@ def seconds_per_track(trials: list[dict]) -> dict[str, float]:
 def driving(trials: list[dict]) -> dict:
     """Where the score went (None where the trials did not record it): the mean share of the
     track's tiles driven, the mean steps with all wheels on the grass, the tiles per step on the
-    road (all tiles over all steps off the grass: the pace while on the road), and the laps: tracks
-    with over 95% of their tiles driven, as the game counts a lap."""
+    road (all tiles over all steps off the grass: the pace while on the road), the laps: tracks
+    with over 95% of their tiles driven, as the game counts a lap; and the means of the trials'
+    :data:`PEDALS` (the speed on the road, the gas, the share of steps braking, the steering
+    reversals per 100 steps)."""
+    pedals = {key: float(np.mean([t[key] for t in trials])) if all(t.get(key) is not None for t in trials) else None
+              for key in PEDALS}
     if not all({"tiles_visited", "track_tiles", "steps", "grass_steps"} <= t.keys() for t in trials):
-        return {"tiles_pct": None, "grass_steps": None, "tiles_per_road_step": None, "laps": None}
+        return {"tiles_pct": None, "grass_steps": None, "tiles_per_road_step": None, "laps": None} | pedals
     tiles = np.array([t["tiles_visited"] for t in trials], dtype=float)
     share = tiles / np.array([t["track_tiles"] for t in trials], dtype=float)
     road = sum(t["steps"] - t["grass_steps"] for t in trials)
     return {"tiles_pct": float(100 * share.mean()), "grass_steps": float(np.mean([t["grass_steps"] for t in trials])),
             "tiles_per_road_step": float(tiles.sum() / road) if road > 0 else None,
-            "laps": int((share > 0.95).sum())}
+            "laps": int((share > 0.95).sum())} | pedals
+
+
+def _pedal_cells(s: dict) -> str:
+    if s.get("mean_gas") is None:
+        return "- | - | - | -"
+    return (f"{s['road_speed']:.1f} | {s['mean_gas']:.3f} | {s['brake_pct']:.1f}% | "
+            f"{s['reversals_per_100']:.1f}")
 
 
 def driving_table(named: list[tuple[str, dict]]) -> list[str]:
     """Markdown lines of :func:`driving`'s numbers, a row per (name, summary) that recorded them
-    (none at all if no summary did)."""
+    (none at all if no summary did); "-" where a run did not record its pedals."""
     drove = [(name, s) for name, s in named if s.get("tiles_per_road_step") is not None]
     if not drove:
         return []
-    return ["| run | tiles driven | steps on the grass | tiles per step on the road | laps (> 95% tiles) |",
-            "| --- | ---: | ---: | ---: | ---: |"] + [
-        f"| {name} | {s['tiles_pct']:.1f}% | {s['grass_steps']:.0f} | {s['tiles_per_road_step']:.3f} | {s['laps']} |"
-        for name, s in drove]
+    return ["| run | tiles driven | steps on the grass | tiles per step on the road | laps (> 95% tiles) "
+            "| speed on the road | mean gas | steps braking | steering reversals / 100 steps |",
+            "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"] + [
+        f"| {name} | {s['tiles_pct']:.1f}% | {s['grass_steps']:.0f} | {s['tiles_per_road_step']:.3f} | {s['laps']} "
+        f"| {_pedal_cells(s)} |" for name, s in drove]
 
 
 def summarise(trials: list[dict]) -> dict:
