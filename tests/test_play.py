@@ -2,6 +2,7 @@
 
 import hashlib
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -32,6 +33,22 @@ def test_a_tiny_model_agent_drives_a_real_track_for_50_steps(checkpoints, planne
     assert np.isfinite(result.score)
     again = run_episode(env, load_agent(*checkpoints, cfg), seed=3, max_steps=50)
     assert again.score == result.score  # same seeds, same episode
+
+
+def test_a_holding_agent_plans_once_per_action_and_plays_it_for_its_frames(checkpoints):
+    cfg = PlannerConfig(name="rhea", horizon=4, generations=2, population=4, action_repeat=3, shift_buffer=True,
+                        hold_actions=True)
+    agent = load_agent(*checkpoints, cfg)
+    played = []
+    result = run_episode(make_env(EnvConfig()), agent, seed=3, max_steps=31,
+                         on_step=lambda t, frame, action: played.append(action))
+    assert result.steps == 31 and len(result.decision_ms) == 11  # frames 0, 3, ..., 30 plan
+    runs = np.array(played[:30]).reshape(10, 3, 3)
+    assert (runs == runs[:, :1]).all()  # each planned action is played for three frames
+    assert len({tuple(r[0]) for r in runs}) > 1  # and the plans change from one action to the next
+    every_frame = run_episode(make_env(EnvConfig()), load_agent(*checkpoints, replace(cfg, hold_actions=False)),
+                              seed=3, max_steps=31)
+    assert len(every_frame.decision_ms) == 31
 
 
 def test_play_writes_video_map_and_result(checkpoints, tmp_path, capsys):

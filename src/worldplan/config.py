@@ -230,6 +230,9 @@ class PlannerConfig:
     gas_cap: float = param(0.3, "largest gas a plan may use (thesis benchmarks: 0.3)", low=0.0, high=1.0)
     brake_cap: float = param(1.0, "largest brake a plan may use (thesis: 1, no cap)", low=0.0, high=1.0)
     action_repeat: int = param(1, "model steps each planned action is held for (macro actions)", low=1)
+    hold_actions: bool = param(False, "the agent plays each planned action for action_repeat real frames too, "
+                                      "planning once per action (so the shift buffer keeps the plans' clock); "
+                                      "false: it plans every frame and plays one frame of each first action")
     mc_rollouts: int = param(0, "random rollouts past the horizon added to each plan's fitness (0: none)", low=0)
     mc_length: int = param(5, "length of each Monte Carlo rollout past the horizon", low=1)
     temperature: float = param(0.0, "sampling temperature of z in the plans (0: most likely mean, deterministic)",

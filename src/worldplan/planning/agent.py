@@ -2,7 +2,9 @@
 
 At each real frame: encode it to z (posterior mean), plan from (z, h, c) inside the model, play
 the plan's first action, and advance (h, c) with z and that real action. The next z comes from
-the next real frame. The agent sees frames only, never the game's internal state.
+the next real frame. With ``planner.hold_actions`` the agent plans once every ``action_repeat``
+frames and plays each planned action for that many frames, as the model imagined it. The agent
+sees frames only, never the game's internal state.
 """
 
 from __future__ import annotations
@@ -21,11 +23,12 @@ from worldplan.planning.simulated_env import LatentState, SimulatedEnv
 
 
 class Agent:
-    """``act(frame) -> action``; ``decision_ms`` holds the wall time of each decision and
-    ``seconds`` its parts over the episode (encoding the frame, planning, syncing the model)."""
+    """``act(frame) -> action``; ``decision_ms`` holds the wall time of each decision (a frame
+    that planned: every frame, or one in ``action_repeat`` with ``hold_actions``) and ``seconds``
+    its parts over the episode (encoding the frame, planning, syncing the model)."""
 
-    def __init__(self, vae: ConvVAE, mdrnn: MDRNN, model: SimulatedEnv, planner: Planner):
-        self.vae, self.mdrnn, self.model, self.planner = vae, mdrnn, model, planner
+    def __init__(self, vae: ConvVAE, mdrnn: MDRNN, model: SimulatedEnv, planner: Planner, hold: int = 1):
+        self.vae, self.mdrnn, self.model, self.planner, self.hold = vae, mdrnn, model, planner, hold
         self.reset()
 
     def reset(self) -> None:
@@ -35,6 +38,8 @@ class Agent:
         self.seconds = {"encode": 0.0, "plan": 0.0, "sync": 0.0}
         self.z: torch.Tensor | None = None
         self.planned_from: LatentState | None = None  # the state of the last decision
+        self.held: np.ndarray | None = None  # the planned action being held, and its frames still to play
+        self.held_frames = 0
 
     @torch.no_grad()
     def imagine(self, plan: np.ndarray) -> np.ndarray:
@@ -48,9 +53,15 @@ class Agent:
         """frame (64, 64, 3) uint8 -> action (3,) float32."""
         start = time.perf_counter()
         self.z = self.vae.encode_frame(frame)
-        state = self.planned_from = LatentState(self.z, self.h, self.c)
+        state = LatentState(self.z, self.h, self.c)
         encoded = time.perf_counter()
-        action = np.asarray(self.planner.act(state), dtype=np.float32)
+        decides = self.held_frames == 0
+        if decides:
+            self.planned_from = state
+            self.held = np.asarray(self.planner.act(state), dtype=np.float32)
+            self.held_frames = self.hold
+        action = self.held
+        self.held_frames -= 1
         planned = time.perf_counter()
         synced = self.model.observe(state, torch.from_numpy(action)[None])
         self.h, self.c = synced.h, synced.c
@@ -58,14 +69,21 @@ class Agent:
         self.seconds["encode"] += encoded - start
         self.seconds["plan"] += planned - encoded
         self.seconds["sync"] += end - planned
-        self.decision_ms.append((end - start) * 1e3)
-        return action
+        if decides:
+            self.decision_ms.append((end - start) * 1e3)
+        return action.copy()
+
+
+def frames_per_decision(cfg: PlannerConfig) -> int:
+    """Real frames each planned action is played for: ``action_repeat`` with ``hold_actions``, else 1."""
+    return cfg.action_repeat if cfg.hold_actions else 1
 
 
 def seeded_agent(vae: ConvVAE, mdrnn: MDRNN, model: SimulatedEnv, cfg: PlannerConfig) -> Agent:
     """An agent whose planner and model sampling are seeded by ``cfg.seed``."""
     model.generator = torch.Generator().manual_seed(cfg.seed)
-    return Agent(vae, mdrnn, model, make_planner(cfg, model, np.random.default_rng(cfg.seed)))
+    return Agent(vae, mdrnn, model, make_planner(cfg, model, np.random.default_rng(cfg.seed)),
+                 hold=frames_per_decision(cfg))
 
 
 def load_agent(vae_path, mdrnn_path, cfg: PlannerConfig) -> Agent:

@@ -6,7 +6,7 @@ import numpy as np
 import torch
 
 from worldplan.config import PlannerConfig
-from worldplan.planning.agent import Agent
+from worldplan.planning.agent import Agent, frames_per_decision
 from worldplan.planning.factory import make_planner
 from worldplan.planning.simulated_env import SimulatedEnv
 
@@ -25,7 +25,8 @@ class AgentPolicy:
         self.cfg, self.noise = cfg, noise
         vae, mdrnn = load_world_model(vae_path, mdrnn_path)
         self.model = SimulatedEnv(mdrnn, cfg.temperature, cfg.precision)
-        self.agent = Agent(vae, mdrnn, self.model, make_planner(cfg, self.model, np.random.default_rng(0)))
+        self.agent = Agent(vae, mdrnn, self.model, make_planner(cfg, self.model, np.random.default_rng(0)),
+                           hold=frames_per_decision(cfg))
         self._rng = np.random.default_rng(0)
 
     def reset(self, rng: np.random.Generator) -> None:
