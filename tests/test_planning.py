@@ -171,6 +171,41 @@ def test_shift_buffer_shifts_and_appends():
     assert {tuple(g[:-1].ravel()) for g in planner.genomes} == {tuple(g[1:].ravel()) for g in kept}
 
 
+def test_correlated_genes_keep_uniform_marginals_and_change_smoothly():
+    assert np.array_equal(ops.random_genomes(np.random.default_rng(3), 4, 6, 2),
+                          np.random.default_rng(3).uniform(-1, 1, (4, 6, 2)))  # 0: the independent genes of before
+    genomes = ops.random_genomes(np.random.default_rng(0), 4000, 12, 2, correlation=0.9)
+    assert np.abs(genomes).max() <= 1
+    assert np.allclose(np.quantile(genomes, [0.1, 0.25, 0.5, 0.75, 0.9]), [-0.8, -0.5, 0.0, 0.5, 0.8], atol=0.02)
+    scores = ops._to_normal(genomes)
+    lag1 = np.corrcoef(scores[:, :-1].ravel(), scores[:, 1:].ravel())[0, 1]
+    assert lag1 == pytest.approx(0.9, abs=0.01)
+
+    def sign_changes(g):
+        return float(np.mean(np.sign(g[:, 1:, 0]) != np.sign(g[:, :-1, 0])))
+
+    independent = ops.random_genomes(np.random.default_rng(0), 4000, 12, 2)
+    assert sign_changes(genomes) < 0.2 < 0.45 < sign_changes(independent)
+    shifted = ops.shift(genomes, np.random.default_rng(1), correlation=0.9)
+    assert np.array_equal(shifted[:, :-1], genomes[:, 1:])
+    appended = ops._to_normal(shifted[:, -2:])
+    assert np.corrcoef(appended[:, 0].ravel(), appended[:, 1].ravel())[0, 1] == pytest.approx(0.9, abs=0.02)
+
+
+def test_correlated_sampling_finds_a_steady_optimum_better_at_the_same_budget():
+    steady = ToyModel(TARGET[:1])  # the same best action at every step
+    wins = 0
+    for seed in range(10):
+        returns = []
+        for rho in (0.0, 0.95):
+            cfg = toy_cfg(name="random_shooting", horizon=10, generations=7, population=8, gene_correlation=rho)
+            planner = make_planner(cfg, steady, np.random.default_rng(seed))
+            planner.act(ToyState(torch.zeros(1, dtype=torch.long)))
+            returns.append(float(-((torch.from_numpy(planner.last_plan) - TARGET[0]) ** 2).sum()))
+        wins += returns[1] > returns[0]
+    assert wins >= 8
+
+
 def test_decode_caps_gas_and_brake_and_keeps_them_exclusive():
     genomes = np.random.default_rng(0).uniform(-1, 1, (100, 5, 2))
     actions = ops.decode(genomes, PlannerConfig(gas_cap=0.3))

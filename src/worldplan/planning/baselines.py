@@ -24,7 +24,7 @@ class RandomShooting(PlannerBase):
     def act(self, state: Any) -> np.ndarray:
         self.evaluate.clear()
         n = self.cfg.population * (self.cfg.generations + 1)
-        genomes = random_genomes(self.rng, n, self.cfg.horizon, self.evaluate.genes)
+        genomes = random_genomes(self.rng, n, self.cfg.horizon, self.evaluate.genes, self.cfg.gene_correlation)
         self._record(genomes, self.evaluate(genomes, state))
         return self.last_plan[0]
 

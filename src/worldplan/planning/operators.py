@@ -2,7 +2,10 @@
 
 A genome is an (H, G) float array in [-1, 1]: H time steps ("genes"), G = 2 numbers per step
 (steer, pedal) with exclusive gas/brake, else 3 (steer, gas, brake). :func:`decode` turns
-genomes into actions the game accepts. Every function takes the random generator it uses.
+genomes into actions the game accepts. Every function takes the random generator it uses. Fresh
+genes are uniform and independent, or with ``planner.gene_correlation`` correlated from one time
+step to the next (new plans and the shift buffer's appended gene; a mutation resamples genes
+independently).
 """
 
 from __future__ import annotations
@@ -10,13 +13,32 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+import torch
 
 from worldplan.config import PlannerConfig
 
 
-def random_genomes(rng: np.random.Generator, n: int, horizon: int, genes: int) -> np.ndarray:
-    """(n, H, G) uniform in [-1, 1]."""
-    return rng.uniform(-1.0, 1.0, (n, horizon, genes))
+def _to_uniform(x: np.ndarray) -> np.ndarray:
+    """Standard normal values -> [-1, 1], uniformly distributed (2 Phi(x) - 1)."""
+    return 2.0 * torch.special.ndtr(torch.from_numpy(x)).numpy() - 1.0
+
+
+def _to_normal(genes: np.ndarray) -> np.ndarray:
+    """The inverse of :func:`_to_uniform` (genes at +-1 map to +-4.75 rather than infinity)."""
+    return torch.special.ndtri(torch.from_numpy(np.clip((genes + 1.0) / 2.0, 1e-6, 1 - 1e-6))).numpy()
+
+
+def random_genomes(rng: np.random.Generator, n: int, horizon: int, genes: int, correlation: float = 0.0) -> np.ndarray:
+    """(n, H, G), each gene uniform in [-1, 1]. With ``correlation`` rho > 0 consecutive genes
+    are correlated: an AR(1) Gaussian sequence x_t = rho x_{t-1} + sqrt(1 - rho^2) e_t mapped
+    through the normal CDF, so a plan steers and presses the pedal smoothly over several genes
+    (temporally correlated sampling, as in iCEM's coloured noise) with the same marginals."""
+    if correlation == 0.0:
+        return rng.uniform(-1.0, 1.0, (n, horizon, genes))
+    x = rng.standard_normal((n, horizon, genes))
+    for t in range(1, horizon):
+        x[:, t] = correlation * x[:, t - 1] + np.sqrt(1.0 - correlation**2) * x[:, t]
+    return _to_uniform(x)
 
 
 def decode(genomes: np.ndarray, cfg: PlannerConfig) -> np.ndarray:
@@ -129,7 +151,12 @@ SELECTIONS: dict[str, Callable] = {"uniform": select_uniform, "tournament": sele
                                    "rank": select_rank, "roulette": select_roulette}
 
 
-def shift(genomes: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Shift buffer: drop each plan's first gene and append a random one. (P, H, G) -> (P, H, G)."""
-    fresh = rng.uniform(-1.0, 1.0, (genomes.shape[0], 1, genomes.shape[2]))
+def shift(genomes: np.ndarray, rng: np.random.Generator, correlation: float = 0.0) -> np.ndarray:
+    """Shift buffer: drop each plan's first gene and append a random one, which continues each
+    plan's AR(1) sequence with ``correlation`` > 0 (see :func:`random_genomes`). (P, H, G) -> (P, H, G)."""
+    if correlation == 0.0:
+        fresh = rng.uniform(-1.0, 1.0, (genomes.shape[0], 1, genomes.shape[2]))
+    else:
+        noise = rng.standard_normal((genomes.shape[0], 1, genomes.shape[2]))
+        fresh = _to_uniform(correlation * _to_normal(genomes[:, -1:]) + np.sqrt(1.0 - correlation**2) * noise)
     return np.concatenate([genomes[:, 1:], fresh], axis=1)

@@ -27,8 +27,9 @@ class _Evolving(PlannerBase):
 
     def _initial(self) -> np.ndarray:
         if self.cfg.shift_buffer and self.genomes is not None:
-            return shift(self.genomes, self.rng)
-        return random_genomes(self.rng, self.population_size, self.cfg.horizon, self.evaluate.genes)
+            return shift(self.genomes, self.rng, self.cfg.gene_correlation)
+        return random_genomes(self.rng, self.population_size, self.cfg.horizon, self.evaluate.genes,
+                              self.cfg.gene_correlation)
 
     def _finish(self, genomes: np.ndarray, fitness: np.ndarray) -> np.ndarray:
         self.genomes = self._record(genomes, fitness, None)
