@@ -19,8 +19,10 @@
 #               0.3 because its model had never seen fast driving and its drift (thesis 5.4); this
 #               model's data has both. For each cap in GAS_CAPS, this model with rhea.toml and that
 #               cap on the SELECT tracks (two workers), paired with stage 7's run (cap 0.3)
-#   planner    (not among the default stages) the same for each of PLANNER_SETTINGS, one planner key
-#               changed each ("planner.brake_cap=0.3 planner.horizon=20"): the run select-brake_cap0.3
+#   planner    (not among the default stages) the same for each of PLANNER_SETTINGS, planner keys
+#               changed each ("planner.brake_cap=0.3 planner.horizon=20"): the run select-brake_cap0.3;
+#               keys joined by + change together ("planner.hold_actions=true+planner.gene_correlation=0.8":
+#               select-hold_actionstrue+gene_correlation0.8)
 #   8. benchmark  100 random tracks 0..99, paired with BASELINE, the shipped model's committed record;
 #               the records go to $WORK/records. With model2's weights on a CPU that plans in
 #               float32, their committed run ($PARTIAL, float32 on the AMD EPYC) is taken up where
@@ -96,20 +98,23 @@ if has select; then
   wait
   .venv/bin/python benchmarks/paired.py "$WORK/select-shipped" "$WORK/select-model2"
 fi
-select_with() {  # select_with NAME KEY=VALUE: stage 7's drive with one planner setting changed, paired with it
+select_with() {  # select_with NAME KEY=VALUE[+KEY=VALUE...]: stage 7's drive with planner settings changed, paired with it
   local base="$WORK/select-model2"   # stage 7's run, or model2's committed record
   [ -d "$base" ] || base=benchmarks/results/model2/select-model2.json
+  local sets=() one
+  IFS=+ read -ra keys <<< "$2"
+  for one in "${keys[@]}"; do sets+=(--set "$one"); done
   timed "$1" "$WP" benchmark --trials "$SELECT" --first-seed 8000 --workers 2 --planner rhea --vae "$VAE" \
-    --mdrnn "$MDRNN" --config $SHIPPED/rhea.toml --set "$2" --out "$WORK/select-$1" --no-progress
+    --mdrnn "$MDRNN" --config $SHIPPED/rhea.toml "${sets[@]}" --out "$WORK/select-$1" --no-progress
   .venv/bin/python benchmarks/paired.py "$base" "$WORK/select-$1" --save "$WORK/records"
 }
 if has gas; then
   for cap in $GAS_CAPS; do select_with "gas$cap" planner.gas_cap="$cap"; done
 fi
 if has planner; then
-  for setting in $PLANNER_SETTINGS; do
-    key=${setting%%=*}
-    select_with "${key#planner.}${setting#*=}" "$setting"   # planner.brake_cap=0.3 -> select-brake_cap0.3
+  for setting in $PLANNER_SETTINGS; do   # planner.brake_cap=0.3 -> select-brake_cap0.3
+    name=$(sed -E 's/planner\.//g; s/=//g' <<< "$setting")   # a+b=1+c=2 -> select-b1+c2
+    select_with "$name" "$setting"
   done
 fi
 if has benchmark; then
