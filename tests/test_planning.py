@@ -112,9 +112,10 @@ RNG = np.random.default_rng(0)
 PARENTS = RNG.uniform(-1, 1, (2, 200, 10, 2))
 
 
+@pytest.mark.parametrize("correlation", [0.0, 0.9])
 @pytest.mark.parametrize("name", list(ops.MUTATIONS))
-def test_mutations_stay_in_bounds_and_change_what_their_name_says(name):
-    child = ops.MUTATIONS[name](PARENTS[0], np.random.default_rng(1))
+def test_mutations_stay_in_bounds_and_change_what_their_name_says(name, correlation):
+    child = ops.MUTATIONS[name](PARENTS[0], np.random.default_rng(1), correlation)
     assert child.shape == PARENTS[0].shape and np.abs(child).max() <= 1
     changed = (child != PARENTS[0]).any(-1).sum(1)  # genes changed per genome
     if name == "uniform_1":
@@ -186,6 +187,13 @@ def test_correlated_genes_keep_uniform_marginals_and_change_smoothly():
 
     independent = ops.random_genomes(np.random.default_rng(0), 4000, 12, 2)
     assert sign_changes(genomes) < 0.2 < 0.45 < sign_changes(independent)
+    child = ops.mutate_uniform_all(genomes, np.random.default_rng(2), correlation=0.9)
+    fresh = (child != genomes).any(-1)  # (n, H) the mutated genes
+    fresh[:, 0] = False  # a plan's first gene has no gene before it
+    before, after = np.nonzero(fresh)
+    follows = np.corrcoef(ops._to_normal(child[before, after - 1]).ravel(),
+                          ops._to_normal(child[before, after]).ravel())[0, 1]
+    assert len(before) > 2000 and follows == pytest.approx(0.9, abs=0.02)  # a mutated gene follows its predecessor
     shifted = ops.shift(genomes, np.random.default_rng(1), correlation=0.9)
     assert np.array_equal(shifted[:, :-1], genomes[:, 1:])
     appended = ops._to_normal(shifted[:, -2:])

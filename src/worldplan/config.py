@@ -226,9 +226,9 @@ class PlannerConfig:
     crossover: str = param("one_point", "crossover of two parents", choices=("uniform", "one_point", "two_point"))
     shift_buffer: bool = param(False, "keep the evolved population for the next step: drop each plan's first "
                                       "action, append a random one")
-    gene_correlation: float = param(0.0, "correlation rho of consecutive genes in fresh plans (new populations, the "
-                                         "shift buffer's appended gene): each gene still uniform in [-1, 1], but "
-                                         "smooth plans as likely as jittery ones; 0: independent (thesis)",
+    gene_correlation: float = param(0.0, "correlation rho of consecutive fresh genes (new plans, the shift "
+                                         "buffer's appended gene, mutations): each gene still uniform in [-1, 1], "
+                                         "but smooth plans as likely as jittery ones; 0: independent (thesis)",
                                     low=0.0, high=0.99)
     exclusive_gas_brake: bool = param(True, "one gene in [-1, 1] gives gas (>0) or brake (<0), never both")
     gas_cap: float = param(0.3, "largest gas a plan may use (thesis benchmarks: 0.3)", low=0.0, high=1.0)

@@ -4,8 +4,8 @@ A genome is an (H, G) float array in [-1, 1]: H time steps ("genes"), G = 2 numb
 (steer, pedal) with exclusive gas/brake, else 3 (steer, gas, brake). :func:`decode` turns
 genomes into actions the game accepts. Every function takes the random generator it uses. Fresh
 genes are uniform and independent, or with ``planner.gene_correlation`` correlated from one time
-step to the next (new plans and the shift buffer's appended gene; a mutation resamples genes
-independently).
+step to the next (new plans, the shift buffer's appended gene, and a mutation's fresh genes, each
+continuing from the gene before it).
 """
 
 from __future__ import annotations
@@ -62,29 +62,38 @@ def decode(genomes: np.ndarray, cfg: PlannerConfig) -> np.ndarray:
 # -- mutation: which genes (time steps) are resampled ------------------------------------------
 
 
-def _resample(genomes: np.ndarray, mask: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Replace the genes where ``mask`` (n, H) is true with fresh uniform values."""
-    fresh = rng.uniform(-1.0, 1.0, genomes.shape)
-    return np.where(mask[..., None], fresh, genomes)
+def _resample(genomes: np.ndarray, mask: np.ndarray, rng: np.random.Generator, correlation: float = 0.0) -> np.ndarray:
+    """Replace the genes where ``mask`` (n, H) is true with fresh uniform values: independent,
+    or with ``correlation`` > 0 each continuing the AR(1) sequence from the gene before it (see
+    :func:`random_genomes`; a plan's first gene is drawn afresh)."""
+    if correlation == 0.0:
+        fresh = rng.uniform(-1.0, 1.0, genomes.shape)
+        return np.where(mask[..., None], fresh, genomes)
+    child, noise = genomes.copy(), rng.standard_normal(genomes.shape)
+    child[:, 0] = np.where(mask[:, :1], _to_uniform(noise[:, 0]), child[:, 0])
+    for t in range(1, genomes.shape[1]):
+        follows = correlation * _to_normal(child[:, t - 1]) + np.sqrt(1.0 - correlation**2) * noise[:, t]
+        child[:, t] = np.where(mask[:, t : t + 1], _to_uniform(follows), child[:, t])
+    return child
 
 
-def mutate_uniform_1(genomes: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+def mutate_uniform_1(genomes: np.ndarray, rng: np.random.Generator, correlation: float = 0.0) -> np.ndarray:
     """Resample exactly one gene of each genome."""
     n, h = genomes.shape[:2]
-    return _resample(genomes, np.arange(h)[None] == rng.integers(h, size=(n, 1)), rng)
+    return _resample(genomes, np.arange(h)[None] == rng.integers(h, size=(n, 1)), rng, correlation)
 
 
-def mutate_uniform_all(genomes: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+def mutate_uniform_all(genomes: np.ndarray, rng: np.random.Generator, correlation: float = 0.0) -> np.ndarray:
     """Resample each gene with probability 1 / H."""
     n, h = genomes.shape[:2]
-    return _resample(genomes, rng.random((n, h)) < 1.0 / h, rng)
+    return _resample(genomes, rng.random((n, h)) < 1.0 / h, rng, correlation)
 
 
-def mutate_uniform_subset(genomes: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+def mutate_uniform_subset(genomes: np.ndarray, rng: np.random.Generator, correlation: float = 0.0) -> np.ndarray:
     """Resample a random subset of 1 .. H genes of each genome."""
     n, h = genomes.shape[:2]
     ranks = np.argsort(rng.random((n, h)), axis=1).argsort(axis=1)  # a random permutation per row
-    return _resample(genomes, ranks < rng.integers(1, h + 1, size=(n, 1)), rng)
+    return _resample(genomes, ranks < rng.integers(1, h + 1, size=(n, 1)), rng, correlation)
 
 
 # -- crossover: child i from parents a[i] and b[i] ---------------------------------------------

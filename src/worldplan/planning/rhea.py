@@ -56,7 +56,7 @@ class RHEA(_Evolving):
         else:
             children = genomes[self.select(fitness, n, self.rng)]
         if op in ("mutation", "both"):
-            children = self.mutate(children, self.rng)
+            children = self.mutate(children, self.rng, self.cfg.gene_correlation)
         return children
 
     def act(self, state: Any) -> np.ndarray:
@@ -80,7 +80,7 @@ class RMHC(_Evolving):
         genome = self._initial()
         fitness = self.evaluate(genome, state)
         for _ in range(self.cfg.generations):
-            child = self.mutate(genome, self.rng)
+            child = self.mutate(genome, self.rng, self.cfg.gene_correlation)
             child_fitness = self.evaluate(child, state)
             if child_fitness[0] >= fitness[0]:
                 genome, fitness = child, child_fitness
