@@ -10,7 +10,9 @@ median, tracks below 0 and below 100, tracks where the car stood still (speed < 
 changes the plans, so compare runs of one precision); then B - A per track: the mean difference +- its
 standard error, the median difference and how often B scored higher. ``--save DIR`` writes each
 run as one compact JSON file (the config once; per track seed, score, tiles, steps, ms, the
-longest standstill and the steps on the grass), so the table regenerates without driving.
+longest standstill, the steps on the grass and the pedals), so the table regenerates without
+driving. The driving table gives the tiles, the grass, the pace on the road and, where the
+trials recorded them, the speed on the road, the gas, the braking and the steering reversals.
 """
 
 from __future__ import annotations

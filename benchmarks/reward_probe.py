@@ -61,7 +61,7 @@ def drive_to_probe(env, cfg, model: SimulatedEnv, vae, args, after: int | None):
     for t in range(cfg.env.time_limit):
         if args.driver == "rhea":
             action = agent.act(frame)
-            state = agent.planned_from
+            state = agent.state
         else:
             state = LatentState(vae.encode_frame(frame), h, c)
             action = expert.act(frame)

@@ -101,7 +101,7 @@ fi
 select_with() {  # select_with NAME KEY=VALUE[+KEY=VALUE...]: stage 7's drive with planner settings changed, paired with it
   local base="$WORK/select-model2"   # stage 7's run, or model2's committed record
   [ -d "$base" ] || base=benchmarks/results/model2/select-model2.json
-  local sets=() one
+  local sets=() keys=() one
   IFS=+ read -ra keys <<< "$2"
   for one in "${keys[@]}"; do sets+=(--set "$one"); done
   timed "$1" "$WP" benchmark --trials "$SELECT" --first-seed 8000 --workers 2 --planner rhea --vae "$VAE" \
@@ -113,7 +113,7 @@ if has gas; then
 fi
 if has planner; then
   for setting in $PLANNER_SETTINGS; do   # planner.brake_cap=0.3 -> select-brake_cap0.3
-    name=$(sed -E 's/planner\.//g; s/=//g' <<< "$setting")   # a+b=1+c=2 -> select-b1+c2
+    name=$(sed -E 's/planner\.//g; s/=//g' <<< "$setting")   # planner.b=1+planner.c=2 -> select-b1+c2
     select_with "$name" "$setting"
   done
 fi

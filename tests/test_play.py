@@ -92,6 +92,8 @@ def test_the_benchmark_records_how_the_car_drove():
     assert drove["grass_steps"] == 0 and drove["road_speed"] > 1  # a weave at 0.3 gas stays on the road
     assert drove["longest_still_steps"] >= 30  # braked to a standstill and stood there
     assert meter.speed[0] < 1 < max(meter.speed[:40])
+    assert DriveMeter(env).stats() == {"longest_still_steps": 0, "grass_steps": 0, "road_speed": None,
+                                       "mean_gas": None, "brake_pct": None, "reversals_per_100": None}
 
 
 @pytest.mark.slow

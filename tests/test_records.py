@@ -49,6 +49,9 @@ def test_a_run_directory_and_its_record_give_the_same_table(tmp_path):
         pytest.approx((50.0, 0.2, 20.0, 4.0))
     assert driving_table([("new", measured)])[2].endswith("| 50.0 | 0.200 | 20.0% | 4.0 |")
     assert summarise([t | p for t, p in zip(again["trials"], [{}] + pedals[1:], strict=True)])["mean_gas"] is None
+    all_grass = [p | {"road_speed": None} if i == 0 else p for i, p in enumerate(pedals)]  # a track never on the road
+    no_road = summarise([t | {"grass_steps": 0} | p for t, p in zip(again["trials"], all_grass, strict=True)])
+    assert no_road["road_speed"] is None and driving_table([("x", no_road)])[2].endswith("| - | 0.200 | 20.0% | 4.0 |")
 
 
 def test_a_run_names_its_model_bytes_only_when_every_trial_drove_the_same(tmp_path):

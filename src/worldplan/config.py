@@ -226,17 +226,19 @@ class PlannerConfig:
     crossover: str = param("one_point", "crossover of two parents", choices=("uniform", "one_point", "two_point"))
     shift_buffer: bool = param(False, "keep the evolved population for the next step: drop each plan's first "
                                       "action, append a random one")
-    gene_correlation: float = param(0.0, "correlation rho of consecutive fresh genes (new plans, the shift "
-                                         "buffer's appended gene, mutations): each gene still uniform in [-1, 1], "
-                                         "but smooth plans as likely as jittery ones; 0: independent (thesis)",
+    gene_correlation: float = param(0.0, "correlation rho of consecutive fresh genes of rhea, rmhc and "
+                                         "random_shooting (new plans, the shift buffer's appended gene, mutations): "
+                                         "each gene still uniform in [-1, 1], consecutive ones alike; 0: "
+                                         "independent (thesis)",
                                     low=0.0, high=0.99)
     exclusive_gas_brake: bool = param(True, "one gene in [-1, 1] gives gas (>0) or brake (<0), never both")
     gas_cap: float = param(0.3, "largest gas a plan may use (thesis benchmarks: 0.3)", low=0.0, high=1.0)
     brake_cap: float = param(1.0, "largest brake a plan may use (thesis: 1, no cap)", low=0.0, high=1.0)
     action_repeat: int = param(1, "model steps each planned action is held for (macro actions)", low=1)
     hold_actions: bool = param(False, "the agent plays each planned action for action_repeat real frames too, "
-                                      "planning once per action (so the shift buffer keeps the plans' clock); "
-                                      "false: it plans every frame and plays one frame of each first action")
+                                      "planning once per action (so the shift buffer keeps the plans' clock; "
+                                      "mcts, which plans single steps, holds them as long); false: it plans "
+                                      "every frame and plays one frame of each first action")
     mc_rollouts: int = param(0, "random rollouts past the horizon added to each plan's fitness (0: none)", low=0)
     mc_length: int = param(5, "length of each Monte Carlo rollout past the horizon", low=1)
     temperature: float = param(0.0, "sampling temperature of z in the plans (0: most likely mean, deterministic)",

@@ -89,14 +89,16 @@ class DriveMeter:
         """The trial record's driving numbers: the longest standstill, the steps on the grass, the
         mean speed on the road, the mean gas, the share of steps braking and the steering
         reversals (sign changes of a steer over 0.1) per 100 steps."""
-        actions, speed, grass = np.array(self.actions).reshape(-1, 3), np.array(self.speed), np.array(self.grass)
+        actions = np.array(self.actions, dtype=np.float32).reshape(-1, 3)
+        speed, grass = np.array(self.speed, dtype=float), np.array(self.grass, dtype=bool)
         steer_sign = np.sign(actions[:, 0][np.abs(actions[:, 0]) > 0.1])
-        steps = max(len(actions), 1)
+        drove = len(actions) > 0
         return {"longest_still_steps": self.longest_still(), "grass_steps": int(grass.sum()),
                 "road_speed": round(float(speed[~grass].mean()), 2) if (~grass).any() else None,
-                "mean_gas": round(float(actions[:, 1].mean()), 4) if len(actions) else None,
-                "brake_pct": round(100.0 * float(np.mean(actions[:, 2] > 0)), 2) if len(actions) else None,
-                "reversals_per_100": round(100.0 * float(np.sum(steer_sign[1:] != steer_sign[:-1])) / steps, 2)}
+                "mean_gas": round(float(actions[:, 1].mean()), 4) if drove else None,
+                "brake_pct": round(100.0 * float(np.mean(actions[:, 2] > 0)), 2) if drove else None,
+                "reversals_per_100": round(100.0 * float(np.sum(steer_sign[1:] != steer_sign[:-1])) / len(actions), 2)
+                if drove else None}
 
 
 def _trial(cfg: PlannerConfig, index: int, seed: int) -> dict:

@@ -3,7 +3,8 @@
 A record is one JSON object: the run's name, its config once, the git revision, the model paths
 and the sha256 of their bytes (where every trial recorded the same), and per track only what a
 table needs (seed, score, tiles, steps, ms per decision, the longest standstill, the steps on the
-grass, where the time went). ``load_run`` reads a ``worldplan
+grass, the speed on the road, the mean gas, the share of steps braking, the steering reversals,
+where the time went). ``load_run`` reads a ``worldplan
 benchmark`` output directory or a record file alike, so every table regenerates from committed
 records without driving.
 """
@@ -101,10 +102,9 @@ def driving(trials: list[dict]) -> dict:
 
 
 def _pedal_cells(s: dict) -> str:
-    if s.get("mean_gas") is None:
-        return "- | - | - | -"
-    return (f"{s['road_speed']:.1f} | {s['mean_gas']:.3f} | {s['brake_pct']:.1f}% | "
-            f"{s['reversals_per_100']:.1f}")
+    """The :data:`PEDALS` cells of a summary, "-" for each it lacks."""
+    formats = {"road_speed": "{:.1f}", "mean_gas": "{:.3f}", "brake_pct": "{:.1f}%", "reversals_per_100": "{:.1f}"}
+    return " | ".join("-" if s.get(key) is None else formats[key].format(s[key]) for key in PEDALS)
 
 
 def driving_table(named: list[tuple[str, dict]]) -> list[str]:

@@ -38,6 +38,7 @@ class Agent:
         self.seconds = {"encode": 0.0, "plan": 0.0, "sync": 0.0}
         self.z: torch.Tensor | None = None
         self.planned_from: LatentState | None = None  # the state of the last decision
+        self.state: LatentState | None = None  # the model's state at the last frame seen
         self.held: np.ndarray | None = None  # the planned action being held, and its frames still to play
         self.held_frames = 0
 
@@ -53,7 +54,7 @@ class Agent:
         """frame (64, 64, 3) uint8 -> action (3,) float32."""
         start = time.perf_counter()
         self.z = self.vae.encode_frame(frame)
-        state = LatentState(self.z, self.h, self.c)
+        state = self.state = LatentState(self.z, self.h, self.c)
         encoded = time.perf_counter()
         decides = self.held_frames == 0
         if decides:
