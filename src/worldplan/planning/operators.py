@@ -28,6 +28,11 @@ def _to_normal(genes: np.ndarray) -> np.ndarray:
     return torch.special.ndtri(torch.from_numpy(np.clip((genes + 1.0) / 2.0, 1e-6, 1 - 1e-6))).numpy()
 
 
+def _follow(previous: np.ndarray, noise: np.ndarray, correlation: float) -> np.ndarray:
+    """One AR(1) step in normal space: rho x_{t-1} + sqrt(1 - rho^2) e_t."""
+    return correlation * previous + np.sqrt(1.0 - correlation**2) * noise
+
+
 def random_genomes(rng: np.random.Generator, n: int, horizon: int, genes: int, correlation: float = 0.0) -> np.ndarray:
     """(n, H, G), each gene uniform in [-1, 1]. With ``correlation`` rho > 0 consecutive genes
     are correlated: an AR(1) Gaussian sequence x_t = rho x_{t-1} + sqrt(1 - rho^2) e_t mapped
@@ -37,7 +42,7 @@ def random_genomes(rng: np.random.Generator, n: int, horizon: int, genes: int, c
         return rng.uniform(-1.0, 1.0, (n, horizon, genes))
     x = rng.standard_normal((n, horizon, genes))
     for t in range(1, horizon):
-        x[:, t] = correlation * x[:, t - 1] + np.sqrt(1.0 - correlation**2) * x[:, t]
+        x[:, t] = _follow(x[:, t - 1], x[:, t], correlation)
     return _to_uniform(x)
 
 
@@ -72,8 +77,9 @@ def _resample(genomes: np.ndarray, mask: np.ndarray, rng: np.random.Generator, c
     child, noise = genomes.copy(), rng.standard_normal(genomes.shape)
     child[:, 0] = np.where(mask[:, :1], _to_uniform(noise[:, 0]), child[:, 0])
     for t in range(1, genomes.shape[1]):
-        follows = correlation * _to_normal(child[:, t - 1]) + np.sqrt(1.0 - correlation**2) * noise[:, t]
-        child[:, t] = np.where(mask[:, t : t + 1], _to_uniform(follows), child[:, t])
+        rows = mask[:, t]  # only the mutated genes are transformed (the planner's inner loop)
+        if rows.any():
+            child[rows, t] = _to_uniform(_follow(_to_normal(child[rows, t - 1]), noise[rows, t], correlation))
     return child
 
 
@@ -167,5 +173,5 @@ def shift(genomes: np.ndarray, rng: np.random.Generator, correlation: float = 0.
         fresh = rng.uniform(-1.0, 1.0, (genomes.shape[0], 1, genomes.shape[2]))
     else:
         noise = rng.standard_normal((genomes.shape[0], 1, genomes.shape[2]))
-        fresh = _to_uniform(correlation * _to_normal(genomes[:, -1:]) + np.sqrt(1.0 - correlation**2) * noise)
+        fresh = _to_uniform(_follow(_to_normal(genomes[:, -1:]), noise, correlation))
     return np.concatenate([genomes[:, 1:], fresh], axis=1)
