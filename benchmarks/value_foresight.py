@@ -1,0 +1,123 @@
+"""Does the value head know that the road is about to be lost, past the planner's horizon?
+
+    python benchmarks/value_foresight.py data/model2 --mdrnn benchmarks/models/model2/mdrnn.pt \
+        --vae benchmarks/models/model2/vae.pt --out benchmarks/results/model2/value_foresight.json
+
+The planner imagines ``horizon x action_repeat`` frames (30 with the shipped rhea.toml) and adds
+the value V(z, h) of the last imagined state; a corner that a too-fast car cannot take is lost
+only later, so only the value can warn of it. On the held-out labelled episodes of a dataset
+(the split the trainers use), every frame with all four wheels on the road and none on the grass
+for the next ``--horizon`` frames is a case; it is *doomed* if all four wheels leave the road
+within the ``--beyond`` frames after that, *safe* if they stay on. Reported, per speed band (the
+true speed's terciles over the cases) and over all:
+
+- the AUROC of -V for doomed against safe (0.5: the value cannot tell them apart),
+- the AUROC of the true speed itself (what a value that knew only the speed could reach),
+- the mean V of each group, and its rank correlation with the speed.
+
+The labels (true speed, wheels on the grass) are privileged and read here only, for measuring.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from worldplan.data.dataset import Dataset
+from worldplan.evaluation.records import spearman
+from worldplan.models.checkpoint import load_world_model
+from worldplan.training.data import encode_episodes, load_split
+from worldplan.training.value import episode_states, values
+
+
+def auroc(positive: np.ndarray, negative: np.ndarray) -> float:
+    """P(a positive's score > a negative's), ties counted half (Mann-Whitney); nan if a side is empty."""
+    if not len(positive) or not len(negative):
+        return float("nan")
+    scores = np.concatenate([positive, negative])
+    _, inverse, counts = np.unique(scores, return_inverse=True, return_counts=True)
+    ranks = (np.cumsum(counts) - (counts - 1) / 2)[inverse]  # 1-based, ties at their mean rank
+    return float((ranks[: len(positive)].sum() - len(positive) * (len(positive) + 1) / 2)
+                 / (len(positive) * len(negative)))
+
+
+def cases(grass_wheels: np.ndarray, horizon: int, beyond: int) -> tuple[np.ndarray, np.ndarray]:
+    """Frame indices (of an episode's T + 1 frames) of the doomed and the safe cases."""
+    off = grass_wheels >= 4
+    touching = grass_wheels > 0
+    doomed, safe = [], []
+    for t in range(len(off) - horizon - beyond):
+        if touching[t] or off[t + 1: t + horizon + 1].any():
+            continue
+        (doomed if off[t + horizon + 1: t + horizon + beyond + 1].any() else safe).append(t)
+    return np.array(doomed, int), np.array(safe, int)
+
+
+def group(v: np.ndarray, speed: np.ndarray) -> dict:
+    return {"cases": int(len(v)), "mean_value": float(v.mean()) if len(v) else float("nan"),
+            "mean_speed": float(speed.mean()) if len(v) else float("nan"),
+            "value_speed_spearman": float(spearman(v, speed)) if len(v) > 2 else float("nan")}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("data", type=Path, nargs="+", help="labelled dataset directories (episode format 2)")
+    parser.add_argument("--vae", type=Path, required=True)
+    parser.add_argument("--mdrnn", type=Path, required=True, help="an MDRNN with a value head")
+    parser.add_argument("--horizon", type=int, default=30, help="frames the planner imagines (default 30)")
+    parser.add_argument("--beyond", type=int, default=60, help="frames past the horizon that a departure counts")
+    parser.add_argument("--test-fraction", type=float, default=0.08, help="the trainers' held-out share")
+    parser.add_argument("--seed", type=int, default=0, help="the trainers' split seed")
+    parser.add_argument("--out", type=Path, help="write the result as JSON here")
+    args = parser.parse_args()
+
+    _, test = load_split(Dataset(args.data), args.test_fraction, args.seed)
+    test = [e for e in test if e.labels is not None]
+    if not test:
+        raise SystemExit("no held-out episode has probe labels: collect with episode format 2")
+    vae, mdrnn = load_world_model(args.vae, args.mdrnn)
+    vae.eval(), mdrnn.eval()
+    with torch.no_grad():
+        states = episode_states(mdrnn, encode_episodes(vae, test), [e.meta.get("policy", "") for e in test])
+        v = values(mdrnn, states).numpy()
+    doomed_v, safe_v, doomed_s, safe_s = [], [], [], []
+    for i, e in enumerate(test):
+        names = e.meta["label_names"]
+        grass, speed = e.labels[:, names.index("grass_wheels")], e.labels[:, names.index("speed")]
+        doomed, safe = cases(grass, args.horizon, args.beyond)
+        doomed_v.append(v[i, doomed]), safe_v.append(v[i, safe])
+        doomed_s.append(speed[doomed]), safe_s.append(speed[safe])
+    doomed_v, safe_v, doomed_s, safe_s = map(np.concatenate, (doomed_v, safe_v, doomed_s, safe_s))
+    edges = np.quantile(np.concatenate([doomed_s, safe_s]), [0, 1 / 3, 2 / 3, 1])
+    bands = []
+    for k, (low, high) in enumerate(zip(edges[:-1], edges[1:], strict=True)):
+        in_d = (doomed_s >= low) & ((doomed_s < high) | (k == 2))
+        in_s = (safe_s >= low) & ((safe_s < high) | (k == 2))
+        bands.append({"speed": [float(low), float(high)],
+                      "auroc_value": auroc(-doomed_v[in_d], -safe_v[in_s]),
+                      "auroc_speed": auroc(doomed_s[in_d], safe_s[in_s]),
+                      "doomed": group(doomed_v[in_d], doomed_s[in_d]), "safe": group(safe_v[in_s], safe_s[in_s])})
+    result = {"data": [str(d) for d in args.data], "vae": str(args.vae), "mdrnn": str(args.mdrnn),
+              "test_episodes": len(test), "horizon": args.horizon, "beyond": args.beyond,
+              "all": {"auroc_value": auroc(-doomed_v, -safe_v), "auroc_speed": auroc(doomed_s, safe_s),
+                      "doomed": group(doomed_v, doomed_s), "safe": group(safe_v, safe_s)},
+              "speed_bands": bands}
+    print(f"{len(test)} held-out episodes; cases on the road for the next {args.horizon} frames, doomed if off "
+          f"the road within {args.beyond} frames after")
+    print(f"{'speed band':>14} {'doomed':>7} {'safe':>7} {'AUROC -V':>9} {'AUROC speed':>12} {'V doomed':>9} "
+          f"{'V safe':>8} {'rho(V,speed) safe':>18}")
+    for name, row in [("all", result["all"])] + [(f"{b['speed'][0]:.0f}-{b['speed'][1]:.0f}", b) for b in bands]:
+        print(f"{name:>14} {row['doomed']['cases']:>7} {row['safe']['cases']:>7} {row['auroc_value']:>9.3f} "
+              f"{row['auroc_speed']:>12.3f} {row['doomed']['mean_value']:>9.1f} {row['safe']['mean_value']:>8.1f} "
+              f"{row['safe']['value_speed_spearman']:>18.3f}")
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(result, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
