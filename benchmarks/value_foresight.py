@@ -6,14 +6,20 @@
 The planner imagines ``horizon x action_repeat`` frames (30 with the shipped rhea.toml) and adds
 the value V(z, h) of the last imagined state; a corner that a too-fast car cannot take is lost
 only later, so only the value can warn of it. On the held-out labelled episodes of a dataset
-(the split the trainers use), every frame with all four wheels on the road and none on the grass
-for the next ``--horizon`` frames is a case; it is *doomed* if all four wheels leave the road
+(the split the trainers use; ``--split all`` adds the training episodes, ``--policies`` keeps
+those some policies drove), every frame with all four wheels on the road and none on the grass
+for the next ``--horizon`` frames is a case; it is *doomed* if all four wheels (``--wheels``) leave the road
 within the ``--beyond`` frames after that, *safe* if they stay on. Reported, per speed band (the
 true speed's terciles over the cases) and over all:
 
 - the AUROC of -V for doomed against safe (0.5: the value cannot tell them apart),
 - the AUROC of the true speed itself (what a value that knew only the speed could reach),
-- the mean V of each group, and its rank correlation with the speed.
+- the mean V of each group, and its rank correlation with the speed;
+
+and the same over all speeds per policy that drove the episode: the clean expert leaves the road
+only in its reckless stretches (full gas into corners, ``expert.overspeed_prob``), a speed the
+value could know to be too high; the noisy expert's drift-outs and Brownian's departures are the
+policy's dice, which no value of the state can foresee.
 
 The labels (true speed, wheels on the grass) are privileged and read here only, for measuring.
 """
@@ -45,9 +51,10 @@ def auroc(positive: np.ndarray, negative: np.ndarray) -> float:
                  / (len(positive) * len(negative)))
 
 
-def cases(grass_wheels: np.ndarray, horizon: int, beyond: int) -> tuple[np.ndarray, np.ndarray]:
-    """Frame indices (of an episode's T + 1 frames) of the doomed and the safe cases."""
-    off = grass_wheels >= 4
+def cases(grass_wheels: np.ndarray, horizon: int, beyond: int, wheels: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """Frame indices (of an episode's T + 1 frames) of the doomed and the safe cases; off the road
+    means at least ``wheels`` wheels on the grass."""
+    off = grass_wheels >= wheels
     touching = grass_wheels > 0
     doomed, safe = [], []
     for t in range(len(off) - horizon - beyond):
@@ -70,28 +77,37 @@ def main() -> None:
     parser.add_argument("--mdrnn", type=Path, required=True, help="an MDRNN with a value head")
     parser.add_argument("--horizon", type=int, default=30, help="frames the planner imagines (default 30)")
     parser.add_argument("--beyond", type=int, default=60, help="frames past the horizon that a departure counts")
+    parser.add_argument("--wheels", type=int, default=4, choices=range(1, 5),
+                        help="wheels on the grass that count as off the road (default 4: all)")
     parser.add_argument("--test-fraction", type=float, default=0.08, help="the trainers' held-out share")
     parser.add_argument("--seed", type=int, default=0, help="the trainers' split seed")
+    parser.add_argument("--split", choices=("test", "all"), default="test",
+                        help="the held-out episodes, or all (the value's training episodes too: in-sample)")
+    parser.add_argument("--policies", nargs="+", help="only the episodes these policies drove (default: all)")
     parser.add_argument("--out", type=Path, help="write the result as JSON here")
     args = parser.parse_args()
 
-    _, test = load_split(Dataset(args.data), args.test_fraction, args.seed)
-    test = [e for e in test if e.labels is not None]
+    train, test = load_split(Dataset(args.data), args.test_fraction, args.seed)
+    test = [e for e in (test if args.split == "test" else train + test) if e.labels is not None
+            and (not args.policies or e.meta.get("policy") in args.policies)]
     if not test:
-        raise SystemExit("no held-out episode has probe labels: collect with episode format 2")
+        raise SystemExit("no chosen episode has probe labels: collect with episode format 2")
     vae, mdrnn = load_world_model(args.vae, args.mdrnn)
     vae.eval(), mdrnn.eval()
     with torch.no_grad():
         states = episode_states(mdrnn, encode_episodes(vae, test), [e.meta.get("policy", "") for e in test])
         v = values(mdrnn, states).numpy()
-    doomed_v, safe_v, doomed_s, safe_s = [], [], [], []
+    doomed_v, safe_v, doomed_s, safe_s, doomed_p, safe_p = [], [], [], [], [], []
     for i, e in enumerate(test):
         names = e.meta["label_names"]
         grass, speed = e.labels[:, names.index("grass_wheels")], e.labels[:, names.index("speed")]
-        doomed, safe = cases(grass, args.horizon, args.beyond)
+        doomed, safe = cases(grass, args.horizon, args.beyond, args.wheels)
         doomed_v.append(v[i, doomed]), safe_v.append(v[i, safe])
         doomed_s.append(speed[doomed]), safe_s.append(speed[safe])
-    doomed_v, safe_v, doomed_s, safe_s = map(np.concatenate, (doomed_v, safe_v, doomed_s, safe_s))
+        policy = e.meta.get("policy", "")
+        doomed_p.append(np.full(len(doomed), policy, object)), safe_p.append(np.full(len(safe), policy, object))
+    doomed_v, safe_v, doomed_s, safe_s, doomed_p, safe_p = map(
+        np.concatenate, (doomed_v, safe_v, doomed_s, safe_s, doomed_p, safe_p))
     edges = np.quantile(np.concatenate([doomed_s, safe_s]), [0, 1 / 3, 2 / 3, 1])
     bands = []
     for k, (low, high) in enumerate(zip(edges[:-1], edges[1:], strict=True)):
@@ -101,16 +117,26 @@ def main() -> None:
                       "auroc_value": auroc(-doomed_v[in_d], -safe_v[in_s]),
                       "auroc_speed": auroc(doomed_s[in_d], safe_s[in_s]),
                       "doomed": group(doomed_v[in_d], doomed_s[in_d]), "safe": group(safe_v[in_s], safe_s[in_s])})
+    policies = {}
+    for policy in sorted(set(doomed_p) | set(safe_p)):
+        in_d, in_s = doomed_p == policy, safe_p == policy
+        policies[policy] = {"auroc_value": auroc(-doomed_v[in_d], -safe_v[in_s]),
+                            "auroc_speed": auroc(doomed_s[in_d], safe_s[in_s]),
+                            "doomed": group(doomed_v[in_d], doomed_s[in_d]),
+                            "safe": group(safe_v[in_s], safe_s[in_s])}
     result = {"data": [str(d) for d in args.data], "vae": str(args.vae), "mdrnn": str(args.mdrnn),
-              "test_episodes": len(test), "horizon": args.horizon, "beyond": args.beyond,
+              "split": args.split, "policies": args.policies, "episodes": len(test),
+              "horizon": args.horizon, "beyond": args.beyond, "wheels": args.wheels,
               "all": {"auroc_value": auroc(-doomed_v, -safe_v), "auroc_speed": auroc(doomed_s, safe_s),
                       "doomed": group(doomed_v, doomed_s), "safe": group(safe_v, safe_s)},
-              "speed_bands": bands}
-    print(f"{len(test)} held-out episodes; cases on the road for the next {args.horizon} frames, doomed if off "
-          f"the road within {args.beyond} frames after")
-    print(f"{'speed band':>14} {'doomed':>7} {'safe':>7} {'AUROC -V':>9} {'AUROC speed':>12} {'V doomed':>9} "
+              "speed_bands": bands, "by_policy": policies}
+    chosen = "held-out" if args.split == "test" else "training and held-out"
+    print(f"{len(test)} {chosen} episodes; cases on the road for the next {args.horizon} frames, doomed if "
+          f"{args.wheels} or more wheels leave it within {args.beyond} frames after")
+    print(f"{'cases':>14} {'doomed':>7} {'safe':>7} {'AUROC -V':>9} {'AUROC speed':>12} {'V doomed':>9} "
           f"{'V safe':>8} {'rho(V,speed) safe':>18}")
-    for name, row in [("all", result["all"])] + [(f"{b['speed'][0]:.0f}-{b['speed'][1]:.0f}", b) for b in bands]:
+    rows = [("all", result["all"])] + [(f"speed {b['speed'][0]:.0f}-{b['speed'][1]:.0f}", b) for b in bands]
+    for name, row in rows + list(policies.items()):
         print(f"{name:>14} {row['doomed']['cases']:>7} {row['safe']['cases']:>7} {row['auroc_value']:>9.3f} "
               f"{row['auroc_speed']:>12.3f} {row['doomed']['mean_value']:>9.1f} {row['safe']['mean_value']:>8.1f} "
               f"{row['safe']['value_speed_spearman']:>18.3f}")
