@@ -73,14 +73,15 @@ THESIS = [  # thesis table 5.6, random tracks
 
 
 def model_of(run: dict, shipped: Path = SHIPPED, models: Path = ROOT / "benchmarks" / "models") -> str:
-    """The world model a run drove: by the sha256 of its VAE where its trials carry it, else by the
-    folder its VAE path names, each model named by its folder under ``models`` (the shipped one by
-    the name in its card.json, marked shipped). Records from before the benchmark hashed its models
-    that name the shipped folder drove model1, shipped until then."""
+    """The world model a run drove: by the sha256 of its MDRNN, else of its VAE, where its trials
+    carry them (models may share a VAE: model3 drives model2's), else by the folder its VAE path
+    names, each model named by its folder under ``models`` (the shipped one by the name in its
+    card.json, marked shipped). Records from before the benchmark hashed its models that name the
+    shipped folder drove model1, shipped until then."""
     names = _model_names(shipped, models)
-    digest = run.get("vae_sha256")
-    if digest:
-        return names.get(digest, "an unknown model")
+    for key in ("mdrnn_sha256", "vae_sha256"):
+        if run.get(key):
+            return names.get(run[key], "an unknown model")
     folder = Path(str(run.get("vae") or "")).parent
     if folder.parent.name == "models":
         kept = models / folder.name / "vae.pt"
@@ -90,12 +91,14 @@ def model_of(run: dict, shipped: Path = SHIPPED, models: Path = ROOT / "benchmar
 
 @cache
 def _model_names(shipped: Path, models: Path) -> dict[str, str]:
-    """{sha256 of a VAE: its model's name} for the kept models and the shipped one."""
-    names = {sha256_file(vae): vae.parent.name for vae in sorted(models.glob("*/vae.pt"))}
-    if (shipped / "vae.pt").is_file():
-        card = shipped / "card.json"
-        name = json.loads(card.read_text()).get("name", "the model") if card.is_file() else "the model"
-        names[sha256_file(shipped / "vae.pt")] = f"{name} (shipped)"
+    """{sha256 of a VAE or an MDRNN: its model's name} for the kept models and the shipped one (a
+    VAE that several models share names the last of them; their MDRNNs tell them apart)."""
+    names = {sha256_file(f): f.parent.name for part in ("vae.pt", "mdrnn.pt") for f in sorted(models.glob(f"*/{part}"))}
+    card = shipped / "card.json"
+    name = json.loads(card.read_text()).get("name", "the model") if card.is_file() else "the model"
+    for part in ("vae.pt", "mdrnn.pt"):
+        if (shipped / part).is_file():
+            names[sha256_file(shipped / part)] = f"{name} (shipped)"
     return names
 
 

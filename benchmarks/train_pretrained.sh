@@ -24,9 +24,10 @@
 #               keys joined by + change together ("planner.hold_actions=true+planner.gene_correlation=0.8":
 #               select-hold_actionstrue+gene_correlation0.8)
 #   8. benchmark  100 random tracks 0..99, paired with BASELINE, the shipped model's committed record;
-#               the records go to $WORK/records. With model2's weights on a CPU that plans in
-#               float32, their committed run ($PARTIAL, float32 on the AMD EPYC) is taken up where
-#               it stopped (a finished one is only read again)
+#               the records go to $WORK/records. On a CPU that plans in float32, a committed run
+#               of the same weights ($PARTIAL, float32 on the AMD EPYC; model2's by default, the
+#               weights told by the sha256 its last trial records) is taken up where it stopped (a
+#               finished one is only read again): copy a partial run there before a session ends
 #   9. ship     benchmarks/ship_model.py: this model becomes the shipped one if stage 8 measured it
 #               at least 2 standard errors above BASELINE over 100 tracks (else it says why not);
 #               the model before goes to RETIRE, and CARD (what the stages measured, written from
@@ -55,7 +56,7 @@ PLANNER_SETTINGS=${PLANNER_SETTINGS:-planner.brake_cap=0.3}
 SHIPPED=src/worldplan/pretrained
 BASELINE=${BASELINE:-benchmarks/results/model2/model2-rhea-seed0.json}   # the shipped model (model2), tracks 0..99
 RETIRE=${RETIRE:-benchmarks/models/model2}   # where the shipped model is kept (its folder keeps it already)
-PARTIAL=benchmarks/results/model2/rhea-seed0-run   # the trials of the shipped weights, float32
+PARTIAL=${PARTIAL:-benchmarks/results/model2/rhea-seed0-run}   # a committed run of these weights, float32
 RUN="$WORK/$(basename "$WORK")-rhea-seed0"   # stage 8, named by WORK (runs/model2: model2-rhea-seed0)
 NAME=${NAME:-$(basename "$WORK")}   # the model's name in the shipped card.json (model3, ...)
 CARD=${CARD:-benchmarks/results/$NAME/card.md}   # what its training and tests measured (write it first)

@@ -27,6 +27,16 @@ def test_a_record_names_its_model_by_hash_else_by_the_folder_of_its_vae(tmp_path
     assert model({"vae_sha256": digest["shipped"], "vae": "anywhere/vae.pt"}) == "model2 (shipped)"
     assert model({"vae_sha256": digest["before"], "vae": "src/worldplan/pretrained/vae.pt"}) == "model1"
     assert model({"vae_sha256": "0" * 64}) == "an unknown model"
+    # a model that drives the shipped VAE with its own MDRNN is named by the MDRNN
+    (models / "model3").mkdir()
+    (models / "model3" / "mdrnn.pt").write_bytes(b"another mdrnn")
+    (shipped / "mdrnn.pt").write_bytes(b"the shipped mdrnn")
+    headline_table._model_names.cache_clear()
+    mdrnn = {name: hashlib.sha256(data).hexdigest() for name, data in (("model3", b"another mdrnn"),
+                                                                        ("shipped", b"the shipped mdrnn"))}
+    assert model({"vae_sha256": digest["shipped"], "mdrnn_sha256": mdrnn["model3"]}) == "model3"
+    assert model({"vae_sha256": digest["shipped"], "mdrnn_sha256": mdrnn["shipped"]}) == "model2 (shipped)"
+    assert model({"vae_sha256": digest["shipped"], "mdrnn_sha256": "1" * 64}) == "an unknown model"
     # records from before the benchmark hashed its models: by the folder their VAE path names
     assert model({"vae_sha256": None, "vae": "src/worldplan/pretrained/vae.pt"}) == "model1"
     assert model({"vae": "/home/me/worldplan/src/worldplan/pretrained/vae.pt"}) == "model1"
