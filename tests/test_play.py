@@ -92,8 +92,22 @@ def test_the_benchmark_records_how_the_car_drove():
     assert drove["grass_steps"] == 0 and drove["road_speed"] > 1  # a weave at 0.3 gas stays on the road
     assert drove["longest_still_steps"] >= 30  # braked to a standstill and stood there
     assert meter.speed[0] < 1 < max(meter.speed[:40])
-    assert DriveMeter(env).stats() == {"longest_still_steps": 0, "grass_steps": 0, "road_speed": None,
-                                       "mean_gas": None, "brake_pct": None, "reversals_per_100": None}
+    assert drove["backwards_steps"] == 0 and not any(meter.backwards)  # along the track all the way
+    assert DriveMeter(env).stats() == {"longest_still_steps": 0, "grass_steps": 0, "backwards_steps": 0,
+                                       "road_speed": None, "mean_gas": None, "brake_pct": None,
+                                       "reversals_per_100": None}
+
+
+def test_the_meter_sees_a_car_turned_against_the_track_and_counts_it_only_on_the_road():
+    env = make_env(EnvConfig())
+    u_turn = [np.array([0.0, 0.5, 0.0], np.float32)] * 10 + [np.array([1.0, 0.1, 0.0], np.float32)] * 60 \
+        + [np.array([0.0, 0.0, 0.5], np.float32)] * 20
+    meter = DriveMeter(env)
+    run_episode(env, Scripted(u_turn), seed=3, max_steps=len(u_turn), on_step=meter)
+    assert not any(meter.backwards[:40]) and all(meter.backwards[-30:])  # turned round by full lock
+    assert all(meter.grass[-30:])  # the turn is wider than the road: it ends on the grass
+    assert meter.stats()["backwards_steps"] == sum(b and not g for b, g in zip(meter.backwards, meter.grass,
+                                                                               strict=True))
 
 
 @pytest.mark.slow

@@ -66,15 +66,19 @@ class DriveMeter:
     the car's speed, whether all four wheels are on the grass, and the action, each step."""
 
     def __init__(self, env):
-        from worldplan.env.privileged import PrivilegedView
+        from worldplan.env.privileged import PROBE_LABELS, DriveLabels, PrivilegedView
 
         self.view = PrivilegedView(env)
-        self.speed, self.grass, self.actions = [], [], []
+        self.labels, self._angle = DriveLabels(self.view), PROBE_LABELS.index("angle")
+        self.speed, self.grass, self.backwards, self.actions = [], [], [], []
 
     def __call__(self, t: int, frame: np.ndarray, action: np.ndarray) -> None:
+        if t == 0:
+            self.labels.reset()  # the episode's track
         car = self.view.car()
         self.speed.append(car.speed)
         self.grass.append(bool(car.wheels_on_grass.all()))
+        self.backwards.append(bool(abs(self.labels()[self._angle]) > np.pi / 2))
         self.actions.append(np.asarray(action, dtype=np.float32))
 
     def longest_still(self) -> int:
@@ -87,13 +91,17 @@ class DriveMeter:
 
     def stats(self) -> dict:
         """The trial record's driving numbers: the longest standstill, the steps on the grass, the
-        mean speed on the road, the mean gas, the share of steps braking and the steering
-        reversals (sign changes of a steer over 0.1) per 100 steps."""
+        steps on the road heading against the track's direction (more than 90 degrees off the
+        road's heading: driving tiles already driven, which pay nothing), the mean speed on the
+        road, the mean gas, the share of steps braking and the steering reversals (sign changes of
+        a steer over 0.1) per 100 steps."""
         actions = np.array(self.actions, dtype=np.float32).reshape(-1, 3)
         speed, grass = np.array(self.speed, dtype=float), np.array(self.grass, dtype=bool)
+        backwards = np.array(self.backwards, dtype=bool)
         steer_sign = np.sign(actions[:, 0][np.abs(actions[:, 0]) > 0.1])
         drove = len(actions) > 0
         return {"longest_still_steps": self.longest_still(), "grass_steps": int(grass.sum()),
+                "backwards_steps": int((backwards & ~grass).sum()),
                 "road_speed": round(float(speed[~grass].mean()), 2) if (~grass).any() else None,
                 "mean_gas": round(float(actions[:, 1].mean()), 4) if drove else None,
                 "brake_pct": round(100.0 * float(np.mean(actions[:, 2] > 0)), 2) if drove else None,

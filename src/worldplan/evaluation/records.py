@@ -19,8 +19,8 @@ import numpy as np
 from worldplan.files import read_json_lines
 
 TRIAL_FIELDS = ("trial", "seed", "score", "tiles_visited", "track_tiles", "steps", "ms_per_decision_p50",
-                "longest_still_steps", "grass_steps", "road_speed", "mean_gas", "brake_pct", "reversals_per_100",
-                "seconds", "precision", "cpu")
+                "longest_still_steps", "grass_steps", "backwards_steps", "road_speed", "mean_gas", "brake_pct",
+                "reversals_per_100", "seconds", "precision", "cpu")
 PEDALS = ("road_speed", "mean_gas", "brake_pct", "reversals_per_100")  # recorded since 2026-12-17
 REQUIRED = ("trial", "seed", "score", "ms_per_decision_p50")  # what every table reads
 MODEL_HASHES = ("vae_sha256", "mdrnn_sha256")
