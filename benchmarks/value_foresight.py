@@ -108,27 +108,24 @@ def main() -> None:
         doomed_p.append(np.full(len(doomed), policy, object)), safe_p.append(np.full(len(safe), policy, object))
     doomed_v, safe_v, doomed_s, safe_s, doomed_p, safe_p = map(
         np.concatenate, (doomed_v, safe_v, doomed_s, safe_s, doomed_p, safe_p))
+
+    def compare(in_d: np.ndarray | slice, in_s: np.ndarray | slice) -> dict:
+        """The AUROCs and the groups of the doomed cases ``in_d`` against the safe ones ``in_s``."""
+        return {"auroc_value": auroc(-doomed_v[in_d], -safe_v[in_s]),
+                "auroc_speed": auroc(doomed_s[in_d], safe_s[in_s]),
+                "doomed": group(doomed_v[in_d], doomed_s[in_d]), "safe": group(safe_v[in_s], safe_s[in_s])}
+
     edges = np.quantile(np.concatenate([doomed_s, safe_s]), [0, 1 / 3, 2 / 3, 1])
     bands = []
     for k, (low, high) in enumerate(zip(edges[:-1], edges[1:], strict=True)):
         in_d = (doomed_s >= low) & ((doomed_s < high) | (k == 2))
         in_s = (safe_s >= low) & ((safe_s < high) | (k == 2))
-        bands.append({"speed": [float(low), float(high)],
-                      "auroc_value": auroc(-doomed_v[in_d], -safe_v[in_s]),
-                      "auroc_speed": auroc(doomed_s[in_d], safe_s[in_s]),
-                      "doomed": group(doomed_v[in_d], doomed_s[in_d]), "safe": group(safe_v[in_s], safe_s[in_s])})
-    policies = {}
-    for policy in sorted(set(doomed_p) | set(safe_p)):
-        in_d, in_s = doomed_p == policy, safe_p == policy
-        policies[policy] = {"auroc_value": auroc(-doomed_v[in_d], -safe_v[in_s]),
-                            "auroc_speed": auroc(doomed_s[in_d], safe_s[in_s]),
-                            "doomed": group(doomed_v[in_d], doomed_s[in_d]),
-                            "safe": group(safe_v[in_s], safe_s[in_s])}
+        bands.append({"speed": [float(low), float(high)]} | compare(in_d, in_s))
+    policies = {policy: compare(doomed_p == policy, safe_p == policy) for policy in sorted(set(doomed_p) | set(safe_p))}
     result = {"data": [str(d) for d in args.data], "vae": str(args.vae), "mdrnn": str(args.mdrnn),
               "split": args.split, "policies": args.policies, "episodes": len(test),
               "horizon": args.horizon, "beyond": args.beyond, "wheels": args.wheels,
-              "all": {"auroc_value": auroc(-doomed_v, -safe_v), "auroc_speed": auroc(doomed_s, safe_s),
-                      "doomed": group(doomed_v, doomed_s), "safe": group(safe_v, safe_s)},
+              "all": compare(slice(None), slice(None)),
               "speed_bands": bands, "by_policy": policies}
     chosen = "held-out" if args.split == "test" else "training and held-out"
     print(f"{len(test)} {chosen} episodes; cases on the road for the next {args.horizon} frames, doomed if "
