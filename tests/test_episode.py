@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from worldplan.data.dataset import Dataset
-from worldplan.data.episode import Episode, EpisodeFileError, episode_bytes, load_episode, save_episode
+from worldplan.data.dataset import Dataset, summary
+from worldplan.data.episode import Episode, EpisodeFileError, episode_bytes, load_episode, read_end, save_episode
 
 
 def make_episode(length=12, seed=0):
@@ -170,3 +170,27 @@ def test_bad_labels_are_refused(tmp_path, change, message):
     change(episode)
     with pytest.raises(EpisodeFileError, match=message):
         save_episode(episode, tmp_path / "ep_000000.npz")
+
+
+def ending(kind, length=12):
+    """An episode that ends by the time limit, a finished lap (a tile's reward last) or leaving the map (-100)."""
+    episode = make_episode(length)
+    episode.terminated = np.zeros(length, bool)
+    episode.terminated[-1] = kind in ("lap", "playfield")
+    episode.truncated[-1] = kind == "time"
+    episode.rewards[-1] = {"lap": 3.4, "playfield": -100.0}.get(kind, -0.1)
+    return episode
+
+
+def test_how_episodes_ended_is_read_and_summarised(tmp_path):
+    for i, kind in enumerate(["time", "time", "lap", "playfield", "cut"]):
+        save_episode(ending(kind), tmp_path / f"ep_{i:06d}.npz")
+    assert [read_end(tmp_path / f"ep_{i:06d}.npz") for i in range(5)] == [
+        "time limit", "time limit", "lap finished", "left the playfield", "cut short"]
+    assert "ends: time limit 2, lap finished 1, left the playfield 1, cut short 1" in summary(Dataset([tmp_path]))
+    (tmp_path / "ep_000004.npz").unlink()
+    assert "ends: time limit 2, lap finished 1, left the playfield 1\n" in summary(Dataset([tmp_path]))
+    broken = tmp_path / "ep_000001.npz"
+    broken.write_bytes(broken.read_bytes()[:300])
+    with pytest.raises(EpisodeFileError, match="ep_000001"):
+        read_end(broken)

@@ -15,7 +15,15 @@ from pathlib import Path
 from typing import Any
 
 from worldplan.config import ConfigError
-from worldplan.data.episode import Episode, EpisodeFileError, episode_index, load_episode, read_meta
+from worldplan.data.episode import (
+    END_KINDS,
+    Episode,
+    EpisodeFileError,
+    episode_index,
+    load_episode,
+    read_end,
+    read_meta,
+)
 
 
 def _stderr(message: str) -> None:
@@ -102,7 +110,8 @@ class Dataset:
 
 
 def summary(dataset: Dataset) -> str:
-    """A few lines a person reads after collecting: counts, frames, scores by policy, disk size."""
+    """A few lines a person reads after collecting: counts, frames, scores by policy, disk size,
+    starts and how the episodes ended."""
     by_policy: dict[str, list[EpisodeRef]] = {}
     for ref in dataset.episodes:
         by_policy.setdefault(str(ref.meta.get("policy")), []).append(ref)
@@ -118,6 +127,10 @@ def summary(dataset: Dataset) -> str:
     for ref in dataset.episodes:
         starts[str(ref.meta.get("start"))] = starts.get(str(ref.meta.get("start")), 0) + 1
     lines.append("  starts: " + ", ".join(f"{k} {v}" for k, v in sorted(starts.items())))
+    ends = dict.fromkeys(END_KINDS, 0)
+    for ref in dataset.episodes:
+        ends[read_end(ref.path)] += 1
+    lines.append("  ends: " + ", ".join(f"{kind} {n}" for kind, n in ends.items() if n or kind != "cut short"))
     labelled = sum("label_names" in ref.meta for ref in dataset.episodes)
     lines.append(f"  probe labels: {labelled} of {len(dataset)} episodes"
                  + (f" ({', '.join(next(r.meta['label_names'] for r in dataset.episodes if 'label_names' in r.meta))})"

@@ -157,6 +157,37 @@ def read_meta(path: Path | str) -> dict[str, Any]:
         return _parse_meta(archive, path)
 
 
+END_KINDS = ("time limit", "lap finished", "left the playfield", "cut short")
+_PLAYFIELD_REWARD = -100.0  # the game's reward for the step that leaves the map (it replaces the time penalty)
+
+
+def episode_end(terminated: bool, truncated: bool, last_reward: float) -> str:
+    """How an episode ended, one of :data:`END_KINDS`: the game's time limit (truncated), the
+    lap finished or the map left (terminated; the game gives exactly -100 for the step that
+    leaves it), or neither (a collection's ``max_steps`` below the time limit)."""
+    if terminated:
+        return "left the playfield" if last_reward <= _PLAYFIELD_REWARD else "lap finished"
+    return "time limit" if truncated else "cut short"
+
+
+def read_end(path: Path | str) -> str:
+    """How the episode in ``path`` ended (:func:`episode_end`), reading only its rewards and end
+    flags: cheap, the frames are not decompressed. Raises EpisodeFileError."""
+    path = Path(path)
+    with _open(path) as archive:
+        last = {}
+        for name in ("rewards", "terminated", "truncated"):
+            try:
+                array = np.lib.format.read_array(io.BytesIO(_read_member(archive, path, f"{name}.npy")),
+                                                 allow_pickle=False)
+            except (ValueError, EOFError) as err:
+                raise EpisodeFileError(path, f"member {name}.npy is not a valid array ({err})") from None
+            if array.ndim != 1 or not len(array):
+                raise EpisodeFileError(path, f"{name} has shape {list(array.shape)}, expected one value a step")
+            last[name] = array[-1]
+    return episode_end(bool(last["terminated"]), bool(last["truncated"]), float(last["rewards"]))
+
+
 def validate(episode: Episode, path: Path | str) -> None:
     """Check dtypes and shapes against each other and the metadata, frame size, finite actions and
     rewards, an end only at the last step; raise EpisodeFileError."""
