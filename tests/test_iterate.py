@@ -106,6 +106,37 @@ def test_a_kept_round_is_the_best_the_next_round_starts_from_even_after_a_restar
     assert str(out / "round_01/value/model.pt") in (out / "data/round_02/config.toml").read_text()
 
 
+@pytest.mark.slow
+def test_round_zero_is_taken_from_a_record_of_the_same_model_and_planner_and_refused_from_another(
+        trained, tmp_path, capsys):
+    """--baseline: round 0's check tracks from a benchmark of the given model instead of driving
+    them again, the next round paired with them; a record of other settings, tracks or files is
+    refused before anything runs."""
+    driven = tmp_path / "driven"
+    assert main([*refine_args(trained, driven, 1e9), "--iterations", "1"]) == 0
+    record = driven / "round_00/benchmark"
+    out = tmp_path / "taken"
+    args = refine_args(trained, out, 1e9)
+    assert main([*args, "--iterations", "2", "--baseline", str(record)]) == 0
+    rounds = [json.loads(line) for line in (out / "rounds.jsonl").read_text().splitlines()]
+    first = json.loads((driven / "rounds.jsonl").read_text().splitlines()[0])
+    assert rounds[0]["score_mean"] == first["score_mean"] and rounds[0]["baseline"] == str(record)
+    assert not (out / "round_00/benchmark").exists() and (out / "round_00/baseline.json").is_file()
+    assert rounds[1]["paired_tracks"] == 1 and (out / "round_01/benchmark/trials.jsonl").is_file()
+    capsys.readouterr()
+    other_mdrnn = str(out / "round_01/value/model.pt")
+    garbage = tmp_path / "garbage.json"
+    garbage.write_text("{}")
+    refusals = [("planner.population", record, ["--set", "planner.population=5"]),
+                ("holds no trial 0 on track 5", record, ["--set", "iterate.benchmark_seed=5"]),
+                ("sha256", record, ["--mdrnn", other_mdrnn]),  # the last --mdrnn counts
+                ("not a benchmark record", garbage, [])]
+    for i, (reason, where, extra) in enumerate(refusals):
+        fresh = tmp_path / f"refused-{i}"
+        assert main([*refine_args(trained, fresh, 1e9), *extra, "--iterations", "1", "--baseline", str(where)]) == 2
+        assert reason in capsys.readouterr().err and not list(fresh.iterdir())  # nothing written
+
+
 def test_the_refinement_config_of_model2_plans_with_the_shipped_planner():
     from pathlib import Path
 

@@ -474,6 +474,9 @@ def _iterate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mdrnn", type=Path, metavar="PATH", help="the MDRNN to refine (its value head is fitted again "
                    "each round)")
     p.add_argument("--data", type=Path, nargs="+", metavar="DIR", help="the episodes the model was trained on")
+    p.add_argument("--baseline", type=Path, metavar="RECORD", help="with --vae/--mdrnn: round 0's check tracks from "
+                   "this benchmark record of the given model (run directory or compact record of the same planner "
+                   "settings) instead of driving them again")
     p.add_argument("--no-progress", action="store_true")
 
 
@@ -483,7 +486,7 @@ def _refine(args: argparse.Namespace, cfg: Config) -> int:
     if not (args.vae and args.mdrnn and args.data):
         raise ConfigError("refining a trained model takes --vae, --mdrnn and --data together")
     out = args.out or Path("runs") / "refine"
-    rounds = refine(cfg, out, args.vae, args.mdrnn, args.data, progress=not args.no_progress)
+    rounds = refine(cfg, out, args.vae, args.mdrnn, args.data, progress=not args.no_progress, baseline=args.baseline)
     print(f"  {'round':<7}{'score':>9}{'against best':>14}  kept")
     for r in rounds:
         gain = f"{r['gain_over_best']:+.1f} ({r['best_before']})" if "gain_over_best" in r else ""
@@ -498,6 +501,8 @@ def _iterate(args: argparse.Namespace, cfg: Config) -> int:
 
     if args.vae or args.mdrnn or args.data:
         return _refine(args, cfg)
+    if args.baseline:
+        raise ConfigError("--baseline is round 0 of refining a trained model (--vae, --mdrnn and --data)")
     out = args.out or Path("runs") / f"iterate-{args.preset or 'default'}"
     rounds = iterate(cfg, out, progress=not args.no_progress)
     print(f"  {'round':<7}{'frames':>8}{'score':>16}{'model tests':>13}{'reward MSE':>12}")
