@@ -133,6 +133,15 @@ def _read_member(archive: zipfile.ZipFile, path: Path, name: str) -> bytes:
         raise EpisodeFileError(path, f"member {name} is corrupt ({err})") from None
 
 
+def _read_array(archive: zipfile.ZipFile, path: Path, name: str) -> np.ndarray:
+    """Member ``name``.npy as an array; EpisodeFileError where it is missing, corrupt or no array."""
+    raw = _read_member(archive, path, f"{name}.npy")
+    try:
+        return np.lib.format.read_array(io.BytesIO(raw), allow_pickle=False)
+    except (ValueError, EOFError) as err:
+        raise EpisodeFileError(path, f"member {name}.npy is not a valid array ({err})") from None
+
+
 def _parse_meta(archive: zipfile.ZipFile, path: Path) -> dict[str, Any]:
     try:
         meta = json.loads(_read_member(archive, path, "meta.json"))
@@ -177,11 +186,7 @@ def read_end(path: Path | str) -> str:
     with _open(path) as archive:
         last = {}
         for name in ("rewards", "terminated", "truncated"):
-            try:
-                array = np.lib.format.read_array(io.BytesIO(_read_member(archive, path, f"{name}.npy")),
-                                                 allow_pickle=False)
-            except (ValueError, EOFError) as err:
-                raise EpisodeFileError(path, f"member {name}.npy is not a valid array ({err})") from None
+            array = _read_array(archive, path, name)
             if array.ndim != 1 or not len(array):
                 raise EpisodeFileError(path, f"{name} has shape {list(array.shape)}, expected one value a step")
             last[name] = array[-1]
@@ -272,11 +277,7 @@ def load_episode(path: Path | str) -> Episode:
         meta = _parse_meta(archive, path)
         arrays = {}
         for name in _ARRAYS:
-            raw = _read_member(archive, path, f"{name}.npy")
-            try:
-                arrays[name] = np.lib.format.read_array(io.BytesIO(raw), allow_pickle=False)
-            except (ValueError, EOFError) as err:
-                raise EpisodeFileError(path, f"member {name}.npy is not a valid array ({err})") from None
+            arrays[name] = _read_array(archive, path, name)
         labels = _read_labels(archive, path)
     episode = Episode(meta=meta, labels=labels, **arrays)
     validate(episode, path)
