@@ -194,3 +194,25 @@ def test_how_episodes_ended_is_read_and_summarised(tmp_path):
     broken.write_bytes(broken.read_bytes()[:300])
     with pytest.raises(EpisodeFileError, match="ep_000001"):
         read_end(broken)
+
+
+@pytest.mark.parametrize("member", ["frames.npy", "rewards.npy", "labels.npy"])
+def test_cheap_file_check_names_a_missing_or_broken_member(tmp_path, member):
+    import zipfile
+
+    from worldplan.data.episode import check_episode_file
+
+    path = tmp_path / "ep_000000.npz"
+    save_episode(labelled(), path)
+    assert check_episode_file(path)["length"] == 12
+    with zipfile.ZipFile(path) as archive:
+        members = {name: archive.read(name) for name in archive.namelist()}
+    for spoilt, contents in [("missing", None), ("not a valid array", b"\x93NUMPY garbage")]:
+        with zipfile.ZipFile(path, "w") as archive:
+            for name, data in members.items():
+                if name != member:
+                    archive.writestr(name, data)
+                elif contents is not None:
+                    archive.writestr(name, contents)
+        with pytest.raises(EpisodeFileError, match=f"ep_000000.*{member}.*{spoilt}"):
+            check_episode_file(path)

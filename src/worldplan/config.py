@@ -522,6 +522,18 @@ def describe(cls: type) -> list[tuple[str, str, Any, str]]:
     return rows
 
 
+def first_difference(old: Config, new: Config, sections: tuple[str, ...],
+                     ignore: tuple[str, ...] = ()) -> tuple[str, Any, Any] | None:
+    """The first dotted key of ``sections`` (not in ``ignore``) whose value differs between two
+    configs, with its old and new values; None where they agree."""
+    old_values, new_values = old.to_dict(), new.to_dict()
+    for section in sections:
+        for key, value in new_values[section].items():
+            if f"{section}.{key}" not in ignore and old_values[section][key] != value:
+                return f"{section}.{key}", old_values[section][key], value
+    return None
+
+
 def check_and_write_run_config(directory: Path, cfg: Config, sections: tuple[str, ...],
                                resumable: tuple[str, ...] = ()) -> None:
     """Refuse to resume work in ``directory`` under other settings; then write ``config.toml``.
@@ -534,12 +546,9 @@ def check_and_write_run_config(directory: Path, cfg: Config, sections: tuple[str
             text = path.read_bytes().decode("utf-8")
         except UnicodeDecodeError:
             raise ConfigError(f"{path} is not a text file; move it away, or use another --out") from None
-        old = config_from_toml(text, str(path)).to_dict()
-        new = cfg.to_dict()
-        for section in sections:
-            for key, value in new[section].items():
-                if f"{section}.{key}" not in resumable and old[section][key] != value:
-                    raise ConfigError(
-                        f"{directory} holds work made with {section}.{key} = {old[section][key]!r}, not "
-                        f"{value!r}; use another --out, or the same settings to resume")
+        differs = first_difference(config_from_toml(text, str(path)), cfg, sections, resumable)
+        if differs:
+            key, was, now = differs
+            raise ConfigError(f"{directory} holds work made with {key} = {was!r}, not {now!r}; use another --out, "
+                              f"or the same settings to resume")
     write_atomic(path, cfg.to_toml().encode())

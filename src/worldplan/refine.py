@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from worldplan.config import Config, ConfigError, apply_table, check_and_write_run_config
+from worldplan.config import Config, ConfigError, apply_table, check_and_write_run_config, first_difference
 from worldplan.evaluation.benchmark import TRIALS, benchmark, model_hashes, read_trials, stock_game, trial_seeds
 from worldplan.evaluation.model_test import run_model_tests
 from worldplan.evaluation.records import RecordError, load_run, save_record
@@ -96,13 +96,11 @@ def baseline_trials(record: Path, cfg: Config, vae: Path, mdrnn: Path, log=print
         apply_table(recorded, {k: run["config"].get(k, {}) for k in ("env", "planner")}, f"--baseline {record}")
     except ConfigError as err:
         raise ConfigError(f"{err}: the record's settings are not this version's") from None
-    ours = {"env": stock_game(cfg.env), "planner": cfg.planner}
-    for section, values in ours.items():
-        old = getattr(recorded, section)
-        for key, value in vars(values).items():
-            if key != "renderer" and getattr(old, key) != value:
-                raise ConfigError(f"--baseline {record} was driven with {section}.{key} = {getattr(old, key)!r}, "
-                                  f"this config has {value!r}")
+    differs = first_difference(recorded, replace(cfg, env=stock_game(cfg.env)), ("env", "planner"),
+                               ignore=("env.renderer",))
+    if differs:
+        key, was, now = differs
+        raise ConfigError(f"--baseline {record} was driven with {key} = {was!r}, this config has {now!r}")
     here = resolve(cfg.planner.precision)
     precisions = {by_seed[s].get("precision") for s in seeds}
     if precisions - {None, here}:

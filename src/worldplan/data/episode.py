@@ -221,6 +221,9 @@ def validate(episode: Episode, path: Path | str) -> None:
     if "frame_size" in episode.meta and episode.meta["frame_size"] != size:
         raise EpisodeFileError(path, f"meta.json says frames of {episode.meta['frame_size']} pixels, the file holds "
                                      f"{size}")
+    if episode.labels is None and "label_names" in episode.meta:
+        raise EpisodeFileError(path, "meta.json names probe labels but the file holds none (member labels.npy is "
+                                     "missing)")
     if episode.labels is not None:
         names = episode.meta.get("label_names")
         if not (isinstance(names, list) and all(isinstance(n, str) for n in names)):
@@ -234,12 +237,21 @@ def validate(episode: Episode, path: Path | str) -> None:
 
 
 def _read_labels(archive: zipfile.ZipFile, path: Path) -> np.ndarray | None:
-    if "labels.npy" not in archive.namelist():
-        return None
+    return _read_array(archive, path, "labels") if "labels.npy" in archive.namelist() else None
+
+
+def _read_frames_header(archive: zipfile.ZipFile, path: Path) -> np.ndarray:
+    """A zero-strided stand-in of the frames with their shape and dtype, read from the header alone."""
     try:
-        return np.lib.format.read_array(io.BytesIO(_read_member(archive, path, "labels.npy")), allow_pickle=False)
-    except (ValueError, EOFError) as err:
-        raise EpisodeFileError(path, f"member labels.npy is not a valid array ({err})") from None
+        with archive.open("frames.npy") as stream:
+            major, _ = np.lib.format.read_magic(stream)
+            read_header = np.lib.format.read_array_header_1_0 if major == 1 else np.lib.format.read_array_header_2_0
+            shape, _, dtype = read_header(stream)
+    except KeyError:
+        raise EpisodeFileError(path, "member frames.npy is missing") from None
+    except (ValueError, EOFError, zipfile.BadZipFile, zlib.error, OSError) as err:
+        raise EpisodeFileError(path, f"member frames.npy is not a valid array ({err})") from None
+    return np.lib.stride_tricks.as_strided(np.zeros(1, dtype), shape, [0] * len(shape))
 
 
 def check_episode_file(path: Path | str) -> dict[str, Any]:
@@ -248,23 +260,8 @@ def check_episode_file(path: Path | str) -> dict[str, Any]:
     path = Path(path)
     with _open(path) as archive:
         meta = _parse_meta(archive, path)
-        arrays = {}
-        for name in _ARRAYS:
-            try:
-                if name == "frames":
-                    with archive.open(f"{name}.npy") as stream:
-                        major, _ = np.lib.format.read_magic(stream)
-                        read_header = (np.lib.format.read_array_header_1_0 if major == 1
-                                       else np.lib.format.read_array_header_2_0)
-                        shape, _, dtype = read_header(stream)
-                    arrays[name] = np.lib.stride_tricks.as_strided(np.zeros(1, dtype), shape, [0] * len(shape))
-                else:
-                    arrays[name] = np.lib.format.read_array(io.BytesIO(_read_member(archive, path, f"{name}.npy")),
-                                                            allow_pickle=False)
-            except KeyError:
-                raise EpisodeFileError(path, f"member {name}.npy is missing") from None
-            except (ValueError, EOFError, zipfile.BadZipFile, zlib.error, OSError) as err:
-                raise EpisodeFileError(path, f"member {name}.npy is not a valid array ({err})") from None
+        arrays = {name: _read_frames_header(archive, path) if name == "frames" else _read_array(archive, path, name)
+                  for name in _ARRAYS}
         labels = _read_labels(archive, path)
     validate(Episode(meta=meta, labels=labels, **arrays), path)
     return meta
@@ -275,9 +272,7 @@ def load_episode(path: Path | str) -> Episode:
     path = Path(path)
     with _open(path) as archive:
         meta = _parse_meta(archive, path)
-        arrays = {}
-        for name in _ARRAYS:
-            arrays[name] = _read_array(archive, path, name)
+        arrays = {name: _read_array(archive, path, name) for name in _ARRAYS}
         labels = _read_labels(archive, path)
     episode = Episode(meta=meta, labels=labels, **arrays)
     validate(episode, path)
