@@ -203,11 +203,12 @@ def test_free_bits_floor_the_kl_term_and_weights_change_only_the_fit():
 
 
 @pytest.mark.parametrize("folder", sorted(p.parent for p in (Path(__file__).parents[1] / "benchmarks" / "models").glob(
-    "*/vae.pt")), ids=lambda p: p.name)
+    "*/mdrnn.pt")), ids=lambda p: p.name)
 def test_committed_candidate_models_load_and_plan_with_their_value(folder):
-    """The candidate world models kept under benchmarks/models load as a pair and carry the value
-    head their records were driven with."""
-    vae, mdrnn = load_world_model(folder / "vae.pt", folder / "mdrnn.pt")
+    """The candidate world models kept under benchmarks/models load as a pair (an MDRNN alone
+    with model2's VAE, as its card says) and carry the value head their records were driven with."""
+    vae = folder / "vae.pt" if (folder / "vae.pt").is_file() else folder.parent / "model2" / "vae.pt"
+    vae, mdrnn = load_world_model(vae, folder / "mdrnn.pt")
     assert mdrnn.value_head is not None and (folder / "CARD.md").is_file()
     z = vae.encode_frame(np.zeros((64, 64, 3), np.uint8))
     assert z.shape == (1, vae.n_z) and torch.isfinite(z).all()
