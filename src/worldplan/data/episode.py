@@ -16,10 +16,12 @@ Layout: ``frames[0]`` is the first settled frame; ``frames[t + 1]`` is what the 
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import zipfile
 import zlib
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -124,13 +126,23 @@ def _open(path: Path) -> zipfile.ZipFile:
     return archive
 
 
-def _read_member(archive: zipfile.ZipFile, path: Path, name: str) -> bytes:
+@contextlib.contextmanager
+def _member_errors(path: Path, name: str) -> Iterator[None]:
+    """Raise a missing or unreadable zip member ``name`` as EpisodeFileError naming it."""
     try:
-        return archive.read(name)
+        yield
     except KeyError:
         raise EpisodeFileError(path, f"member {name} is missing") from None
-    except (zipfile.BadZipFile, zlib.error, OSError, EOFError, ValueError) as err:
+    except (zipfile.BadZipFile, zlib.error, OSError) as err:
         raise EpisodeFileError(path, f"member {name} is corrupt ({err})") from None
+
+
+def _read_member(archive: zipfile.ZipFile, path: Path, name: str) -> bytes:
+    with _member_errors(path, name):
+        try:
+            return archive.read(name)
+        except (EOFError, ValueError) as err:
+            raise EpisodeFileError(path, f"member {name} is corrupt ({err})") from None
 
 
 def _read_array(archive: zipfile.ZipFile, path: Path, name: str) -> np.ndarray:
@@ -242,15 +254,13 @@ def _read_labels(archive: zipfile.ZipFile, path: Path) -> np.ndarray | None:
 
 def _read_frames_header(archive: zipfile.ZipFile, path: Path) -> np.ndarray:
     """A zero-strided stand-in of the frames with their shape and dtype, read from the header alone."""
-    try:
-        with archive.open("frames.npy") as stream:
+    with _member_errors(path, "frames.npy"), archive.open("frames.npy") as stream:
+        try:
             major, _ = np.lib.format.read_magic(stream)
             read_header = np.lib.format.read_array_header_1_0 if major == 1 else np.lib.format.read_array_header_2_0
             shape, _, dtype = read_header(stream)
-    except KeyError:
-        raise EpisodeFileError(path, "member frames.npy is missing") from None
-    except (ValueError, EOFError, zipfile.BadZipFile, zlib.error, OSError) as err:
-        raise EpisodeFileError(path, f"member frames.npy is not a valid array ({err})") from None
+        except (ValueError, EOFError) as err:
+            raise EpisodeFileError(path, f"member frames.npy is not a valid array ({err})") from None
     return np.lib.stride_tricks.as_strided(np.zeros(1, dtype), shape, [0] * len(shape))
 
 
