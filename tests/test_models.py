@@ -212,3 +212,70 @@ def test_committed_candidate_models_load_and_plan_with_their_value(folder):
     assert mdrnn.value_head is not None and (folder / "CARD.md").is_file()
     z = vae.encode_frame(np.zeros((64, 64, 3), np.uint8))
     assert z.shape == (1, vae.n_z) and torch.isfinite(z).all()
+
+
+def _striped_frame() -> torch.Tensor:
+    """(1, 3, 64, 64): grass, a road of the game's three new-tile grays, a flat (visited) strip, a
+    white kerb pixel and the black HUD strip."""
+    frame = torch.zeros(64, 64, 3, dtype=torch.uint8)
+    frame[:56] = torch.tensor([102, 204, 102], dtype=torch.uint8)  # grass
+    for row in range(0, 40):
+        frame[row, 20:40] = (100, 102, 105)[(row // 4) % 3]  # new tiles, four rows each
+    frame[40:56, 20:40] = 100  # touched tiles
+    frame[10, 20] = 255  # kerb
+    return to_input(frame[None])
+
+
+def test_road_stretch_changes_the_road_grays_only():
+    from worldplan.models.vae import stretch_road
+
+    x = _striped_frame()
+    assert stretch_road(x, 1.0) is x
+    y = stretch_road(x, 8.0)
+    levels = (y * 255).round()
+    assert levels[0, 0, 4, 25] == 116 and levels[0, 0, 8, 25] == 140 and levels[0, 0, 0, 25] == 100
+    assert torch.equal(levels[0, :, 40:56, 20:40], torch.full((3, 16, 20), 100.0))  # flat road stays flat
+    off_road = torch.ones(64, 64, dtype=torch.bool)
+    off_road[:40, 20:40] = False
+    off_road[10, 20] = True
+    assert torch.equal(y[..., off_road], x[..., off_road])  # grass, kerb, HUD, touched road
+    assert not torch.equal(y, x)
+
+
+def test_a_road_gain_vae_encodes_and_reconstructs_the_stretched_frame_and_keeps_its_gain(tmp_path):
+    from worldplan.models.vae import stretch_road
+
+    torch.manual_seed(0)
+    vae = ConvVAE(8, road_gain=8.0).eval()
+    raw = ConvVAE(8).eval()
+    raw.load_state_dict(vae.state_dict())
+    x = _striped_frame()
+    assert torch.equal(vae.target(x), stretch_road(x, 8.0)) and torch.equal(raw.target(x), x)
+    assert torch.allclose(vae.encode(x)[0], raw.encode(stretch_road(x, 8.0))[0])
+    save_model(tmp_path / "v.pt", vae)
+    loaded = load_model(tmp_path / "v.pt", "vae")
+    assert loaded.road_gain == 8.0 and loaded.arch() == {"n_z": 8, "road_gain": 8.0}
+    assert ConvVAE(8).arch() == {"n_z": 8}  # checkpoints of raw frames are as before
+    with pytest.raises(ValueError, match="road_gain"):
+        ConvVAE(8, road_gain=0.5)
+
+
+def test_the_game_draws_new_road_striped_and_touched_road_flat():
+    """The premise of ``road_gain``: in real frames the road ahead holds the three grays and the
+    road the car has just driven is one flat gray."""
+    from worldplan.config import EnvConfig
+    from worldplan.env import make_env
+    from worldplan.models.vae import ROAD_FLAT, ROAD_LEVELS
+
+    env = make_env(EnvConfig())
+    env.reset(seed=3)
+    for _ in range(40):
+        frame, *_ = env.step(np.array([0.0, 0.3, 0.0]))
+    gray = (frame.max(-1).astype(int) - frame.min(-1)) <= 1
+    level = frame.mean(-1)
+    road = gray & (level >= ROAD_LEVELS[0] * 255) & (level <= ROAD_LEVELS[1] * 255)
+    ahead, behind = frame[:36][road[:36]], frame[48:56][road[48:56]]
+    assert set(np.unique(ahead[:, 0])) >= {100, 102, 105}
+    assert len(behind) > 20 and np.mean(behind[:, 0] == round(ROAD_FLAT * 255)) > 0.8
+    assert not {102, 105} & set(np.unique(behind[:, 0]))
+    env.close()

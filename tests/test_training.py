@@ -313,3 +313,23 @@ def test_value_training_stops_on_inf_returns(world, tmp_path, capsys):
     assert main([*args, "--out", str(tmp_path / "run")]) != 0
     assert "2 NaN/inf losses or gradients in a row" in capsys.readouterr().err
     assert not (tmp_path / "run/model.pt").exists()  # no model from bad numbers
+
+
+def test_a_road_gain_vae_trains_on_the_stretched_frames_and_says_so_in_its_checkpoint(world, tmp_path):
+    from worldplan.data.dataset import Dataset
+    from worldplan.models.vae import stretch_road
+    from worldplan.training.data import stack_frames
+    from worldplan.training.vae import evaluate_vae
+
+    assert main(["train-vae", "--preset", "tiny", str(world / "data"), "--out", str(tmp_path / "vae"),
+                 "--set", "vae.road_gain=8", "--set", "train_vae.epochs=1", "--no-progress"]) == 0
+    vae = load_model(tmp_path / "vae/model.pt", "vae")
+    assert vae.road_gain == 8.0
+    frames = stack_frames([load_episode(ref.path) for ref in Dataset([world / "data"]).episodes[:1]])[:64]
+    x = frames.permute(0, 3, 1, 2).float() / 255
+    with torch.no_grad():
+        recon = vae.decode(vae.encode(x)[0])
+    assert not torch.equal(stretch_road(x, 8.0), x)  # the frames show road
+    mse = float(((recon - stretch_road(x, 8.0)) ** 2).mean())  # the target is the stretched frame
+    assert evaluate_vae(vae, frames)["mse"] == pytest.approx(mse, rel=1e-4)
+    assert json.loads((tmp_path / "vae/eval.json").read_text())["vae"]["test_mse"] > 0

@@ -145,6 +145,9 @@ class VaeConfig:
     edge_weight: float = param(0.0, "extra reconstruction weight of pixels that differ from a neighbour (road "
                                     "edges, the grass squares' borders, the strip's bars): weight 1 + this",
                                low=0.0, high=1000.0)
+    road_gain: float = param(1.0, "the stretch of the road's shading the VAE sees: new tiles are drawn in three "
+                                  "grays 2-5/255 apart, touched ones flat, so this shows the road already driven "
+                                  "(1: the raw frames)", low=1.0, high=50.0)
 
 
 @dataclass

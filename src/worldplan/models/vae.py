@@ -1,4 +1,13 @@
-"""ConvVAE (thesis 4.4.1): 64x64x3 frames <-> latent vectors z of size N_z."""
+"""ConvVAE (thesis 4.4.1): 64x64x3 frames <-> latent vectors z of size N_z.
+
+With ``road_gain`` > 1 the VAE sees the road's shading stretched (:func:`stretch_road`): the
+game draws each new tile in one of three grays (100, 102 or 105 of 255 in a 64x64 frame, tile
+after tile) and paints a tile the flat 100 once the car has touched it, so the striped road ahead
+is road that still pays and the flat road is road already driven. A VAE trained on the raw pixels
+reconstructs the road as one smooth gray and loses that cue; stretched, it is an obvious pattern.
+The stretch is part of the model: ``encode`` applies it, the reconstruction target is the
+stretched frame (:meth:`ConvVAE.target`) and decoded frames show the road stretched.
+"""
 
 from __future__ import annotations
 
@@ -7,14 +16,32 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+ROAD_FLAT = 100 / 255  # the road's flat gray in a 64x64 frame: a visited tile, or every third new one
+ROAD_LEVELS = (98.5 / 255, 106.5 / 255)  # the grays of the road's tiles, new (100, 102, 105) and visited (100)
+
+
+def stretch_road(x: torch.Tensor, gain: float) -> torch.Tensor:
+    """Frames x (B, 3, H, W) in [0, 1] -> the same with the road's shading multiplied by ``gain``
+    around its flat gray: pixels whose channels agree within 1.5/255 and whose gray lies in
+    ``ROAD_LEVELS`` become ROAD_FLAT + gain (x - ROAD_FLAT); every other pixel is kept."""
+    if gain == 1.0:
+        return x
+    gray = (x.amax(1, keepdim=True) - x.amin(1, keepdim=True)) <= 1.5 / 255
+    level = x.mean(1, keepdim=True)
+    road = gray & (level >= ROAD_LEVELS[0]) & (level <= ROAD_LEVELS[1])
+    return torch.where(road, (ROAD_FLAT + gain * (x - ROAD_FLAT)).clamp(0.0, 1.0), x)
+
 
 class ConvVAE(nn.Module):
     """Encoder conv 32-64-128-256 (4x4, stride 2, ReLU) -> mu, logvar; decoder dense -> 1024 ->
-    deconv 128 k5, 64 k5, 32 k6, 3 k6 (stride 2), sigmoid. Images are float in [0, 1], (B, 3, 64, 64)."""
+    deconv 128 k5, 64 k5, 32 k6, 3 k6 (stride 2), sigmoid. Images are float in [0, 1], (B, 3, 64, 64).
+    ``road_gain``: the stretch of the road's shading it sees (1: the raw frames)."""
 
-    def __init__(self, n_z: int = 32):
+    def __init__(self, n_z: int = 32, road_gain: float = 1.0):
         super().__init__()
-        self.n_z = n_z
+        if not road_gain >= 1.0:
+            raise ValueError(f"road_gain must be at least 1, got {road_gain}")
+        self.n_z, self.road_gain = n_z, float(road_gain)
         self.encoder = nn.Sequential(
             nn.Conv2d(3, 32, 4, stride=2), nn.ReLU(),
             nn.Conv2d(32, 64, 4, stride=2), nn.ReLU(),
@@ -33,15 +60,19 @@ class ConvVAE(nn.Module):
         )
 
     def arch(self) -> dict:
-        return {"n_z": self.n_z}
+        return {"n_z": self.n_z} | ({"road_gain": self.road_gain} if self.road_gain != 1.0 else {})
+
+    def target(self, x: torch.Tensor) -> torch.Tensor:
+        """Frames x (B, 3, 64, 64) in [0, 1] -> what the VAE sees of them and reconstructs (same shape)."""
+        return stretch_road(x, self.road_gain)
 
     def encode(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """x: (B, 3, 64, 64) in [0, 1] -> mu, logvar: (B, N_z)."""
-        h = self.encoder(x)
+        """x: (B, 3, 64, 64) in [0, 1], raw frames -> mu, logvar: (B, N_z)."""
+        h = self.encoder(self.target(x))
         return self.to_mu(h), self.to_logvar(h)
 
     def decode(self, z: torch.Tensor) -> torch.Tensor:
-        """z: (B, N_z) -> reconstruction (B, 3, 64, 64) in [0, 1]."""
+        """z: (B, N_z) -> reconstruction (B, 3, 64, 64) in [0, 1], of :meth:`target`'s frames."""
         return self.decoder(self.from_z(z).view(-1, 1024, 1, 1))
 
     def forward(self, x: torch.Tensor, generator: torch.Generator | None = None):

@@ -48,7 +48,7 @@ class VaeObjective:
     def loss(self, model: ConvVAE, batch) -> dict[str, torch.Tensor]:
         x, generator = batch
         recon, mu, logvar = model(x, generator=generator)
-        loss, mse, kl = objective(recon, x, mu, logvar, self.vae)
+        loss, mse, kl = objective(recon, model.target(x), mu, logvar, self.vae)
         return {"loss": loss, "mse": mse / PIXELS, "kl": kl}
 
     @torch.no_grad()
@@ -64,15 +64,16 @@ def objective(recon: torch.Tensor, x: torch.Tensor, mu: torch.Tensor, logvar: to
 
 @torch.no_grad()
 def evaluate_vae(model: ConvVAE, frames: torch.Tensor, vae: VaeConfig | None = None, batch_size: int = 256) -> dict:
-    """Test metrics with the posterior mean: per-pixel MSE (frames in [0, 1], unweighted), KL and
-    the loss of ``vae``'s settings (default: the plain objective)."""
+    """Test metrics with the posterior mean: per-pixel MSE (frames in [0, 1], unweighted, against
+    what the model sees: :meth:`ConvVAE.target`), KL and the loss of ``vae``'s settings (default:
+    the plain objective)."""
     vae = vae or VaeConfig()
     sums = {"loss": 0.0, "mse": 0.0, "kl": 0.0}
     device = model_device(model)
     for start in range(0, len(frames), batch_size):
         x = to_input(frames[start:start + batch_size]).to(device)
         mu, logvar = model.encode(x)
-        loss, mse, kl = objective(model.decode(mu), x, mu, logvar, vae)
+        loss, mse, kl = objective(model.decode(mu), model.target(x), mu, logvar, vae)
         for key, value in (("loss", loss), ("mse", mse / PIXELS), ("kl", kl)):
             sums[key] += float(value) * len(x)
     return {k: v / len(frames) for k, v in sums.items()}
@@ -81,9 +82,11 @@ def evaluate_vae(model: ConvVAE, frames: torch.Tensor, vae: VaeConfig | None = N
 @torch.no_grad()
 def reconstruction_figure(model: ConvVAE, frames: torch.Tensor, path: Path, n: int = 10) -> Path:
     picks = torch.linspace(0, len(frames) - 1, min(n, len(frames))).long()
-    real = frames[picks]
-    recon = model.decode_frames(model.encode(to_input(real))[0])
-    return image_rows([real.numpy(), recon], ["real", "VAE"], path, suptitle="test frames and reconstructions")
+    x = to_input(frames[picks])
+    seen = model.target(x).permute(0, 2, 3, 1).mul(255).round().byte().numpy()
+    recon = model.decode_frames(model.encode(x)[0])
+    label = "real" if model.road_gain == 1.0 else f"road x{model.road_gain:g}"
+    return image_rows([seen, recon], [label, "VAE"], path, suptitle="test frames and reconstructions")
 
 
 def train_vae(cfg: Config, data_dirs: list[Path], out: Path, skip_bad: bool = False, progress: bool = True,
@@ -99,7 +102,7 @@ def train_vae(cfg: Config, data_dirs: list[Path], out: Path, skip_bad: bool = Fa
     log(f"VAE: {len(train)} training frames from {len(train_eps)} episodes, {len(test)} test frames from "
         f"{len(test_eps)} episodes")
     torch.manual_seed(cfg.train_vae.seed)
-    model = ConvVAE(cfg.vae.n_z)
+    model = ConvVAE(cfg.vae.n_z, cfg.vae.road_gain)
     if init is not None:
         model.load_state_dict(load_model(init, "vae", n_z=cfg.vae.n_z).state_dict())
     task = VaeObjective(train, test, cfg.train_vae.batch_size, cfg.vae, cfg.train_vae.batches_per_epoch)
