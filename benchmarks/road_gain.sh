@@ -8,7 +8,9 @@
 # (model2's 320 and round 1's 32 of the planner's own), and drives it; every stage resumable
 # (rerun the script and it goes on where it stopped):
 #
-#   1. vae      the ConvVAE of benchmarks/pretrained2.toml (HUD x10, edges x2, free bits 0.5), road_gain GAIN
+#   1. vae      the ConvVAE of benchmarks/pretrained2.toml (HUD x10, edges x2, free bits 0.5), road_gain
+#               GAIN, VAE_EPOCHS epochs of 48,000 images (model2's: 6; 4 fit one 3-hour session on a
+#               2-core CPU with the rest, and one epoch already shows the new road lighter than the driven)
 #   2. mdrnn    the MDRNN of benchmarks/pretrained2.toml (512 units, sequences of 500) on its z
 #   3. test     the scripted model tests
 #   4. value    the value head (gamma 0.99) on the frozen MDRNN, the same episodes
@@ -28,6 +30,7 @@ CONFIG=benchmarks/pretrained2.toml
 DATA=${DATA:-data/model2}
 ROUND1=${ROUND1:-runs/refine-model2/data/round_01}
 GAIN=${GAIN:-8}
+VAE_EPOCHS=${VAE_EPOCHS:-4}
 WORK=${WORK:-runs/road_gain$GAIN}
 STAGES=${STAGES:-vae mdrnn test value select}
 SELECT=${SELECT:-20}
@@ -39,8 +42,8 @@ mkdir -p "$WORK"
 source benchmarks/stages.sh   # has, timed
 
 if has vae && [ ! -f "$WORK/vae/eval.json" ]; then
-  timed train-vae "$WP" train-vae --config "$CONFIG" --set vae.road_gain="$GAIN" "$DATA" "$ROUND1" \
-    --out "$WORK/vae" --no-progress
+  timed train-vae "$WP" train-vae --config "$CONFIG" --set vae.road_gain="$GAIN" --set train_vae.epochs="$VAE_EPOCHS" \
+    "$DATA" "$ROUND1" --out "$WORK/vae" --no-progress
 fi
 if has mdrnn && [ ! -f "$WORK/mdrnn/eval.json" ]; then
   timed train-mdrnn "$WP" train-mdrnn --config "$CONFIG" "$DATA" "$ROUND1" --vae "$WORK/vae/model.pt" \
