@@ -317,7 +317,7 @@ def test_value_training_stops_on_inf_returns(world, tmp_path, capsys):
 
 def test_a_road_gain_vae_trains_on_the_stretched_frames_and_says_so_in_its_checkpoint(world, tmp_path):
     from worldplan.data.dataset import Dataset
-    from worldplan.models.vae import stretch_road
+    from worldplan.models.vae import stretch_road, to_input
     from worldplan.training.data import stack_frames
     from worldplan.training.vae import evaluate_vae
 
@@ -326,7 +326,7 @@ def test_a_road_gain_vae_trains_on_the_stretched_frames_and_says_so_in_its_check
     vae = load_model(tmp_path / "vae/model.pt", "vae")
     assert vae.road_gain == 8.0
     frames = stack_frames([load_episode(ref.path) for ref in Dataset([world / "data"]).episodes[:1]])[:64]
-    x = frames.permute(0, 3, 1, 2).float() / 255
+    x = to_input(frames)
     with torch.no_grad():
         recon = vae.decode(vae.encode(x)[0])
     assert not torch.equal(stretch_road(x, 8.0), x)  # the frames show road

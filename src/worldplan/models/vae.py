@@ -91,7 +91,7 @@ class ConvVAE(nn.Module):
     @torch.no_grad()
     def decode_frames(self, z: torch.Tensor) -> np.ndarray:
         """z (B, N_z) -> decoded frames (B, 64, 64, 3) uint8."""
-        return self.decode(z).permute(0, 2, 3, 1).clamp(0, 1).mul(255).round().byte().numpy()
+        return to_frames(self.decode(z))
 
     @torch.no_grad()
     def encode_frames(self, frames: torch.Tensor, batch_size: int = 256) -> tuple[torch.Tensor, torch.Tensor]:
@@ -107,6 +107,11 @@ class ConvVAE(nn.Module):
 def to_input(frames: torch.Tensor) -> torch.Tensor:
     """(B, 64, 64, 3) uint8 -> (B, 3, 64, 64) float in [0, 1]."""
     return frames.permute(0, 3, 1, 2).float().div_(255.0)
+
+
+def to_frames(x: torch.Tensor) -> np.ndarray:
+    """(B, 3, 64, 64) float in [0, 1] -> (B, 64, 64, 3) uint8, the inverse of :func:`to_input`."""
+    return x.permute(0, 2, 3, 1).clamp(0, 1).mul(255).round().byte().numpy()
 
 
 HUD_ROWS = 8  # the bottom 8 of 64 rows: the game's indicator strip (5/40 of the window), true speed among them

@@ -13,7 +13,7 @@ import torch
 from worldplan.config import Config, ConfigError, VaeConfig, check_and_write_run_config
 from worldplan.data.dataset import Dataset, data_id
 from worldplan.models.checkpoint import load_model
-from worldplan.models.vae import ConvVAE, pixel_weights, to_input, vae_loss
+from worldplan.models.vae import ConvVAE, pixel_weights, to_frames, to_input, vae_loss
 from worldplan.training.data import load_split, stack_frames
 from worldplan.training.figures import image_rows, loss_curves
 from worldplan.training.logging import open_writer
@@ -83,7 +83,7 @@ def evaluate_vae(model: ConvVAE, frames: torch.Tensor, vae: VaeConfig | None = N
 def reconstruction_figure(model: ConvVAE, frames: torch.Tensor, path: Path, n: int = 10) -> Path:
     picks = torch.linspace(0, len(frames) - 1, min(n, len(frames))).long()
     x = to_input(frames[picks])
-    seen = model.target(x).permute(0, 2, 3, 1).mul(255).round().byte().numpy()
+    seen = to_frames(model.target(x))
     recon = model.decode_frames(model.encode(x)[0])
     label = "real" if model.road_gain == 1.0 else f"road x{model.road_gain:g}"
     return image_rows([seen, recon], [label, "VAE"], path, suptitle="test frames and reconstructions")
