@@ -151,3 +151,46 @@ def test_a_drift_out_can_end_in_a_stall_and_the_noisy_expert_drives_on():
 def test_passive_stands_still(env):
     off_road, speeds = _drive(env, "passive", seed=0, steps=50)
     assert speeds.max() < 1e-3
+
+
+@pytest.mark.slow
+def test_a_turning_expert_drives_back_over_its_own_road_and_turns_forward_again():
+    from worldplan.env import make_env
+    from worldplan.env.privileged import DriveLabels
+
+    cfg = load_config(overrides=["expert.turn_prob=0.01", "expert.turn_steps=150"])
+    env = make_env(cfg.env)
+    driver, view = make_policy("expert", cfg, env), PrivilegedView(env)
+    labels = DriveLabels(view)
+    frame, _ = env.reset(seed=12)
+    labels.reset()
+    driver.reset(np.random.default_rng(1))
+    direction, backwards, tiles = [], [], []
+    for _ in range(700):
+        frame, *_ = env.step(driver.act(frame))
+        _, grass_wheels, angle, _ = labels()
+        direction.append(driver.direction)
+        backwards.append(abs(angle) > np.pi / 2 and grass_wheels < 4)
+        tiles.append(env.tiles[0])
+    direction, backwards, tiles = np.array(direction), np.array(backwards), np.array(tiles)
+    turned = int(np.argmax(direction < 0))
+    assert turned > 20 and backwards.sum() > 100  # it drove forward first, then the wrong way round
+    # heading back along its own road, no new tile: the road behind it had been driven
+    step = np.arange(len(tiles))
+    first_turn = (step >= turned) & (step < turned + 120)  # before the turn back, at 150
+    new_tiles = np.diff(tiles, prepend=tiles[0])
+    assert backwards[first_turn].sum() > 25 and new_tiles[first_turn & backwards].sum() == 0
+    assert (direction[turned:] > 0).any() and tiles[-1] > tiles[turned] + 20  # it turned back and drove on
+
+
+def test_without_turns_the_expert_never_turns_round():
+    from worldplan.env import make_env
+
+    cfg = load_config()
+    env = make_env(cfg.env)
+    driver = make_policy("noisy_expert", cfg, env)
+    frame, _ = env.reset(seed=5)
+    driver.reset(np.random.default_rng(0))
+    for _ in range(50):
+        frame, *_ = env.step(driver.act(frame))
+        assert driver.direction == 1

@@ -106,6 +106,10 @@ class ExpertConfig:
                                           "gas and brake do", low=0.0, high=1.0)
     stop_prob: float = param(0.25, "with speed_change_prob > 0: share of the drawn speed caps that are a stop "
                                    "(cap 0)", low=0.0, high=1.0)
+    turn_prob: float = param(0.0, "chance per step of turning round to drive the track the wrong way for "
+                                  "turn_steps steps, over the road it has driven (which pays nothing), and "
+                                  "then turning back: what a spin teaches the planner to undo", low=0.0, high=1.0)
+    turn_steps: int = param(150, "steps a turn round lasts before the driver turns back", low=1)
 
 
 @dataclass
