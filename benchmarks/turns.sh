@@ -14,6 +14,10 @@
 #   5. select   the shipped planner parameters (rhea.toml) on the SELECT random tracks 8000.. (two
 #               workers), paired with road8's committed record there, and model2's
 #
+# Measured 2026-12-18 (docs/results.md, "Episodes that turn round"): the model tests lost slow
+# driving and the grass cost, and over the first 12 selection tracks it drove -119.6 +- 88.0
+# paired with road8, as often the wrong way round: pruned, not kept.
+#
 #   bash benchmarks/turns.sh
 #   STAGES="collect mdrnn test value" bash benchmarks/turns.sh   # no driving
 set -euo pipefail
