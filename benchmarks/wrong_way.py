@@ -33,7 +33,7 @@ import torch
 
 from worldplan.config import load_config
 from worldplan.env import make_env
-from worldplan.env.privileged import PROBE_LABELS, DriveLabels, PrivilegedView
+from worldplan.env.privileged import PROBE_LABELS, DriveLabels, PrivilegedView, wrong_way
 from worldplan.evaluation.episode import run_episode
 from worldplan.planning.agent import load_agent
 from worldplan.planning.base import PlanEvaluator
@@ -109,7 +109,7 @@ def summarise(run: dict, min_steps: int = 20, before: int = 60) -> dict:
     either way round on the road by speed band (terciles of the speed on the road)."""
     log = {k: np.array(v, dtype=float) for k, v in run["log"].items()}
     road = log["grass_wheels"] < 4
-    backwards = (np.abs(log["angle"]) > np.pi / 2) & road
+    backwards = wrong_way(log["angle"], ~road)
     events = []
     for start, end in stretches(backwards, min_steps):
         lead = slice(max(0, start - before), start)

@@ -92,7 +92,7 @@ def test_the_benchmark_records_how_the_car_drove():
     assert drove["grass_steps"] == 0 and drove["road_speed"] > 1  # a weave at 0.3 gas stays on the road
     assert drove["longest_still_steps"] >= 30  # braked to a standstill and stood there
     assert meter.speed[0] < 1 < max(meter.speed[:40])
-    assert drove["backwards_steps"] == 0 and not any(meter.backwards)  # along the track all the way
+    assert drove["backwards_steps"] == 0 and max(np.abs(meter.angle)) < np.pi / 2  # along the track all the way
     assert DriveMeter(env).stats() == {"longest_still_steps": 0, "grass_steps": 0, "backwards_steps": 0,
                                        "road_speed": None, "mean_gas": None, "brake_pct": None,
                                        "reversals_per_100": None}
@@ -104,10 +104,11 @@ def test_the_meter_sees_a_car_turned_against_the_track_and_counts_it_only_on_the
         + [np.array([0.0, 0.0, 0.5], np.float32)] * 20
     meter = DriveMeter(env)
     run_episode(env, Scripted(u_turn), seed=3, max_steps=len(u_turn), on_step=meter)
-    assert not any(meter.backwards[:40]) and all(meter.backwards[-30:])  # turned round by full lock
+    backwards = np.abs(meter.angle) > np.pi / 2
+    assert not backwards[:40].any() and backwards[-30:].all()  # turned round by full lock
     assert all(meter.grass[-30:])  # the turn is wider than the road: it ends on the grass
-    assert meter.stats()["backwards_steps"] == sum(b and not g for b, g in zip(meter.backwards, meter.grass,
-                                                                               strict=True))
+    on_road_backwards = sum(b and not g for b, g in zip(backwards, meter.grass, strict=True))
+    assert meter.stats()["backwards_steps"] == on_road_backwards == meter.wrong_way().sum() < backwards.sum()
 
 
 @pytest.mark.slow

@@ -94,6 +94,13 @@ def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
     return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
 
 
+def wrong_way(angle: np.ndarray, on_grass: np.ndarray) -> np.ndarray:
+    """(T,) bool: the steps on the road (``on_grass`` (T,) bool false: at least one wheel on it)
+    heading more than 90 degrees against the track's direction (``angle`` (T,), the label of
+    :class:`DriveLabels`): the car drives tiles it has already driven, which pay nothing."""
+    return (np.abs(np.asarray(angle)) > np.pi / 2) & ~np.asarray(on_grass, dtype=bool)
+
+
 class DriveLabels:
     """The probe's labels of the current step, read from the simulator: for measuring only (they
     are recorded beside each episode; nothing the agent learns from may read them).

@@ -70,7 +70,7 @@ class DriveMeter:
 
         self.view = PrivilegedView(env)
         self.labels, self._angle = DriveLabels(self.view), PROBE_LABELS.index("angle")
-        self.speed, self.grass, self.backwards, self.actions = [], [], [], []
+        self.speed, self.grass, self.angle, self.actions = [], [], [], []
 
     def __call__(self, t: int, frame: np.ndarray, action: np.ndarray) -> None:
         if t == 0:
@@ -78,8 +78,14 @@ class DriveMeter:
         car = self.view.car()
         self.speed.append(car.speed)
         self.grass.append(bool(car.wheels_on_grass.all()))
-        self.backwards.append(bool(abs(self.labels()[self._angle]) > np.pi / 2))
+        self.angle.append(float(self.labels()[self._angle]))
         self.actions.append(np.asarray(action, dtype=np.float32))
+
+    def wrong_way(self) -> np.ndarray:
+        """(T,) bool: the steps on the road heading against the track (:func:`privileged.wrong_way`)."""
+        from worldplan.env.privileged import wrong_way
+
+        return wrong_way(np.array(self.angle), np.array(self.grass, dtype=bool))
 
     def longest_still(self) -> int:
         """The longest run of steps below speed 1."""
@@ -97,11 +103,10 @@ class DriveMeter:
         a steer over 0.1) per 100 steps."""
         actions = np.array(self.actions, dtype=np.float32).reshape(-1, 3)
         speed, grass = np.array(self.speed, dtype=float), np.array(self.grass, dtype=bool)
-        backwards = np.array(self.backwards, dtype=bool)
         steer_sign = np.sign(actions[:, 0][np.abs(actions[:, 0]) > 0.1])
         drove = len(actions) > 0
         return {"longest_still_steps": self.longest_still(), "grass_steps": int(grass.sum()),
-                "backwards_steps": int((backwards & ~grass).sum()),
+                "backwards_steps": int(self.wrong_way().sum()),
                 "road_speed": round(float(speed[~grass].mean()), 2) if (~grass).any() else None,
                 "mean_gas": round(float(actions[:, 1].mean()), 4) if drove else None,
                 "brake_pct": round(100.0 * float(np.mean(actions[:, 2] > 0)), 2) if drove else None,
