@@ -6,7 +6,7 @@
     python benchmarks/headline_table.py --previous runs/headline-speed   # also an earlier model's rows
 
 Each row is a run of ``benchmarks/headline.sh`` (``headline/<row>-<tracks>``),
-``benchmarks/train_pretrained.sh`` (``model2/...``) or ``benchmarks/model1/train_value.sh``
+``benchmarks/train_pretrained.sh`` (``road8/...``, ``model2/...``) or ``benchmarks/model1/train_value.sh``
 (``value/...``) under ``--runs``: a ``worldplan benchmark`` output directory or a compact record
 ``<path>.json`` (``worldplan.evaluation.records``), the first of a row's paths that exists,
 labelled with the world model it drove (``model_of``). Prints a markdown table (mean +- std over
@@ -35,7 +35,9 @@ SHIPPED = ROOT / "src" / "worldplan" / "pretrained"
 VALUE = "value/rhea-value0.1"
 ROWS = [  # (label, paths under --runs: the first that exists)
     ("RHEA, tuned (NTBEA), with the learned value (w 0.1)",
-     ("headline/rhea-tuned-random", "model2/model2-rhea-seed0", "model2/rhea-seed0-run")),
+     ("headline/rhea-tuned-random", "road8/road8-rhea-seed0", "road8/rhea-seed0-run")),
+    ("RHEA, tuned, with the learned value (w 0.1), the model shipped before",
+     ("model2/model2-rhea-seed0", "model2/rhea-seed0-run")),
     ("RHEA, tuned, with the learned value (w 0.1)", (f"{VALUE}-seed0",)),
     ("RHEA, tuned, without the value (w 0)", ("value/rhea-value0-seed0",)),
     ("RMHC, tuned (NTBEA)", ("headline/rmhc-tuned-random",)),
@@ -54,11 +56,11 @@ ROWS = [  # (label, paths under --runs: the first that exists)
     (f"RHEA, tuned, with the value, horizon {h}", (f"{VALUE}-h{h}-seed0",)) for h in (5, 10, 20)] + [
     (f"RHEA, tuned, each action held {r} model step{'s' if r > 1 else ''}", (f"headline/repeat{r}-random",))
     for r in (1, 3)]
-VALUED = {ROWS[0][0]: True, ROWS[1][0]: True, ROWS[2][0]: False}  # rows that must (not) plan with the value
+VALUED = {ROWS[0][0]: True, ROWS[1][0]: True, ROWS[2][0]: True, ROWS[3][0]: False}  # rows that must (not) plan with the value
 SWEEPS = {  # legend -> {horizon: row label}
     "the thesis's best RHEA": {h: f"RHEA, thesis's best, horizon {h}" for h in (5, 15, 20, 30)}
     | {10: "RHEA, the thesis's best parameters"},
-    "tuned RHEA with the value": {h: ROWS[1][0] if h == 15 else f"RHEA, tuned, with the value, horizon {h}"
+    "tuned RHEA with the value": {h: ROWS[2][0] if h == 15 else f"RHEA, tuned, with the value, horizon {h}"
                                   for h in (5, 10, 15, 20)},
 }
 
