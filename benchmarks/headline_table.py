@@ -56,7 +56,8 @@ ROWS = [  # (label, paths under --runs: the first that exists)
     (f"RHEA, tuned, with the value, horizon {h}", (f"{VALUE}-h{h}-seed0",)) for h in (5, 10, 20)] + [
     (f"RHEA, tuned, each action held {r} model step{'s' if r > 1 else ''}", (f"headline/repeat{r}-random",))
     for r in (1, 3)]
-VALUED = {ROWS[0][0]: True, ROWS[1][0]: True, ROWS[2][0]: True, ROWS[3][0]: False}  # rows that must (not) plan with the value
+# rows that must (not) plan with the value
+VALUED = {ROWS[0][0]: True, ROWS[1][0]: True, ROWS[2][0]: True, ROWS[3][0]: False}
 SWEEPS = {  # legend -> {horizon: row label}
     "the thesis's best RHEA": {h: f"RHEA, thesis's best, horizon {h}" for h in (5, 15, 20, 30)}
     | {10: "RHEA, the thesis's best parameters"},
