@@ -33,13 +33,15 @@ from worldplan.training.figures import save_figure
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = ROOT / "src" / "worldplan" / "pretrained"
 VALUE = "value/rhea-value0.1"
+SHIPPED_ROW = "RHEA, tuned (NTBEA), with the learned value (w 0.1)"
+BEFORE_ROW = "RHEA, tuned, with the learned value (w 0.1), the model shipped before"
+VALUE_ROW = "RHEA, tuned, with the learned value (w 0.1)"  # model1's value study
+NO_VALUE_ROW = "RHEA, tuned, without the value (w 0)"
 ROWS = [  # (label, paths under --runs: the first that exists)
-    ("RHEA, tuned (NTBEA), with the learned value (w 0.1)",
-     ("headline/rhea-tuned-random", "road8/road8-rhea-seed0", "road8/rhea-seed0-run")),
-    ("RHEA, tuned, with the learned value (w 0.1), the model shipped before",
-     ("model2/model2-rhea-seed0", "model2/rhea-seed0-run")),
-    ("RHEA, tuned, with the learned value (w 0.1)", (f"{VALUE}-seed0",)),
-    ("RHEA, tuned, without the value (w 0)", ("value/rhea-value0-seed0",)),
+    (SHIPPED_ROW, ("headline/rhea-tuned-random", "road8/road8-rhea-seed0", "road8/rhea-seed0-run")),
+    (BEFORE_ROW, ("model2/model2-rhea-seed0", "model2/rhea-seed0-run")),
+    (VALUE_ROW, (f"{VALUE}-seed0",)),
+    (NO_VALUE_ROW, ("value/rhea-value0-seed0",)),
     ("RMHC, tuned (NTBEA)", ("headline/rmhc-tuned-random",)),
     ("RHEA, thesis preliminary parameters", ("headline/rhea-preliminary-random",)),
     ("RMHC, thesis preliminary parameters", ("headline/rmhc-preliminary-random",)),
@@ -57,11 +59,11 @@ ROWS = [  # (label, paths under --runs: the first that exists)
     (f"RHEA, tuned, each action held {r} model step{'s' if r > 1 else ''}", (f"headline/repeat{r}-random",))
     for r in (1, 3)]
 # rows that must (not) plan with the value
-VALUED = {ROWS[0][0]: True, ROWS[1][0]: True, ROWS[2][0]: True, ROWS[3][0]: False}
+VALUED = {SHIPPED_ROW: True, BEFORE_ROW: True, VALUE_ROW: True, NO_VALUE_ROW: False}
 SWEEPS = {  # legend -> {horizon: row label}
     "the thesis's best RHEA": {h: f"RHEA, thesis's best, horizon {h}" for h in (5, 15, 20, 30)}
     | {10: "RHEA, the thesis's best parameters"},
-    "tuned RHEA with the value": {h: ROWS[2][0] if h == 15 else f"RHEA, tuned, with the value, horizon {h}"
+    "tuned RHEA with the value": {h: VALUE_ROW if h == 15 else f"RHEA, tuned, with the value, horizon {h}"
                                   for h in (5, 10, 15, 20)},
 }
 

@@ -26,7 +26,6 @@ WORK=${WORK:-runs/reward_heads}
 VARIANTS=${VARIANTS:-tile clip3 rw5}
 STAGES=${STAGES:-collect mdrnn test value select}
 SELECT=${SELECT:-20}
-SHIPPED=src/worldplan/pretrained
 MODEL2=benchmarks/models/model2
 VAE=$MODEL2/vae.pt
 mkdir -p "$WORK"
@@ -47,8 +46,7 @@ here=$(.venv/bin/python -c 'from worldplan.planning.precision import resolve; pr
 base=benchmarks/results/model2/select-model2.json   # float32 on the AMD EPYC, 2026-12-16
 if has select && [ "$here" != float32 ]; then
   base="$WORK/select-model2"
-  "$WP" benchmark --trials "$SELECT" --first-seed 8000 --workers 2 --planner rhea --vae "$VAE" \
-    --mdrnn $MODEL2/mdrnn.pt --config $SHIPPED/rhea.toml --out "$base" --no-progress
+  select_drive "$base" "$VAE" $MODEL2/mdrnn.pt
 fi
 for v in $VARIANTS; do
   run="$WORK/$v"
@@ -65,8 +63,7 @@ for v in $VARIANTS; do
       --out "$run/value" --no-progress
   fi
   if has select; then
-    timed "select-$v" "$WP" benchmark --trials "$SELECT" --first-seed 8000 --workers 2 --planner rhea --vae "$VAE" \
-      --mdrnn "$run/value/model.pt" --config $SHIPPED/rhea.toml --out "$WORK/select-$v" --no-progress
+    timed "select-$v" select_drive "$WORK/select-$v" "$VAE" "$run/value/model.pt"
     .venv/bin/python benchmarks/paired.py "$base" "$WORK/select-$v" --save "$WORK/records"
   fi
 done

@@ -34,7 +34,6 @@ VAE_EPOCHS=${VAE_EPOCHS:-4}
 WORK=${WORK:-runs/road_gain$GAIN}
 STAGES=${STAGES:-vae mdrnn test value select}
 SELECT=${SELECT:-20}
-SHIPPED=src/worldplan/pretrained
 for dir in "$DATA" "$ROUND1"; do
   [ -d "$dir" ] || { echo "dataset $dir is missing: see the head of $0 for the commands that make it" >&2; exit 2; }
 done
@@ -57,8 +56,7 @@ if has value && [ ! -f "$WORK/value/eval.json" ]; then
     --set value.gamma=0.99 --out "$WORK/value" --no-progress
 fi
 if has select; then
-  timed select "$WP" benchmark --trials "$SELECT" --first-seed 8000 --workers 2 --planner rhea --vae "$WORK/vae/model.pt" \
-    --mdrnn "$WORK/value/model.pt" --config $SHIPPED/rhea.toml --out "$WORK/select-road$GAIN" --no-progress
+  timed select select_drive "$WORK/select-road$GAIN" "$WORK/vae/model.pt" "$WORK/value/model.pt"
   for base in benchmarks/results/model2/select-model2-round1.json benchmarks/results/model2/select-model2.json; do
     .venv/bin/python benchmarks/paired.py "$base" "$WORK/select-road$GAIN" --save "$WORK/records"
   done

@@ -105,8 +105,7 @@ select_with() {  # select_with NAME KEY=VALUE[+KEY=VALUE...]: stage 7's drive wi
   local sets=() keys=() one
   IFS=+ read -ra keys <<< "$2"
   for one in "${keys[@]}"; do sets+=(--set "$one"); done
-  timed "$1" "$WP" benchmark --trials "$SELECT" --first-seed 8000 --workers 2 --planner rhea --vae "$VAE" \
-    --mdrnn "$MDRNN" --config $SHIPPED/rhea.toml "${sets[@]}" --out "$WORK/select-$1" --no-progress
+  timed "$1" select_drive "$WORK/select-$1" "$VAE" "$MDRNN" "${sets[@]}"
   .venv/bin/python benchmarks/paired.py "$base" "$WORK/select-$1" --save "$WORK/records"
 }
 if has gas; then

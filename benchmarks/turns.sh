@@ -32,7 +32,6 @@ ROAD8=benchmarks/models/road8
 WORK=${WORK:-runs/turns}
 STAGES=${STAGES:-collect mdrnn test value select}
 SELECT=${SELECT:-20}
-SHIPPED=src/worldplan/pretrained
 mkdir -p "$WORK"
 source benchmarks/stages.sh   # has, timed
 
@@ -53,8 +52,7 @@ if has value && [ ! -f "$WORK/value/eval.json" ]; then
     --set value.gamma=0.99 --out "$WORK/value" --no-progress
 fi
 if has select; then
-  timed select "$WP" benchmark --trials "$SELECT" --first-seed 8000 --workers 2 --planner rhea --vae $ROAD8/vae.pt \
-    --mdrnn "$WORK/value/model.pt" --config $SHIPPED/rhea.toml --out "$WORK/select-turns" --no-progress
+  timed select select_drive "$WORK/select-turns" $ROAD8/vae.pt "$WORK/value/model.pt"
   for base in benchmarks/results/road8/select-road8.json benchmarks/results/model2/select-model2.json; do
     .venv/bin/python benchmarks/paired.py "$base" "$WORK/select-turns" --save "$WORK/records"
   done

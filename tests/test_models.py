@@ -252,6 +252,7 @@ def test_a_road_gain_vae_encodes_and_reconstructs_the_stretched_frame_and_keeps_
     x = _striped_frame()
     assert torch.equal(vae.target(x), stretch_road(x, 8.0)) and torch.equal(raw.target(x), x)
     assert torch.allclose(vae.encode(x)[0], raw.encode(stretch_road(x, 8.0))[0])
+    assert torch.equal(vae.encode(vae.target(x), seen=True)[0], vae.encode(x)[0])  # stretched once in training
     save_model(tmp_path / "v.pt", vae)
     loaded = load_model(tmp_path / "v.pt", "vae")
     assert loaded.road_gain == 8.0 and loaded.arch() == {"n_z": 8, "road_gain": 8.0}

@@ -66,18 +66,20 @@ class ConvVAE(nn.Module):
         """Frames x (B, 3, 64, 64) in [0, 1] -> what the VAE sees of them and reconstructs (same shape)."""
         return stretch_road(x, self.road_gain)
 
-    def encode(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """x: (B, 3, 64, 64) in [0, 1], raw frames -> mu, logvar: (B, N_z)."""
-        h = self.encoder(self.target(x))
+    def encode(self, x: torch.Tensor, seen: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+        """x: (B, 3, 64, 64) in [0, 1], raw frames (with ``seen``: already :meth:`target`'s) ->
+        mu, logvar: (B, N_z)."""
+        h = self.encoder(x if seen else self.target(x))
         return self.to_mu(h), self.to_logvar(h)
 
     def decode(self, z: torch.Tensor) -> torch.Tensor:
         """z: (B, N_z) -> reconstruction (B, 3, 64, 64) in [0, 1], of :meth:`target`'s frames."""
         return self.decoder(self.from_z(z).view(-1, 1024, 1, 1))
 
-    def forward(self, x: torch.Tensor, generator: torch.Generator | None = None):
-        """Reparameterised pass: returns (reconstruction, mu, logvar)."""
-        mu, logvar = self.encode(x)
+    def forward(self, x: torch.Tensor, generator: torch.Generator | None = None, seen: bool = False):
+        """Reparameterised pass over frames x (raw, or with ``seen`` :meth:`target`'s, as
+        :meth:`encode` takes them): returns (reconstruction, mu, logvar)."""
+        mu, logvar = self.encode(x, seen)
         # Noise comes from the generator's device (the CPU in training), so runs on CPU and GPU draw alike.
         device = generator.device if generator is not None else mu.device
         eps = torch.randn(mu.shape, generator=generator, dtype=mu.dtype, device=device).to(mu.device)

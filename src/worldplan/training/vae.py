@@ -47,8 +47,9 @@ class VaeObjective:
 
     def loss(self, model: ConvVAE, batch) -> dict[str, torch.Tensor]:
         x, generator = batch
-        recon, mu, logvar = model(x, generator=generator)
-        loss, mse, kl = objective(recon, model.target(x), mu, logvar, self.vae)
+        seen = model.target(x)  # stretched once, for the encoder and as the loss target
+        recon, mu, logvar = model(seen, generator=generator, seen=True)
+        loss, mse, kl = objective(recon, seen, mu, logvar, self.vae)
         return {"loss": loss, "mse": mse / PIXELS, "kl": kl}
 
     @torch.no_grad()
@@ -72,8 +73,9 @@ def evaluate_vae(model: ConvVAE, frames: torch.Tensor, vae: VaeConfig | None = N
     device = model_device(model)
     for start in range(0, len(frames), batch_size):
         x = to_input(frames[start:start + batch_size]).to(device)
-        mu, logvar = model.encode(x)
-        loss, mse, kl = objective(model.decode(mu), model.target(x), mu, logvar, vae)
+        seen = model.target(x)
+        mu, logvar = model.encode(seen, seen=True)
+        loss, mse, kl = objective(model.decode(mu), seen, mu, logvar, vae)
         for key, value in (("loss", loss), ("mse", mse / PIXELS), ("kl", kl)):
             sums[key] += float(value) * len(x)
     return {k: v / len(frames) for k, v in sums.items()}
@@ -83,10 +85,10 @@ def evaluate_vae(model: ConvVAE, frames: torch.Tensor, vae: VaeConfig | None = N
 def reconstruction_figure(model: ConvVAE, frames: torch.Tensor, path: Path, n: int = 10) -> Path:
     picks = torch.linspace(0, len(frames) - 1, min(n, len(frames))).long()
     x = to_input(frames[picks])
-    seen = to_frames(model.target(x))
-    recon = model.decode_frames(model.encode(x)[0])
+    seen = model.target(x)
+    recon = model.decode_frames(model.encode(seen, seen=True)[0])
     label = "real" if model.road_gain == 1.0 else f"road x{model.road_gain:g}"
-    return image_rows([seen, recon], [label, "VAE"], path, suptitle="test frames and reconstructions")
+    return image_rows([to_frames(seen), recon], [label, "VAE"], path, suptitle="test frames and reconstructions")
 
 
 def train_vae(cfg: Config, data_dirs: list[Path], out: Path, skip_bad: bool = False, progress: bool = True,
