@@ -3,6 +3,9 @@
     python benchmarks/ship_model.py --vae runs/model2/vae/model.pt --mdrnn runs/model2/value/model.pt \\
         --evidence runs/model2/records/rhea-value0.1-seed0-vs-model2-rhea-seed0.json \\
         --card benchmarks/results/model2/card.md --retire benchmarks/models/model1
+    python benchmarks/ship_model.py --vae src/worldplan/pretrained/vae.pt --mdrnn src/worldplan/pretrained/mdrnn.pt \
+        --evidence runs/road8/records/road8-rhea-seed0-vs-road8-brake_cap0.3-seed0.json \
+        --rhea runs/road8/rhea-brake_cap0.3.toml --retire benchmarks/models/road8   # the planner alone
 
 ``--evidence`` is ``benchmarks/paired.py --save``'s comparison: run a is the shipped model, run b
 the candidate (its record lies beside it). The script refuses, with the reason, unless
@@ -18,7 +21,13 @@ the candidate (its record lies beside it). The script refuses, with the reason, 
 - the VAE and MDRNN load as a pair, the MDRNN has the value head ``rhea.toml`` plans with, and
   the weights fit in ``--max-mb`` (30).
 
-Then it copies the shipped weights, card and planner files to ``--retire`` (a new folder, or one
+Where the candidate's weights are the shipped ones byte for byte, only the planner changes (the
+evidence then pairs the shipped model with itself under the new ``--rhea``, which must be given):
+the shipped ``rhea.toml`` goes to ``--retire`` (the folder that keeps these weights; a
+``rhea.toml`` already there must be the same), the new one takes its place, ``CARD.md`` keeps its
+text and gains a section on the new planner's benchmark, and ``card.json`` its numbers.
+
+Otherwise it copies the shipped weights, card and planner files to ``--retire`` (a new folder, or one
 that keeps the shipped weights already, byte for byte; the old records replay from there; a line
 atop the card says when it was retired), and puts the candidate's files in byte for byte, each
 replaced atomically (planning with the shipped files is planning with the benchmarked model);
@@ -101,10 +110,18 @@ def check(args: argparse.Namespace, folder: Path) -> tuple[dict, dict]:
     size = (args.vae.stat().st_size + args.mdrnn.stat().st_size) / 1e6
     if size > args.max_mb:
         raise Refused(f"the weights are {size:.1f} MB, over the {args.max_mb} MB limit")
-    if not args.card.is_file():
-        raise Refused(f"{args.card}: the recipe's card is missing")
+    if not same_weights(args, folder) and not (args.card and args.card.is_file()):
+        raise Refused(f"{args.card or '--card'}: the recipe's card is missing (a new model needs one)")
     if args.retire.resolve() == folder.resolve():
         raise Refused(f"--retire {args.retire} is the shipped folder itself")
+    if same_weights(args, folder):
+        shipped_rhea = folder / "rhea.toml"
+        if args.rhea is None or shipped_rhea.is_file() and args.rhea.read_bytes() == shipped_rhea.read_bytes():
+            raise Refused("these are the shipped weights and the shipped rhea.toml: nothing to ship "
+                          "(a new planner comes with --rhea)")
+        kept = args.retire / "rhea.toml"
+        if kept.is_file() and shipped_rhea.is_file() and kept.read_bytes() != shipped_rhea.read_bytes():
+            raise Refused(f"{kept} already holds other planner parameters: keep the shipped rhea.toml elsewhere")
     held = [n for n in ("vae.pt", "mdrnn.pt", "CARD.md") if (args.retire / n).exists()]
     keeps_it = all((args.retire / n).is_file() and (folder / n).is_file()
                    and sha256(args.retire / n) == sha256(folder / n) for n in ("vae.pt", "mdrnn.pt"))
@@ -114,20 +131,27 @@ def check(args: argparse.Namespace, folder: Path) -> tuple[dict, dict]:
     return result, candidate
 
 
-def benchmark_section(result: dict, candidate: dict) -> str:
+def same_weights(args: argparse.Namespace, folder: Path) -> bool:
+    """The candidate's VAE and MDRNN are the shipped files byte for byte (only the planner changes)."""
+    return all((folder / name).is_file() and sha256(folder / name) == sha256(given)
+               for name, given in (("vae.pt", args.vae), ("mdrnn.pt", args.mdrnn)))
+
+
+def benchmark_section(result: dict, candidate: dict, title: str = SECTION, before: str = "the model shipped before",
+                      labels: tuple[str, str] = ("shipped before", "this model"), intro: str = "") -> str:
     a, b = result["a_summary"], result["b_summary"]
     seeds = sorted(t["seed"] for t in candidate["trials"])
     rows = ["| model | mean +- std | median | < 100 | still > 100 steps | ms / decision |",
             "| --- | --- | ---: | ---: | ---: | ---: |"]
-    for name, s in ((result["a"] + " (shipped before)", a), (result["b"] + " (this model)", b)):
+    for name, s in ((f"{result['a']} ({labels[0]})", a), (f"{result['b']} ({labels[1]})", b)):
         rows.append(f"| {name} | {s['mean']:.1f} +- {s['std']:.1f} | {s['median']:.1f} | {s['below_100']} | "
                     f"{s['still_over_100']} | {s['ms_per_decision']:.1f} |")
     driven = driving_table([(result["a"], a), (result["b"], b)])
     rows += [""] + driven if driven else []
-    return f"""{SECTION}
+    return f"""{title}
 
-The tuned RHEA (`rhea.toml`) on {result['tracks']} random tracks (seeds {seeds[0]}..{seeds[-1]}), paired with
-the model shipped before (the ms per decision are each run's own, on its own machine):
+{intro}The tuned RHEA (`rhea.toml`) on {result['tracks']} random tracks (seeds {seeds[0]}..{seeds[-1]}), paired with
+{before} (the ms per decision are each run's own, on its own machine):
 
 {chr(10).join(rows)}
 
@@ -146,6 +170,34 @@ def _install(folder: Path, name: str, source: Path | None = None, text: str | No
     else:
         partial.write_text(text)
     os.replace(partial, folder / name)
+
+
+def _facts(result: dict) -> dict:
+    """The evidence's numbers that card.json keeps."""
+    kept = ("a", "b", "tracks", "difference_mean", "difference_se", "difference_median", "b_higher")
+    return {k: result[k] for k in kept} | {"mean": result["b_summary"]["mean"], "std": result["b_summary"]["std"]}
+
+
+def ship_planner(args: argparse.Namespace, folder: Path, result: dict, candidate: dict) -> None:
+    """The shipped weights stay; the shipped rhea.toml goes to --retire and --rhea replaces it."""
+    args.retire.mkdir(parents=True, exist_ok=True)
+    if (folder / "rhea.toml").is_file():
+        shutil.copy2(folder / "rhea.toml", args.retire / "rhea.toml")
+    _install(folder, "rhea.toml", args.rhea)
+    today = date.today().isoformat()
+    intro = (f"The same weights, planning with `{args.rhea}` (now `rhea.toml`) instead of the parameters "
+             f"kept in `{args.retire / 'rhea.toml'}`. ")
+    section = benchmark_section(result, candidate, f"## Benchmark: the planner shipped since {today}",
+                                "the same weights with the planner shipped before",
+                                ("the planner shipped before", "this planner"), intro)
+    card = (folder / "CARD.md").read_text().rstrip("\n") + "\n\n" + section
+    _install(folder, "CARD.md", text=card)
+    facts = json.loads((folder / "card.json").read_text()) if (folder / "card.json").is_file() else {}
+    facts["planner"] = {"since": today, "shipped_as": str(args.rhea), "retired_to": str(args.retire / "rhea.toml"),
+                        "benchmark": _facts(result)}
+    _install(folder, "card.json", text=json.dumps(facts, indent=1) + "\n")
+    print(section)
+    print(f"shipped the planner {args.rhea} as {folder / 'rhea.toml'}; the one before is in {args.retire}")
 
 
 def ship(args: argparse.Namespace, folder: Path, result: dict, candidate: dict) -> None:
@@ -170,9 +222,7 @@ def ship(args: argparse.Namespace, folder: Path, result: dict, candidate: dict) 
              for name in ("vae.pt", "mdrnn.pt")}
     facts = {"name": args.name or args.card.parent.name, "files": files,
              "trained_as": {"vae": str(args.vae), "mdrnn": str(args.mdrnn)},
-             "benchmark": {k: result[k] for k in ("a", "b", "tracks", "difference_mean", "difference_se",
-                                                  "difference_median", "b_higher")}
-             | {"mean": result["b_summary"]["mean"], "std": result["b_summary"]["std"]},
+             "benchmark": _facts(result),
              "retired_to": str(args.retire)}
     _install(folder, "card.json", text=json.dumps(facts, indent=1) + "\n")
     print(card)
@@ -184,7 +234,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--vae", type=Path, required=True)
     parser.add_argument("--mdrnn", type=Path, required=True, help="the MDRNN with its value head")
     parser.add_argument("--evidence", type=Path, required=True, help="paired.py --save's comparison (JSON)")
-    parser.add_argument("--card", type=Path, required=True, help="the recipe's card (Markdown)")
+    parser.add_argument("--card", type=Path, help="the recipe's card (Markdown; not read where only the planner "
+                                                  "changes)")
     parser.add_argument("--retire", type=Path, required=True, help="where the model shipped before goes")
     parser.add_argument("--name", help="the model's name in card.json, which tables label its runs with "
                                        "(default: the folder of --card)")
@@ -200,7 +251,7 @@ def main(argv: list[str] | None = None) -> None:
         result, candidate = check(args, folder)
     except Refused as err:
         raise SystemExit(f"not shipped: {err}") from None
-    ship(args, folder, result, candidate)
+    (ship_planner if same_weights(args, folder) else ship)(args, folder, result, candidate)
 
 
 if __name__ == "__main__":

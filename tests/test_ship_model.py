@@ -180,3 +180,28 @@ def test_a_missing_card_is_refused_before_anything_moves(setup):
     (root / "card.md").unlink()
     assert "the recipe's card is missing" in ship(root, candidate, evidence(root, candidate, 100, 50.0))
     assert not (root / "retired").exists()
+
+
+def test_a_planner_measured_on_the_shipped_weights_ships_alone_and_the_weights_stay(setup):
+    root, shipped, _ = setup
+    weights = {name: (shipped / name).read_bytes() for name in ("vae.pt", "mdrnn.pt")}
+    capped = root / "rhea-brake.toml"
+    capped.write_text(RHEA + "brake_cap = 0.3\n")
+    same = evidence(root, shipped, 100, 50.0, a_hashes=hashes(shipped), b_hashes=hashes(shipped))
+    assert "nothing to ship" in ship(root, shipped, same, "--rhea", str(shipped / "rhea.toml"))
+    proof = evidence(root, shipped, 100, 50.0, planner=capped, a_hashes=hashes(shipped), b_hashes=hashes(shipped))
+    assert "did not plan with" in ship(root, shipped, proof)  # measured with another planner than rhea.toml
+    (root / "retired").mkdir()
+    (root / "retired" / "rhea.toml").write_text(RHEA + "horizon = 9\n")
+    assert "already holds other planner parameters" in ship(root, shipped, proof, "--rhea", str(capped))
+    (root / "retired" / "rhea.toml").unlink()
+    (root / "card.md").unlink()  # a planner alone needs no recipe card
+    assert ship(root, shipped, proof, "--rhea", str(capped)) is None
+    assert {name: (shipped / name).read_bytes() for name in ("vae.pt", "mdrnn.pt")} == weights
+    assert (shipped / "rhea.toml").read_text() == capped.read_text()
+    assert (root / "retired" / "rhea.toml").read_text() == RHEA
+    assert sorted(p.name for p in (root / "retired").iterdir()) == ["rhea.toml"]  # the weights are not retired
+    card = (shipped / "CARD.md").read_text()
+    assert card.startswith("# the old model") and "## Benchmark: the planner shipped since" in card and "+50.0" in card
+    facts = json.loads((shipped / "card.json").read_text())
+    assert facts["planner"]["benchmark"]["tracks"] == 100 and facts["planner"]["shipped_as"] == str(capped)
