@@ -33,12 +33,14 @@ from worldplan.training.figures import save_figure
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = ROOT / "src" / "worldplan" / "pretrained"
 VALUE = "value/rhea-value0.1"
-SHIPPED_ROW = "RHEA, tuned (NTBEA), with the learned value (w 0.1)"
+SHIPPED_ROW = "RHEA, tuned (NTBEA), with the learned value (w 0.1), brake capped at 0.3"
+UNCAPPED_ROW = "RHEA, tuned, with the learned value (w 0.1), brake up to 1 (the planner shipped before)"
 BEFORE_ROW = "RHEA, tuned, with the learned value (w 0.1), the model shipped before"
 VALUE_ROW = "RHEA, tuned, with the learned value (w 0.1)"  # model1's value study
 NO_VALUE_ROW = "RHEA, tuned, without the value (w 0)"
 ROWS = [  # (label, paths under --runs: the first that exists)
-    (SHIPPED_ROW, ("headline/rhea-tuned-random", "road8/road8-rhea-seed0", "road8/rhea-seed0-run")),
+    (SHIPPED_ROW, ("headline/rhea-tuned-random", "road8/road8-brake_cap0.3-seed0", "road8/brake_cap0.3-run")),
+    (UNCAPPED_ROW, ("road8/road8-rhea-seed0", "road8/rhea-seed0-run")),
     (BEFORE_ROW, ("model2/model2-rhea-seed0", "model2/rhea-seed0-run")),
     (VALUE_ROW, (f"{VALUE}-seed0",)),
     (NO_VALUE_ROW, ("value/rhea-value0-seed0",)),
@@ -59,7 +61,7 @@ ROWS = [  # (label, paths under --runs: the first that exists)
     (f"RHEA, tuned, each action held {r} model step{'s' if r > 1 else ''}", (f"headline/repeat{r}-random",))
     for r in (1, 3)]
 # rows that must (not) plan with the value
-VALUED = {SHIPPED_ROW: True, BEFORE_ROW: True, VALUE_ROW: True, NO_VALUE_ROW: False}
+VALUED = {SHIPPED_ROW: True, UNCAPPED_ROW: True, BEFORE_ROW: True, VALUE_ROW: True, NO_VALUE_ROW: False}
 SWEEPS = {  # legend -> {horizon: row label}
     "the thesis's best RHEA": {h: f"RHEA, thesis's best, horizon {h}" for h in (5, 15, 20, 30)}
     | {10: "RHEA, the thesis's best parameters"},

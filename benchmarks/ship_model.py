@@ -156,7 +156,7 @@ def benchmark_section(result: dict, candidate: dict, title: str = SECTION, befor
 {chr(10).join(rows)}
 
 Paired difference {result['difference_mean']:+.1f} +- {result['difference_se']:.1f} (standard error),
-median {result['difference_median']:+.1f}; this model scored higher on {result['b_higher']} of
+median {result["difference_median"]:+.1f}; {labels[1]} scored higher on {result['b_higher']} of
 {result['tracks']} tracks. Records: `{result['b']}.json` and `{result['a']}.json`, the comparison
 `{result['a']}-vs-{result['b']}.json`.
 """

@@ -137,12 +137,16 @@ def test_round_zero_is_taken_from_a_record_of_the_same_model_and_planner_and_ref
         assert reason in capsys.readouterr().err and not list(fresh.iterdir())  # nothing written
 
 
-def test_the_refinement_config_of_model2_plans_with_the_shipped_planner():
+@pytest.mark.parametrize("refinement, planner", [
+    ("refine_road8.toml", "src/worldplan/pretrained/rhea.toml"),  # the shipped planner
+    ("refine_model2.toml", "benchmarks/models/road8/rhea.toml"),  # the one shipped when model2's round 1 drove
+])
+def test_the_refinement_configs_plan_with_the_planner_shipped_at_their_time(refinement, planner):
     from pathlib import Path
 
     from worldplan.config import load_config
 
     root = Path(__file__).parents[1]
-    refine = load_config(None, root / "benchmarks/refine_model2.toml", [])
-    assert refine.planner == load_config(base_file=root / "src/worldplan/pretrained/rhea.toml").planner
+    refine = load_config(None, root / "benchmarks" / refinement, [])
+    assert refine.planner == load_config(base_file=root / planner).planner
     assert (refine.iterate.benchmark_trials, refine.iterate.benchmark_seed) == (20, 8000)  # the selection tracks
