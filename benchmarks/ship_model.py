@@ -3,9 +3,9 @@
     python benchmarks/ship_model.py --vae runs/model2/vae/model.pt --mdrnn runs/model2/value/model.pt \\
         --evidence runs/model2/records/rhea-value0.1-seed0-vs-model2-rhea-seed0.json \\
         --card benchmarks/results/model2/card.md --retire benchmarks/models/model1
-    python benchmarks/ship_model.py --vae src/worldplan/pretrained/vae.pt --mdrnn src/worldplan/pretrained/mdrnn.pt \
-        --evidence runs/road8/records/road8-rhea-seed0-vs-road8-brake_cap0.3-seed0.json \
-        --rhea runs/road8/rhea-brake_cap0.3.toml --retire benchmarks/models/road8   # the planner alone
+    python benchmarks/ship_model.py --vae src/worldplan/pretrained/vae.pt --mdrnn src/worldplan/pretrained/mdrnn.pt \\
+        --evidence benchmarks/results/road8/road8-rhea-seed0-vs-road8-brake_cap0.3-seed0.json \\
+        --rhea benchmarks/results/road8/rhea-brake_cap0.3.toml --retire benchmarks/models/road8   # the planner alone
 
 ``--evidence`` is ``benchmarks/paired.py --save``'s comparison: run a is the shipped model, run b
 the candidate (its record lies beside it). The script refuses, with the reason, unless
