@@ -59,8 +59,9 @@ class Refused(Exception):
     """A check failed: nothing was written."""
 
 
-def check(args: argparse.Namespace, folder: Path) -> tuple[dict, dict]:
-    """(the paired comparison, the candidate's record), or Refused saying what is wrong."""
+def check(args: argparse.Namespace, folder: Path) -> tuple[dict, dict, bool]:
+    """(the paired comparison, the candidate's record, whether only the planner changes: the
+    candidate's weights are the shipped files), or Refused saying what is wrong."""
     try:
         result = json.loads(args.evidence.read_text())
         candidate = load_run(args.evidence.parent / f"{result['b']}.json")
@@ -110,11 +111,12 @@ def check(args: argparse.Namespace, folder: Path) -> tuple[dict, dict]:
     size = (args.vae.stat().st_size + args.mdrnn.stat().st_size) / 1e6
     if size > args.max_mb:
         raise Refused(f"the weights are {size:.1f} MB, over the {args.max_mb} MB limit")
-    if not same_weights(args, folder) and not (args.card and args.card.is_file()):
+    planner_only = same_weights(args, folder)
+    if not planner_only and not (args.card and args.card.is_file()):
         raise Refused(f"{args.card or '--card'}: the recipe's card is missing (a new model needs one)")
     if args.retire.resolve() == folder.resolve():
         raise Refused(f"--retire {args.retire} is the shipped folder itself")
-    if same_weights(args, folder):
+    if planner_only:
         shipped_rhea = folder / "rhea.toml"
         if args.rhea is None or shipped_rhea.is_file() and args.rhea.read_bytes() == shipped_rhea.read_bytes():
             raise Refused("these are the shipped weights and the shipped rhea.toml: nothing to ship "
@@ -128,7 +130,7 @@ def check(args: argparse.Namespace, folder: Path) -> tuple[dict, dict]:
     if held and not keeps_it:
         raise Refused(f"{args.retire} already holds {', '.join(held)}: retire the shipped model to a new folder "
                       f"(or to one that keeps its very weights)")
-    return result, candidate
+    return result, candidate, planner_only
 
 
 def same_weights(args: argparse.Namespace, folder: Path) -> bool:
@@ -248,10 +250,10 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     folder = args.folder.resolve()
     try:
-        result, candidate = check(args, folder)
+        result, candidate, planner_only = check(args, folder)
     except Refused as err:
         raise SystemExit(f"not shipped: {err}") from None
-    (ship_planner if same_weights(args, folder) else ship)(args, folder, result, candidate)
+    (ship_planner if planner_only else ship)(args, folder, result, candidate)
 
 
 if __name__ == "__main__":
