@@ -94,3 +94,27 @@ def test_every_subcommand_has_help(command, capsys):
     assert exit_.value.code == 0
     out = capsys.readouterr().out
     assert "--preset" in out and "--set" in out
+
+
+def test_a_config_file_includes_others_first_and_its_own_tables_win(tmp_path):
+    (tmp_path / "planners").mkdir()
+    (tmp_path / "planners" / "mine.toml").write_text("[planner]\nhorizon = 7\npopulation = 9\n")
+    (tmp_path / "collect.toml").write_text("[collect]\nseed = 3\n")
+    recipe = tmp_path / "recipe.toml"
+    recipe.write_text('include = ["planners/mine.toml", "collect.toml"]\n[planner]\npopulation = 4\n')
+    cfg = load_config("tiny", recipe, ["planner.horizon=8"])
+    assert (cfg.planner.horizon, cfg.planner.population, cfg.collect.seed) == (8, 4, 3)
+    assert load_config(config_file=recipe).planner.horizon == 7  # relative to the including file
+
+
+@pytest.mark.parametrize("text, message", [
+    ('include = ["gone.toml"]\n', "gone.toml' does not exist (included by"),
+    ('include = ["loop.toml"]\n', "includes itself ("),
+    ('include = "other.toml"\n', "include must be a list of file names"),
+])
+def test_a_bad_include_is_a_one_line_error_naming_the_file(tmp_path, text, message):
+    path = tmp_path / "loop.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as err:
+        load_config(config_file=path)
+    assert message in str(err.value) and "\n" not in str(err.value)

@@ -480,11 +480,29 @@ def _read_toml(text: str, source: str) -> dict[str, Any]:
         raise ConfigError(f"{source}: not valid TOML ({err})") from None
 
 
+def _apply_config_file(cfg: Config, path: Path, including: tuple[Path, ...]) -> None:
+    """Overlay a config file onto ``cfg``: first the files its top-level ``include = [...]`` names
+    (paths relative to it, in order; e.g. the planner parameters a recipe plans with), then its own
+    tables."""
+    if not path.is_file():
+        where = f" (included by {str(including[-1])!r})" if including else ""
+        raise ConfigError(f"config file {str(path)!r} does not exist{where}")
+    if path.resolve() in {p.resolve() for p in including}:
+        raise ConfigError(f"{path}: includes itself ({' -> '.join(map(str, (*including, path)))})")
+    table = _read_toml(path.read_text(), str(path))
+    includes = table.pop("include", [])
+    if not (isinstance(includes, list) and all(isinstance(i, str) for i in includes)):
+        raise ConfigError(f"{path}: include must be a list of file names, e.g. include = [\"rhea.toml\"]")
+    for name in includes:
+        _apply_config_file(cfg, path.parent / name, (*including, path))
+    apply_table(cfg, table, str(path))
+
+
 def load_config(preset: str | None = None, config_file: str | Path | None = None,
                 overrides: list[str] | tuple[str, ...] = (), base_file: str | Path | None = None) -> Config:
     """Resolve a Config from defaults, a named preset, a TOML file and ``key=value`` overrides.
     ``base_file`` (e.g. the tuned planner parameters of the shipped model) goes between the
-    defaults and the preset."""
+    defaults and the preset. A config file may ``include`` others (:func:`_apply_config_file`)."""
     cfg = Config()
     if base_file is not None:
         apply_table(cfg, _read_toml(Path(base_file).read_text(), str(base_file)), str(base_file))
@@ -494,10 +512,7 @@ def load_config(preset: str | None = None, config_file: str | Path | None = None
         text = resources.files("worldplan.presets").joinpath(f"{preset}.toml").read_text()
         apply_table(cfg, _read_toml(text, f"preset {preset}"), f"preset {preset}")
     if config_file is not None:
-        path = Path(config_file)
-        if not path.is_file():
-            raise ConfigError(f"config file {str(path)!r} does not exist")
-        apply_table(cfg, _read_toml(path.read_text(), str(path)), str(path))
+        _apply_config_file(cfg, Path(config_file), ())
     for text in overrides:
         key, value = parse_override(text)
         _apply(cfg, key, value)
