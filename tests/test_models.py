@@ -1,4 +1,5 @@
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -206,8 +207,9 @@ def test_free_bits_floor_the_kl_term_and_weights_change_only_the_fit():
     "*/mdrnn.pt")), ids=lambda p: p.name)
 def test_committed_candidate_models_load_and_plan_with_their_value(folder):
     """The candidate world models kept under benchmarks/models load as a pair (an MDRNN alone
-    with model2's VAE, as its card says) and carry the value head their records were driven with."""
-    vae = folder / "vae.pt" if (folder / "vae.pt").is_file() else folder.parent / "model2" / "vae.pt"
+    with the VAE its card names) and carry the value head their records were driven with."""
+    named = re.search(r"`(benchmarks/models/[\w-]+/vae\.pt)`", (folder / "CARD.md").read_text())
+    vae = folder / "vae.pt" if (folder / "vae.pt").is_file() else folder.parents[2] / named[1]
     vae, mdrnn = load_world_model(vae, folder / "mdrnn.pt")
     assert mdrnn.value_head is not None and (folder / "CARD.md").is_file()
     z = vae.encode_frame(np.zeros((64, 64, 3), np.uint8))
