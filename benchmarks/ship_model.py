@@ -28,7 +28,8 @@ the shipped ``rhea.toml`` goes to ``--retire`` (the folder that keeps these weig
 text and gains a section on the new planner's benchmark, and ``card.json`` its numbers.
 
 Otherwise it copies the shipped weights, card and planner files to ``--retire`` (a new folder, or one
-that keeps the shipped weights already, byte for byte; the old records replay from there; a line
+that keeps the shipped weights already, byte for byte, and no other ``rhea.toml``; the old records
+replay from there; a line
 atop the card says when it was retired), and puts the candidate's files in byte for byte, each
 replaced atomically (planning with the shipped files is planning with the benchmarked model);
 ``CARD.md`` becomes the recipe's card (``--card``, what its training and tests measured) and a
@@ -116,14 +117,13 @@ def check(args: argparse.Namespace, folder: Path) -> tuple[dict, dict, bool]:
         raise Refused(f"{args.card or '--card'}: the recipe's card is missing (a new model needs one)")
     if args.retire.resolve() == folder.resolve():
         raise Refused(f"--retire {args.retire} is the shipped folder itself")
+    shipped_rhea, kept = folder / "rhea.toml", args.retire / "rhea.toml"  # either way the shipped rhea.toml is retired
     if planner_only:
-        shipped_rhea = folder / "rhea.toml"
         if args.rhea is None or shipped_rhea.is_file() and args.rhea.read_bytes() == shipped_rhea.read_bytes():
             raise Refused("these are the shipped weights and the shipped rhea.toml: nothing to ship "
                           "(a new planner comes with --rhea)")
-        kept = args.retire / "rhea.toml"
-        if kept.is_file() and shipped_rhea.is_file() and kept.read_bytes() != shipped_rhea.read_bytes():
-            raise Refused(f"{kept} already holds other planner parameters: keep the shipped rhea.toml elsewhere")
+    if kept.is_file() and shipped_rhea.is_file() and kept.read_bytes() != shipped_rhea.read_bytes():
+        raise Refused(f"{kept} already holds other planner parameters: keep the shipped rhea.toml elsewhere")
     held = [n for n in ("vae.pt", "mdrnn.pt", "CARD.md") if (args.retire / n).exists()]
     keeps_it = all((args.retire / n).is_file() and (folder / n).is_file()
                    and sha256(args.retire / n) == sha256(folder / n) for n in ("vae.pt", "mdrnn.pt"))

@@ -149,6 +149,10 @@ def test_a_folder_that_keeps_the_shipped_weights_already_takes_it(setup):
     (root / "retired" / "CARD.md").write_text("# the old model, kept\n")
     proof = evidence(root, candidate, 100, 50.0)
     assert "the shipped folder itself" in ship(root, candidate, proof, "--retire", str(shipped))
+    (root / "retired" / "rhea.toml").write_text(RHEA + "horizon = 9\n")  # the planner these weights drove before
+    assert "already holds other planner parameters" in ship(root, candidate, evidence(root, candidate, 100, 50.0))
+    assert (root / "retired" / "rhea.toml").read_text() == RHEA + "horizon = 9\n"
+    (root / "retired" / "rhea.toml").unlink()
     assert ship(root, candidate, evidence(root, candidate, 100, 50.0)) is None
     assert (root / "retired" / "CARD.md").read_text().startswith("> Shipped until")
     assert (shipped / "mdrnn.pt").read_bytes() == (candidate / "mdrnn.pt").read_bytes()
