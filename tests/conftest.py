@@ -6,6 +6,15 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 from worldplan.config import load_config  # noqa: E402
 from worldplan.env import make_env  # noqa: E402
+from worldplan.files import release_run_directories  # noqa: E402
+
+
+@pytest.fixture(autouse=True)
+def _one_writer_per_test():
+    """A library call holds its run directory until the command ends (the CLI releases them); a test
+    is one command."""
+    yield
+    release_run_directories()
 
 
 @pytest.fixture
@@ -26,6 +35,7 @@ def tiny_checkpoints(tmp_path_factory):
     """A tiny random-weight VAE and MDRNN on disk: (vae path, mdrnn path), for agent smoke tests."""
     import torch
 
+    from worldplan.files import sha256_file
     from worldplan.models.checkpoint import save_model
     from worldplan.models.mdrnn import MDRNN
     from worldplan.models.vae import ConvVAE
@@ -33,5 +43,5 @@ def tiny_checkpoints(tmp_path_factory):
     root = tmp_path_factory.mktemp("tiny_checkpoints")
     torch.manual_seed(0)
     save_model(root / "vae.pt", ConvVAE(32))
-    save_model(root / "mdrnn.pt", MDRNN(32, 16, 3))
+    save_model(root / "mdrnn.pt", MDRNN(32, 16, 3), meta={"vae_sha256": sha256_file(root / "vae.pt")})
     return root / "vae.pt", root / "mdrnn.pt"

@@ -93,8 +93,11 @@ def test_the_benchmark_records_how_the_car_drove():
     assert drove["longest_still_steps"] >= 30  # braked to a standstill and stood there
     assert meter.speed[0] < 1 < max(meter.speed[:40])
     assert drove["backwards_steps"] == 0 and max(np.abs(meter.angle)) < np.pi / 2  # along the track all the way
-    assert DriveMeter(env).stats() == {"longest_still_steps": 0, "grass_steps": 0, "backwards_steps": 0,
-                                       "road_speed": None, "mean_gas": None, "brake_pct": None,
+    _, n_tiles = env.tiles
+    assert len(drove["missed_tiles"]) == n_tiles - env.tiles[0] > 0 and 0 not in drove["missed_tiles"]
+    assert drove["missed_tiles"] == sorted(drove["missed_tiles"]) and max(drove["missed_tiles"]) < n_tiles
+    assert DriveMeter(env).stats() == {"missed_tiles": None, "longest_still_steps": 0, "grass_steps": 0,
+                                       "backwards_steps": 0, "road_speed": None, "mean_gas": None, "brake_pct": None,
                                        "reversals_per_100": None}
 
 

@@ -56,6 +56,13 @@ def test_mdrnn_beats_both_baselines_on_test_data(world):
     assert result["vae"]["test_mse"] < 0.02
 
 
+def test_a_trained_mdrnn_records_the_vae_its_data_was_encoded_with(world):
+    from worldplan.files import sha256_file
+    from worldplan.models.checkpoint import partner_vae
+
+    assert partner_vae(world / "mdrnn/model.pt") == sha256_file(world / "vae/model.pt")
+
+
 def test_training_reduces_the_loss(world):
     for run in ("vae", "mdrnn"):
         history = torch.load(world / run / STATE_FILE, weights_only=True)["history"]

@@ -27,6 +27,7 @@ from worldplan.config import (
     preset_names,
 )
 from worldplan.data.episode import EpisodeFileError
+from worldplan.files import RunDirectoryBusy, release_run_directories
 from worldplan.models.checkpoint import CheckpointError
 from worldplan.training.loop import TrainingError
 
@@ -577,6 +578,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--config", type=Path, metavar="FILE", help="TOML file applied after the preset")
         p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
                        help="override one key, e.g. --set collect.max_steps=200 (repeatable)")
+        p.add_argument("--accept-vae", action="store_true",
+                       help="use an MDRNN with a VAE other than the one its data was encoded with (refused otherwise)")
         command.add_arguments(p)
         p.set_defaults(run=command.run, flags=command.flags, uses_model=command.uses_model)
     return parser
@@ -612,6 +615,22 @@ def _choose_model(args: argparse.Namespace, cfg: Config, flags: list[str]) -> Co
     return load_config(args.preset, args.config, [*args.overrides, *flags], base_file=tuned)
 
 
+def _check_partners(args: argparse.Namespace, cfg: Config) -> None:
+    """Every VAE and MDRNN a command pairs (--vae with --mdrnn, and the collecting agent's) must be
+    the VAE that MDRNN's data was encoded with, unless --accept-vae; one line before any work."""
+    from worldplan.models.checkpoint import check_partner
+
+    pairs = [(getattr(args, "vae", None), getattr(args, "mdrnn", None))]
+    if cfg.collect.agent_vae and cfg.collect.agent_mdrnn and args.command == "collect":
+        pairs.append((cfg.collect.agent_vae, cfg.collect.agent_mdrnn))
+    for vae, mdrnn in pairs:
+        if vae is None or mdrnn is None or args.accept_vae:
+            continue
+        warning = check_partner(vae, mdrnn)
+        if warning:
+            print(f"warning: {warning}", file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     flags = [f"{key}={getattr(args, name)!r}" if isinstance(getattr(args, name), str)
@@ -621,11 +640,12 @@ def main(argv: list[str] | None = None) -> int:
         cfg = load_config(args.preset, args.config, [*args.overrides, *flags])
         if args.uses_model and not getattr(args, "replay", None) and not getattr(args, "compare", None):
             cfg = _choose_model(args, cfg, flags)
+        _check_partners(args, cfg)
         return args.run(args, cfg)
     except ConfigError as err:
         print(f"worldplan {args.command}: config error: {err}", file=sys.stderr)
         return 2
-    except (FileNotFoundError, EpisodeFileError, CheckpointError, TrainingError) as err:
+    except (FileNotFoundError, EpisodeFileError, CheckpointError, TrainingError, RunDirectoryBusy) as err:
         print(f"worldplan {args.command}: error: {err}", file=sys.stderr)
         return 2
     except OSError as err:  # --out is a file, a read-only directory, a full disk
@@ -637,6 +657,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\nworldplan {args.command}: interrupted; finished work is kept, run the same command "
               f"to continue", file=sys.stderr)
         return 130
+    finally:
+        release_run_directories()
 
 
 if __name__ == "__main__":

@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import errno
 import math
+import os
 import tomllib
 import typing
 from dataclasses import dataclass, field
@@ -21,7 +23,7 @@ from typing import Any
 
 import tomli_w
 
-from worldplan.files import write_atomic
+from worldplan.files import hold_run_directory, write_atomic
 
 POLICY_NAMES = ("brownian", "expert", "noisy_expert", "passive", "agent")
 START_MODES = ("default", "random", "corner", "grass")
@@ -58,7 +60,7 @@ class EnvConfig:
     corner_span: int = param(12, "tiles over which a corner's heading change is measured", low=2)
     corner_lead: int = param(10, "a corner start puts the car this many tiles before the corner", low=1)
     renderer: str = param("fast", "how the road and grass are drawn: 'fast' (vectorised, byte-identical frames) or "
-                                  "gymnasium's own 'stock' code; worldplan benchmark always drives the stock game",
+                                  "gymnasium's own 'stock' code (the same frames, slower)",
                           choices=("fast", "stock"))
 
 
@@ -116,7 +118,7 @@ class ExpertConfig:
 class CollectConfig:
     """Data collection."""
 
-    episodes: int = param(8, "number of episodes the dataset must hold", low=1)
+    episodes: int = param(8, "number of episodes the dataset must hold", low=1, high=1_000_000)
     workers: int = param(2, "worker processes", low=1, high=256)
     seed: int = param(0, "base seed: episode i uses track seed seed + i", low=0)
     max_steps: int = param(1000, "cap on recorded steps per episode", low=1)
@@ -215,9 +217,9 @@ class PlannerConfig:
 
     name: str = param("rhea", "planner", choices=PLANNERS)
     horizon: int = param(10, "plan length in (macro) actions", low=1, high=500)
-    generations: int = param(15, "RHEA/RMHC generations (CEM: iterations) per decision", low=1)
+    generations: int = param(15, "RHEA/RMHC generations (CEM: iterations) per decision", low=1, high=10_000)
     population: int = param(8, "individuals per generation (RMHC: always 1; random shooting: plans = "
-                                "population x generations)", low=1)
+                                "population x generations)", low=1, high=100_000)
     elitism: int = param(1, "best individuals carried unchanged into the next generation", low=0)
     fitness: str = param("total", "sum of predicted rewards, or discounted with gamma", choices=("total", "discounted"))
     gamma: float = param(0.95, "discount for fitness='discounted', and of the value past the horizon", low=0.0,
@@ -246,8 +248,9 @@ class PlannerConfig:
                                       "planning once per action (so the shift buffer keeps the plans' clock; "
                                       "mcts, which plans single steps, holds them as long); false: it plans "
                                       "every frame and plays one frame of each first action")
-    mc_rollouts: int = param(0, "random rollouts past the horizon added to each plan's fitness (0: none)", low=0)
-    mc_length: int = param(5, "length of each Monte Carlo rollout past the horizon", low=1)
+    mc_rollouts: int = param(0, "random rollouts past the horizon added to each plan's fitness (0: none)", low=0,
+                             high=1_000)
+    mc_length: int = param(5, "length of each Monte Carlo rollout past the horizon", low=1, high=1_000)
     temperature: float = param(0.0, "sampling temperature of z in the plans (0: most likely mean, deterministic)",
                                low=0.0)
     precision: str = param("auto", "precision of the LSTM matmul in planning steps (the bulk of the cost); auto: "
@@ -258,7 +261,7 @@ class PlannerConfig:
     cem_elites: int = param(4, "CEM: plans the next sampling distribution is fitted to", low=1)
     mcts_actions: int = param(3, "MCTS: steering values of the discrete action set (times 2 pedal values)",
                               low=2, high=9)
-    mcts_iterations: int = param(60, "MCTS: simulations per decision", low=1)
+    mcts_iterations: int = param(60, "MCTS: simulations per decision", low=1, high=1_000_000)
     mcts_exploration: float = param(1.4, "MCTS: UCB exploration constant", low=0.0)
     seed: int = param(0, "seed of the planner's random generator", low=0)
 
@@ -268,7 +271,7 @@ class TuneConfig:
     """Tuning planner parameters on the planner scenario suite (thesis 5.2)."""
 
     tuner: str = param("ntbea", "ntbea (ours) or optuna (TPE)", choices=("ntbea", "optuna"))
-    evals: int = param(100, "evaluations (each one run of the five planner test cases)", low=1)
+    evals: int = param(100, "evaluations (each one run of the five planner test cases)", low=1, high=100_000)
     k: float = param(2.0, "NTBEA exploration factor", low=0.0)
     epsilon: float = param(0.5, "NTBEA: added to counts in the exploration term", low=1e-6)
     neighbours: int = param(50, "NTBEA neighbours considered per step", low=1)
@@ -281,7 +284,7 @@ class TuneConfig:
 class IterateConfig:
     """The iterative trainer: plan with the current model, collect, retrain, repeat."""
 
-    iterations: int = param(3, "rounds of collect-with-the-agent and retrain", low=1)
+    iterations: int = param(3, "rounds of collect-with-the-agent and retrain", low=1, high=1_000)
     initial_episodes: int = param(50, "Brownian episodes the first model is trained on", low=2)
     episodes_per_iteration: int = param(20, "episodes the agent collects after each round", low=1)
     fine_tune: bool = param(True, "start each round's models from the previous round's weights")
@@ -291,7 +294,7 @@ class IterateConfig:
     keep_margin: float = param(0.0, "refining a trained model (iterate --vae --mdrnn): a round is kept when its "
                                     "mean over the check tracks, paired, beats the best round's by more than this")
     model_test_steps: int = param(150, "steps per scripted scenario in the model tests", low=1)
-    workers: int = param(2, "processes for collection and the benchmark", low=1)
+    workers: int = param(2, "processes for collection and the benchmark", low=1, high=4096)
 
 
 @dataclass
@@ -480,16 +483,35 @@ def _read_toml(text: str, source: str) -> dict[str, Any]:
         raise ConfigError(f"{source}: not valid TOML ({err})") from None
 
 
+def read_config_text(path: Path, included_by: Path | None = None) -> str:
+    """The text of a config file, or a one-line ConfigError in the right words: it does not exist,
+    is a directory, is a symlink loop or a broken symlink, cannot be read, or is not UTF-8 text."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+        return data.decode("utf-8")
+    except IsADirectoryError:
+        reason = "is a directory, not a file"
+    except FileNotFoundError:
+        reason = "is a broken symlink" if path.is_symlink() else "does not exist"
+    except PermissionError:
+        reason = "cannot be read (permission denied)"
+    except UnicodeDecodeError as err:
+        reason = f"is not UTF-8 text (byte {err.start} is 0x{data[err.start]:02x}); TOML files are UTF-8"
+    except OSError as err:
+        reason = "is a symlink loop" if err.errno == errno.ELOOP else f"cannot be read ({err.strerror or err})"
+    where = f" (included by {str(included_by)!r})" if included_by else ""
+    raise ConfigError(f"config file {str(path)!r} {reason}{where}")
+
+
 def _apply_config_file(cfg: Config, path: Path, including: tuple[Path, ...]) -> None:
     """Overlay a config file onto ``cfg``: first the files its top-level ``include = [...]`` names
     (paths relative to it, in order; e.g. the planner parameters a recipe plans with), then its own
     tables."""
-    if not path.is_file():
-        where = f" (included by {str(including[-1])!r})" if including else ""
-        raise ConfigError(f"config file {str(path)!r} does not exist{where}")
+    text = read_config_text(path, including[-1] if including else None)
     if path.resolve() in {p.resolve() for p in including}:
         raise ConfigError(f"{path}: includes itself ({' -> '.join(map(str, (*including, path)))})")
-    table = _read_toml(path.read_text(), str(path))
+    table = _read_toml(text, str(path))
     includes = table.pop("include", [])
     if not (isinstance(includes, list) and all(isinstance(i, str) for i in includes)):
         raise ConfigError(f"{path}: include must be a list of file names, e.g. include = [\"rhea.toml\"]")
@@ -505,7 +527,7 @@ def load_config(preset: str | None = None, config_file: str | Path | None = None
     defaults and the preset. A config file may ``include`` others (:func:`_apply_config_file`)."""
     cfg = Config()
     if base_file is not None:
-        apply_table(cfg, _read_toml(Path(base_file).read_text(), str(base_file)), str(base_file))
+        apply_table(cfg, _read_toml(read_config_text(Path(base_file)), str(base_file)), str(base_file))
     if preset is not None:
         if preset not in preset_names():
             raise ConfigError(f"unknown preset {preset!r}; choose from {', '.join(preset_names())}")
@@ -520,7 +542,66 @@ def load_config(preset: str | None = None, config_file: str | Path | None = None
     return cfg
 
 
+# what one planning step costs at the shipped model's size (512 LSTM units, N_z 64, 5 Gaussians), for
+# the estimates below: a lower bound of the time of one plan's model step on one core (measured: 16 us
+# for 8 plans in float32, 1-2 us in large batches), and the float32 numbers a plan keeps per step
+PLAN_STEP_SECONDS = 1e-6
+PLAN_STEP_FLOATS = 2 * 512 + 64 + 4 * 512 + 3 * 5 * 64
+DECISION_SECONDS_LIMIT = 600.0
+
+
+def planner_budget(p: PlannerConfig) -> dict[str, Any]:
+    """An estimate of one decision's work before it starts: the model steps of all its plans, the
+    plans imagined side by side in one batch (with their Monte Carlo rollouts) and the bytes that
+    batch holds over its steps, with the keys that set each."""
+    steps = p.horizon * p.action_repeat + (p.mc_rollouts * p.mc_length if p.mc_rollouts else 0)
+    rollouts = max(1, p.mc_rollouts)
+    if p.name in ("rhea", "rmhc"):
+        batch, rounds, keys = (1 if p.name == "rmhc" else p.population) * rollouts, p.generations + 1, \
+            ("planner.population", "planner.generations")
+    elif p.name == "random_shooting":
+        batch, rounds, keys = p.population * (p.generations + 1) * rollouts, 1, ("planner.population",
+                                                                                 "planner.generations")
+    elif p.name == "cem":
+        batch, rounds, keys = p.population * rollouts, p.generations, ("planner.population", "planner.generations")
+    elif p.name == "mcts":
+        batch, rounds, keys = rollouts, p.mcts_iterations, ("planner.mcts_iterations", "planner.horizon")
+    else:  # random, nothing: no model steps
+        batch, rounds, keys = 0, 0, ()
+    return {"model_steps": batch * rounds * steps, "batch": batch, "bytes": batch * (steps + 1) * PLAN_STEP_FLOATS * 4,
+            "keys": keys + (("planner.mc_rollouts",) if p.mc_rollouts else ()) + ("planner.horizon",)}
+
+
+def _memory_bytes() -> int | None:
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):  # not offered on this platform
+        return None
+
+
+def check_planner_budget(p: PlannerConfig, memory: int | None = None) -> None:
+    """Refuse, before any work, a planner whose decisions could not finish or fit: over
+    :data:`DECISION_SECONDS_LIMIT` a decision at the fastest measured step, or a batch holding over
+    half of ``memory`` (default: this machine's). The message names the keys and the estimate."""
+    budget = planner_budget(p)
+    values = " x ".join(f"{key} = {_value_of(p, key)}" for key in budget["keys"])
+    seconds = budget["model_steps"] * PLAN_STEP_SECONDS
+    if seconds > DECISION_SECONDS_LIMIT:
+        raise ConfigError(f"{values}: about {budget['model_steps']:.2g} model steps a decision, at least "
+                          f"{seconds / 60:.0f} minutes each (limit {DECISION_SECONDS_LIMIT / 60:.0f}); lower "
+                          f"{budget['keys'][0]}")
+    memory = _memory_bytes() if memory is None else memory
+    if memory and budget["bytes"] > memory / 2:
+        raise ConfigError(f"{values}: {budget['batch']} plans in one batch hold about {budget['bytes'] / 2**30:.1f} "
+                          f"GiB, over half of this machine's {memory / 2**30:.1f} GiB; lower {budget['keys'][0]}")
+
+
+def _value_of(p: PlannerConfig, dotted: str) -> Any:
+    return getattr(p, dotted.split(".")[1])
+
+
 def _check_cross_field(cfg: Config) -> None:
+    check_planner_budget(cfg.planner)
     c = cfg.collect
     uses_agent = c.policy == "agent" or (c.policy == "mixed" and c.mix.get("agent", 0) > 0)
     if uses_agent and not (c.agent_vae and c.agent_mdrnn):
@@ -556,21 +637,39 @@ def first_difference(old: Config, new: Config, sections: tuple[str, ...],
     return None
 
 
-def check_and_write_run_config(directory: Path, cfg: Config, sections: tuple[str, ...],
-                               resumable: tuple[str, ...] = ()) -> None:
-    """Refuse to resume work in ``directory`` under other settings; then write ``config.toml``.
+def _value(cfg: Config, dotted: str) -> Any:
+    section, key = dotted.split(".")
+    return getattr(getattr(cfg, section), key)
 
-    Only ``sections`` are compared; dotted keys in ``resumable`` (e.g. ``collect.episodes``) may
-    change between runs. Raises ConfigError naming the first differing key."""
+
+def check_and_write_run_config(directory: Path, cfg: Config, sections: tuple[str, ...],
+                               resumable: tuple[str, ...] = (), growable: tuple[str, ...] = ()) -> None:
+    """Become the one writer of ``directory`` (:func:`~worldplan.files.hold_run_directory`),
+    refuse to resume work there under other settings, then record them in ``config.toml``.
+
+    ``sections`` define the work and are compared; dotted keys in ``resumable`` (workers, a
+    renderer that draws the same frames) may change; keys in ``growable`` (``benchmark.trials``,
+    ``collect.episodes``) may grow, asking for more of the same work, but not shrink. The file is
+    written when new and rewritten only when a growable key grew, so it always describes the work
+    the directory holds. Raises ConfigError naming the first differing key."""
+    hold_run_directory(directory)
     path = Path(directory) / "config.toml"
     if path.exists():
         try:
             text = path.read_bytes().decode("utf-8")
         except UnicodeDecodeError:
             raise ConfigError(f"{path} is not a text file; move it away, or use another --out") from None
-        differs = first_difference(config_from_toml(text, str(path)), cfg, sections, resumable)
+        old = config_from_toml(text, str(path))
+        differs = first_difference(old, cfg, sections, resumable + growable)
         if differs:
             key, was, now = differs
             raise ConfigError(f"{directory} holds work made with {key} = {was!r}, not {now!r}; use another --out, "
                               f"or the same settings to resume")
+        for key in growable:
+            if _value(cfg, key) < _value(old, key):
+                raise ConfigError(f"{directory} holds work of {key} = {_value(old, key)!r}, not "
+                                  f"{_value(cfg, key)!r}; ask for {_value(old, key)!r} or more to resume it, or "
+                                  f"use another --out")
+        if first_difference(old, cfg, sections, resumable) is None:
+            return  # the same work (only how it is run may differ): the record stands as written
     write_atomic(path, cfg.to_toml().encode())

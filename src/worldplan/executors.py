@@ -325,12 +325,26 @@ class RayPool:
 # ---------------------------------------------------------------------------------------------- choice
 
 
+def check_local_workers(cfg: ExecutorConfig, workers: int, key: str, cores: int | None = None) -> None:
+    """Refuse more local workers (times ``executor.threads``) than this machine has cores, before any
+    start: each holds the game and the models (about 0.4 GB) and beyond the cores each only runs
+    slower. Two workers are always allowed (the default, on any machine); a Ray cluster has its own
+    cores. Raises ConfigError naming ``key``."""
+    cores = cores or os.cpu_count() or 1
+    if cfg.name == "local" and workers * cfg.threads > max(2, cores):
+        raise ConfigError(f"{key} = {workers} with executor.threads = {cfg.threads} asks for {workers * cfg.threads} "
+                          f"cores and about {0.4 * workers:.1f} GB; this machine has {cores} cores: use {key} <= "
+                          f"{max(2, cores) // cfg.threads}, or executor.name = 'ray' for a cluster")
+
+
 @contextmanager
 def worker_pool(cfg: ExecutorConfig, workers: int, setup: Callable | None = None, setup_args: tuple = (),
-                log: Log = print) -> Iterator[LocalPool | RayPool]:
-    """``workers`` workers of the executor ``cfg.name`` ('local' or 'ray'), each set up once."""
+                log: Log = print, key: str = "workers") -> Iterator[LocalPool | RayPool]:
+    """``workers`` workers of the executor ``cfg.name`` ('local' or 'ray'), each set up once; more
+    local workers than cores are refused (:func:`check_local_workers`, ``key`` names the setting)."""
     if workers < 1:
         raise ValueError(f"need at least one worker, got {workers}")
+    check_local_workers(cfg, workers, key)
     if cfg.name == "ray":
         pool: LocalPool | RayPool = RayPool(workers, cfg.retries, cfg.threads, setup, setup_args, cfg.address, log)
     else:

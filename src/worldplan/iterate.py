@@ -48,7 +48,7 @@ def iterate(cfg: Config, out: Path, progress: bool = True, log=print) -> list[di
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     check_and_write_run_config(out, cfg, ("env", "brownian", "vae", "mdrnn", "train_vae", "train_mdrnn", "planner",
-                                          "iterate"), resumable=("iterate.iterations",))
+                                          "iterate"), growable=("iterate.iterations",))
     it = cfg.iterate
     data = [collect_episodes(cfg, out / "data/round_00", it.initial_episodes, cfg.collect.seed, progress,
                      policy="brownian", start="random")]

@@ -35,9 +35,9 @@ from pathlib import Path
 import numpy as np
 
 from worldplan.config import Config, ConfigError, apply_table, check_and_write_run_config, first_difference
-from worldplan.evaluation.benchmark import TRIALS, benchmark, model_hashes, read_trials, stock_game, trial_seeds
+from worldplan.evaluation.benchmark import TRIALS, benchmark, model_hashes, trial_seeds
 from worldplan.evaluation.model_test import run_model_tests
-from worldplan.evaluation.records import RecordError, load_run, save_record
+from worldplan.evaluation.records import RecordError, load_run, read_trials, save_record
 from worldplan.files import JsonLinesWriter, read_json_lines
 from worldplan.iterate import collect_episodes, frames_in
 from worldplan.models.checkpoint import load_model, load_world_model
@@ -96,7 +96,7 @@ def baseline_trials(record: Path, cfg: Config, vae: Path, mdrnn: Path, log=print
         apply_table(recorded, {k: run["config"].get(k, {}) for k in ("env", "planner")}, f"--baseline {record}")
     except ConfigError as err:
         raise ConfigError(f"{err}: the record's settings are not this version's") from None
-    differs = first_difference(recorded, replace(cfg, env=stock_game(cfg.env)), ("env", "planner"),
+    differs = first_difference(recorded, cfg, ("env", "planner"),
                                ignore=("env.renderer",))
     if differs:
         key, was, now = differs
@@ -133,7 +133,7 @@ def refine(cfg: Config, out: Path, vae: Path, mdrnn: Path, data: list[Path], pro
     # a record that cannot stand for round 0 is refused before anything is written
     round0 = baseline_trials(Path(baseline), cfg, vae, mdrnn, log) if baseline is not None and 0 not in done else None
     check_and_write_run_config(out, cfg, ("env", "mdrnn", "train_mdrnn", "value", "train_value", "planner",
-                                          "iterate", "collect"), resumable=("iterate.iterations",))
+                                          "iterate", "collect"), growable=("iterate.iterations",))
     it = cfg.iterate
     best = {"mdrnn": Path(mdrnn), "round": 0}
     data = list(data)

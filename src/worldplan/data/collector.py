@@ -34,8 +34,8 @@ from worldplan.data.episode import (
     validate,
 )
 from worldplan.data.rollout import rollout
-from worldplan.executors import Task, worker_pool
-from worldplan.files import TMP_PREFIX, JsonLinesWriter, write_atomic
+from worldplan.executors import Task, check_local_workers, worker_pool
+from worldplan.files import TMP_PREFIX, JsonLinesWriter, read_json_lines, set_aside_torn_tail, write_atomic
 
 MANIFEST = "manifest.jsonl"
 
@@ -137,17 +137,17 @@ class CollectReport:
         return not self.failures and self.present_before + self.written >= self.requested
 
 
-def _read_manifest(path: Path) -> dict[int, dict]:
+def _read_manifest(path: Path) -> tuple[dict[int, dict], int]:
+    """(the manifest's entries by episode index, its number of lines read): lines cut short by a
+    kill, garbage or an index listed twice make the two differ, and the manifest is rewritten."""
     entries: dict[int, dict] = {}
-    if not path.exists():
-        return entries
-    for line in path.read_text(errors="replace").splitlines():
+    lines = read_json_lines(path)
+    for entry in lines:
         try:
-            entry = json.loads(line)
             entries[int(entry["index"])] = entry
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError):
-            continue  # a line cut short by a kill, or garbage; the file check below restores it
-    return entries
+        except (KeyError, TypeError, ValueError):
+            continue  # garbage; the file check below restores what it should say
+    return entries, len(lines)
 
 
 def reconcile(out: Path) -> tuple[dict[int, dict], list[str]]:
@@ -159,7 +159,8 @@ def reconcile(out: Path) -> tuple[dict[int, dict], list[str]]:
     """
     for tmp in out.glob(f"{TMP_PREFIX}*"):
         tmp.unlink(missing_ok=True)
-    listed = _read_manifest(out / MANIFEST)
+    set_aside_torn_tail(out / MANIFEST)  # a line a kill cut short is kept in manifest.jsonl.torn
+    listed, lines = _read_manifest(out / MANIFEST)
     entries: dict[int, dict] = {}
     set_aside = []
     for path in sorted(out.glob("ep_*.npz")):
@@ -176,7 +177,7 @@ def reconcile(out: Path) -> tuple[dict[int, dict], list[str]]:
             "index": index, "file": path.name, "seed": meta.get("seed"), "policy": meta.get("policy"),
             "start": meta.get("start"), "start_tile": meta.get("start_tile"), "length": meta["length"],
             "score": meta.get("score")}
-    if entries != listed:
+    if entries != listed or lines != len(listed):
         text = "".join(json.dumps(entries[i]) + "\n" for i in sorted(entries))
         write_atomic(out / MANIFEST, text.encode())
     return entries, set_aside
@@ -191,9 +192,10 @@ def collect(cfg: Config, out: Path, progress: bool = True, run_task: TaskFn | No
     ``executor.retries`` times, then reported in ``CollectReport.failures`` with its seed.
     """
     out = Path(out)
+    check_local_workers(cfg.executor, min(cfg.collect.workers, cfg.collect.episodes), "collect.workers")
     out.mkdir(parents=True, exist_ok=True)
     check_and_write_run_config(out, cfg, ("env", "brownian", "expert", "collect"),
-                               resumable=("collect.episodes", "collect.workers", "env.renderer"))
+                               resumable=("collect.workers", "env.renderer"), growable=("collect.episodes",))
     present, set_aside = reconcile(out)
     tasks = [t for t in plan_episodes(cfg) if t.index not in present]
     report = CollectReport(out=out, requested=cfg.collect.episodes,
@@ -209,7 +211,7 @@ def collect(cfg: Config, out: Path, progress: bool = True, run_task: TaskFn | No
     try:
         with JsonLinesWriter(out / MANIFEST) as manifest, \
                 worker_pool(cfg.executor, min(cfg.collect.workers, len(jobs)), _init_worker, (cfg,),
-                            log=bar.write) as pool:
+                            log=bar.write, key="collect.workers") as pool:
             for outcome in pool.map(run_task, jobs):
                 if not outcome.ok:
                     report.failures.append((outcome.task.args[0], outcome.error))

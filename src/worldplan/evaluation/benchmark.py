@@ -3,7 +3,10 @@
 Each finished trial is one JSON line in ``DIR/trials.jsonl`` (seed, score, steps, tiles, ms per
 decision p50/p95, the full config, the git revision, the sha256 of both model files), appended by
 the parent alone, so a killed run loses only the trials in flight and a rerun skips the finished
-ones; a rerun with other model bytes (a retrained file at the same path) is refused. Trials run on
+ones; a rerun with other model bytes (a retrained file at the same path), other tracks or fewer
+trials is refused, and one run at a time writes into a directory. The game is drawn by
+``env.renderer`` (the fast renderer by default: the same frames as gymnasium's own code, which
+``--set env.renderer='stock'`` drives instead). Trials run on
 ``cfg.executor`` (local processes or a Ray cluster); the models travel to each worker once, and
 each plans with ``executor.threads`` threads. A trial that fails after its retries is reported
 and left out; the rerun tries it again.
@@ -21,11 +24,12 @@ import numpy as np
 from matplotlib.figure import Figure
 from tqdm import tqdm
 
-from worldplan.config import Config, ConfigError, EnvConfig, PlannerConfig, check_and_write_run_config
+from worldplan.config import Config, ConfigError, PlannerConfig, check_and_write_run_config
 from worldplan.evaluation.episode import SIMPLE_TRACK_SEED
+from worldplan.evaluation.records import read_trials
 from worldplan.evaluation.workers import model_payload, setup_agent_worker, take_setup_seconds, worker_agent, worker_env
-from worldplan.executors import Task, worker_pool
-from worldplan.files import JsonLinesWriter, read_json_lines, shown_path, write_json_atomic
+from worldplan.executors import Task, check_local_workers, worker_pool
+from worldplan.files import JsonLinesWriter, shown_path, write_json_atomic
 from worldplan.planning.precision import cpu_summary
 from worldplan.training.figures import save_figure
 
@@ -95,8 +99,16 @@ class DriveMeter:
             longest = max(longest, run)
         return longest
 
+    def missed_tiles(self) -> list[int] | None:
+        """The indices of the road tiles the car has not driven so far (tile 0 is the start tile);
+        None before the meter has seen a step."""
+        if not self.actions:
+            return None
+        return [int(i) for i in np.flatnonzero(~self.view.car().tiles_visited)]
+
     def stats(self) -> dict:
-        """The trial record's driving numbers: the longest standstill, the steps on the grass, the
+        """The trial record's driving numbers: the tiles not driven (read when it is called: after
+        the episode, the tiles the car missed), the longest standstill, the steps on the grass, the
         steps on the road heading against the track's direction (more than 90 degrees off the
         road's heading: driving tiles already driven, which pay nothing), the mean speed on the
         road, the mean gas, the share of steps braking and the steering reversals (sign changes of
@@ -105,7 +117,8 @@ class DriveMeter:
         speed, grass = np.array(self.speed, dtype=float), np.array(self.grass, dtype=bool)
         steer_sign = np.sign(actions[:, 0][np.abs(actions[:, 0]) > 0.1])
         drove = len(actions) > 0
-        return {"longest_still_steps": self.longest_still(), "grass_steps": int(grass.sum()),
+        return {"missed_tiles": self.missed_tiles(), "longest_still_steps": self.longest_still(),
+                "grass_steps": int(grass.sum()),
                 "backwards_steps": int(self.wrong_way().sum()),
                 "road_speed": round(float(speed[~grass].mean()), 2) if (~grass).any() else None,
                 "mean_gas": round(float(actions[:, 1].mean()), 4) if drove else None,
@@ -126,28 +139,17 @@ def _trial(cfg: PlannerConfig, index: int, seed: int) -> dict:
     return {"trial": index} | result | meter.stats() | {"precision": agent.model.precision, "cpu": cpu_summary()}
 
 
-def stock_game(env: EnvConfig) -> EnvConfig:
-    """Scores are measured on gymnasium's own rendering code, whatever ``env.renderer`` says (the
-    fast renderer draws the same frames, but a benchmark should not have to take that on trust)."""
-    return replace(env, renderer="stock")
-
-
-def read_trials(path: Path) -> list[dict]:
-    """The finished trials of a ``trials.jsonl``: records with a trial index and a score; other
-    lines (garbage, another tool's records) are skipped."""
-    return [t for t in read_json_lines(path)
-            if isinstance(t.get("trial"), int) and isinstance(t.get("score"), (int, float))
-            and isinstance(t.get("ms_per_decision_p50"), (int, float))]
-
-
 def benchmark(cfg: Config, vae: Path, mdrnn: Path, out: Path, trials: int, tracks: str, workers: int,
               first_seed: int = 0, progress: bool = True) -> tuple[list[dict], list[str]]:
     """Run the missing trials; returns (finished trials sorted by index, failure messages of the
     trials that failed after their retries: a rerun tries them again)."""
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    cfg = replace(cfg, env=stock_game(cfg.env))
-    check_and_write_run_config(out, cfg, ("env", "planner"), resumable=("env.renderer",))  # same frames either way
+    cfg = replace(cfg, benchmark=replace(cfg.benchmark, trials=trials, tracks=tracks, first_seed=first_seed,
+                                         workers=workers))
+    check_local_workers(cfg.executor, min(workers, trials), "benchmark.workers")  # before anything is written
+    # the tracks, the agent and the game define the work; both renderers draw the same frames
+    check_and_write_run_config(out, cfg, ("env", "planner", "benchmark"),
+                               resumable=("env.renderer", "benchmark.workers"), growable=("benchmark.trials",))
     payload = model_payload(vae, mdrnn, cfg.planner)  # the bytes the workers get are the bytes hashed
     hashes = model_hashes(*(model.data for model in payload))
     check_same_models(read_trials(out / TRIALS), hashes, out)
@@ -162,7 +164,7 @@ def benchmark(cfg: Config, vae: Path, mdrnn: Path, out: Path, trials: int, track
         bar = tqdm(total=len(jobs), unit="trial", disable=not progress, desc=f"benchmark -> {out}")
         with JsonLinesWriter(out / TRIALS) as log, \
                 worker_pool(cfg.executor, min(workers, len(jobs)), setup_agent_worker,
-                            (cfg.env, *payload), log=bar.write) as pool:
+                            (cfg.env, *payload), log=bar.write, key="benchmark.workers") as pool:
             scores = [t["score"] for t in read_trials(out / TRIALS)]
             for outcome in pool.map(_trial, jobs):
                 bar.update(1)

@@ -56,4 +56,4 @@ def run_planner_tests(cfg: Config, vae: Path, mdrnn: Path, steps: int = 100, wor
 def planner_test_workers(cfg: Config, vae: Path, mdrnn: Path, workers: int = 2):
     """Workers with the game and the models, for one or many runs of the cases (tuning)."""
     return worker_pool(cfg.executor, min(workers, len(CASES)), setup_agent_worker,
-                       (cfg.env, *model_payload(vae, mdrnn, cfg.planner)))
+                       (cfg.env, *model_payload(vae, mdrnn, cfg.planner)), key="--workers")

@@ -4,6 +4,7 @@ A record is one JSON object: the run's name, its config once, the git revision, 
 and the sha256 of their bytes (where every trial recorded the same), and per track only what a
 table needs (seed, score, tiles, steps, ms per decision, the longest standstill, the steps on the
 grass, the speed on the road, the mean gas, the share of steps braking, the steering reversals,
+the indices of the tiles it missed (since 2026-12-20),
 where the time went). ``load_run`` reads a ``worldplan
 benchmark`` output directory or a record file alike, so every table regenerates from committed
 records without driving.
@@ -20,15 +21,29 @@ from worldplan.files import read_json_lines
 
 TRIAL_FIELDS = ("trial", "seed", "score", "tiles_visited", "track_tiles", "steps", "ms_per_decision_p50",
                 "longest_still_steps", "grass_steps", "backwards_steps", "road_speed", "mean_gas", "brake_pct",
-                "reversals_per_100", "seconds", "precision", "cpu")
+                "reversals_per_100", "missed_tiles", "seconds", "precision", "cpu")
 PEDALS = ("road_speed", "mean_gas", "brake_pct", "reversals_per_100")  # recorded since 2026-12-17
 REQUIRED = ("trial", "seed", "score", "ms_per_decision_p50")  # what every table reads
 MODEL_HASHES = ("vae_sha256", "mdrnn_sha256")
 TIME_PARTS = ("encode", "plan", "sync", "game", "episode")
 
 
-def _complete(trial) -> bool:
-    return isinstance(trial, dict) and all(isinstance(trial.get(k), (int, float)) for k in REQUIRED)
+def complete_trial(trial) -> bool:
+    """Whether a record is a finished trial: every reader of trials counts what this counts."""
+    return isinstance(trial, dict) and isinstance(trial.get("trial"), int) and not isinstance(trial["trial"], bool) \
+        and all(isinstance(trial.get(k), (int, float)) for k in REQUIRED)
+
+
+def read_trials(path: Path) -> list[dict]:
+    """The finished trials of a ``trials.jsonl``, one per trial index (the first, should a file
+    made before run directories were locked hold one twice), in file order; lines that are no
+    finished trial (torn, garbage, another tool's) are skipped."""
+    seen, out = set(), []
+    for trial in read_json_lines(path):
+        if complete_trial(trial) and trial["trial"] not in seen:
+            seen.add(trial["trial"])
+            out.append(trial)
+    return out
 
 
 class RecordError(ValueError):
@@ -56,10 +71,10 @@ def load_run(path: Path | str, name: str | None = None) -> dict:
             raise RecordError(f"{path}: not a benchmark record ({err})") from None
         if not isinstance(record, dict) or not isinstance(record.get("trials"), list) or not record["trials"]:
             raise RecordError(f"{path}: not a benchmark record (no trials)")
-        if not all(_complete(t) for t in record["trials"]):
+        if not all(complete_trial(t) for t in record["trials"]):
             raise RecordError(f"{path}: a trial lacks one of {', '.join(REQUIRED)}")
         return record | {"name": name} if name else record
-    lines = [t for t in read_json_lines(path / "trials.jsonl") if _complete(t)]
+    lines = read_trials(path / "trials.jsonl")
     if not lines:
         raise RecordError(f"{path}: no finished trials")
     trials = sorted(({k: t[k] for k in TRIAL_FIELDS if k in t} for t in lines), key=lambda t: t["trial"])

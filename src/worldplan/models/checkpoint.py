@@ -7,7 +7,9 @@ code from it.
 
 from __future__ import annotations
 
+import hashlib
 import io
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,11 +22,23 @@ from worldplan.models.mdrnn import MDRNN
 from worldplan.models.vae import ConvVAE
 
 FORMAT = "worldplan-checkpoint"
+# the VAE each committed MDRNN learned from, for the files made before a checkpoint carried it
+# (rewriting them would change the sha256 that every committed record names them by)
+PARTNERS_FILE = Path(__file__).with_name("partners.json")
 KINDS: dict[str, type[nn.Module]] = {"vae": ConvVAE, "mdrnn": MDRNN}
 
 
 class CheckpointError(ValueError):
     """A checkpoint that cannot be used; the message names the file and the problem."""
+
+
+def _missing(path: Path) -> CheckpointError:
+    """The error for a checkpoint path that is not a readable file, in the right words."""
+    if path.is_dir():
+        return CheckpointError(f"{path}: is a directory, not a checkpoint file")
+    if path.is_symlink():
+        return CheckpointError(f"{path}: is a broken symlink or a symlink loop")
+    return CheckpointError(f"{path}: checkpoint does not exist")
 
 
 def kind_of(model: nn.Module) -> str:
@@ -61,7 +75,7 @@ class ModelBytes:
     def read(cls, path: Path | str) -> ModelBytes:
         path = Path(path)
         if not path.is_file():
-            raise CheckpointError(f"{path}: checkpoint does not exist")
+            raise _missing(path)
         return cls(str(path), path.read_bytes())
 
 
@@ -75,7 +89,7 @@ def read_checkpoint(source: Source) -> dict[str, Any]:
     else:
         path = stream = Path(source)
         if not path.is_file():
-            raise CheckpointError(f"{path}: checkpoint does not exist")
+            raise _missing(path)
     try:
         data = torch.load(stream, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises many types for a bad file: unpickling, zip, EOF
@@ -125,3 +139,36 @@ def load_world_model(vae_path: Source, mdrnn_path: Source) -> tuple[ConvVAE, MDR
     vae = load_model(vae_path, "vae")
     mdrnn = load_model(mdrnn_path, "mdrnn", n_z=vae.n_z)
     return vae, mdrnn
+
+
+def _sha256(source: Source) -> str:
+    data = source.data if isinstance(source, ModelBytes) else ModelBytes.read(source).data
+    return hashlib.sha256(data).hexdigest()
+
+
+def partner_vae(mdrnn: Source) -> str | None:
+    """The sha256 of the VAE whose latents ``mdrnn`` learned from: its checkpoint's
+    ``meta.vae_sha256`` (written by ``train-mdrnn`` and ``train-value``), else the committed
+    table for older files; None where neither knows."""
+    recorded = read_checkpoint(mdrnn).get("meta", {}).get("vae_sha256")
+    if recorded:
+        return recorded
+    table = json.loads(PARTNERS_FILE.read_text()) if PARTNERS_FILE.is_file() else {}
+    return table.get(_sha256(mdrnn))
+
+
+def check_partner(vae: Source, mdrnn: Source) -> str | None:
+    """Refuse an MDRNN with a VAE other than the one its training data was encoded with (a
+    CheckpointError in one line); returns a warning where the MDRNN does not say which VAE."""
+    def name(source: Source) -> str:
+        return source.name if isinstance(source, ModelBytes) else str(source)
+
+    wanted = partner_vae(mdrnn)
+    if wanted is None:
+        return f"{name(mdrnn)} does not record the VAE it learned from; it is taken to fit {name(vae)}"
+    given = _sha256(vae)
+    if given != wanted:
+        raise CheckpointError(f"{name(mdrnn)} learned from the latents of a VAE with sha256 {wanted[:12]}..., not "
+                              f"{name(vae)} ({given[:12]}...); give its own VAE, or --accept-vae to plan with "
+                              f"this one anyway")
+    return None

@@ -96,8 +96,9 @@ class Trainer:
 
     def __init__(self, model: nn.Module, task: Objective, cfg: TrainConfig, run_dir: Path, config: dict,
                  writer: Any = None, progress: bool = True, log: Callable[[str], None] = print,
-                 data_id: list | None = None):
+                 data_id: list | None = None, meta: dict | None = None):
         self.model, self.task, self.cfg, self.run_dir = model, task, cfg, Path(run_dir)
+        self.meta = meta or {}  # written into every checkpoint (e.g. the sha256 of the VAE the data was encoded with)
         self.config, self.writer, self.progress, self.log = config, writer, progress, log
         self.data_id = data_id or []
         self.device = resolve_device(cfg.device)
@@ -219,7 +220,7 @@ class Trainer:
         if improved:
             self.best, self.since_best = test["loss"], 0
             save_model(self.run_dir / MODEL_FILE, self.model, self.config,
-                       {"epoch": epoch + 1, "test": test, "device": str(self.device)})
+                       self.meta | {"epoch": epoch + 1, "test": test, "device": str(self.device)})
         else:
             self.since_best += 1
         if math.isfinite(test["loss"]):

@@ -13,6 +13,7 @@ import torch
 from worldplan.config import Config, ConfigError, MdrnnConfig, check_and_write_run_config
 from worldplan.data.dataset import Dataset, data_id
 from worldplan.data.episode import Episode
+from worldplan.files import sha256_file
 from worldplan.models.checkpoint import load_model
 from worldplan.models.mdrnn import MDRNN, mdrnn_loss, tile_constants
 from worldplan.models.vae import ConvVAE, to_input
@@ -222,7 +223,7 @@ def train_mdrnn(cfg: Config, data_dirs: list[Path], vae_path: Path, out: Path, s
     checkpoint of the same architecture to start from (fine-tuning)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    check_and_write_run_config(out, cfg, ("mdrnn", "train_mdrnn"), resumable=("train_mdrnn.epochs",))
+    check_and_write_run_config(out, cfg, ("mdrnn", "train_mdrnn"), growable=("train_mdrnn.epochs",))
     vae = load_model(vae_path, "vae")
     dataset = Dataset(data_dirs, skip_bad=skip_bad)
     train_eps, test_eps = load_split(dataset, cfg.train_mdrnn.test_fraction, cfg.train_mdrnn.seed)
@@ -251,7 +252,7 @@ def train_mdrnn(cfg: Config, data_dirs: list[Path], vae_path: Path, out: Path, s
     ident = data_id(dataset) + [str(Path(vae_path).resolve())]
     with open_writer(out) as writer:
         history = Trainer(model, task, cfg.train_mdrnn, out, cfg.to_dict(), writer=writer, progress=progress,
-                          log=log, data_id=ident).run()
+                          log=log, data_id=ident, meta={"vae_sha256": sha256_file(vae_path)}).run()
         best = load_model(out / MODEL_FILE, "mdrnn", n_z=vae.n_z)
         result = world_model_report(vae, best, cfg, train, test, test_eps)
         for key, value in result["mdrnn"].items():

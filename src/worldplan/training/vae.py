@@ -97,7 +97,7 @@ def train_vae(cfg: Config, data_dirs: list[Path], out: Path, skip_bad: bool = Fa
     ``init``: a VAE checkpoint to start from (fine-tuning) instead of random weights."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    check_and_write_run_config(out, cfg, ("vae", "train_vae"), resumable=("train_vae.epochs",))
+    check_and_write_run_config(out, cfg, ("vae", "train_vae"), growable=("train_vae.epochs",))
     dataset = Dataset(data_dirs, skip_bad=skip_bad)
     train_eps, test_eps = load_split(dataset, cfg.train_vae.test_fraction, cfg.train_vae.seed)
     train, test = stack_frames(train_eps), stack_frames(test_eps)

@@ -28,7 +28,7 @@ from matplotlib.figure import Figure
 from worldplan.config import Config, ValueConfig, check_and_write_run_config
 from worldplan.data.dataset import Dataset, data_id
 from worldplan.data.episode import Episode
-from worldplan.files import write_json_atomic
+from worldplan.files import sha256_file, write_json_atomic
 from worldplan.models.checkpoint import load_model, load_world_model
 from worldplan.models.mdrnn import MDRNN
 from worldplan.training.data import EncodedEpisode, encode_episodes, load_split
@@ -205,7 +205,7 @@ def train_value(cfg: Config, data_dirs: list[Path], vae_path: Path, mdrnn_path: 
     of ``data_dirs``; ``out/model.pt`` is the MDRNN with its value head. Resumable."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    check_and_write_run_config(out, cfg, ("value", "train_value"), resumable=("train_value.epochs",))
+    check_and_write_run_config(out, cfg, ("value", "train_value"), growable=("train_value.epochs",))
     vae, frozen = load_world_model(vae_path, mdrnn_path)
     dataset = Dataset(data_dirs, skip_bad=skip_bad)
     train_eps, test_eps = load_split(dataset, cfg.train_value.test_fraction, cfg.train_value.seed)
@@ -223,7 +223,7 @@ def train_value(cfg: Config, data_dirs: list[Path], vae_path: Path, mdrnn_path: 
     ident = data_id(dataset) + [str(Path(vae_path).resolve()), str(Path(mdrnn_path).resolve())]
     with open_writer(out) as writer:
         history = Trainer(model, task, cfg.train_value, out, cfg.to_dict(), writer=writer, progress=progress,
-                          log=log, data_id=ident).run()
+                          log=log, data_id=ident, meta={"vae_sha256": sha256_file(vae_path)}).run()
     best = load_model(out / MODEL_FILE, "mdrnn", n_z=vae.n_z)
     result = task.evaluate(best) | {"gamma": cfg.value.gamma, "lam": cfg.value.lam, "baseline_mean_return": baseline,
                                     "test_episodes": len(test), "test_steps": int(task.test_complete.sum()),
