@@ -10,7 +10,7 @@ from worldplan.config import PlannerConfig
 from worldplan.models.mdrnn import MDRNN
 from worldplan.planning import operators as ops
 from worldplan.planning.factory import make_planner
-from worldplan.planning.precision import NEEDS, cpu_summary, resolve, supported
+from worldplan.planning.precision import NEEDS, cpu_summary, describe_choice, int8_reduce_range, resolve, supported
 from worldplan.planning.simulated_env import LatentState, SimulatedEnv
 
 TARGET = torch.tensor([[0.5, 0.3, 0.0], [-0.5, 0.0, 0.6], [0.2, 0.15, 0.0]])  # a* per step, cycling
@@ -297,10 +297,46 @@ def test_low_precision_plans_rank_like_float32(mdrnn, precision):
     assert np.corrcoef(*ranks)[0, 1] > 0.95
 
 
+@pytest.fixture
+def avx2_only(monkeypatch):
+    """This machine taken for a CPU with AVX2 but neither VNNI nor BF16 (most laptops)."""
+    from worldplan.planning import precision
+
+    monkeypatch.setattr(precision, "cpu_info", lambda: ("an AVX2 laptop", frozenset({"avx2", "fma", "avx_vnni"})))
+
+
+def test_int8_never_takes_the_saturating_path_without_vnni(mdrnn, avx2_only):
+    """Without VNNI fbgemm sums pairs of u8 x s8 products in int16: int8 there quantises activations
+    to 7 bits, whatever the precision was asked as."""
+    for asked in ("auto", "int8"):
+        model = SimulatedEnv(mdrnn, 0.0, asked)
+        assert model.precision == "int8" and model._lstm.reduce_range and model._head.reduce_range
+
+
+@pytest.mark.skipif(not supported("int8"), reason=f"fbgemm does not serve this CPU ({cpu_summary()})")
+def test_int8_with_7_bit_activations_ranks_plans_like_float32(mdrnn, avx2_only):
+    """What an AVX2 CPU computes (7-bit activations do not saturate there, so its sums are exact
+    as here): the ranking of 64 random plans holds (Spearman > 0.95)."""
+    genomes = np.random.default_rng(0).uniform(-1, 1, (64, 10, 2))
+    start = LatentState(torch.randn(1, 32), *mdrnn.initial_state(1))
+    ranks = []
+    for p in ("float32", "int8"):
+        model = SimulatedEnv(mdrnn, 0.0, p)
+        assert model._lstm.reduce_range == (p == "int8")
+        planner = make_planner(PlannerConfig(precision=p), model)
+        ranks.append(np.argsort(np.argsort(planner.evaluate(genomes, start))))
+    assert np.corrcoef(*ranks)[0, 1] > 0.95
+
+
 def test_auto_precision_follows_the_cpu_flags():
     assert resolve("auto", frozenset({"avx2", "avx512f", "avx512_vnni", "avx512_bf16"})) == "int8"
     assert resolve("auto", frozenset({"avx2", "avx512f", "avx512_bf16"})) == "bfloat16"
-    assert resolve("auto", frozenset({"avx2", "avx512f", "avx_vnni"})) == "float32"  # fbgemm saturates without it
+    assert resolve("auto", frozenset({"avx2", "avx512f", "avx_vnni"})) == "int8"  # with 7-bit activations
+    assert int8_reduce_range(frozenset({"avx2", "avx_vnni"})) and not int8_reduce_range(frozenset({"avx512_vnni"}))
+    assert resolve("auto", frozenset({"asimd", "neon"})) == "float32"  # ARM: fbgemm does not serve it
+    assert "no fbgemm" in describe_choice("auto", frozenset({"asimd"}))
+    assert "7-bit" in describe_choice("auto", frozenset({"avx2"})) and describe_choice(
+        "auto", frozenset({"avx512_vnni"})) == "int8 (VNNI)"
     assert resolve("auto", frozenset()) == "float32" and resolve("int8", frozenset()) == "int8"
     with pytest.raises(ValueError, match="precision"):
         resolve("int4")

@@ -302,9 +302,9 @@ def _agent_arguments(p: argparse.ArgumentParser) -> None:
 
 def planning_precision_line(planner: PlannerConfig) -> str:
     """Which matmul precision planning uses here, and why (the CPU and its flags)."""
-    from worldplan.planning.precision import cpu_summary, resolve
+    from worldplan.planning.precision import cpu_summary, describe_choice
 
-    return f"planning precision: {planner.precision} -> {resolve(planner.precision)} on {cpu_summary()}"
+    return f"planning precision: {planner.precision} -> {describe_choice(planner.precision)} on {cpu_summary()}"
 
 
 def _play_arguments(p: argparse.ArgumentParser) -> None:

@@ -1,12 +1,23 @@
 """Which matmul precision planning uses on this CPU.
 
-int8 (fbgemm) is fast and keeps the ranking of plans only where the CPU has VNNI (one
-instruction multiplies int8 and accumulates in int32); without it fbgemm adds pairs of products in
-int16, which saturates: on a Xeon with AVX-512 but no VNNI int8 ranked 64 plans with Spearman
-0.856 against float32, and ran 3-4 times slower than where it was tuned. bfloat16 pays only with
-the CPU's bfloat16 dot products. ``auto`` picks int8 with VNNI, else bfloat16 with AVX-512 BF16,
-else float32, from the CPU's flags: the same machine always gets the same precision, so a seed
-repeats.
+int8 (fbgemm, on x86) multiplies u8 activations by s8 weights. With AVX-512 VNNI one instruction
+accumulates those products in int32, exactly. Without it (AVX2) fbgemm adds pairs of products in
+int16, which saturates at 8-bit activations: on a Xeon with AVX-512 but no VNNI, int8 ranked 64
+plans at Spearman 0.856 against float32. With 7-bit activations (``reduce_range``: 127 x 127 x 2
+< 32767) the pairs never saturate, so there int8 plans with 7-bit activations, always: the
+saturating path is never taken on such a CPU. bfloat16 pays only with the CPU's bfloat16 dot
+products. fbgemm serves only x86; elsewhere (ARM: qnnpack, not measured here) ``auto`` plans in
+float32. ``auto`` is read from the CPU's flags, so the same machine always gets the same
+precision and a seed repeats:
+
+=============================  =========================================
+CPU flags                      ``auto``
+=============================  =========================================
+avx512_vnni                    int8 (8-bit activations)
+avx512_bf16, no VNNI           bfloat16
+avx2, no VNNI, no BF16         int8 (7-bit activations)
+none of these (ARM, old x86)   float32
+=============================  =========================================
 """
 
 from __future__ import annotations
@@ -17,9 +28,11 @@ from pathlib import Path
 
 PRECISIONS = ("float32", "bfloat16", "int8")
 CHOICES = ("auto", *PRECISIONS)
-# the flags each low precision needs to be fast and faithful (any one of them)
-# (fbgemm has no kernels for the 256-bit AVX-VNNI of some desktop CPUs: there it saturates too)
-NEEDS = {"int8": ("avx512_vnni",), "bfloat16": ("avx512_bf16",)}
+# the flags each low precision needs to be fast and faithful (any one of them); int8 without
+# avx512_vnni runs with 7-bit activations (fbgemm has no kernels for the 256-bit AVX-VNNI of some
+# desktop CPUs: there it runs its AVX2 path)
+NEEDS = {"int8": ("avx512_vnni", "avx2"), "bfloat16": ("avx512_bf16",)}
+EXACT_INT8 = "avx512_vnni"  # int32 accumulation: 8-bit activations keep their full range
 SHOWN_FLAGS = ("avx2", "avx512f", "avx512_vnni", "avx_vnni", "avx512_bf16", "amx_int8", "amx_bf16")
 
 
@@ -55,10 +68,32 @@ def supported(precision: str, flags: frozenset[str] | None = None) -> bool:
     return precision == "float32" or any(f in flags for f in NEEDS[precision])
 
 
+def int8_reduce_range(flags: frozenset[str] | None = None) -> bool:
+    """Whether int8 quantises activations to 7 bits on a CPU with ``flags`` (default: this one):
+    wherever it lacks VNNI, so that fbgemm's int16 pair sums cannot saturate."""
+    flags = cpu_info()[1] if flags is None else flags
+    return EXACT_INT8 not in flags
+
+
 def resolve(precision: str, flags: frozenset[str] | None = None) -> str:
-    """``auto`` -> the fastest precision that keeps the ranking here; any other name unchanged."""
+    """``auto`` -> the fastest precision that keeps the ranking here (the table above); any other
+    name unchanged."""
     if precision not in CHOICES:
         raise ValueError(f"precision must be one of {CHOICES}, got {precision!r}")
     if precision != "auto":
         return precision
-    return next(p for p in ("int8", "bfloat16", "float32") if supported(p, flags))
+    flags = cpu_info()[1] if flags is None else flags
+    if EXACT_INT8 in flags:
+        return "int8"
+    return next(p for p in ("bfloat16", "int8", "float32") if supported(p, flags))
+
+
+def describe_choice(precision: str, flags: frozenset[str] | None = None) -> str:
+    """What ``precision`` plans in on a CPU with ``flags``, and why, in a few words."""
+    chosen = resolve(precision, flags)
+    if chosen == "int8":
+        return "int8 with 7-bit activations (no VNNI: 8-bit would saturate)" if int8_reduce_range(flags) \
+            else "int8 (VNNI)"
+    if chosen == "float32" and precision == "auto":
+        return "float32 (no fbgemm int8 or bfloat16 dot products on this CPU)"
+    return chosen

@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from worldplan.models.mdrnn import MDRNN
-from worldplan.planning.precision import PRECISIONS, resolve
+from worldplan.planning.precision import PRECISIONS, int8_reduce_range, resolve
 
 __all__ = ["PRECISIONS", "Imagined", "LatentState", "SimulatedEnv"]
 
@@ -82,23 +82,26 @@ def _packed_int8(weight: torch.Tensor, bias: torch.Tensor):
 
 
 class _Linear:
-    """x @ weight.T + bias in one precision: the arguments of :func:`_matmul`."""
+    """x @ weight.T + bias in one precision: the arguments of :func:`_matmul`. At int8 the
+    activations are quantised to 7 bits where the CPU lacks VNNI (:func:`int8_reduce_range`)."""
 
     def __init__(self, weight: torch.Tensor, bias: torch.Tensor, precision: str):
         self.bias = bias.clone()
+        self.reduce_range = precision == "int8" and int8_reduce_range()
         self.packed = _packed_int8(weight, bias) if precision == "int8" else None
         dtype = torch.bfloat16 if precision == "bfloat16" else torch.float32
         self.weight_t = None if precision == "int8" else weight.t().contiguous().to(dtype)
 
     def args(self) -> tuple:
-        return self.packed, self.weight_t, self.bias
+        return self.packed, self.weight_t, self.bias, self.reduce_range
 
 
 def _matmul(x: torch.Tensor, packed: Optional[torch.classes.quantized.LinearPackedParamsBase],
-            weight_t: Optional[torch.Tensor], bias: torch.Tensor) -> torch.Tensor:
-    """x (B, in) float32 -> (B, out) float32: int8 with dynamic activation scales, bfloat16 or float32."""
+            weight_t: Optional[torch.Tensor], bias: torch.Tensor, reduce_range: bool) -> torch.Tensor:
+    """x (B, in) float32 -> (B, out) float32: int8 with dynamic activation scales (7-bit with
+    ``reduce_range``), bfloat16 or float32."""
     if packed is not None:
-        return torch.ops.quantized.linear_dynamic(x, packed)
+        return torch.ops.quantized.linear_dynamic(x, packed, reduce_range)
     assert weight_t is not None
     if weight_t.dtype == torch.bfloat16:
         return torch.mm(x.to(torch.bfloat16), weight_t).to(torch.float32) + bias
@@ -107,9 +110,9 @@ def _matmul(x: torch.Tensor, packed: Optional[torch.classes.quantized.LinearPack
 
 def _imagine_steps(x: torch.Tensor, c: torch.Tensor, heads: torch.Tensor, active: List[int], begin: int,
                    lstm_packed: Optional[torch.classes.quantized.LinearPackedParamsBase],
-                   lstm_weight_t: Optional[torch.Tensor], lstm_bias: torch.Tensor,
+                   lstm_weight_t: Optional[torch.Tensor], lstm_bias: torch.Tensor, lstm_reduce_range: bool,
                    head_packed: Optional[torch.classes.quantized.LinearPackedParamsBase],
-                   head_weight_t: Optional[torch.Tensor], head_bias: torch.Tensor,
+                   head_weight_t: Optional[torch.Tensor], head_bias: torch.Tensor, head_reduce_range: bool,
                    shared_gates: Optional[torch.Tensor], c_root: torch.Tensor, action_weight_t: torch.Tensor,
                    gumbel: Optional[torch.Tensor], noise: Optional[torch.Tensor], sigma_weight_t: torch.Tensor,
                    sigma_bias: torch.Tensor, temperature: float, log_sigma_min: float, log_sigma_max: float,
@@ -130,7 +133,7 @@ def _imagine_steps(x: torch.Tensor, c: torch.Tensor, heads: torch.Tensor, active
             gates = torch.addmm(shared_gates, x[0, :n, n_z: n_z + 3], action_weight_t)
             c_prev = c_root
         else:
-            gates = _matmul(x[t, :n], lstm_packed, lstm_weight_t, lstm_bias)
+            gates = _matmul(x[t, :n], lstm_packed, lstm_weight_t, lstm_bias, lstm_reduce_range)
             c_prev = c[t, :n]
         ifo = gates[:, : 3 * hid].sigmoid_()
         g = gates[:, 3 * hid:].tanh_()
@@ -139,7 +142,7 @@ def _imagine_steps(x: torch.Tensor, c: torch.Tensor, heads: torch.Tensor, active
         c_next.addcmul_(ifo[:, :hid], g)
         h = ifo[:, 2 * hid:] * torch.tanh(c_next)
         x[t + 1, :n, n_z + 3:] = h
-        out = _matmul(h, head_packed, head_weight_t, head_bias)
+        out = _matmul(h, head_packed, head_weight_t, head_bias, head_reduce_range)
         logits = out[:, :k]
         if gumbel is not None:
             logits = logits / temperature + gumbel[t, :n]
