@@ -381,6 +381,36 @@ def _benchmark(args: argparse.Namespace, cfg: Config) -> int:
     return _report_missing(failures, f"of {run.trials} trials")
 
 
+# ---------------------------------------------------------------------------------------------- losses
+
+
+def _losses_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("record", type=Path, metavar="RECORD",
+                   help="a benchmark record (benchmarks/results/**/*.json) or a worldplan benchmark directory")
+    p.add_argument("--expert", type=Path, metavar="FILE",
+                   help="the expert's record of the same tracks; the tracks it lacks are driven (expert.*) and "
+                        "added first (default: OUT/expert.json)")
+    p.add_argument("--out", type=Path, metavar="DIR", help="default: runs/losses-<record name>")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _losses(args: argparse.Namespace, cfg: Config) -> int:
+    from worldplan.evaluation.expert_tracks import loss_accounting
+    from worldplan.evaluation.losses import describe
+    from worldplan.evaluation.records import RecordError
+
+    out = args.out or Path("runs") / f"losses-{args.record.stem}"
+    try:
+        result, paths = loss_accounting(args.record, args.expert or out / "expert.json", cfg.expert, out,
+                                        progress=not args.no_progress)
+    except RecordError as err:
+        print(f"worldplan losses: error: {err}", file=sys.stderr)
+        return 2
+    print(describe(result))
+    print(f"wrote {', '.join(str(p) for p in paths)}")
+    return 0
+
+
 # ---------------------------------------------------------------------------------------------- model tests
 
 
@@ -554,6 +584,8 @@ COMMANDS = [
             _benchmark, {"planner": "planner.name", "trials": "benchmark.trials", "tracks": "benchmark.tracks",
                          "first_seed": "benchmark.first_seed", "workers": "benchmark.workers", **EXECUTOR_FLAGS},
             uses_model=True),
+    Command("losses", "split each track's 1000 - score into tiles missed and frames spent, beside the expert",
+            _losses_arguments, _losses),
     Command("test-model", "the 13 scripted scenarios in the real game and in the model; rank-order checks",
             _test_model_arguments, _test_model, uses_model=True),
     Command("test-planner", "a planner from the forward, left, right, U- and S-turn starts; summed reward",
