@@ -41,6 +41,11 @@ def test_a_run_directory_and_its_record_give_the_same_table(tmp_path):
                         zip(again["trials"], (150, 950, 0), (80, 0, 300), strict=True)])
     assert driven["tiles_pct"] == pytest.approx(100 * 380 / 900) and driven["grass_steps"] == pytest.approx(1100 / 3)
     assert driven["tiles_per_road_step"] == pytest.approx(380 / 1750) and driven["laps"] == 1
+    assert driven["all_tiles"] == 1 and driven["wrong_way_pct"] is None  # no backwards steps recorded
+    backwards = summarise([t | {"grass_steps": g, "tiles_visited": v, "backwards_steps": b} for t, g, v, b in
+                           zip(again["trials"], (150, 950, 0), (80, 0, 300), (35, 0, 0), strict=True)])
+    assert backwards["wrong_way_pct"] == pytest.approx(100 * 35 / 1750)
+    assert "| 1 | 2.0% |" in driving_table([("turned", backwards)])[2]
     assert driven["mean_gas"] is None and "| - | - | - | - |" in driving_table([("older", driven)])[2]
     pedals = [{"road_speed": v, "mean_gas": g, "brake_pct": b, "reversals_per_100": r}
               for v, g, b, r in ((40.0, 0.1, 10.0, 2.0), (60.0, 0.2, 30.0, 4.0), (50.0, 0.3, 20.0, 6.0))]

@@ -103,17 +103,23 @@ def driving(trials: list[dict]) -> dict:
     road (all tiles over all steps off the grass: the pace while on the road), the laps: tracks
     with over 95% of their tiles driven, as the game counts a lap; and the means of the trials'
     :data:`PEDALS` (the speed on the road, the gas, the share of steps braking, the steering
-    reversals per 100 steps)."""
+    reversals per 100 steps); the tracks with every tile driven (the only way an episode ends before
+    its time limit), and the share of the road steps driven the wrong way (heading over 90 degrees
+    against the track: driven tiles, which pay nothing), where the trials recorded it."""
     pedals = {key: float(np.mean([t[key] for t in trials])) if all(t.get(key) is not None for t in trials) else None
               for key in PEDALS}
     if not all({"tiles_visited", "track_tiles", "steps", "grass_steps"} <= t.keys() for t in trials):
-        return {"tiles_pct": None, "grass_steps": None, "tiles_per_road_step": None, "laps": None} | pedals
+        return {"tiles_pct": None, "grass_steps": None, "tiles_per_road_step": None, "laps": None,
+                "all_tiles": None, "wrong_way_pct": None} | pedals
     tiles = np.array([t["tiles_visited"] for t in trials], dtype=float)
     share = tiles / np.array([t["track_tiles"] for t in trials], dtype=float)
     road = sum(t["steps"] - t["grass_steps"] for t in trials)
+    backwards = [t.get("backwards_steps") for t in trials]
     return {"tiles_pct": float(100 * share.mean()), "grass_steps": float(np.mean([t["grass_steps"] for t in trials])),
             "tiles_per_road_step": float(tiles.sum() / road) if road > 0 else None,
-            "laps": int((share > 0.95).sum())} | pedals
+            "laps": int((share > 0.95).sum()), "all_tiles": int((share >= 1).sum()),
+            "wrong_way_pct": float(100 * sum(backwards) / road) if None not in backwards and road > 0 else None} \
+        | pedals
 
 
 def _pedal_cells(s: dict) -> str:
@@ -128,11 +134,15 @@ def driving_table(named: list[tuple[str, dict]]) -> list[str]:
     drove = [(name, s) for name, s in named if s.get("tiles_per_road_step") is not None]
     if not drove:
         return []
+    def wrong_way(s: dict) -> str:
+        return "-" if s.get("wrong_way_pct") is None else f"{s['wrong_way_pct']:.1f}%"
+
     return ["| run | tiles driven | steps on the grass | tiles per step on the road | laps (> 95% tiles) "
-            "| speed on the road | mean gas | steps braking | steering reversals / 100 steps |",
-            "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"] + [
+            "| every tile | road steps the wrong way | speed on the road | mean gas | steps braking "
+            "| steering reversals / 100 steps |",
+            "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"] + [
         f"| {name} | {s['tiles_pct']:.1f}% | {s['grass_steps']:.0f} | {s['tiles_per_road_step']:.3f} | {s['laps']} "
-        f"| {_pedal_cells(s)} |" for name, s in drove]
+        f"| {s.get('all_tiles', '-')} | {wrong_way(s)} | {_pedal_cells(s)} |" for name, s in drove]
 
 
 def summarise(trials: list[dict]) -> dict:
