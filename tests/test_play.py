@@ -135,7 +135,7 @@ def test_benchmark_is_resumable_and_replays(checkpoints, tmp_path, capsys):
     other.parent.mkdir()
     save_model(other, load_model(mdrnn), meta={"retrained": True})
     assert main([*args[:4], str(other), *args[5:]]) == 2
-    assert "trials of a mdrnn with sha256" in capsys.readouterr().err
+    assert "holds work made from a mdrnn with sha256" in capsys.readouterr().err
     assert len(read_trials(tmp_path / TRIALS)) == 3
     assert main(["benchmark", "--replay", str(tmp_path / TRIALS)]) == 0
     assert "random_shooting on 3 random tracks: mean" in capsys.readouterr().out

@@ -114,6 +114,30 @@ def test_the_benchmark_drives_the_fast_renderer_and_the_stock_game_gives_the_sam
     assert what_drove(read_trials(fast / "trials.jsonl")) == what_drove(read_trials(stock / "trials.jsonl"))
 
 
+def test_a_resume_with_other_model_files_is_refused_for_every_command_that_reads_them(tiny_checkpoints, tmp_path,
+                                                                                     capsys):
+    from worldplan.config import check_run_inputs
+
+    vae, mdrnn = tiny_checkpoints
+    check_run_inputs(tmp_path, {"vae": vae, "mdrnn": mdrnn})
+    check_run_inputs(tmp_path, {"vae": vae})  # the same files: resumed
+    other = tmp_path / "other.pt"
+    other.write_bytes(vae.read_bytes() + b"retrained")
+    with pytest.raises(ConfigError, match=r"holds work made from a vae with sha256 .*; use another --out"):
+        check_run_inputs(tmp_path, {"vae": other, "mdrnn": mdrnn})
+    def tune(model, evals):
+        return main(["tune", "--preset", "tiny", "--vae", str(vae), "--mdrnn", str(model), "--out",
+                     str(tmp_path / "tune"), "--evals", str(evals), "--no-progress", "--set", "tune.steps=4"])
+
+    assert tune(mdrnn, 1) == 0
+    retrained = tmp_path / "retrained.pt"
+    save_model(retrained, load_model(mdrnn), meta={"vae_sha256": hashlib.sha256(vae.read_bytes()).hexdigest(),
+                                                   "retrained": True})
+    capsys.readouterr()
+    assert tune(retrained, 2) == 2
+    assert "holds work made from a mdrnn" in capsys.readouterr().err
+
+
 def test_json_lines_count_a_line_once_its_newline_is_written(tmp_path):
     path = tmp_path / "log.jsonl"
     path.write_text('{"a": 1}\nnot json\n{"b": 2}')  # the last line, though whole JSON, was never finished

@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import errno
+import json
 import math
 import os
 import tomllib
@@ -23,7 +24,7 @@ from typing import Any
 
 import tomli_w
 
-from worldplan.files import hold_run_directory, write_atomic
+from worldplan.files import hold_run_directory, sha256_file, write_atomic
 
 POLICY_NAMES = ("brownian", "expert", "noisy_expert", "passive", "agent")
 START_MODES = ("default", "random", "corner", "grass")
@@ -642,8 +643,30 @@ def _value(cfg: Config, dotted: str) -> Any:
     return getattr(getattr(cfg, section), key)
 
 
+INPUTS = "inputs.json"  # the sha256 of the files a run's work was made from
+
+
+def check_run_inputs(directory: Path, inputs: dict[str, Path]) -> None:
+    """Refuse to resume work in ``directory`` made from other files: ``inputs`` names each file
+    the work reads by its role (``{"vae": path, "mdrnn": path}``); their sha256 are kept in
+    ``inputs.json`` (roles added later are recorded when first given). Raises ConfigError."""
+    path = Path(directory) / INPUTS
+    given = {role: sha256_file(file) for role, file in inputs.items() if Path(file).is_file()}  # else: the loader says
+    try:
+        recorded = json.loads(path.read_text()) if path.exists() else {}
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        raise ConfigError(f"{path} is damaged; move it away, or use another --out") from None
+    for role, digest in given.items():
+        if recorded.get(role, digest) != digest:
+            raise ConfigError(f"{directory} holds work made from a {role} with sha256 {recorded[role][:12]}..., not "
+                              f"{inputs[role]} ({digest[:12]}...); use another --out, or the same files to resume")
+    if not given.items() <= recorded.items():
+        write_atomic(path, (json.dumps(recorded | given, indent=2) + "\n").encode())
+
+
 def check_and_write_run_config(directory: Path, cfg: Config, sections: tuple[str, ...],
-                               resumable: tuple[str, ...] = (), growable: tuple[str, ...] = ()) -> None:
+                               resumable: tuple[str, ...] = (), growable: tuple[str, ...] = (),
+                               inputs: dict[str, Path] | None = None) -> None:
     """Become the one writer of ``directory`` (:func:`~worldplan.files.hold_run_directory`),
     refuse to resume work there under other settings, then record them in ``config.toml``.
 
@@ -651,8 +674,11 @@ def check_and_write_run_config(directory: Path, cfg: Config, sections: tuple[str
     renderer that draws the same frames) may change; keys in ``growable`` (``benchmark.trials``,
     ``collect.episodes``) may grow, asking for more of the same work, but not shrink. The file is
     written when new and rewritten only when a growable key grew, so it always describes the work
-    the directory holds. Raises ConfigError naming the first differing key."""
+    the directory holds. ``inputs`` (role -> file) are the files the work reads, checked by
+    :func:`check_run_inputs`. Raises ConfigError naming the first differing key."""
     hold_run_directory(directory)
+    if inputs:
+        check_run_inputs(directory, inputs)
     path = Path(directory) / "config.toml"
     if path.exists():
         try:

@@ -133,7 +133,8 @@ def refine(cfg: Config, out: Path, vae: Path, mdrnn: Path, data: list[Path], pro
     # a record that cannot stand for round 0 is refused before anything is written
     round0 = baseline_trials(Path(baseline), cfg, vae, mdrnn, log) if baseline is not None and 0 not in done else None
     check_and_write_run_config(out, cfg, ("env", "mdrnn", "train_mdrnn", "value", "train_value", "planner",
-                                          "iterate", "collect"), growable=("iterate.iterations",))
+                                          "iterate", "collect"), growable=("iterate.iterations",),
+                               inputs={"vae": Path(vae), "mdrnn": Path(mdrnn)})
     it = cfg.iterate
     best = {"mdrnn": Path(mdrnn), "round": 0}
     data = list(data)

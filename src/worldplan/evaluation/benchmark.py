@@ -149,7 +149,8 @@ def benchmark(cfg: Config, vae: Path, mdrnn: Path, out: Path, trials: int, track
     check_local_workers(cfg.executor, min(workers, trials), "benchmark.workers")  # before anything is written
     # the tracks, the agent and the game define the work; both renderers draw the same frames
     check_and_write_run_config(out, cfg, ("env", "planner", "benchmark"),
-                               resumable=("env.renderer", "benchmark.workers"), growable=("benchmark.trials",))
+                               resumable=("env.renderer", "benchmark.workers"), growable=("benchmark.trials",),
+                               inputs={"vae": vae, "mdrnn": mdrnn})
     payload = model_payload(vae, mdrnn, cfg.planner)  # the bytes the workers get are the bytes hashed
     hashes = model_hashes(*(model.data for model in payload))
     check_same_models(read_trials(out / TRIALS), hashes, out)

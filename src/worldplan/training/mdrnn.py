@@ -223,7 +223,8 @@ def train_mdrnn(cfg: Config, data_dirs: list[Path], vae_path: Path, out: Path, s
     checkpoint of the same architecture to start from (fine-tuning)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    check_and_write_run_config(out, cfg, ("mdrnn", "train_mdrnn"), growable=("train_mdrnn.epochs",))
+    check_and_write_run_config(out, cfg, ("mdrnn", "train_mdrnn"), growable=("train_mdrnn.epochs",),
+                               inputs={"vae": vae_path} | ({"init": init} if init is not None else {}))
     vae = load_model(vae_path, "vae")
     dataset = Dataset(data_dirs, skip_bad=skip_bad)
     train_eps, test_eps = load_split(dataset, cfg.train_mdrnn.test_fraction, cfg.train_mdrnn.seed)

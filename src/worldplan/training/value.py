@@ -205,7 +205,8 @@ def train_value(cfg: Config, data_dirs: list[Path], vae_path: Path, mdrnn_path: 
     of ``data_dirs``; ``out/model.pt`` is the MDRNN with its value head. Resumable."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    check_and_write_run_config(out, cfg, ("value", "train_value"), growable=("train_value.epochs",))
+    check_and_write_run_config(out, cfg, ("value", "train_value"), growable=("train_value.epochs",),
+                               inputs={"vae": vae_path, "mdrnn": mdrnn_path})
     vae, frozen = load_world_model(vae_path, mdrnn_path)
     dataset = Dataset(data_dirs, skip_bad=skip_bad)
     train_eps, test_eps = load_split(dataset, cfg.train_value.test_fraction, cfg.train_value.seed)

@@ -59,7 +59,8 @@ def curve(evals: list[dict], path: Path, title: str) -> Path:
 def tune(cfg: Config, vae: Path, mdrnn: Path, out: Path, workers: int = 2, progress: bool = True, log=print) -> dict:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    check_and_write_run_config(out, cfg, ("env", "planner", "tune"), growable=("tune.evals",))
+    check_and_write_run_config(out, cfg, ("env", "planner", "tune"), growable=("tune.evals",),
+                               inputs={"vae": vae, "mdrnn": mdrnn})
     space = thesis_space(cfg.planner.name, with_value=load_model(mdrnn, "mdrnn").value_head is not None)
     tuner = make_tuner(cfg, space.sizes)
     done = read_evals(out / EVALS)[: cfg.tune.evals]
