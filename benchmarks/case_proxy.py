@@ -9,8 +9,8 @@ S-turn starts, ``--steps`` real steps each) are driven with the record's own pla
 and world model, here; then the Spearman correlation between the cases' summed reward and the
 records' mean scores says whether the cheap fitness ranks them. ``--model NAME=VAE:MDRNN`` gives
 the model a record drove when it is not model1 (``benchmarks/models/model1``, which the committed
-records of these runs drove; an older model can be taken from git: ``git show
-REV:src/worldplan/pretrained/mdrnn.pt > FILE``). Planning runs at the
+records of these runs drove, whose weights ``python benchmarks/restore_weights.py model1`` brings
+back from git history). Planning runs at the
 precision ``auto`` picks on this CPU, whatever the record's machine used.
 """
 
@@ -45,7 +45,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", type=Path, help="benchmark records on the same tracks")
     parser.add_argument("--model", action="append", default=[], metavar="NAME=VAE:MDRNN",
-                        help="the model the record NAME drove (default: the shipped one)")
+                        help="the model the record NAME drove (default: model1's, benchmarks/models/model1, "
+                             "restored by benchmarks/restore_weights.py model1)")
     parser.add_argument("--steps", type=int, default=100, help="real steps per case (tune.steps)")
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--save", type=Path, metavar="FILE")
@@ -67,6 +68,9 @@ def main() -> None:
         for run, mean in zip(runs, scores.mean(1), strict=True):
             cfg = planner_config(run, Path(tmp))
             vae, mdrnn = models.get(run["name"], (MODEL1 / "vae.pt", MODEL1 / "mdrnn.pt"))
+            if not (vae.is_file() and mdrnn.is_file()):
+                raise SystemExit(f"{run['name']}: {shown_path(vae)} or {shown_path(mdrnn)} is not here: restore "
+                                 f"model1's weights (python benchmarks/restore_weights.py model1) or give --model")
             result = run_planner_tests(cfg, vae, mdrnn, args.steps, args.workers)
             if result["failures"]:
                 raise SystemExit(f"{run['name']}: {'; '.join(result['failures'])}")

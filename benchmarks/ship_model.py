@@ -27,7 +27,9 @@ the shipped ``rhea.toml`` goes to ``--retire`` (the folder that keeps these weig
 ``rhea.toml`` already there must be the same), the new one takes its place, ``CARD.md`` keeps its
 text and gains a section on the new planner's benchmark, and ``card.json`` its numbers.
 
-Otherwise it copies the shipped weights, card and planner files to ``--retire`` (a new folder, or one
+Otherwise it copies the shipped weights, card and planner files to ``--retire`` (the weights stay
+out of git there, ``.gitignore``; ``weights.json`` records their sha256, size and the commit that
+holds them, for ``benchmarks/restore_weights.py``; a new folder, or one
 that keeps the shipped weights already, byte for byte, and no other ``rhea.toml``; the old records
 replay from there; a line
 atop the card says when it was retired), and puts the candidate's files in byte for byte, each
@@ -43,6 +45,7 @@ import argparse
 import json
 import os
 import shutil
+import subprocess
 from datetime import date
 from pathlib import Path
 
@@ -202,6 +205,37 @@ def ship_planner(args: argparse.Namespace, folder: Path, result: dict, candidate
     print(f"shipped the planner {args.rhea} as {folder / 'rhea.toml'}; the one before is in {args.retire}")
 
 
+def committed_at(path: Path) -> tuple[str | None, str | None]:
+    """(HEAD's commit, the path in its tree) where HEAD holds ``path``'s very bytes, else (None, None)."""
+    def git(*words: str) -> str:
+        return subprocess.run(["git", "-C", str(path.parent), *words], capture_output=True, text=True,
+                              check=True, timeout=60).stdout.strip()
+
+    try:
+        top = Path(git("rev-parse", "--show-toplevel"))
+        where = path.resolve().relative_to(top.resolve()).as_posix()
+        if git("rev-parse", f"HEAD:{where}") != git("hash-object", str(path)):
+            return None, None
+        return git("rev-parse", "HEAD"), where
+    except (subprocess.SubprocessError, FileNotFoundError, ValueError):  # no git, not a clone, outside it
+        return None, None
+
+
+def write_weights_record(folder: Path, retire: Path) -> None:
+    """``retire/weights.json``: the sha256, size and a commit holding each of the shipped weights,
+    which leave the tree when retired (``benchmarks/restore_weights.py`` brings them back)."""
+    files = {}
+    for name in ("vae.pt", "mdrnn.pt"):
+        if (folder / name).is_file():
+            commit, where = committed_at(folder / name)
+            files[name] = {"sha256": sha256(folder / name), "bytes": (folder / name).stat().st_size,
+                           "commit": commit, "path": where}
+            if commit is None:
+                print(f"warning: {folder / name} is not committed at HEAD: {retire / 'weights.json'} names no "
+                      f"commit to restore it from")
+    (retire / "weights.json").write_text(json.dumps({"files": files}, indent=1) + "\n")
+
+
 def ship(args: argparse.Namespace, folder: Path, result: dict, candidate: dict) -> None:
     """Copy the shipped model to --retire first (it stays in place until then), then replace the
     files one by one."""
@@ -209,6 +243,7 @@ def ship(args: argparse.Namespace, folder: Path, result: dict, candidate: dict) 
     for name in ("vae.pt", "mdrnn.pt", "card.json", "rhea.toml", "rmhc.toml"):
         if (folder / name).is_file():
             shutil.copy2(folder / name, args.retire / name)
+    write_weights_record(folder, args.retire)
     if (folder / "CARD.md").is_file():
         (args.retire / "CARD.md").write_text(
             f"> Shipped until {date.today().isoformat()}, when the model trained as {args.mdrnn} replaced it. "

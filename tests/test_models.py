@@ -1,5 +1,8 @@
+import hashlib
+import json
 import math
 import re
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -203,17 +206,47 @@ def test_free_bits_floor_the_kl_term_and_weights_change_only_the_fit():
     assert torch.isclose(mse_w, mse) and torch.isclose(weighted, 2 * mse)  # mse stays comparable
 
 
-@pytest.mark.parametrize("folder", sorted(p.parent for p in (Path(__file__).parents[1] / "benchmarks" / "models").glob(
-    "*/mdrnn.pt")), ids=lambda p: p.name)
-def test_committed_candidate_models_load_and_plan_with_their_value(folder):
-    """The candidate world models kept under benchmarks/models load as a pair (an MDRNN alone
-    with the VAE its card names) and carry the value head their records were driven with."""
-    named = re.search(r"`(benchmarks/models/[\w-]+/vae\.pt)`", (folder / "CARD.md").read_text())
-    vae = folder / "vae.pt" if (folder / "vae.pt").is_file() else folder.parents[2] / named[1]
-    vae, mdrnn = load_world_model(vae, folder / "mdrnn.pt")
-    assert mdrnn.value_head is not None and (folder / "CARD.md").is_file()
-    z = vae.encode_frame(np.zeros((64, 64, 3), np.uint8))
-    assert z.shape == (1, vae.n_z) and torch.isfinite(z).all()
+ROOT = Path(__file__).resolve().parents[1]
+KEPT_MODELS = sorted(p.parent for p in (ROOT / "benchmarks" / "models").glob("*/weights.json"))
+
+
+def _weights(folder: Path) -> dict[str, dict]:
+    return json.loads((folder / "weights.json").read_text())["files"]
+
+
+@pytest.mark.parametrize("folder", KEPT_MODELS, ids=lambda p: p.name)
+def test_every_kept_model_records_its_weights_and_the_vae_it_learned_with(folder):
+    """A retired or candidate model keeps its card and, instead of its weights, their sha256,
+    size and a commit that holds them; its MDRNN's VAE (its own, or the one its card names) is
+    the partner the committed partners list gives it. Restored weights are those bytes and plan."""
+    files = _weights(folder)
+    assert "mdrnn.pt" in files and (folder / "CARD.md").is_file()
+    for name, entry in files.items():
+        assert re.fullmatch(r"[0-9a-f]{64}", entry["sha256"]) and entry["bytes"] > 0, name
+        assert re.fullmatch(r"[0-9a-f]{40}", entry["commit"]) and entry["path"].endswith(f"/{name}"), name
+    named = re.search(r"`benchmarks/models/([\w-]+)/vae\.pt`", (folder / "CARD.md").read_text())
+    vae_folder = folder if "vae.pt" in files else folder.parent / named[1]
+    partners = json.loads((ROOT / "src" / "worldplan" / "models" / "partners.json").read_text())
+    assert partners[files["mdrnn.pt"]["sha256"]] == _weights(vae_folder)["vae.pt"]["sha256"]
+    if (folder / "mdrnn.pt").is_file() and (vae_folder / "vae.pt").is_file():  # restore_weights.py brought them
+        assert hashlib.sha256((folder / "mdrnn.pt").read_bytes()).hexdigest() == files["mdrnn.pt"]["sha256"]
+        vae, mdrnn = load_world_model(vae_folder / "vae.pt", folder / "mdrnn.pt")
+        assert mdrnn.value_head is not None
+        z = vae.encode_frame(np.zeros((64, 64, 3), np.uint8))
+        assert z.shape == (1, vae.n_z) and torch.isfinite(z).all()
+
+
+def test_the_tree_carries_only_the_shipped_weights():
+    """Only src/worldplan/pretrained/ holds weights in git; every other model is a weights.json."""
+    try:
+        done = subprocess.run(["git", "-C", str(ROOT), "ls-files", "*.pt", "*.pth", "*.ckpt", "*.safetensors"],
+                              capture_output=True, text=True, timeout=60)
+    except FileNotFoundError:
+        pytest.skip("no git here")
+    if done.returncode != 0:
+        pytest.skip("not a git checkout")
+    assert sorted(done.stdout.split()) == ["src/worldplan/pretrained/mdrnn.pt", "src/worldplan/pretrained/vae.pt"]
+    assert len(KEPT_MODELS) >= 6
 
 
 def _striped_frame() -> torch.Tensor:

@@ -1,7 +1,9 @@
 """benchmarks/ship_model.py: a model becomes the shipped one only on evidence, and nothing is lost."""
 
+import hashlib
 import importlib.util
 import json
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -85,6 +87,9 @@ def test_a_model_that_drove_better_on_100_tracks_is_shipped_and_the_old_one_reti
     for name in ("vae.pt", "mdrnn.pt"):
         assert (shipped / name).read_bytes() == (candidate / name).read_bytes()
     assert (root / "retired" / "mdrnn.pt").read_bytes() == old_bytes
+    weights = json.loads((root / "retired" / "weights.json").read_text())["files"]  # what restores them
+    assert weights["mdrnn.pt"]["sha256"] == hashlib.sha256(old_bytes).hexdigest()
+    assert weights["mdrnn.pt"]["bytes"] == len(old_bytes) and weights["mdrnn.pt"]["commit"] is None  # not in git
     assert (root / "retired" / "CARD.md").read_text().startswith("> Shipped until")
     assert (root / "retired" / "CARD.md").read_text().endswith("# the old model\n")
     assert (root / "retired" / "rhea.toml").read_text() == RHEA == (shipped / "rhea.toml").read_text()
@@ -209,3 +214,23 @@ def test_a_planner_measured_on_the_shipped_weights_ships_alone_and_the_weights_s
     assert card.startswith("# the old model") and "## Benchmark: the planner shipped since" in card and "+50.0" in card
     facts = json.loads((shipped / "card.json").read_text())
     assert facts["planner"]["benchmark"]["tracks"] == 100 and facts["planner"]["shipped_as"] == str(capped)
+
+
+def test_the_weights_record_names_the_commit_that_holds_the_very_bytes(tmp_path):
+    def git(*words):
+        return subprocess.run(["git", "-C", str(tmp_path), *words], check=True, capture_output=True,
+                              text=True).stdout.strip()
+
+    try:
+        git("init", "-q")
+    except (FileNotFoundError, subprocess.CalledProcessError):
+        pytest.skip("no git here")
+    weights = tmp_path / "pretrained" / "mdrnn.pt"
+    weights.parent.mkdir()
+    weights.write_bytes(b"the shipped weights")
+    assert ship_model.committed_at(weights) == (None, None)  # not committed yet
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-q", "-m", "ship")
+    assert ship_model.committed_at(weights) == (git("rev-parse", "HEAD"), "pretrained/mdrnn.pt")
+    weights.write_bytes(b"changed since")  # HEAD holds other bytes: no commit to name
+    assert ship_model.committed_at(weights) == (None, None)
