@@ -1,4 +1,4 @@
-"""Two benchmark runs on the same tracks, compared track by track.
+"""Two benchmark runs on the same tracks, compared track by track (``worldplan compare``, as a script).
 
     python benchmarks/paired.py runs/value/rhea-value0-seed0 runs/value/rhea-value1-seed0
     python benchmarks/paired.py A B --save benchmarks/results/value --markdown docs/value-table.md
@@ -18,35 +18,10 @@ trials recorded them, the speed on the road, the gas, the braking and the steeri
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
-from worldplan.evaluation.records import RecordError, driving_table, load_run, paired, save_record
-
-
-def markdown(result: dict) -> str:
-    rows = ["| run | tracks | mean +- std | median | < 0 | < 100 | still > 100 steps | ms / decision | precision |",
-            "| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | --- |"]
-    for key in ("a", "b"):
-        s = result[f"{key}_summary"]
-        rows.append(f"| {result[key]} | {s['tracks']} | {s['mean']:.1f} +- {s['std']:.1f} | {s['median']:.1f} | "
-                    f"{s['below_0']} | {s['below_100']} | {s['still_over_100']} | {s['ms_per_decision']:.1f} | "
-                    f"{', '.join(s.get('precisions', ['not recorded']))} |")
-    driven = driving_table([(result[key], result[f"{key}_summary"]) for key in ("a", "b")])
-    rows += [""] + driven if driven else []
-    rows.append("")
-    for key in ("a", "b"):
-        t = result[f"{key}_summary"]["seconds_per_track"]
-        if t:
-            other = t["episode"] - t["plan"] - t["game"] - t["encode"] - t["sync"]
-            rows.append(f"{result[key]}: {t['episode']:.1f} s a track: planning {t['plan']:.1f}, game {t['game']:.1f}, "
-                        f"encoding {t['encode']:.1f}, syncing {t['sync']:.1f}, other {other:.1f}")
-    rows.append("")
-    rows.append(f"{result['b']} - {result['a']}, paired over {result['tracks']} tracks: "
-                f"{result['difference_mean']:+.1f} +- {result['difference_se']:.1f} (standard error), median "
-                f"{result['difference_median']:+.1f}, higher on {result['b_higher']} of {result['tracks']}; "
-                f"ms per decision x{result['ms_ratio']:.2f}")
-    return "\n".join(rows)
+from worldplan.evaluation.compare import compare
+from worldplan.evaluation.records import RecordError
 
 
 def main() -> None:
@@ -57,19 +32,11 @@ def main() -> None:
     parser.add_argument("--markdown", type=Path, metavar="FILE", help="also write the table here")
     args = parser.parse_args()
     try:
-        a, b = load_run(args.a), load_run(args.b)
-        result = paired(a, b)
+        _, text = compare(args.a, args.b, args.save)
     except RecordError as err:
         raise SystemExit(str(err)) from None
-    text = markdown(result)
     print(text)
     if args.save:
-        if a["name"] == b["name"]:
-            raise SystemExit(f"both runs are named {a['name']}: their records would be one file in {args.save}")
-        args.save.mkdir(parents=True, exist_ok=True)
-        for run in (a, b):
-            save_record(run, args.save / f"{run['name']}.json")
-        (args.save / f"{a['name']}-vs-{b['name']}.json").write_text(json.dumps(result, indent=1) + "\n")
         print(f"wrote {args.save}")
     if args.markdown:
         args.markdown.write_text(text + "\n")

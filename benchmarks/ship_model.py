@@ -51,6 +51,7 @@ from pathlib import Path
 
 from worldplan import pretrained
 from worldplan.config import load_config
+from worldplan.evaluation.compare import gate_refusal
 from worldplan.evaluation.records import RecordError, driving_table, load_run
 from worldplan.files import sha256_file as sha256
 from worldplan.models.checkpoint import CheckpointError, load_world_model
@@ -69,18 +70,18 @@ def check(args: argparse.Namespace, folder: Path) -> tuple[dict, dict, bool]:
     try:
         result = json.loads(args.evidence.read_text())
         candidate = load_run(args.evidence.parent / f"{result['b']}.json")
-        diff, se, tracks = result["difference_mean"], result["difference_se"], result["tracks"]
+        absent = [key for key in ("difference_mean", "difference_se", "tracks") if key not in result]
+        if absent:
+            raise KeyError(absent[0])
     except (OSError, json.JSONDecodeError, KeyError, TypeError, RecordError) as err:
         raise Refused(f"{args.evidence}: not paired.py --save's comparison with its records beside it ({err})") \
             from None
     missing = [str(p) for p in (args.vae, args.mdrnn) if not p.is_file()]
     if missing:
         raise Refused(f"no such file: {', '.join(missing)}")
-    if tracks < args.min_tracks:
-        raise Refused(f"the evidence pairs {tracks} tracks; shipping needs {args.min_tracks}")
-    if not diff >= args.min_se * se:
-        raise Refused(f"{result['b']} - {result['a']} = {diff:+.1f} +- {se:.1f} over {tracks} tracks: "
-                      f"not {args.min_se} standard errors above the shipped model")
+    refusal = gate_refusal(result, args.min_tracks, args.min_se)
+    if refusal:
+        raise Refused(refusal)
     try:
         baseline = load_run(args.evidence.parent / f"{result['a']}.json")
     except RecordError as err:

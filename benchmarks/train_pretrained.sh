@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The recipe of model2 (issue 17; model1's: benchmarks/model1/), the model before the shipped road8
-# (road8 learned from these episodes and one round of model2's driving: benchmarks/road_gain.sh): a world
+# (road8 learned from these episodes and one round of model2's driving: benchmarks/recipes/road_gain.toml): a world
 # model trained from nothing with the project's own commands and judged by driving, every stage resumable (rerun the script and
 # it goes on where it stopped):
 #

@@ -101,8 +101,8 @@ def test_a_model_that_drove_better_on_100_tracks_is_shipped_and_the_old_one_reti
 
 
 @pytest.mark.parametrize("tracks, gain, planner, reason", [
-    (20, 50.0, None, "pairs 20 tracks; shipping needs 100"),
-    (100, 0.5, None, "not 2.0 standard errors above"),
+    (20, 50.0, None, "pairs 20 tracks; the gate needs 100"),
+    (100, 0.5, None, "not 2 standard errors above"),
     (100, 50.0, {"name": "rhea", "horizon": 9}, "did not plan with"),
 ])
 def test_weak_or_mismatched_evidence_ships_nothing(setup, tracks, gain, planner, reason):

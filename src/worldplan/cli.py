@@ -411,6 +411,67 @@ def _losses(args: argparse.Namespace, cfg: Config) -> int:
     return 0
 
 
+def _compare_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("a", type=Path, help="the reference run: a benchmark directory or a compact record")
+    p.add_argument("b", type=Path, help="the run compared with it, on the same tracks")
+    p.add_argument("--save", type=Path, metavar="DIR", help="write both runs' compact records and A-vs-B.json here")
+    p.add_argument("--markdown", type=Path, metavar="FILE", help="also write the table here")
+    p.add_argument("--min-tracks", type=_positive, metavar="N",
+                   help="with --min-se: the gate; exit 1 unless b beats a by min-se standard errors over N tracks")
+    p.add_argument("--min-se", type=float, metavar="K", help="the gate's standard errors (with --min-tracks)")
+
+
+def _compare(args: argparse.Namespace, cfg: Config) -> int:
+    from worldplan.evaluation.compare import compare, gate_refusal
+    from worldplan.evaluation.records import RecordError
+
+    if (args.min_tracks is None) != (args.min_se is None):
+        raise ConfigError("give both --min-tracks and --min-se for the gate, or neither")
+    try:
+        result, text = compare(args.a, args.b, args.save)
+    except RecordError as err:
+        print(f"worldplan compare: error: {err}", file=sys.stderr)
+        return 2
+    print(text)
+    if args.save:
+        print(f"wrote {args.save}")
+    if args.markdown:
+        args.markdown.write_text(text + "\n")
+    if args.min_tracks is not None:
+        refusal = gate_refusal(result, args.min_tracks, args.min_se)
+        print(f"gate: {refusal or 'passed'}", file=sys.stderr if refusal else sys.stdout)
+        return 1 if refusal else 0
+    return 0
+
+
+def _recipe_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("recipe", type=Path, metavar="FILE", help="the recipe (TOML): its stages, vars, selection and gate")
+    p.add_argument("--var", action="append", default=[], metavar="NAME=VALUE", help="set one of its vars (repeatable)")
+    p.add_argument("--stages", nargs="+", metavar="NAME", help="only these stages (default: all, in order)")
+    p.add_argument("--dry-run", action="store_true", help="print what would run, run nothing")
+
+
+def _recipe(args: argparse.Namespace, cfg: Config) -> int:
+    from worldplan.recipe import StageFailed, load_recipe, run_recipe
+
+    overrides = {}
+    for item in args.var:
+        name, sep, value = item.partition("=")
+        if not sep or not name:
+            raise ConfigError(f"--var {item!r}: expected NAME=VALUE")
+        overrides[name] = value
+    recipe = load_recipe(args.recipe, overrides)
+    try:
+        ran = run_recipe(recipe, args.stages, args.dry_run)
+    except StageFailed as err:
+        print(f"worldplan recipe: {err}; run the same command to go on from there", file=sys.stderr)
+        return err.code
+    finished = sum(1 for r in ran if r.get("exit") is not None or r.get("skipped") == "finished")
+    print(f"{recipe.name}: {finished} of {len(ran)} stages finished" + ("" if args.dry_run else f"; record in "
+                                                                       f"{recipe.work}/recipe.jsonl"))
+    return 0
+
+
 # ---------------------------------------------------------------------------------------------- model tests
 
 
@@ -586,6 +647,8 @@ COMMANDS = [
             uses_model=True),
     Command("losses", "split each track's 1000 - score into tiles missed and frames spent, beside the expert",
             _losses_arguments, _losses),
+    Command("compare", "two benchmark runs on the same tracks, paired track by track; compact records, the gate",
+            _compare_arguments, _compare),
     Command("test-model", "the 13 scripted scenarios in the real game and in the model; rank-order checks",
             _test_model_arguments, _test_model, uses_model=True),
     Command("test-planner", "a planner from the forward, left, right, U- and S-turn starts; summed reward",
@@ -596,6 +659,8 @@ COMMANDS = [
     Command("iterate", "from random data alone (or from a trained model, --vae/--mdrnn/--data): plan with the "
                        "model, collect, retrain, repeat", _iterate_arguments,
             _iterate, {"iterations": "iterate.iterations"}),
+    Command("recipe", "run an experiment's stages from a recipe file, resumably, with a record of each",
+            _recipe_arguments, _recipe),
     Command("config", "print the resolved configuration (or every key with --docs)", _config_arguments, _config),
 ]
 
