@@ -64,6 +64,7 @@ class ExpertAgent:
 
     def __init__(self, policy, seed: int):
         self.policy, self.seed, self.decision_ms = policy, seed, []
+        self.seconds: dict[str, float] = {}  # no encoding, planning or syncing: run_episode adds the game's
 
     def reset(self) -> None:
         self.policy.reset(np.random.default_rng(self.seed))

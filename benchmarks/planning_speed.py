@@ -1,42 +1,60 @@
-"""Planning speed on this CPU: ms per decision and model steps per second, every path side by side.
+"""Planning speed on this CPU: ms per decision of every planning path at every precision it offers, side by side.
 
-    python benchmarks/planning_speed.py                      # the table, one thread
-    python benchmarks/planning_speed.py --decisions 100 --json speed.json
+    python benchmarks/planning_speed.py                      # the table, one thread, the shipped model
+    python benchmarks/planning_speed.py --decisions 100 --out benchmarks/results/speed/planning-speed-DATE.json
+    python benchmarks/planning_speed.py --quick              # the shipped planner only, 5 decisions: seconds
 
-A model of the shipped size (N_z 64, 512 LSTM units, 5 Gaussians; random weights: speed does not
-depend on them) planning from one state. For each planner setting, three paths are timed in the
-same run, interleaved in blocks of 5 decisions, as the median over decisions:
+The shipped MDRNN (N_z 64, 512 LSTM units, 5 Gaussians, with the value head its rhea.toml plans
+with; ``--mdrnn`` another) planning from one state. For each planner setting (``--settings``),
+every path is timed in the same run, interleaved in blocks of 5 decisions, as the median over
+decisions:
 
 - ``naive float32``: the MDRNN module's own step (two matmuls, the full head), plan by plan;
-- ``stepwise int8``: the fused step of ``SimulatedEnv`` at int8, every plan from its first step
-  (the default before prefix reuse);
-- ``new``: ``SimulatedEnv.imagine`` at ``--precision`` (default ``auto``: what ``play`` and
-  ``benchmark`` use on this CPU) with prefix reuse and the shared first step.
+- ``stepwise P``: the fused step of ``SimulatedEnv`` at precision P, every plan from its first
+  step (the planner before prefix reuse);
+- ``imagine P``: ``SimulatedEnv.imagine`` at P with prefix reuse and the shared first step, what
+  ``play`` and ``benchmark`` run (at the precision ``auto`` picks).
 
-"computed steps/s" counts the model steps actually run; "plan steps/s" counts the steps of every
-plan scored, reused or not: the rate a planner without reuse would need to match. The ratio column
-is each path's median against the naive float32 one. The CPU model and its flags head the table.
+P runs over float32, bfloat16 and int8 (``--precision`` names fewer), each where this CPU does it
+fast and faithfully (``worldplan.planning.precision.supported``); a precision it lacks gets a row
+that says skipped and why. A setting that weighs a value needs a model with a value head, else it
+is skipped too. "x naive" is each path's median against the naive float32 one, "x float32" against
+the same path at float32, both from this one run. "computed steps/s" counts the model steps
+actually run; "plan steps/s" counts the steps of every plan scored, reused or not: the rate a
+planner without reuse would need to match. The CPU model and its flags head the table; ``--out``
+writes the rows as JSON and the table beside it (``.md``).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import datetime
 import json
+import os
 import platform
+import sys
 import time
 import tomllib
 import warnings
-from dataclasses import replace
-from importlib import resources
+from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 import torch
 
+from worldplan import pretrained
 from worldplan.config import PlannerConfig
+from worldplan.files import shown_path
+from worldplan.models.checkpoint import load_model
 from worldplan.models.mdrnn import MDRNN
 from worldplan.planning.factory import make_planner
-from worldplan.planning.precision import CHOICES, cpu_summary, resolve
+from worldplan.planning.precision import CHOICES, NEEDS, PRECISIONS, cpu_summary, describe_choice, resolve, supported
 from worldplan.planning.simulated_env import LatentState, SimulatedEnv
+
+BLOCK = 5  # decisions per path in a row before the next path takes its turn
+WARM_UP = 3  # decisions per planner before timing (TorchScript optimises its kernels on the first runs)
+QUICK = {"settings": ["rhea"], "decisions": BLOCK}
 
 
 class NaiveModel:
@@ -45,6 +63,14 @@ class NaiveModel:
     def __init__(self, mdrnn: MDRNN):
         self.mdrnn = mdrnn
 
+    @property
+    def has_value(self) -> bool:
+        return self.mdrnn.value_head is not None
+
+    @torch.no_grad()
+    def value(self, state: LatentState) -> torch.Tensor:
+        return self.mdrnn.value(state.z, state.h)
+
     @torch.no_grad()
     def step(self, actions, state):
         pred, (h, c) = self.mdrnn.step(state.z, actions, (state.h, state.c))
@@ -52,24 +78,54 @@ class NaiveModel:
         return LatentState(z, h, c), pred.reward, pred.terminal_logit
 
 
+@dataclass
+class PlanningPath:
+    """One planning path: the model planners run on, its precision, and whether it reuses prefixes."""
+
+    name: str
+    precision: str
+    model: object
+    reuse: bool
+
+
 def shipped(name: str) -> PlannerConfig:
-    text = resources.files("worldplan.pretrained").joinpath(f"{name}.toml").read_text()
-    return PlannerConfig(**tomllib.loads(text)["planner"])
+    """The planner parameters shipped in ``pretrained/<name>.toml``, value weight included."""
+    return PlannerConfig(**tomllib.loads(pretrained.tuned_planner(name).read_text())["planner"])
 
 
-def settings() -> list[tuple[str, PlannerConfig]]:
-    """The thesis setting, the shipped tuned planners, and the baselines at the thesis setting's
-    compute (8 x 16 = 128 plans of 10 actions a decision)."""
-    thesis = PlannerConfig()
-    return [("thesis RHEA: pop 8, h10, 15 gen", thesis),
-            ("tuned RHEA (pretrained/rhea.toml)", shipped("rhea")),
-            ("tuned RMHC (pretrained/rmhc.toml)", shipped("rmhc")),
-            ("RMHC, 127 generations, h10", replace(thesis, name="rmhc", generations=127)),
-            ("CEM, 16 rounds of 8, h10", replace(thesis, name="cem", generations=16)),
-            ("random shooting, 128 plans, h10", replace(thesis, name="random_shooting"))]
+def settings() -> dict[str, tuple[str, PlannerConfig]]:
+    """key -> (label, config): the thesis setting, the shipped tuned planners as shipped, and the
+    baselines at the thesis setting's compute (8 x 16 = 128 plans of 10 actions a decision)."""
+    thesis, rhea = PlannerConfig(), shipped("rhea")
+    value = f", value w {rhea.value_weight:g}" if rhea.value_weight else ""
+    return {"thesis": ("thesis RHEA: pop 8, h10, 15 gen", thesis),
+            "rhea": (f"shipped RHEA (pretrained/rhea.toml{value})", rhea),
+            "rhea_p32g3": ("shipped RHEA, population 32, 3 generations", replace(rhea, population=32, generations=3)),
+            "rhea_p48g2": ("shipped RHEA, population 48, 2 generations", replace(rhea, population=48, generations=2)),
+            "rmhc": ("tuned RMHC (pretrained/rmhc.toml)", shipped("rmhc")),
+            "rmhc127": ("RMHC, 127 generations, h10", replace(thesis, name="rmhc", generations=127)),
+            "cem": ("CEM, 16 rounds of 8, h10", replace(thesis, name="cem", generations=16)),
+            "shooting": ("random shooting, 128 plans, h10", replace(thesis, name="random_shooting"))}
+
+
+def precisions(asked: list[str], flags: frozenset[str] | None = None) -> dict[str, str | None]:
+    """Each precision asked for (``auto`` resolved), in the order float32, bfloat16, int8 -> None
+    where it is timed on a CPU with ``flags`` (default: this one), else why it is skipped."""
+    wanted = {resolve(p, flags) for p in asked}
+    return {p: None if supported(p, flags) else f"skipped: needs {' or '.join(NEEDS[p])}, which this CPU lacks"
+            for p in PRECISIONS if p in wanted}
+
+
+def paths(mdrnn: MDRNN, timed: list[str]) -> list[PlanningPath]:
+    """The naive float32 baseline, then the stepwise and the imagine path at each timed precision."""
+    out = [PlanningPath("naive", "float32", NaiveModel(mdrnn), False)]
+    for kind, reuse in (("stepwise", False), ("imagine", True)):
+        out += [PlanningPath(kind, p, SimulatedEnv(mdrnn, 0.0, p), reuse) for p in timed]
+    return out
 
 
 def time_decisions(planner, state, decisions: int) -> list[float]:
+    """ms of each of ``decisions`` decisions from ``state``."""
     out = []
     for _ in range(decisions):
         start = time.perf_counter()
@@ -92,56 +148,161 @@ class Counter:
         return self.evaluate(genomes, state)
 
 
-def main() -> None:
+def warmed_planner(cfg: PlannerConfig, path: PlanningPath, state: LatentState):
+    """A planner of ``cfg`` on ``path``, warmed up, its step counts starting from zero."""
+    planner = make_planner(replace(cfg, precision=path.precision, reuse_prefixes=path.reuse), path.model,
+                           np.random.default_rng(0))
+    time_decisions(planner, state, WARM_UP)
+    planner.evaluate.latent_steps = 0
+    planner.evaluate = Counter(planner.evaluate)
+    return planner
+
+
+def time_setting(cfg: PlannerConfig, all_paths: list[PlanningPath], state: LatentState, decisions: int) -> list[dict]:
+    """Every path planning with ``cfg``, interleaved in blocks: one timing row per path."""
+    planners = [warmed_planner(cfg, path, state) for path in all_paths]
+    times: list[list[float]] = [[] for _ in all_paths]
+    for _ in range(decisions // BLOCK):
+        for planner, ms in zip(planners, times, strict=True):
+            ms += time_decisions(planner, state, BLOCK)
+    rows = []
+    for path, planner, ms in zip(all_paths, planners, times, strict=True):
+        t, seconds = np.array(ms), sum(ms) / 1e3
+        rows.append({"path": path.name, "precision": path.precision, "ms_p50": float(np.median(t)),
+                     "ms_p95": float(np.percentile(t, 95)), "decisions": len(t),
+                     "computed_steps_per_s": planner.evaluate.evaluate.latent_steps / seconds,
+                     "plan_steps_per_s": planner.evaluate.steps / seconds})
+    add_ratios(rows)
+    return rows
+
+
+def add_ratios(rows: list[dict]) -> None:
+    """x naive (naive float32's median / the row's) and x float32 (the same path's at float32 / the row's)."""
+    naive = next(r["ms_p50"] for r in rows if r["path"] == "naive")
+    at_float32 = {r["path"]: r["ms_p50"] for r in rows if r["precision"] == "float32"}
+    for r in rows:
+        r["x_naive"] = naive / r["ms_p50"]
+        r["x_float32"] = at_float32[r["path"]] / r["ms_p50"] if r["path"] in at_float32 else None
+
+
+def skipped_rows(reasons: dict[str, str | None], why: str | None) -> list[dict]:
+    """The rows of a setting's paths that are not timed: every path when ``why`` (the setting
+    cannot run), else those of the precisions this CPU lacks."""
+    if why:
+        return [{"path": "all paths", "precision": "-", "skipped": why}]
+    return [{"path": kind, "precision": p, "skipped": reason}
+            for kind in ("stepwise", "imagine") for p, reason in reasons.items() if reason]
+
+
+HEADER = ["| setting | path | precision | ms p50 | p95 | x naive | x float32 | computed steps/s | plan steps/s |",
+          "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+
+
+def markdown_row(r: dict) -> str:
+    if "skipped" in r:
+        return f"| {r['setting']} | {r['path']} | {r['precision']} | {r['skipped']} | | | | | |"
+    x_float32 = "-" if r["x_float32"] is None else f"{r['x_float32']:.2f}x"
+    return (f"| {r['setting']} | {r['path']} | {r['precision']} | {r['ms_p50']:.1f} | {r['ms_p95']:.1f} | "
+            f"{r['x_naive']:.2f}x | {x_float32} | {r['computed_steps_per_s']:.0f} | {r['plan_steps_per_s']:.0f} |")
+
+
+def value_missing(cfg: PlannerConfig, mdrnn: MDRNN) -> str | None:
+    if cfg.value_weight > 0 and mdrnn.value_head is None:
+        return f"skipped: planner.value_weight is {cfg.value_weight:g} but the model has no value head"
+    return None
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    keys = list(settings())
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--decisions", type=int, default=40, help="decisions timed per setting and path")
-    parser.add_argument("--precision", default="auto", choices=CHOICES, help="precision of the new path")
+    parser.add_argument("--decisions", type=int, default=40,
+                        help=f"decisions timed per setting and path (a multiple of {BLOCK}, rounded down)")
+    parser.add_argument("--precision", nargs="+", default=list(PRECISIONS), choices=CHOICES,
+                        help="precisions of the stepwise and imagine paths (default: all; auto: what play uses here)")
+    parser.add_argument("--settings", nargs="+", default=keys, choices=keys, help="planner settings (default: all)")
+    parser.add_argument("--mdrnn", type=Path, default=pretrained.MDRNN, help="the MDRNN (default: the shipped one)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (benchmark workers use 1)")
-    parser.add_argument("--json", default=None, help="also write the table here")
-    args = parser.parse_args()
-    if args.decisions < 5:
-        parser.error("--decisions must be at least 5")
+    parser.add_argument("--out", "--json", dest="out", type=Path, default=None,
+                        help="also write the rows here as JSON, and the table beside it (.md)")
+    parser.add_argument("--quick", action="store_true",
+                        help=f"only the shipped RHEA, {QUICK['decisions']} decisions a path: a check in seconds")
+    args = parser.parse_args(argv)
+    if args.quick:
+        args.settings, args.decisions = QUICK["settings"], QUICK["decisions"]
+    if args.decisions < BLOCK:
+        parser.error(f"--decisions must be at least {BLOCK}")
+    return args
+
+
+def start_state(mdrnn: MDRNN) -> LatentState:
+    """The state every decision plans from: a latent drawn from the VAE's prior, a fresh LSTM state."""
+    return LatentState(torch.randn(1, mdrnn.n_z), *mdrnn.initial_state(1))
+
+
+def write(out: Path, record: dict, table: str) -> None:
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(record, indent=1) + "\n")
+    out.with_suffix(".md").write_text(table + "\n")
+    print(f"wrote {out} and {out.with_suffix('.md')}")
+
+
+def described(reasons: dict[str, str | None]) -> dict[str, str]:
+    """Each precision -> what it plans in here (int8: with 8- or 7-bit activations), or why it is skipped."""
+    return {p: reason or describe_choice(p) for p, reason in reasons.items()}
+
+
+def header(args: argparse.Namespace, mdrnn: MDRNN, reasons: dict[str, str | None], load: float) -> list[str]:
+    """The lines above the table: the CPU and its flags, the machine's load, the model, the
+    precisions, the timing."""
+    shown = [text if reasons[p] is None else f"{p} {text}" for p, text in described(reasons).items()]
+    return [f"cpu: {cpu_summary()}; {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, "
+            f"{args.threads} thread(s); load average {load:.1f} at the start",
+            f"model: {shown_path(args.mdrnn)} {mdrnn.arch()}",
+            f"precisions: {', '.join(shown)}; auto picks {describe_choice('auto')} here",
+            f"{args.decisions // BLOCK * BLOCK} decisions a path, interleaved in blocks of {BLOCK}", "", *HEADER]
+
+
+def record(args: argparse.Namespace, argv: list[str] | None, mdrnn: MDRNN, reasons: dict[str, str | None],
+           loads: list[float], rows: list[dict]) -> dict:
+    """What ``--out`` keeps: the machine, the model, the settings and every row."""
+    chosen = settings()
+    return {"date": datetime.date.today().isoformat(),
+            "command": " ".join(["python benchmarks/planning_speed.py", *(sys.argv[1:] if argv is None else argv)]),
+            "cpu": cpu_summary(), "machine": platform.machine(), "cores": os.cpu_count(), "torch": torch.__version__,
+            "threads": args.threads, "load_average": loads, "decisions": args.decisions // BLOCK * BLOCK,
+            "mdrnn": shown_path(args.mdrnn), "arch": mdrnn.arch(), "auto": resolve("auto"),
+            "precisions": described(reasons),
+            "settings": {key: {"label": chosen[key][0], "planner": dataclasses.asdict(chosen[key][1])}
+                         for key in args.settings},
+            "rows": rows}
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse_args(argv)
     warnings.filterwarnings("ignore", message=".*quantiz.*")
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
-    mdrnn = MDRNN(64, 512, 5).eval()
-    new_precision = resolve(args.precision)
-    print(f"cpu: {cpu_summary()}; {platform.machine()}, torch {torch.__version__}, {args.threads} thread(s)")
-    print(f"new path precision: {args.precision} -> {new_precision}")
-    state = LatentState(torch.randn(1, 64), *mdrnn.initial_state(1))
-    paths = {"naive float32": (NaiveModel(mdrnn), "float32", False),
-             "stepwise int8": (SimulatedEnv(mdrnn, 0.0, "int8"), "int8", False),
-             f"new {new_precision}": (SimulatedEnv(mdrnn, 0.0, new_precision), new_precision, True)}
+    mdrnn = load_model(args.mdrnn, "mdrnn")
+    reasons = precisions(args.precision)
+    all_paths = paths(mdrnn, [p for p, reason in reasons.items() if reason is None])
+    state, chosen, loads = start_state(mdrnn), settings(), [os.getloadavg()[0]]
+    lines = header(args, mdrnn, reasons, loads[0])
+    print("\n".join(lines), flush=True)
     rows = []
-    print(f"{'setting':<36}{'path':>16}{'ms p50':>9}{'p95':>8}{'x naive':>9}{'computed steps/s':>18}"
-          f"{'plan steps/s':>14}")
-    for label, cfg in settings():
-        planners, times = {}, {}
-        for name, (model, precision, reuse) in paths.items():
-            planner = make_planner(replace(cfg, precision=precision, reuse_prefixes=reuse), model,
-                                   np.random.default_rng(0))
-            time_decisions(planner, state, 3)  # warm-up
-            planner.evaluate.latent_steps = 0
-            planner.evaluate = Counter(planner.evaluate)
-            planners[name], times[name] = planner, []
-        for _ in range(args.decisions // 5):
-            for name, planner in planners.items():
-                times[name] += time_decisions(planner, state, 5)
-        naive = float(np.median(times["naive float32"]))
-        for name, planner in planners.items():
-            t = np.array(times[name])
-            seconds = t.sum() / 1e3
-            row = {"setting": label, "path": name, "ms_p50": float(np.median(t)), "ms_p95": float(np.percentile(t, 95)),
-                   "ratio_to_naive": naive / float(np.median(t)),
-                   "computed_steps_per_s": planner.evaluate.evaluate.latent_steps / seconds,
-                   "plan_steps_per_s": planner.evaluate.steps / seconds}
-            rows.append(row)
-            print(f"{label:<36}{name:>16}{row['ms_p50']:>9.1f}{row['ms_p95']:>8.1f}{row['ratio_to_naive']:>8.1f}x"
-                  f"{row['computed_steps_per_s']:>18.0f}{row['plan_steps_per_s']:>14.0f}")
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump({"cpu": cpu_summary(), "torch": torch.__version__, "threads": args.threads,
-                       "new_precision": new_precision, "rows": rows}, f, indent=1)
+    for key in args.settings:
+        label, cfg = chosen[key]
+        why = value_missing(cfg, mdrnn)
+        done = ([] if why else time_setting(cfg, all_paths, state, args.decisions)) + skipped_rows(reasons, why)
+        for r in done:
+            r.update(setting=label, key=key)
+            lines.append(markdown_row(r))
+            print(lines[-1], flush=True)
+        rows += done
+    loads.append(os.getloadavg()[0])
+    lines += ["", f"load average {loads[1]:.1f} at the end"]
+    print("\n".join(lines[-2:]))
+    if args.out:
+        write(args.out, record(args, argv, mdrnn, reasons, loads, rows), "\n".join(lines))
 
 
 if __name__ == "__main__":

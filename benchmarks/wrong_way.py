@@ -35,6 +35,7 @@ from worldplan.config import load_config
 from worldplan.env import make_env
 from worldplan.env.privileged import PROBE_LABELS, DriveLabels, PrivilegedView, wrong_way
 from worldplan.evaluation.episode import run_episode
+from worldplan.executors import limit_threads
 from worldplan.planning.agent import load_agent
 from worldplan.planning.base import PlanEvaluator
 from worldplan.planning.precision import resolve
@@ -192,6 +193,8 @@ def main() -> None:
     args.trial = args.seed - 8000 if args.trial is None else args.trial
     if args.trial < 0:
         parser.error("--trial is needed for a track below 8000")
+    # as a benchmark worker plans (executor.threads, default 1): on a busy small CPU more threads only contend
+    limit_threads(load_config(config_file=args.config, overrides=args.set).executor.threads)
     run = replay(args.config, args.set, args.vae, args.mdrnn, args.seed, args.trial, args.steps)
     run["summary"] = summarise(run, args.min_steps, args.before)
     if args.record:

@@ -1,0 +1,348 @@
+"""Every script under benchmarks/ still runs (issue 37): each Python script's ``--help``, a small
+real call of each script that can make one in seconds (most on the records committed under
+benchmarks/results), and ``bash -n`` on each shell script.
+
+The scripts are found by glob, so a new one gets its ``--help`` checked without a line here, and
+fails ``test_every_script_has_a_small_call_or_a_reason`` until it is given a small call below or a
+reason in ``NO_SMALL_CALL``. Calls that take more than a few seconds are marked slow."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+BENCHMARKS = ROOT / "benchmarks"
+RESULTS = BENCHMARKS / "results"
+SHIPPED = ROOT / "src" / "worldplan" / "pretrained"
+SCRIPTS = sorted(BENCHMARKS.rglob("*.py"))
+SHELL_SCRIPTS = sorted(BENCHMARKS.rglob("*.sh"))
+TIMEOUT = 300
+
+# script -> the tests below that make its small call
+SMALL_CALLS = {
+    "paired.py": "test_paired_reproduces_the_committed_comparison",
+    "headline_table.py": "test_headline_table_builds_its_rows_from_the_committed_records",
+    "selection_proxy.py": "test_selection_proxy_ranks_the_committed_runs",
+    "planning_speed.py": "test_planning_speed_quick_times_the_shipped_planner_at_every_precision",
+    "ship_model.py": "test_ship_model_refuses_evidence_under_two_standard_errors",
+    "drive_stats.py": "test_drive_stats_drives_a_few_steps_with_each_driver",
+    "expert_score.py": "test_expert_score_scores_one_short_track",
+    "render_speed.py": "test_render_speed_checks_the_fast_frames_on_a_few_steps",
+    "reward_probe.py": "test_reward_probe_imagines_the_fixed_plans",
+    "wrong_way.py": "test_wrong_way_replays_a_few_steps",
+    "train_speed.py": "test_train_speed_times_one_step_of_each_size",
+    "collect_speed.py": "test_collect_speed_collects_tiny_runs",
+    "value_foresight.py": "test_value_foresight_scores_the_value_on_a_fresh_labelled_dataset",
+    "case_proxy.py": "test_case_proxy_drives_the_cases_of_two_committed_records",
+    "restore_weights.py": "test_restore_weights_brings_a_kept_model_back_from_git_history",
+}
+# script -> why it has no small call (its --help is still checked)
+NO_SMALL_CALL = {
+    "reward_vs_score.py": "its seven models and their benchmark runs are fixed paths under runs/, which is not "
+                          "committed; a call trains nothing but needs hours of benchmarks",
+    "export_pretrained.py": "model1's export from a finished train_pretrained.sh run under runs/pretrained (retired)",
+    "ship_value.py": "model1's value head from a train-value run under runs/value (retired)",
+}
+
+
+def run_script(script: str, *args, expect_ok: bool = True) -> subprocess.CompletedProcess:
+    """benchmarks/<script> with ``args`` in a fresh interpreter at the repository root; unless told
+    otherwise, fails the test with the script's output when it does not exit 0."""
+    command = [sys.executable, str(BENCHMARKS / script), *map(str, args)]
+    done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=TIMEOUT)
+    if expect_ok:
+        assert done.returncode == 0, f"{script} exited {done.returncode}:\n{done.stdout[-3000:]}\n{done.stderr[-3000:]}"
+    return done
+
+
+def load_script(name: str):
+    """benchmarks/<name>.py as a module (its functions, without running main)."""
+    spec = importlib.util.spec_from_file_location(name, BENCHMARKS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # where its dataclasses look themselves up
+    spec.loader.exec_module(module)
+    return module
+
+
+# Runs each script given as __main__ with --help, one after the other, in one fresh interpreter (each
+# would import torch on its own: seconds a script), the script's folder first on sys.path as for
+# `python SCRIPT`; prints {script: {code, stdout, stderr}} as JSON.
+HELP_EACH = """
+import contextlib, io, json, os, runpy, sys, traceback
+found = {}
+for path in sys.argv[1:]:
+    sys.argv, out, err, code = [path, "--help"], io.StringIO(), io.StringIO(), 0
+    sys.path.insert(0, os.path.dirname(path))
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            runpy.run_path(path, run_name="__main__")
+    except SystemExit as done:
+        code = done.code if isinstance(done.code, int) else (0 if done.code is None else str(done.code))
+    except BaseException:
+        code, _ = "raised", err.write(traceback.format_exc())
+    finally:
+        sys.path.pop(0)
+    found[path] = {"code": code, "stdout": out.getvalue(), "stderr": err.getvalue()}
+print(json.dumps(found))
+"""
+
+
+@pytest.fixture(scope="module")
+def helps() -> dict[str, dict]:
+    """Every script's ``--help``: exit code, stdout and stderr, from one subprocess."""
+    done = subprocess.run([sys.executable, "-c", HELP_EACH, *map(str, SCRIPTS)], cwd=ROOT, capture_output=True,
+                          text=True, timeout=TIMEOUT)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: str(p.relative_to(BENCHMARKS)))
+def test_help_exits_0_and_prints_the_usage(script, helps):
+    helped = helps[str(script)]
+    assert helped["code"] == 0, helped["stderr"][-3000:]
+    assert helped["stdout"].startswith(f"usage: {script.name}"), helped["stdout"][:500]
+    assert "-h, --help" in helped["stdout"]
+
+
+@pytest.mark.parametrize("script", SHELL_SCRIPTS, ids=lambda p: str(p.relative_to(BENCHMARKS)))
+def test_shell_script_parses(script):
+    done = subprocess.run(["bash", "-n", str(script)], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+
+
+def test_every_script_has_a_small_call_or_a_reason():
+    names = [script.name for script in SCRIPTS]
+    assert len(names) == len(set(names)), "two scripts of one name: key SMALL_CALLS by path"
+    uncovered = [n for n in names if n not in SMALL_CALLS and n not in NO_SMALL_CALL]
+    assert not uncovered, f"give these a small call in this file, or a reason in NO_SMALL_CALL: {uncovered}"
+    assert not set(SMALL_CALLS) & set(NO_SMALL_CALL)
+    assert set(SMALL_CALLS) | set(NO_SMALL_CALL) <= set(names), "an entry for a script that is gone"
+    missing = [test for test in SMALL_CALLS.values() if not callable(globals().get(test))]
+    assert not missing, f"SMALL_CALLS names tests that do not exist: {missing}"
+
+
+# ---- on committed records: seconds
+
+
+def test_paired_reproduces_the_committed_comparison(tmp_path):
+    value = RESULTS / "value"
+    done = run_script("paired.py", value / "rhea-value0-seed0.json", value / "rhea-value0.1-seed0.json",
+                      "--save", tmp_path / "records", "--markdown", tmp_path / "table.md")
+    name = "rhea-value0-seed0-vs-rhea-value0.1-seed0.json"
+    committed, fresh = (json.loads((folder / name).read_text()) for folder in (value, tmp_path / "records"))
+    for key in ("a", "b", "tracks", "b_higher"):
+        assert fresh[key] == committed[key], key
+    for key in ("difference_mean", "difference_se", "difference_median"):
+        assert fresh[key] == pytest.approx(committed[key], abs=1e-6), key
+    assert "paired over 100 tracks: +41.7 +- 29.5" in done.stdout
+    assert (tmp_path / "table.md").read_text() == done.stdout.split("wrote ")[0].rstrip("\n") + "\n"
+
+
+def test_headline_table_builds_its_rows_from_the_committed_records(tmp_path):
+    headline = load_script("headline_table")
+    done = run_script("headline_table.py", "--runs", RESULTS, "--out", tmp_path)
+    rows = json.loads((tmp_path / "headline.json").read_text())
+    for label in (headline.SHIPPED_ROW, headline.VALUE_ROW, headline.NO_VALUE_ROW):
+        assert rows[label]["tracks"] == 100, label
+    means = json.loads((RESULTS / "selection" / "proxy.json").read_text())["runs"]  # the same records' means
+    assert rows[headline.VALUE_ROW]["mean"] == pytest.approx(means["rhea-value0.1-seed0"], abs=0.01)
+    assert rows[headline.NO_VALUE_ROW]["mean"] == pytest.approx(means["rhea-value0-seed0"], abs=0.01)
+    table = (tmp_path / "headline.md").read_text()
+    assert table in done.stdout + "\n" and "World Models (learned controller, real rewards)" in table
+    assert (tmp_path / "headline.png").stat().st_size > 0 and (tmp_path / "horizon.png").stat().st_size > 0
+
+
+def test_selection_proxy_ranks_the_committed_runs(tmp_path):
+    committed = json.loads((RESULTS / "selection" / "proxy.json").read_text())
+    records = [path for name in committed["runs"] for path in RESULTS.glob(f"*/{name}.json")]
+    assert len(records) == len(committed["runs"])
+    run_script("selection_proxy.py", *records, "--sizes", "5", "50", "--draws", "200", "--save", tmp_path / "p.json")
+    fresh = json.loads((tmp_path / "p.json").read_text())
+    assert fresh["runs"] == committed["runs"] and fresh["tracks"] == committed["tracks"] == 100
+    assert fresh["resolved_pairs"] == committed["resolved_pairs"]
+    by_size = {r["tracks"]: r for r in fresh["rows"]}
+    assert by_size[5]["spearman_mean"] < by_size[50]["spearman_mean"] <= 1.0  # more tracks rank better
+
+
+def test_ship_model_refuses_evidence_under_two_standard_errors(tmp_path):
+    folder = tmp_path / "shipped"  # were the check to pass, it would ship here, not into the package
+    done = run_script("ship_model.py", "--vae", SHIPPED / "vae.pt", "--mdrnn", SHIPPED / "mdrnn.pt", "--evidence",
+                      RESULTS / "value" / "rhea-value0-seed0-vs-rhea-value0.1-seed0.json", "--retire",
+                      tmp_path / "retired", "--folder", folder, expect_ok=False)
+    assert done.returncode == 1
+    assert done.stderr.startswith("not shipped: rhea-value0.1-seed0 - rhea-value0-seed0 = +41.7 +- 29.5"), done.stderr
+    assert not folder.exists() and not (tmp_path / "retired").exists()
+
+
+def git_history() -> bool:
+    try:
+        done = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--is-shallow-repository"], capture_output=True,
+                              text=True, timeout=60)
+    except FileNotFoundError:
+        return False
+    return done.returncode == 0 and done.stdout.strip() == "false"
+
+
+def test_restore_weights_brings_a_kept_model_back_from_git_history(tmp_path):
+    done = run_script("restore_weights.py", "--list")
+    assert "road8-round1/mdrnn.pt: 6.7 MB, sha256 2aec159602c7..." in done.stdout
+    if not git_history():
+        pytest.skip("a clone without its history: nothing to restore from")
+    restore = load_script("restore_weights")
+    folder = tmp_path / "road8-round1"  # not the tree's folder: the test writes nothing there
+    folder.mkdir()
+    recorded = json.loads((BENCHMARKS / "models" / "road8-round1" / "weights.json").read_text())
+    (folder / "weights.json").write_text(json.dumps(recorded))
+    said = []
+    [path] = restore.restore(folder, log=said.append)
+    assert restore.sha256(path.read_bytes()) == recorded["files"]["mdrnn.pt"]["sha256"]
+    assert "restored from 7a8786e" in said[-1] and "sha256 checked" in said[-1]
+    restore.restore(folder, log=said.append)
+    assert said[-1].endswith("already there")
+    path.unlink()
+    recorded["files"]["mdrnn.pt"]["sha256"] = "0" * 64  # a record the commit does not match: refused, nothing written
+    (folder / "weights.json").write_text(json.dumps(recorded))
+    with pytest.raises(restore.RestoreError, match="is not the recorded mdrnn.pt"):
+        restore.restore(folder, log=said.append)
+    assert sorted(p.name for p in folder.iterdir()) == ["weights.json"]
+
+
+# ---- planning speed
+
+
+def rows_by_path(record: dict) -> dict[tuple[str, str], dict]:
+    return {(r["path"], r["precision"]): r for r in record["rows"]}
+
+
+def test_planning_speed_quick_times_the_shipped_planner_at_every_precision(tmp_path):
+    from worldplan.planning.precision import NEEDS, PRECISIONS, supported
+
+    done = run_script("planning_speed.py", "--quick", "--out", tmp_path / "speed.json")
+    record = json.loads((tmp_path / "speed.json").read_text())
+    assert record["settings"]["rhea"]["planner"]["value_weight"] > 0  # the shipped planner, value and all
+    assert record["arch"]["value_hidden"] > 0 and record["decisions"] == 5
+    rows = rows_by_path(record)
+    timed = [p for p in PRECISIONS if supported(p)]
+    assert "float32" in timed
+    assert set(rows) == {("naive", "float32")} | {(path, p) for path in ("stepwise", "imagine") for p in PRECISIONS}
+    for (path, precision), row in rows.items():
+        if path == "naive" or precision in timed:
+            assert row["decisions"] == 5 and row["ms_p50"] > 0 and row["plan_steps_per_s"] > 0, row
+            assert row["x_naive"] == pytest.approx(rows["naive", "float32"]["ms_p50"] / row["ms_p50"])
+        else:
+            assert row["skipped"] == f"skipped: needs {' or '.join(NEEDS[precision])}, which this CPU lacks"
+    imagine = rows["imagine", "float32"]
+    assert imagine["computed_steps_per_s"] < imagine["plan_steps_per_s"]  # prefix reuse skips steps
+    assert (tmp_path / "speed.md").read_text().startswith(f"cpu: {record['cpu']}")
+    assert "| shipped RHEA (pretrained/rhea.toml, value w 0.1) | imagine | float32 |" in done.stdout
+
+
+def test_planning_speed_skips_a_valued_planner_on_a_model_without_a_value(tmp_path, tiny_checkpoints):
+    _, mdrnn = tiny_checkpoints  # no value head
+    run_script("planning_speed.py", "--mdrnn", mdrnn, "--settings", "rhea", "thesis", "--precision", "float32",
+               "--decisions", "5", "--out", tmp_path / "speed.json")
+    record = json.loads((tmp_path / "speed.json").read_text())
+    assert record["precisions"] == {"float32": "float32"}
+    rhea = [r for r in record["rows"] if r["key"] == "rhea"]
+    assert len(rhea) == 1 and rhea[0]["skipped"].endswith("but the model has no value head")
+    thesis = {(r["path"], r["precision"]) for r in record["rows"] if r["key"] == "thesis" and "ms_p50" in r}
+    assert thesis == {("naive", "float32"), ("stepwise", "float32"), ("imagine", "float32")}
+
+
+def test_planning_speed_says_why_a_cpu_without_the_flags_skips_a_precision():
+    from worldplan.planning.precision import NEEDS
+
+    precisions = load_script("planning_speed").precisions
+    assert precisions(["float32", "bfloat16", "int8"], frozenset()) == {
+        "float32": None, "bfloat16": f"skipped: needs {' or '.join(NEEDS['bfloat16'])}, which this CPU lacks",
+        "int8": f"skipped: needs {' or '.join(NEEDS['int8'])}, which this CPU lacks"}
+    assert list(precisions(["int8", "float32", "bfloat16"], frozenset({"avx512_vnni", "avx512_bf16"}))) == [
+        "float32", "bfloat16", "int8"]  # in one order, whatever the order asked
+    assert precisions(["auto", "float32"], frozenset({"avx512_vnni"})) == {"float32": None, "int8": None}
+    assert precisions(["auto"], frozenset()) == {"float32": None}
+
+
+# ---- a few steps of the real game: seconds each
+
+
+def test_drive_stats_drives_a_few_steps_with_each_driver(tmp_path):
+    run_script("drive_stats.py", "--seeds", "5000", "--steps", "4", "--drivers", "rhea", "expert", "--out", tmp_path)
+    rows = json.loads((tmp_path / "drive_stats.json").read_text())["rows"]
+    assert [(r["driver"], r["seed"], r["steps"]) for r in rows] == [("rhea", 5000, 4), ("expert", 5000, 4)]
+    assert (tmp_path / "drive_stats.png").stat().st_size > 0
+
+
+def test_expert_score_scores_one_short_track():
+    done = run_script("expert_score.py", "--tracks", "1", "--workers", "1", "--set", "collect.max_steps=20")
+    assert "track seed     0: score" in done.stdout and " in 20 steps" in done.stdout
+    assert "expert on 1 tracks (seeds 0..0): mean" in done.stdout
+
+
+def test_render_speed_checks_the_fast_frames_on_a_few_steps():
+    done = run_script("render_speed.py", "--rounds", "1", "--tracks", "1", "--steps", "5")
+    assert "5 steps each, every frame equal" in done.stdout
+
+
+def test_reward_probe_imagines_the_fixed_plans():
+    done = run_script("reward_probe.py", "--after", "3", "--steps", "2")
+    assert "track 5, expert, step 3" in done.stdout
+    assert "  2 imagined steps:" in done.stdout
+
+
+def test_wrong_way_replays_a_few_steps(tmp_path):
+    run_script("wrong_way.py", "--seed", "8000", "--steps", "3", "--vae", SHIPPED / "vae.pt", "--mdrnn",
+               SHIPPED / "mdrnn.pt", "--config", SHIPPED / "rhea.toml", "--out", tmp_path / "replay.json")
+    replay = json.loads((tmp_path / "replay.json").read_text())
+    assert replay["steps"] == 3 and replay["trial"] == 0
+    assert all(len(values) == 3 for values in replay["log"].values())
+    assert all(len(fitness) == 3 for fitness in replay["log"]["probe_fitness"])  # left, right, straight
+    assert "summary" in replay
+
+
+# ---- slower: tens of seconds
+
+
+@pytest.mark.slow
+def test_train_speed_times_one_step_of_each_size():
+    done = run_script("train_speed.py", "--steps", "1", "--threads", "1")
+    assert done.stdout.count("images/s") == 2 and done.stdout.count("frames/s") == 3
+    done = run_script("train_speed.py", "--vae-variants", "--rounds", "1", "--steps", "1", "--threads", "1")
+    assert "| float32 |" in done.stdout and "| 1.00 |" in done.stdout
+
+
+@pytest.mark.slow
+def test_collect_speed_collects_tiny_runs():
+    done = run_script("collect_speed.py", "--episodes", "1", "--steps", "5")
+    assert "speed-up K=2 / K=1" in done.stdout and "collector peak memory" in done.stdout
+
+
+@pytest.mark.slow
+def test_value_foresight_scores_the_value_on_a_fresh_labelled_dataset(tmp_path):
+    data = tmp_path / "data"
+    subprocess.run([sys.executable, "-m", "worldplan", "collect", "--episodes", "2", "--workers", "1", "--policy",
+                    "expert", "--start", "default", "--set", "collect.max_steps=80", "--out", str(data),
+                    "--no-progress"], cwd=ROOT, check=True, capture_output=True, timeout=TIMEOUT)
+    done = run_script("value_foresight.py", data, "--vae", SHIPPED / "vae.pt", "--mdrnn", SHIPPED / "mdrnn.pt",
+                      "--split", "all", "--horizon", "5", "--beyond", "5", "--out", tmp_path / "foresight.json")
+    result = json.loads((tmp_path / "foresight.json").read_text())
+    assert result["episodes"] == 2 and result["horizon"] == 5
+    assert result["all"]["doomed"]["cases"] + result["all"]["safe"]["cases"] > 0
+    assert "2 training and held-out episodes" in done.stdout
+
+
+@pytest.mark.slow
+def test_case_proxy_drives_the_cases_of_two_committed_records(tmp_path):
+    value = RESULTS / "value"
+    shipped = f"{SHIPPED / 'vae.pt'}:{SHIPPED / 'mdrnn.pt'}"  # model1's weights are out of the tree
+    run_script("case_proxy.py", value / "rhea-value0-seed0.json", value / "rhea-value0.1-seed0.json", "--steps", "2",
+               "--model", f"rhea-value0-seed0={shipped}", "--model", f"rhea-value0.1-seed0={shipped}",
+               "--save", tmp_path / "cases.json")
+    result = json.loads((tmp_path / "cases.json").read_text())
+    assert [r["run"] for r in result["rows"]] == ["rhea-value0-seed0", "rhea-value0.1-seed0"]
+    assert result["steps"] == 2 and all(len(r["cases"]) == 5 for r in result["rows"])
