@@ -14,10 +14,12 @@ def test_presets_exist_and_resolve():
     assert load_config("thesis").collect.episodes == 10000
 
 
-@pytest.mark.parametrize("path", sorted(Path(__file__).parents[1].glob("benchmarks/**/*.toml")), ids=lambda p: p.name)
+@pytest.mark.parametrize("path", sorted(p for p in Path(__file__).parents[1].glob("benchmarks/**/*.toml")
+                                         if "recipes" not in p.parts), ids=lambda p: p.name)
 def test_every_benchmark_config_loads(path):
-    """The recipes of the benchmarks (the shipped models' training configs among them) name only
-    real keys with valid values."""
+    """The configs of the benchmarks (the shipped models' training configs among them) name only
+    real keys with valid values (the recipes under benchmarks/recipes are not configs:
+    tests/test_recipe.py parses them)."""
     load_config(config_file=path)
 
 

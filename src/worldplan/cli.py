@@ -460,9 +460,9 @@ def _recipe(args: argparse.Namespace, cfg: Config) -> int:
         if not sep or not name:
             raise ConfigError(f"--var {item!r}: expected NAME=VALUE")
         overrides[name] = value
-    recipe = load_recipe(args.recipe, overrides)
+    recipe = load_recipe(args.recipe, overrides, tuple(command.name for command in COMMANDS))
     try:
-        ran = run_recipe(recipe, args.stages, args.dry_run)
+        ran = run_recipe(recipe, main, args.stages, args.dry_run)
     except StageFailed as err:
         print(f"worldplan recipe: {err}; run the same command to go on from there", file=sys.stderr)
         return err.code

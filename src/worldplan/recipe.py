@@ -48,6 +48,7 @@ import subprocess
 import sys
 import time
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -155,7 +156,7 @@ SELECT_KEYS = {"vae", "mdrnn", "out", "config", "set"}
 COMPARE_KEYS = {"a", "b", "save", "gate"}
 
 
-def _stage(table: dict, index: int) -> Stage:
+def _stage(table: dict, index: int, commands: tuple[str, ...] | None) -> Stage:
     where = f"stage {index + 1}"
     if not isinstance(table.get("name"), str) or not NAME.match(table["name"]):
         raise ConfigError(f"{where}: name must be a word (letters, digits, - and _), got {table.get('name')!r}")
@@ -172,13 +173,8 @@ def _stage(table: dict, index: int) -> Stage:
         values[kind] = _strings(table[kind], f"{where}.{kind}")
         if not values[kind]:
             raise ConfigError(f"{where}.{kind} is empty")
-        if kind == "run":
-            from worldplan.cli import COMMANDS
-
-            names = [c.name for c in COMMANDS]
-            if values["run"][0] not in names:
-                raise ConfigError(f"{where}.run: {values['run'][0]!r} is not a worldplan command "
-                                  f"({', '.join(names)})")
+        if kind == "run" and commands is not None and values["run"][0] not in commands:
+            raise ConfigError(f"{where}.run: {values['run'][0]!r} is not a worldplan command ({', '.join(commands)})")
     else:
         spec = table[kind]
         if not isinstance(spec, dict):
@@ -221,9 +217,11 @@ def _resolve(value, names: dict[str, str], where: str):
     return value
 
 
-def parse_recipe(text: str, source: str = "recipe", overrides: dict[str, str] | None = None) -> Recipe:
+def parse_recipe(text: str, source: str = "recipe", overrides: dict[str, str] | None = None,
+                 commands: tuple[str, ...] | None = None) -> Recipe:
     """A validated :class:`Recipe` from TOML ``text``, its vars set by ``overrides`` and
-    substituted everywhere. Raises ConfigError in one line naming the key."""
+    substituted everywhere; a ``run`` stage must name one of ``commands`` where given (the
+    command line's). Raises ConfigError in one line naming the key."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
@@ -255,7 +253,7 @@ def parse_recipe(text: str, source: str = "recipe", overrides: dict[str, str] | 
     for i, table in enumerate(stages_data):
         if not isinstance(table, dict):
             raise ConfigError(f"{source}: stage {i + 1} must be a table")
-        stage = _stage(table, i)
+        stage = _stage(table, i, commands)
         stages.append(Stage(**{f.name: _resolve(getattr(stage, f.name), names, f"stage {stage.name!r}")
                                for f in dataclasses.fields(Stage)}))
     seen = [s.name for s in stages]
@@ -267,8 +265,8 @@ def parse_recipe(text: str, source: str = "recipe", overrides: dict[str, str] | 
                   gate=_table(Gate, data.get("gate", {}), f"{source} [gate]"))
 
 
-def load_recipe(path: Path, overrides: dict[str, str] | None = None) -> Recipe:
-    return parse_recipe(read_config_text(Path(path)), str(path), overrides)
+def load_recipe(path: Path, overrides: dict[str, str] | None = None, commands: tuple[str, ...] | None = None) -> Recipe:
+    return parse_recipe(read_config_text(Path(path)), str(path), overrides, commands)
 
 
 def resolved_toml(recipe: Recipe) -> str:
@@ -317,12 +315,12 @@ def _check_resume(recipe: Recipe) -> None:
         write_atomic(path, new.encode())
 
 
-def run_recipe(recipe: Recipe, only: list[str] | None = None, dry_run: bool = False, log=print) -> list[dict]:
-    """Run the recipe's stages in order (``only``: those named), skipping finished ones; returns
+def run_recipe(recipe: Recipe, worldplan: Callable[[list[str]], int], only: list[str] | None = None,
+               dry_run: bool = False, log=print) -> list[dict]:
+    """Run the recipe's stages in order (``only``: those named), skipping finished ones, each
+    worldplan command by ``worldplan(argv) -> exit code`` (the command line's entry point); returns
     one record per stage (what ran, or why it was skipped). Raises StageFailed on a stage that
     failed and may not, FileNotFoundError on a missing input."""
-    from worldplan.cli import main as worldplan
-
     names = [s.name for s in recipe.stages]
     unknown = [n for n in only or [] if n not in names]
     if unknown:
