@@ -33,15 +33,19 @@ from worldplan.training.figures import save_figure
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = ROOT / "src" / "worldplan" / "pretrained"
 VALUE = "value/rhea-value0.1"
-SHIPPED_ROW = "RHEA, tuned (NTBEA), with the learned value (w 0.1), brake capped at 0.3"
-UNCAPPED_ROW = "RHEA, tuned, with the learned value (w 0.1), brake up to 1 (the planner shipped before)"
-BEFORE_ROW = "RHEA, tuned, with the learned value (w 0.1), the model shipped before"
+SHIPPED_ROW = "RHEA, tuned (NTBEA), with the learned value (w 0.1), brake capped at 0.3, int8"
+BEFORE_ROW = "the same planner, int8, the model shipped before"
+BEFORE_FLOAT32_ROW = "the same planner, float32, the model shipped before"
+UNCAPPED_ROW = "RHEA, tuned, with the learned value (w 0.1), brake up to 1, float32 (its planner before the cap)"
+MODEL2_ROW = "RHEA, tuned, with the learned value (w 0.1), brake up to 1, float32 (shipped before road8)"
 VALUE_ROW = "RHEA, tuned, with the learned value (w 0.1)"  # model1's value study
 NO_VALUE_ROW = "RHEA, tuned, without the value (w 0)"
 ROWS = [  # (label, paths under --runs: the first that exists)
-    (SHIPPED_ROW, ("headline/rhea-tuned-random", "road8/road8-brake_cap0.3-seed0", "road8/brake_cap0.3-run")),
+    (SHIPPED_ROW, ("headline/rhea-tuned-random", "road8-round1/road8-round1-int8")),
+    (BEFORE_ROW, ("road8-round1/shipped-int8",)),
+    (BEFORE_FLOAT32_ROW, ("road8/road8-brake_cap0.3-seed0", "road8/brake_cap0.3-run")),
     (UNCAPPED_ROW, ("road8/road8-rhea-seed0", "road8/rhea-seed0-run")),
-    (BEFORE_ROW, ("model2/model2-rhea-seed0", "model2/rhea-seed0-run")),
+    (MODEL2_ROW, ("model2/model2-rhea-seed0", "model2/rhea-seed0-run")),
     (VALUE_ROW, (f"{VALUE}-seed0",)),
     (NO_VALUE_ROW, ("value/rhea-value0-seed0",)),
     ("RMHC, tuned (NTBEA)", ("headline/rmhc-tuned-random",)),
@@ -61,7 +65,8 @@ ROWS = [  # (label, paths under --runs: the first that exists)
     (f"RHEA, tuned, each action held {r} model step{'s' if r > 1 else ''}", (f"headline/repeat{r}-random",))
     for r in (1, 3)]
 # rows that must (not) plan with the value
-VALUED = {SHIPPED_ROW: True, UNCAPPED_ROW: True, BEFORE_ROW: True, VALUE_ROW: True, NO_VALUE_ROW: False}
+VALUED = {SHIPPED_ROW: True, BEFORE_ROW: True, BEFORE_FLOAT32_ROW: True, UNCAPPED_ROW: True, MODEL2_ROW: True,
+          VALUE_ROW: True, NO_VALUE_ROW: False}
 SWEEPS = {  # legend -> {horizon: row label}
     "the thesis's best RHEA": {h: f"RHEA, thesis's best, horizon {h}" for h in (5, 15, 20, 30)}
     | {10: "RHEA, the thesis's best parameters"},
@@ -91,16 +96,29 @@ def model_of(run: dict, shipped: Path = SHIPPED, models: Path = ROOT / "benchmar
             return names.get(run[key], "an unknown model")
     folder = Path(str(run.get("vae") or "")).parent
     if folder.parent.name == "models":
-        kept = models / folder.name / "vae.pt"
-        return names.get(sha256_file(kept), folder.name) if kept.is_file() else folder.name
+        digest = _kept_weights(models / folder.name).get("vae.pt")
+        return names.get(digest, folder.name) if digest else folder.name
     return "model1" if folder.parts[-3:] == ("src", "worldplan", "pretrained") else str(folder)
+
+
+def _kept_weights(folder: Path) -> dict[str, str]:
+    """{file name: sha256} of a kept model's weights: from its weights.json (the weights are out of
+    the tree), else from the files themselves."""
+    record = folder / "weights.json"
+    if record.is_file():
+        return {name: entry["sha256"] for name, entry in json.loads(record.read_text())["files"].items()}
+    return {name: sha256_file(folder / name) for name in ("vae.pt", "mdrnn.pt") if (folder / name).is_file()}
 
 
 @cache
 def _model_names(shipped: Path, models: Path) -> dict[str, str]:
     """{sha256 of a VAE or an MDRNN: its model's name} for the kept models and the shipped one (a
-    VAE that several models share names the last of them; their MDRNNs tell them apart)."""
-    names = {sha256_file(f): f.parent.name for part in ("vae.pt", "mdrnn.pt") for f in sorted(models.glob(f"*/{part}"))}
+    file that several kept models share names the first of them by folder: model2's VAE, which
+    model3 drives too, is model2's; their MDRNNs tell them apart)."""
+    names: dict[str, str] = {}
+    for folder in sorted(p for p in models.iterdir() if p.is_dir()) if models.is_dir() else []:
+        for digest in _kept_weights(folder).values():
+            names.setdefault(digest, folder.name)
     card = shipped / "card.json"
     name = json.loads(card.read_text()).get("name", "the model") if card.is_file() else "the model"
     for part in ("vae.pt", "mdrnn.pt"):

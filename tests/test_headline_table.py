@@ -42,3 +42,8 @@ def test_a_record_names_its_model_by_hash_else_by_the_folder_of_its_vae(tmp_path
     assert model({"vae": "/home/me/worldplan/src/worldplan/pretrained/vae.pt"}) == "model1"
     assert model({"vae": "benchmarks/models/model2/vae.pt"}) == "model2"
     assert model({"vae": "runs/model3/vae/model.pt"}) == "runs/model3/vae"
+    # a kept model out of the tree: its weights.json names its files' sha256
+    (models / "model3" / "mdrnn.pt").unlink()
+    (models / "model3" / "weights.json").write_text(json.dumps({"files": {"mdrnn.pt": {"sha256": mdrnn["model3"]}}}))
+    headline_table._model_names.cache_clear()
+    assert model({"vae_sha256": digest["shipped"], "mdrnn_sha256": mdrnn["model3"]}) == "model3"

@@ -16,7 +16,7 @@ from worldplan.evaluation import expert_tracks, losses
 from worldplan.evaluation.records import RecordError, load_run
 
 RESULTS = Path(__file__).parents[1] / "benchmarks" / "results"
-SHIPPED = RESULTS / "road8" / "road8-brake_cap0.3-seed0.json"  # the shipped agent, tracks 0-99
+SHIPPED = RESULTS / "road8" / "road8-brake_cap0.3-seed0.json"  # road8, shipped until 2026-12-20, tracks 0-99
 EXPERT = RESULTS / "expert" / "expert-seed0.json"  # the expert on the same tracks
 OLD = RESULTS / "headline" / "rhea-preliminary-random.json"  # from before the benchmark recorded the grass
 SHORT = replace(EnvConfig(), time_limit=80)  # 30 steps after the zoom frames
