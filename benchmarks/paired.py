@@ -32,14 +32,12 @@ def main() -> None:
     parser.add_argument("--markdown", type=Path, metavar="FILE", help="also write the table here")
     args = parser.parse_args()
     try:
-        _, text = compare(args.a, args.b, args.save)
+        _, text = compare(args.a, args.b, args.save, args.markdown)
     except RecordError as err:
         raise SystemExit(str(err)) from None
     print(text)
     if args.save:
         print(f"wrote {args.save}")
-    if args.markdown:
-        args.markdown.write_text(text + "\n")
 
 
 if __name__ == "__main__":

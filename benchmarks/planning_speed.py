@@ -50,26 +50,18 @@ from worldplan.models.checkpoint import load_model
 from worldplan.models.mdrnn import MDRNN
 from worldplan.planning.factory import make_planner
 from worldplan.planning.precision import CHOICES, NEEDS, PRECISIONS, cpu_summary, describe_choice, resolve, supported
-from worldplan.planning.simulated_env import LatentState, SimulatedEnv
+from worldplan.planning.simulated_env import LatentState, MDRNNValue, SimulatedEnv
 
 BLOCK = 5  # decisions per path in a row before the next path takes its turn
 WARM_UP = 3  # decisions per planner before timing (TorchScript optimises its kernels on the first runs)
 QUICK = {"settings": ["rhea"], "decisions": BLOCK}
 
 
-class NaiveModel:
+class NaiveModel(MDRNNValue):
     """The MDRNN's own one-step module as the planning model (the baseline being sped up)."""
 
     def __init__(self, mdrnn: MDRNN):
         self.mdrnn = mdrnn
-
-    @property
-    def has_value(self) -> bool:
-        return self.mdrnn.value_head is not None
-
-    @torch.no_grad()
-    def value(self, state: LatentState) -> torch.Tensor:
-        return self.mdrnn.value(state.z, state.h)
 
     @torch.no_grad()
     def step(self, actions, state):

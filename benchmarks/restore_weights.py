@@ -23,7 +23,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from worldplan.files import shown_path
+from worldplan.files import sha256_file, shown_path
 
 ROOT = Path(__file__).resolve().parent.parent
 MODELS = ROOT / "benchmarks" / "models"
@@ -73,7 +73,7 @@ def restore(folder: Path, log=print) -> list[Path]:
     out = []
     for name, entry in read_weights(folder).items():
         target = folder / name
-        if target.is_file() and sha256(target.read_bytes()) == entry["sha256"]:
+        if target.is_file() and sha256_file(target) == entry["sha256"]:
             log(f"{shown_path(target)}: already there")
             out.append(target)
             continue

@@ -27,7 +27,7 @@ from worldplan.config import (
     preset_names,
 )
 from worldplan.data.episode import EpisodeFileError
-from worldplan.files import RunDirectoryBusy, release_run_directories
+from worldplan.files import RunDirectoryBusy, held_run_directories, release_run_directories
 from worldplan.models.checkpoint import CheckpointError
 from worldplan.training.loop import TrainingError
 
@@ -428,15 +428,13 @@ def _compare(args: argparse.Namespace, cfg: Config) -> int:
     if (args.min_tracks is None) != (args.min_se is None):
         raise ConfigError("give both --min-tracks and --min-se for the gate, or neither")
     try:
-        result, text = compare(args.a, args.b, args.save)
+        result, text = compare(args.a, args.b, args.save, args.markdown)
     except RecordError as err:
         print(f"worldplan compare: error: {err}", file=sys.stderr)
         return 2
     print(text)
     if args.save:
         print(f"wrote {args.save}")
-    if args.markdown:
-        args.markdown.write_text(text + "\n")
     if args.min_tracks is not None:
         refusal = gate_refusal(result, args.min_tracks, args.min_se)
         print(f"gate: {refusal or 'passed'}", file=sys.stderr if refusal else sys.stdout)
@@ -730,6 +728,7 @@ def _check_partners(args: argparse.Namespace, cfg: Config) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    outer = held_run_directories()  # a recipe's stage runs inside the recipe's command
     flags = [f"{key}={getattr(args, name)!r}" if isinstance(getattr(args, name), str)
              else f"{key}={getattr(args, name)}"
              for name, key in args.flags.items() if getattr(args, name, None) is not None]
@@ -755,7 +754,7 @@ def main(argv: list[str] | None = None) -> int:
               f"to continue", file=sys.stderr)
         return 130
     finally:
-        release_run_directories()
+        release_run_directories(keep=outer)
 
 
 if __name__ == "__main__":

@@ -199,7 +199,13 @@ def hold_run_directory(directory: Path) -> None:
         _held[key] = RunLock(directory).acquire()
 
 
-def release_run_directories() -> None:
-    """Release every run directory this process holds (the CLI does at the end of a command)."""
-    while _held:
-        _held.popitem()[1].release()
+def held_run_directories() -> frozenset[Path]:
+    """The run directories this process holds now."""
+    return frozenset(_held)
+
+
+def release_run_directories(keep: frozenset[Path] = frozenset()) -> None:
+    """Release every run directory this process holds but those in ``keep`` (the CLI releases,
+    at the end of a command, those it took: a command run inside another keeps the outer's)."""
+    for key in [k for k in _held if k not in keep]:
+        _held.pop(key).release()

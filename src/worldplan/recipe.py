@@ -352,7 +352,6 @@ def run_recipe(recipe: Recipe, worldplan: Callable[[list[str]], int], only: list
             code = subprocess.run(argv).returncode
         else:
             code = worldplan(argv)
-            hold_run_directory(recipe.work)  # the command released every directory it held
         entry = {"stage": stage.name, "command": shown, "exit": code, "seconds": round(time.perf_counter() - start, 1),
                  "finished": datetime.now(UTC).isoformat(timespec="seconds")}
         with JsonLinesWriter(recipe.work / LOG) as writer:

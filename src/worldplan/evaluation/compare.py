@@ -58,9 +58,10 @@ def gate_refusal(result: dict, min_tracks: int = 100, min_se: float = 2.0) -> st
     return None
 
 
-def compare(a_path: Path, b_path: Path, save: Path | None = None) -> tuple[dict, str]:
+def compare(a_path: Path, b_path: Path, save: Path | None = None, table: Path | None = None) -> tuple[dict, str]:
     """(the paired comparison of run b against run a, its Markdown table); with ``save``, both
-    compact records and ``A-vs-B.json`` are written there. Raises RecordError."""
+    compact records and ``A-vs-B.json`` are written there, with ``table`` the table. Raises
+    RecordError."""
     a, b = load_run(Path(a_path)), load_run(Path(b_path))
     result = paired(a, b)
     if save is not None:
@@ -71,4 +72,7 @@ def compare(a_path: Path, b_path: Path, save: Path | None = None) -> tuple[dict,
         for run in (a, b):
             save_record(run, save / f"{run['name']}.json")
         (save / f"{a['name']}-vs-{b['name']}.json").write_text(json.dumps(result, indent=1) + "\n")
-    return result, markdown(result)
+    text = markdown(result)
+    if table is not None:
+        Path(table).write_text(text + "\n")
+    return result, text

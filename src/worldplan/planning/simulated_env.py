@@ -162,7 +162,22 @@ with warnings.catch_warnings():  # TorchScript is deprecated in favour of torch.
     _imagine_steps = torch.jit.script(_imagine_steps)
 
 
-class SimulatedEnv:
+class MDRNNValue:
+    """The value part of a planning model over ``self.mdrnn``: whether it has a value head, and V."""
+
+    mdrnn: MDRNN
+
+    @property
+    def has_value(self) -> bool:
+        return self.mdrnn.value_head is not None
+
+    @torch.no_grad()
+    def value(self, state: LatentState) -> torch.Tensor:
+        """V(z, h) of B states -> (B,), float32: the discounted return the model expects from each."""
+        return self.mdrnn.value(state.z, state.h)
+
+
+class SimulatedEnv(MDRNNValue):
     """The learned model as an environment for planners; holds no episode state of its own.
 
     ``precision`` is that of the matmuls, the bulk of the cost (the LSTM's, and the head's at
@@ -189,15 +204,6 @@ class SimulatedEnv:
             self._head = _Linear(w[rows], b[rows], "int8" if self.precision == "int8" else "float32")
             self._sigma_weight_t = w[layout["log_sigma"]].t().contiguous()
             self._sigma_bias = b[layout["log_sigma"]].clone()
-
-    @property
-    def has_value(self) -> bool:
-        return self.mdrnn.value_head is not None
-
-    @torch.no_grad()
-    def value(self, state: LatentState) -> torch.Tensor:
-        """V(z, h) of B states -> (B,), float32: the discounted return the model expects from each."""
-        return self.mdrnn.value(state.z, state.h)
 
     def initial_state(self, z: torch.Tensor) -> LatentState:
         """A fresh state for latent(s) z (B, N_z): zero LSTM state."""
