@@ -84,6 +84,38 @@ def test_mdrnn_step_reproduces_the_sequence_module():
     assert torch.allclose(rest.mu, seq.mu[:, 4:], atol=1e-5)
 
 
+def test_open_loop_training_predictions_are_the_planners_imagination_from_the_teacher_forced_state():
+    from worldplan.models.mdrnn import open_loop_targets
+    from worldplan.planning.simulated_env import LatentState, SimulatedEnv
+
+    torch.manual_seed(0)
+    model = MDRNN(n_z=6, hidden=12, gaussians=3)
+    z, a = torch.randn(2, 23, 6), torch.rand(2, 23, 3)
+    steps, every = 5, 4
+    with torch.no_grad():
+        teacher, open_loop = model.forward_open_loop(z, a, steps, every)
+        seq, _ = model(z, a)
+    starts = list(range(0, 23 - steps + 1, every))  # 0, 4, ..., 16
+    assert open_loop.mu.shape == (2, len(starts), steps, 3, 6) and teacher.mu.shape == seq.mu.shape
+    assert torch.allclose(teacher.mu, seq.mu, atol=1e-5) and torch.allclose(teacher.reward, seq.reward, atol=1e-5)
+    # the first open-loop step from a start is the teacher-forced prediction there
+    assert torch.allclose(open_loop.mu[:, :, 0], seq.mu[:, starts], atol=1e-5)
+    # and every later one is what SimulatedEnv imagines (temperature 0) from the synced state at that start
+    imagination = SimulatedEnv(model)
+    for b in range(2):
+        state = imagination.initial_state(z[b, :1])
+        for t in range(starts[2]):
+            state = imagination.observe(LatentState(z[b, t:t + 1], state.h, state.c), a[b, t:t + 1])
+        imagined = imagination.imagine(a[b:b + 1, starts[2]:starts[2] + steps],
+                                       LatentState(z[b, starts[2]:starts[2] + 1], state.h, state.c))
+        best = open_loop.log_pi[b, 2].argmax(-1)  # (steps,)
+        likeliest = open_loop.mu[b, 2, torch.arange(steps), best]  # (steps, N_z)
+        assert torch.allclose(likeliest, imagined.z[1:, 0], atol=1e-4)
+        assert torch.allclose(open_loop.reward[b, 2], imagined.reward[:, 0], atol=1e-4)
+    targets = open_loop_targets(torch.arange(23.0)[None].expand(2, -1), steps, every)
+    assert targets.shape == (2, len(starts), steps) and targets[0, 2].tolist() == [8.0, 9.0, 10.0, 11.0, 12.0]
+
+
 def test_mdrnn_shapes_clamp_and_loss_parts():
     model = MDRNN(n_z=8, hidden=16, gaussians=5, log_sigma_min=-2.0, log_sigma_max=1.0)
     with torch.no_grad():

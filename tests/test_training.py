@@ -84,6 +84,22 @@ def test_fine_tuning_with_init_starts_from_the_given_mdrnn(world, tmp_path):
     assert first_test_loss("tuned") < trained[0]["test"]["loss"]  # it goes on from 30 epochs, not from 0
 
 
+def test_an_open_loop_loss_trains_the_model_on_its_own_predictions_and_is_refused_when_it_cannot(world, tmp_path,
+                                                                                                  capsys):
+    args = ["train-mdrnn", "--preset", "tiny", str(world / "data"), "--vae", str(world / "vae/model.pt"),
+            "--init", str(world / "mdrnn/model.pt"), "--set", "train_mdrnn.epochs=4", "--no-progress"]
+    assert main(args + ["--set", "mdrnn.overshoot=6", "--set", "mdrnn.overshoot_every=4",
+                        "--out", str(tmp_path / "open_loop")]) == 0
+    history = torch.load(tmp_path / "open_loop" / STATE_FILE, weights_only=True)["history"]
+    assert history[-1]["train"]["open_loop_gmm"] < history[0]["train"]["open_loop_gmm"]
+    one_step = history[-1]["train"]["gmm"] + history[-1]["train"]["reward"] + history[-1]["train"]["terminal"]
+    assert history[-1]["train"]["loss"] > one_step  # the open-loop part is in the loss
+    for steps in ("1", "100"):  # the tiny preset's windows are 16 steps
+        assert main(args + ["--set", f"mdrnn.overshoot={steps}", "--out", str(tmp_path / steps)]) == 2
+        assert f"mdrnn.overshoot is {steps}: 0 (off) or 2 to train_mdrnn.seq_len" in capsys.readouterr().err
+        assert not (tmp_path / steps).exists()
+
+
 def test_a_tile_event_reward_head_trains_from_the_data_and_fine_tunes_only_as_its_own_kind(world, tmp_path, capsys):
     args = ["train-mdrnn", "--preset", "tiny", str(world / "data"), "--vae", str(world / "vae/model.pt"),
             "--set", "train_mdrnn.epochs=1", "--no-progress"]

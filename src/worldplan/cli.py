@@ -499,6 +499,42 @@ def _test_model(args: argparse.Namespace, cfg: Config) -> int:
     return 0 if result["passed"] else 1
 
 
+def _horizon_arguments(p: argparse.ArgumentParser) -> None:
+    _data_arguments(p)
+    _model_arguments(p)
+    p.add_argument("--horizon", type=_positive, help="steps imagined open-loop (default: the planner's, "
+                   "planner.horizon x planner.action_repeat)")
+    p.add_argument("--stride", type=_positive, default=5, help="steps between two start steps of an episode")
+    p.add_argument("--context", type=int, default=20, help="real steps synced before the first start")
+    p.add_argument("--out", type=Path, metavar="DIR", help="where horizon.json and horizon.png go (default: "
+                   "runs/horizon-pretrained for the shipped model, else horizon/ beside the MDRNN)")
+
+
+def _horizon(args: argparse.Namespace, cfg: Config) -> int:
+    from worldplan.evaluation.horizon import FIGURE_FILE, RESULT_FILE, horizon_figure, run_horizon, table
+    from worldplan.files import sha256_file, write_json_atomic
+    from worldplan.models.checkpoint import load_world_model
+    from worldplan.planning.precision import resolve
+
+    horizon = args.horizon or cfg.planner.horizon * cfg.planner.action_repeat
+    vae, mdrnn = load_world_model(args.vae, args.mdrnn)
+    out = args.out or (Path("runs/horizon-pretrained") if _is_shipped(args) else args.mdrnn.parent / "horizon")
+    report, episodes = run_horizon(vae, mdrnn, args.data, horizon, args.stride, args.context,
+                                   cfg.planner.precision, cfg.value.gamma, skip_bad=args.skip_bad)
+    out.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(out / RESULT_FILE, {
+        "vae": str(args.vae), "mdrnn": str(args.mdrnn), "mdrnn_sha256": sha256_file(args.mdrnn),
+        "data": [str(d) for d in args.data], "episodes": episodes, "horizon": horizon, "stride": args.stride,
+        "context": args.context, "precision": resolve(cfg.planner.precision), "gamma": cfg.value.gamma,
+        "groups": report})
+    name = "the shipped model" if _is_shipped(args) else str(args.mdrnn)
+    horizon_figure(report, out / FIGURE_FILE, f"{name}: {episodes} episodes, {horizon} steps open-loop from every "
+                   f"{args.stride}th step")
+    print(table(report))
+    print(f"wrote {out}/{RESULT_FILE}, {out}/{FIGURE_FILE}")
+    return 0
+
+
 def _test_planner_arguments(p: argparse.ArgumentParser) -> None:
     _executor_arguments(p)
     _agent_arguments(p)
@@ -649,6 +685,8 @@ COMMANDS = [
             _compare_arguments, _compare),
     Command("test-model", "the 13 scripted scenarios in the real game and in the model; rank-order checks",
             _test_model_arguments, _test_model, uses_model=True),
+    Command("horizon", "the model's error over the planning horizon, open-loop from real held-out driving",
+            _horizon_arguments, _horizon, uses_model=True),
     Command("test-planner", "a planner from the forward, left, right, U- and S-turn starts; summed reward",
             _test_planner_arguments, _test_planner, {"planner": "planner.name", **EXECUTOR_FLAGS}, uses_model=True),
     Command("tune", "tune RHEA / RMHC with NTBEA (or Optuna) on the planner test cases", _tune_arguments, _tune,

@@ -175,6 +175,12 @@ class MdrnnConfig:
                                     "0: off)", low=0.0)
     terminal_weight: float = param(1.0, "loss weight of the terminal BCE", low=0.0)
     temperature: float = param(1.0, "sampling temperature of imagined rollouts (0: most likely mean)", low=0.0)
+    overshoot: int = param(0, "train also open-loop over this many steps (a multi-step loss): from every "
+                              "overshoot_every-th step of each window the model is fed its own likeliest mean, "
+                              "as planning does, and scored against the real latents (0: one step only)", low=0)
+    overshoot_every: int = param(25, "steps between two open-loop starts in a training window", low=1)
+    overshoot_weight: float = param(1.0, "loss weight of the open-loop steps' loss (same parts and weights)",
+                                    low=0.0)
 
 
 @dataclass

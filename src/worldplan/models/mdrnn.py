@@ -115,13 +115,58 @@ class MDRNN(nn.Module):
         """One step for a batch with the sequence module's own weights (gate order i, f, g, o):
         z (B, N_z), action (B, 3), (h, c) each (B, hidden). What keeps an agent in sync with the
         real game (``SimulatedEnv.observe``); imagination runs the fast kernel of ``SimulatedEnv``."""
+        h, c = self.cell(z, action, state)
+        return self._split(self.head(h)), (h, c)
+
+    def cell(self, z: torch.Tensor, action: torch.Tensor,
+             state: tuple[torch.Tensor, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """The LSTM cell of :meth:`step`: (h, c) after one step, each (B, hidden)."""
         h, c = state
         gates = (F.linear(torch.cat([z, action], dim=-1), self.lstm.weight_ih_l0, self.lstm.bias_ih_l0)
                  + F.linear(h, self.lstm.weight_hh_l0, self.lstm.bias_hh_l0))
         i, f, g, o = gates.chunk(4, dim=-1)
         c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
-        h = torch.sigmoid(o) * torch.tanh(c)
-        return self._split(self.head(h)), (h, c)
+        return torch.sigmoid(o) * torch.tanh(c), c
+
+    def forward_open_loop(self, z: torch.Tensor, actions: torch.Tensor, steps: int,
+                          every: int) -> tuple[MDRNNOutput, MDRNNOutput]:
+        """Teacher-forced predictions of every step, and open-loop ones as a planner makes them.
+
+        z, actions (B, L, .) -> (the :meth:`forward` predictions (B, L), the open-loop predictions
+        (B, S, steps)): from each start s = 0, every, 2 every, ... with s + steps <= L, the LSTM state
+        of the teacher-forced pass at s, then ``steps`` steps with the real actions, each fed the
+        previous step's likeliest component mean (``SimulatedEnv`` at temperature 0); entry
+        [b, i, j] predicts the latent after step s_i + j. The teacher-forced pass runs chunk by chunk
+        (one chunk per start), so it yields the start states at no extra cost."""
+        batch, length = z.shape[:2]
+        if not 1 <= steps <= length:
+            raise ValueError(f"open-loop steps ({steps}) must be 1 to the sequence length ({length})")
+        inputs = torch.cat([z, actions], dim=-1)
+        starts = list(range(0, length - steps + 1, every))
+        h, c = self.initial_state(batch)
+        h, c = h[None], c[None]
+        outs, roots = [], []
+        for begin in range(0, length, every):
+            roots.append((h[0], c[0]))
+            out, (h, c) = self.lstm(inputs[:, begin:begin + every], (h, c))
+            outs.append(out)
+        teacher = self._split(self.head(torch.cat(outs, 1)))
+        rows = len(starts) * batch
+        h = torch.cat([roots[i][0] for i in range(len(starts))])  # (S B, hidden), start-major
+        c = torch.cat([roots[i][1] for i in range(len(starts))])
+        index = torch.tensor(starts)[:, None] + torch.arange(steps)[None]  # (S, steps)
+        step_actions = actions[:, index].transpose(0, 1).reshape(rows, steps, -1)  # (S B, steps, 3)
+        current = z[:, torch.tensor(starts)].transpose(0, 1).reshape(rows, -1)
+        raw = []
+        for j in range(steps):
+            h, c = self.cell(current, step_actions[:, j], (h, c))
+            out = self.head(h)
+            raw.append(out)
+            pred = self._split(out)
+            best = pred.log_pi.argmax(-1)[:, None, None].expand(-1, 1, self.n_z)
+            current = torch.gather(pred.mu, 1, best)[:, 0]
+        open_loop = torch.stack(raw, 1).view(len(starts), batch, steps, -1).transpose(0, 1)
+        return teacher, self._split(open_loop)
 
     def with_value_head(self, value_hidden: int) -> MDRNN:
         """A copy of this model with a fresh value head of ``value_hidden`` units (an existing
@@ -154,6 +199,13 @@ def tile_constants(rewards: torch.Tensor) -> dict[str, float]:
     step = float(values[counts.argmax()])
     tiles = rewards[rewards > 0]
     return {"step_reward": step, "tile_reward": float(tiles.mean()) - step if len(tiles) else 0.0}
+
+
+def open_loop_targets(x: torch.Tensor, steps: int, every: int) -> torch.Tensor:
+    """The targets of :meth:`MDRNN.forward_open_loop`'s open-loop predictions: x (B, L, ...) of
+    every step -> (B, S, steps, ...), entry [b, i, j] = x[b, s_i + j]."""
+    starts = torch.arange(0, x.shape[1] - steps + 1, every)
+    return x[:, starts[:, None] + torch.arange(steps)[None]]
 
 
 def mdrnn_loss(pred: MDRNNOutput, z_next: torch.Tensor, reward: torch.Tensor, terminal: torch.Tensor,

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Iterator
+from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +16,7 @@ from worldplan.data.dataset import Dataset, data_id
 from worldplan.data.episode import Episode
 from worldplan.files import sha256_file
 from worldplan.models.checkpoint import load_model
-from worldplan.models.mdrnn import MDRNN, mdrnn_loss, tile_constants
+from worldplan.models.mdrnn import MDRNN, MDRNNOutput, mdrnn_loss, open_loop_targets, tile_constants
 from worldplan.models.vae import ConvVAE, to_input
 from worldplan.training.data import (
     EncodedEpisode,
@@ -56,8 +57,19 @@ class MdrnnObjective:
         return batch.actions.shape[0] * batch.actions.shape[1]
 
     def loss(self, model: MDRNN, batch: SequenceBatch) -> dict[str, torch.Tensor]:
-        pred, _ = model(batch.z, batch.actions)
-        return mdrnn_loss(pred, batch.z_next, batch.rewards, batch.terminals, **_weights(self.cfg))
+        steps, every = self.cfg.overshoot, self.cfg.overshoot_every
+        if not steps:
+            pred, _ = model(batch.z, batch.actions)
+            return mdrnn_loss(pred, batch.z_next, batch.rewards, batch.terminals, **_weights(self.cfg))
+        pred, open_loop = model.forward_open_loop(batch.z, batch.actions, steps, every)
+        losses = mdrnn_loss(pred, batch.z_next, batch.rewards, batch.terminals, **_weights(self.cfg))
+        # the open-loop steps after the first (which is the teacher-forced prediction of its start)
+        ahead = MDRNNOutput(*(getattr(open_loop, f.name)[:, :, 1:] for f in fields(MDRNNOutput)))
+        targets = [open_loop_targets(x, steps, every)[:, :, 1:] for x in (batch.z_next, batch.rewards,
+                                                                          batch.terminals)]
+        parts = mdrnn_loss(ahead, *targets, **_weights(self.cfg))
+        losses["loss"] = losses["loss"] + self.cfg.overshoot_weight * parts["loss"]
+        return losses | {f"open_loop_{name}": value for name, value in parts.items() if name != "loss"}
 
     @torch.no_grad()
     def evaluate(self, model: MDRNN) -> dict[str, float]:
@@ -221,6 +233,9 @@ def train_mdrnn(cfg: Config, data_dirs: list[Path], vae_path: Path, out: Path, s
     """Train (or resume) an MDRNN on ``data_dirs`` encoded by the VAE at ``vae_path``; write the
     figures and ``eval.json`` into ``out`` and return the evaluation. ``init``: an MDRNN
     checkpoint of the same architecture to start from (fine-tuning)."""
+    if cfg.mdrnn.overshoot == 1 or cfg.mdrnn.overshoot > cfg.train_mdrnn.seq_len:
+        raise ConfigError(f"mdrnn.overshoot is {cfg.mdrnn.overshoot}: 0 (off) or 2 to train_mdrnn.seq_len "
+                          f"({cfg.train_mdrnn.seq_len}) open-loop steps (the first is the one-step prediction)")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     check_and_write_run_config(out, cfg, ("mdrnn", "train_mdrnn"), growable=("train_mdrnn.epochs",),
