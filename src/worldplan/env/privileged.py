@@ -94,6 +94,13 @@ def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
     return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
 
 
+def all_on_grass(grass_wheels: np.ndarray | float) -> np.ndarray:
+    """Whether all four wheels are off the road, from the count of wheels on the grass (the
+    ``grass_wheels`` label, or ``CarState.wheels_on_grass.sum()``): the one meaning of "on the
+    grass" in the records, the probes and the horizon's splits."""
+    return np.asarray(grass_wheels) >= 4
+
+
 def wrong_way(angle: np.ndarray, on_grass: np.ndarray) -> np.ndarray:
     """(T,) bool: the steps on the road (``on_grass`` (T,) bool false: at least one wheel on it)
     heading more than 90 degrees against the track's direction (``angle`` (T,), the label of

@@ -70,19 +70,20 @@ class DriveMeter:
     the car's speed, whether all four wheels are on the grass, and the action, each step."""
 
     def __init__(self, env):
-        from worldplan.env.privileged import PROBE_LABELS, DriveLabels, PrivilegedView
+        from worldplan.env.privileged import PROBE_LABELS, DriveLabels, PrivilegedView, all_on_grass
 
         self.view = PrivilegedView(env)
-        self.labels, self._angle = DriveLabels(self.view), PROBE_LABELS.index("angle")
+        self.labels, self._all_on_grass = DriveLabels(self.view), all_on_grass
+        self._angle, self._grass = PROBE_LABELS.index("angle"), PROBE_LABELS.index("grass_wheels")
         self.speed, self.grass, self.angle, self.actions = [], [], [], []
 
     def __call__(self, t: int, frame: np.ndarray, action: np.ndarray) -> None:
         if t == 0:
             self.labels.reset()  # the episode's track
-        car = self.view.car()
-        self.speed.append(car.speed)
-        self.grass.append(bool(car.wheels_on_grass.all()))
-        self.angle.append(float(self.labels()[self._angle]))
+        labels = self.labels()
+        self.speed.append(self.view.car().speed)
+        self.grass.append(bool(self._all_on_grass(labels[self._grass])))
+        self.angle.append(float(labels[self._angle]))
         self.actions.append(np.asarray(action, dtype=np.float32))
 
     def wrong_way(self) -> np.ndarray:

@@ -1,10 +1,11 @@
 """How long the world model stays right over the planning horizon, on real held-out driving.
 
 A planner syncs the model on the real latents up to now and then rolls it open-loop for H steps
-(30 for the shipped RHEA: 15 actions, each held 2 frames), feeding it its own predictions. Here the same is done from many start
-steps ``t0`` of held-out real episodes, with the episode's own actions: the model is synced on the
-real latents up to ``t0`` (``SimulatedEnv.observe``, as the agent is), then imagines ``H`` steps
-(``SimulatedEnv.imagine`` at temperature 0 and the planner's precision, as a plan is scored).
+(30 for the shipped RHEA: 15 actions, each held 2 frames), feeding it its own predictions. Here
+the same is done from many start steps ``t0`` of held-out real episodes, with the episode's own
+actions: the model is synced on the real latents up to ``t0`` (``SimulatedEnv.observe``, as the
+agent is), then imagines ``H`` steps (``SimulatedEnv.imagine`` at temperature 0 and the planner's
+precision, as a plan is scored).
 At every k = 1..H it measures
 
 - ``latent_mse``: the mean over latent dimensions of (imagined z_{t0+k} - real mu_{t0+k})^2, and
@@ -36,7 +37,7 @@ from matplotlib.figure import Figure
 from worldplan.config import ConfigError
 from worldplan.data.dataset import Dataset
 from worldplan.data.episode import Episode
-from worldplan.env.privileged import PROBE_LABELS, wrong_way
+from worldplan.env.privileged import PROBE_LABELS, all_on_grass, wrong_way
 from worldplan.models.mdrnn import MDRNN
 from worldplan.models.vae import ConvVAE
 from worldplan.planning.simulated_env import LatentState, SimulatedEnv
@@ -86,7 +87,7 @@ def _labels(episode: Episode) -> tuple[np.ndarray, np.ndarray]:
     if episode.labels is None or not {"speed", "angle", "grass_wheels"} <= set(names):
         return np.full(frames, np.nan, np.float32), np.zeros(frames, np.int8)
     column = {name: episode.labels[:, names.index(name)] for name in ("speed", "angle", "grass_wheels")}
-    on_grass = column["grass_wheels"] >= 4
+    on_grass = all_on_grass(column["grass_wheels"])
     heading = np.where(on_grass, 0, np.where(wrong_way(column["angle"], on_grass), -1, 1)).astype(np.int8)
     return column["speed"], heading
 

@@ -23,6 +23,7 @@ from torch import nn
 
 from worldplan.config import Config, ConfigError, ProbeConfig
 from worldplan.data.dataset import Dataset
+from worldplan.env.privileged import all_on_grass
 from worldplan.files import write_json_atomic
 from worldplan.models.checkpoint import load_world_model
 from worldplan.training.data import encode_episodes, load_split
@@ -46,7 +47,7 @@ class Target:
     def values(self, labels: np.ndarray, names: list[str]) -> np.ndarray:
         """(F,) float32 targets from (F, K) recorded labels."""
         column = labels[:, names.index(self.source)]
-        return (column >= 4).astype(np.float32) if self.name == "on_grass" else column
+        return all_on_grass(column).astype(np.float32) if self.name == "on_grass" else column
 
     def frames(self, labels: np.ndarray, names: list[str]) -> np.ndarray:
         """(F,) bool: the frames this target is probed on."""
