@@ -25,6 +25,7 @@ from matplotlib.figure import Figure
 from tqdm import tqdm
 
 from worldplan.config import Config, ConfigError, PlannerConfig, check_and_write_run_config
+from worldplan.env.privileged import PROBE_LABELS, DriveLabels, PrivilegedView, all_on_grass, wrong_way
 from worldplan.evaluation.episode import SIMPLE_TRACK_SEED
 from worldplan.evaluation.records import read_trials
 from worldplan.evaluation.workers import model_payload, setup_agent_worker, take_setup_seconds, worker_agent, worker_env
@@ -70,10 +71,8 @@ class DriveMeter:
     the car's speed, whether all four wheels are on the grass, and the action, each step."""
 
     def __init__(self, env):
-        from worldplan.env.privileged import PROBE_LABELS, DriveLabels, PrivilegedView, all_on_grass
-
         self.view = PrivilegedView(env)
-        self.labels, self._all_on_grass = DriveLabels(self.view), all_on_grass
+        self.labels = DriveLabels(self.view)
         self._angle, self._grass = PROBE_LABELS.index("angle"), PROBE_LABELS.index("grass_wheels")
         self.speed, self.grass, self.angle, self.actions = [], [], [], []
 
@@ -82,14 +81,12 @@ class DriveMeter:
             self.labels.reset()  # the episode's track
         labels = self.labels()
         self.speed.append(self.view.car().speed)
-        self.grass.append(bool(self._all_on_grass(labels[self._grass])))
+        self.grass.append(bool(all_on_grass(labels[self._grass])))
         self.angle.append(float(labels[self._angle]))
         self.actions.append(np.asarray(action, dtype=np.float32))
 
     def wrong_way(self) -> np.ndarray:
         """(T,) bool: the steps on the road heading against the track (:func:`privileged.wrong_way`)."""
-        from worldplan.env.privileged import wrong_way
-
         return wrong_way(np.array(self.angle), np.array(self.grass, dtype=bool))
 
     def longest_still(self) -> int:

@@ -142,7 +142,7 @@ class MDRNN(nn.Module):
         if not 1 <= steps <= length:
             raise ValueError(f"open-loop steps ({steps}) must be 1 to the sequence length ({length})")
         inputs = torch.cat([z, actions], dim=-1)
-        starts = list(range(0, length - steps + 1, every))
+        starts = open_loop_starts(length, steps, every)
         h, c = self.initial_state(batch)
         h, c = h[None], c[None]
         outs, roots = [], []
@@ -154,9 +154,8 @@ class MDRNN(nn.Module):
         rows = len(starts) * batch
         h = torch.cat([roots[i][0] for i in range(len(starts))])  # (S B, hidden), start-major
         c = torch.cat([roots[i][1] for i in range(len(starts))])
-        index = torch.tensor(starts)[:, None] + torch.arange(steps)[None]  # (S, steps)
-        step_actions = actions[:, index].transpose(0, 1).reshape(rows, steps, -1)  # (S B, steps, 3)
-        current = z[:, torch.tensor(starts)].transpose(0, 1).reshape(rows, -1)
+        step_actions = open_loop_targets(actions, steps, every).transpose(0, 1).reshape(rows, steps, -1)  # (S B, ., 3)
+        current = z[:, starts].transpose(0, 1).reshape(rows, -1)
         raw = []
         for j in range(steps):
             h, c = self.cell(current, step_actions[:, j], (h, c))
@@ -201,10 +200,15 @@ def tile_constants(rewards: torch.Tensor) -> dict[str, float]:
     return {"step_reward": step, "tile_reward": float(tiles.mean()) - step if len(tiles) else 0.0}
 
 
+def open_loop_starts(length: int, steps: int, every: int) -> list[int]:
+    """The start steps s_i of :meth:`MDRNN.forward_open_loop` in a window of ``length`` steps."""
+    return list(range(0, length - steps + 1, every))
+
+
 def open_loop_targets(x: torch.Tensor, steps: int, every: int) -> torch.Tensor:
-    """The targets of :meth:`MDRNN.forward_open_loop`'s open-loop predictions: x (B, L, ...) of
-    every step -> (B, S, steps, ...), entry [b, i, j] = x[b, s_i + j]."""
-    starts = torch.arange(0, x.shape[1] - steps + 1, every)
+    """x (B, L, ...) of every step, gathered as :meth:`MDRNN.forward_open_loop`'s open-loop entries:
+    (B, S, steps, ...), entry [b, i, j] = x[b, s_i + j] (the actions it feeds, the targets it is scored on)."""
+    starts = torch.tensor(open_loop_starts(x.shape[1], steps, every))
     return x[:, starts[:, None] + torch.arange(steps)[None]]
 
 
