@@ -50,14 +50,14 @@ from worldplan.models.checkpoint import load_model
 from worldplan.models.mdrnn import MDRNN
 from worldplan.planning.factory import make_planner
 from worldplan.planning.precision import CHOICES, NEEDS, PRECISIONS, cpu_summary, describe_choice, resolve, supported
-from worldplan.planning.simulated_env import LatentState, MDRNNValue, SimulatedEnv
+from worldplan.planning.simulated_env import LatentState, MDRNNHeads, SimulatedEnv
 
 BLOCK = 5  # decisions per path in a row before the next path takes its turn
 WARM_UP = 3  # decisions per planner before timing (TorchScript optimises its kernels on the first runs)
 QUICK = {"settings": ["rhea"], "decisions": BLOCK}
 
 
-class NaiveModel(MDRNNValue):
+class NaiveModel(MDRNNHeads):
     """The MDRNN's own one-step module as the planning model (the baseline being sped up)."""
 
     def __init__(self, mdrnn: MDRNN):

@@ -284,7 +284,7 @@ def test_lambda_returns_span_one_step_td_to_monte_carlo():
     from worldplan.training.value import EpisodeStates, lambda_returns, monte_carlo_returns
 
     rewards = torch.tensor([[1.0, 2.0, 3.0, 0.0], [1.0, -1.0, 0.5, 2.0]])  # episode 0 has 3 steps
-    states = EpisodeStates(torch.zeros(2, 5, 1), torch.zeros(2, 5, 1), rewards,
+    states = EpisodeStates(torch.zeros(2, 5, 1), torch.zeros(2, 5, 1), torch.zeros(2, 4, 3), rewards,
                            torch.tensor([[1.0, 1.0, 0.0, 1.0], [1.0, 1.0, 1.0, 1.0]]), torch.tensor([3, 4]),
                            torch.tensor([0.0, 1.0]), ["a", "b"])
     value = torch.tensor([[5.0, 6.0, 7.0, 8.0, 9.0], [1.0, 2.0, 3.0, 4.0, 10.0]])

@@ -177,11 +177,14 @@ def _train_mdrnn(args: argparse.Namespace, cfg: Config) -> int:
     return 0
 
 
-def _train_value_arguments(p: argparse.ArgumentParser) -> None:
-    _data_arguments(p)
-    _model_arguments(p)
-    p.add_argument("--out", type=Path, metavar="DIR",
-                   help="run directory (default: runs/value-seed<seed>); an existing one is resumed")
+def _head_arguments(head: str):
+    """The arguments of a trainer that fits one head of a frozen world model (``value``, ``prior``)."""
+    def add(p: argparse.ArgumentParser) -> None:
+        _data_arguments(p)
+        _model_arguments(p)
+        p.add_argument("--out", type=Path, metavar="DIR",
+                       help=f"run directory (default: runs/{head}-seed<seed>); an existing one is resumed")
+    return add
 
 
 def _train_value(args: argparse.Namespace, cfg: Config) -> int:
@@ -193,6 +196,20 @@ def _train_value(args: argparse.Namespace, cfg: Config) -> int:
           f"--set planner.value_weight=1 --set planner.gamma={cfg.value.gamma})")
     print(f"  held-out value MSE {r['value_mse']:.2f} against the discounted returns (the mean-return baseline: "
           f"{r['mean_return_mse']:.2f}), correlation {r['value_corr']:.3f} over {r['test_steps']} steps")
+    print(f"wrote {out}/{EVAL_FILE}, {out}/{FIGURE_FILE}, {out}/loss_curves.png")
+    return 0
+
+
+def _train_prior(args: argparse.Namespace, cfg: Config) -> int:
+    from worldplan.training.prior import EVAL_FILE, FIGURE_FILE, train_prior
+
+    out = args.out or Path("runs") / f"prior-seed{cfg.train_prior.seed}"
+    r = train_prior(cfg, args.data, args.vae, args.mdrnn, out, skip_bad=args.skip_bad, progress=not args.no_progress)
+    print(f"{out}/model.pt: the MDRNN with its policy prior (plan with it: --mdrnn {out}/model.pt "
+          f"--set planner.prior_plans=4)")
+    print(f"  held-out loss {r['loss']:.3f} (the mean action's: {r['mean_action_loss']:.3f}) over {r['test_steps']} "
+          f"steps; correlation with the planner's steer {r['steer_corr']:.3f}, gas {r['gas_corr']:.3f}, "
+          f"brake {r['brake_corr']:.3f}")
     print(f"wrote {out}/{EVAL_FILE}, {out}/{FIGURE_FILE}, {out}/loss_curves.png")
     return 0
 
@@ -568,7 +585,7 @@ def _tune_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--planner", choices=PLANNERS, help="sets planner.name (rhea or rmhc)")
     p.add_argument("--evals", type=int, help="sets tune.evals")
     p.add_argument("--tuner", choices=("ntbea", "optuna"), help="sets tune.tuner")
-    p.add_argument("--workers", type=_positive, default=2, help="processes running the planner test cases")
+    p.add_argument("--workers", type=_positive, default=2, help="processes running the planner test cases or drives")
     p.add_argument("--out", type=Path, metavar="DIR",
                    help="default: runs/tune-<tuner>-<planner>; resumed if it exists (with --compare: the PNG file)")
     p.add_argument("--no-progress", action="store_true")
@@ -667,7 +684,9 @@ COMMANDS = [
     Command("train-mdrnn", "train the MDRNN on episodes encoded by a trained VAE", _train_mdrnn_arguments,
             _train_mdrnn),
     Command("train-value", "fit the MDRNN's value head V(z, h) to real returns (TD(lambda), frozen world model)",
-            _train_value_arguments, _train_value, uses_model=True),
+            _head_arguments("value"), _train_value, uses_model=True),
+    Command("train-prior", "distil a planning agent's episodes into the MDRNN's policy head pi(z, h), a planning prior",
+            _head_arguments("prior"), _train_prior, uses_model=True),
     Command("probe", "what the model knows: probes from z and (z, h) to true speed, grass, angle, offset",
             _probe_arguments, _probe, uses_model=True),
     Command("eval-model", "evaluate a VAE + MDRNN on held-out episodes against two baselines",
@@ -689,7 +708,7 @@ COMMANDS = [
             _horizon_arguments, _horizon, uses_model=True),
     Command("test-planner", "a planner from the forward, left, right, U- and S-turn starts; summed reward",
             _test_planner_arguments, _test_planner, {"planner": "planner.name", **EXECUTOR_FLAGS}, uses_model=True),
-    Command("tune", "tune RHEA / RMHC with NTBEA (or Optuna) on the planner test cases", _tune_arguments, _tune,
+    Command("tune", "tune RHEA / RMHC with NTBEA (or Optuna) on the planner test cases or on whole drives", _tune_arguments, _tune,
             {"planner": "planner.name", "evals": "tune.evals", "tuner": "tune.tuner", **EXECUTOR_FLAGS},
             uses_model=True),
     Command("iterate", "from random data alone (or from a trained model, --vae/--mdrnn/--data): plan with the "

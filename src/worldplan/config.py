@@ -195,6 +195,15 @@ class ValueConfig:
 
 
 @dataclass
+class PriorConfig:
+    """The MDRNN's policy head pi(z, h), distilled from the actions a planning agent chose along its
+    own episodes (collection policy 'agent', best with collect.agent_noise = 0 so that they are the
+    planner's): the policy prior that seeds a planner's population (``planner.prior_plans``)."""
+
+    hidden: int = param(256, "units of the policy head's hidden layer", low=1, high=4096)
+
+
+@dataclass
 class TrainConfig:
     """One trainer (``train_vae`` or ``train_mdrnn``)."""
 
@@ -263,6 +272,12 @@ class PlannerConfig:
     precision: str = param("auto", "precision of the LSTM matmul in planning steps (the bulk of the cost); auto: "
                                    "int8 where the CPU has VNNI, else bfloat16 where it has AVX-512 BF16, else float32",
                            choices=("auto", "float32", "bfloat16", "int8"))
+    prior_plans: int = param(0, "rhea/rmhc: plans of each decision's first population replaced (the least fit "
+                                    "first) by the policy prior's plan, driven in the model from the state, and "
+                                    "noisy copies of it; needs an MDRNN with a policy head (worldplan train-prior)",
+                             low=0, high=100_000)
+    prior_noise: float = param(0.2, "std of the Gaussian noise on the genes of the prior's copies after the first",
+                               low=0.0)
     reuse_prefixes: bool = param(True, "start each plan where it first differs from a plan already imagined for this "
                                        "decision (same fitness at float32 and temperature 0, fewer model steps)")
     cem_elites: int = param(4, "CEM: plans the next sampling distribution is fitted to", low=1)
@@ -278,7 +293,17 @@ class TuneConfig:
     """Tuning planner parameters on the planner scenario suite (thesis 5.2)."""
 
     tuner: str = param("ntbea", "ntbea (ours) or optuna (TPE)", choices=("ntbea", "optuna"))
-    evals: int = param(100, "evaluations (each one run of the five planner test cases)", low=1, high=100_000)
+    evals: int = param(100, "evaluations (each one run of the five planner test cases, or drive_tracks whole "
+                            "drives)", low=1, high=100_000)
+    fitness: str = param("cases", "what an evaluation scores: the five planner test cases (steps real steps "
+                                  "each, summed reward), or whole drives (the mean score of drive_tracks random "
+                                  "tracks, new tracks every evaluation)", choices=("cases", "drives"))
+    space: str = param("thesis", "the search space: the thesis's (table 5.3), or the drive space around the "
+                                 "shipped planner (gas and brake caps, horizon, population, generations, "
+                                 "mutation, value weight and gamma)", choices=("thesis", "drive"))
+    drive_tracks: int = param(4, "fitness = drives: random tracks of one evaluation", low=1, high=10_000)
+    drive_seed: int = param(50_000, "fitness = drives: evaluation i drives tracks drive_seed + i * drive_tracks "
+                                    "onwards (never the benchmark's or the selection tracks)", low=0)
     k: float = param(2.0, "NTBEA exploration factor", low=0.0)
     epsilon: float = param(0.5, "NTBEA: added to counts in the exploration term", low=1e-6)
     neighbours: int = param(50, "NTBEA neighbours considered per step", low=1)
@@ -365,6 +390,9 @@ class Config:
     train_mdrnn: TrainConfig = field(default_factory=lambda: TrainConfig(batch_size=16, lr=1e-3))
     value: ValueConfig = field(default_factory=ValueConfig)
     train_value: TrainConfig = field(default_factory=lambda: TrainConfig(epochs=30, batch_size=256, lr=1e-3,
+                                                                         early_stop=6))
+    prior: PriorConfig = field(default_factory=PriorConfig)
+    train_prior: TrainConfig = field(default_factory=lambda: TrainConfig(epochs=30, batch_size=256, lr=1e-3,
                                                                          early_stop=6))
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     tune: TuneConfig = field(default_factory=TuneConfig)

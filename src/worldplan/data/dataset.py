@@ -72,6 +72,13 @@ class Dataset:
     def __len__(self) -> int:
         return len(self.episodes)
 
+    def only_policies(self, names: Sequence[str]) -> int:
+        """Keep only the episodes that one of the collection policies ``names`` drove (their
+        ``meta.policy``); returns how many were left out."""
+        before = len(self.episodes)
+        self.episodes = [ref for ref in self.episodes if ref.meta.get("policy") in names]
+        return before - len(self.episodes)
+
     @property
     def total_steps(self) -> int:
         return sum(ref.length for ref in self.episodes)

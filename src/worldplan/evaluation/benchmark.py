@@ -125,7 +125,7 @@ class DriveMeter:
                 if drove else None}
 
 
-def _trial(cfg: PlannerConfig, index: int, seed: int) -> dict:
+def drive_trial(cfg: PlannerConfig, index: int, seed: int) -> dict:
     """One trial on a worker: a fresh agent (planner seeded by planner.seed + trial index) on track
     ``seed``; the result names the precision it planned in and the worker's CPU (they change the plans)."""
     from worldplan.evaluation.episode import run_episode
@@ -165,7 +165,7 @@ def benchmark(cfg: Config, vae: Path, mdrnn: Path, out: Path, trials: int, track
                 worker_pool(cfg.executor, min(workers, len(jobs)), setup_agent_worker,
                             (cfg.env, *payload), log=bar.write, key="benchmark.workers") as pool:
             scores = [t["score"] for t in read_trials(out / TRIALS)]
-            for outcome in pool.map(_trial, jobs):
+            for outcome in pool.map(drive_trial, jobs):
                 bar.update(1)
                 if outcome.ok:
                     log.add(outcome.result | extra)

@@ -48,11 +48,11 @@ def model_payload(vae: Any, mdrnn: Any, planner: PlannerConfig | None = None) ->
     """Read both checkpoints into memory and check here, in the parent, that they load and fit
     together (and have the value head ``planner`` needs), so a bad file is one clear error rather
     than every worker or every task failing."""
-    from worldplan.planning.base import check_value
+    from worldplan.planning.base import check_model
     from worldplan.planning.simulated_env import SimulatedEnv
 
     payload = ModelBytes.read(vae), ModelBytes.read(mdrnn)
     _, mdrnn_model = load_world_model(*payload)
     if planner is not None:
-        check_value(planner, SimulatedEnv(mdrnn_model))
+        check_model(planner, SimulatedEnv(mdrnn_model))
     return payload

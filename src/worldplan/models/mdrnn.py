@@ -19,7 +19,9 @@ head's layout from :meth:`MDRNN.head_rows`.
 
 An optional value head V(z, h) (``value_hidden`` > 0) estimates the discounted return from a
 state on; it is trained after the rest, on the frozen model's states along real episodes
-(:mod:`worldplan.training.value`), and lets planners see past their horizon.
+(:mod:`worldplan.training.value`), and lets planners see past their horizon. An optional policy
+head pi(z, h) (``policy_hidden`` > 0), fitted the same way to the actions a planner chose along its
+own episodes (:mod:`worldplan.training.prior`), gives planners a plan to start from (a policy prior).
 """
 
 from __future__ import annotations
@@ -53,7 +55,7 @@ REWARD_HEADS = ("expected", "tile_event")
 class MDRNN(nn.Module):
     def __init__(self, n_z: int, hidden: int = 256, gaussians: int = 5, log_sigma_min: float = -6.0,
                  log_sigma_max: float = 2.0, value_hidden: int = 0, reward_head: str = "expected",
-                 tile_reward: float = 0.0, step_reward: float = 0.0):
+                 tile_reward: float = 0.0, step_reward: float = 0.0, policy_hidden: int = 0):
         super().__init__()
         if reward_head not in REWARD_HEADS:
             raise ValueError(f"reward_head {reward_head!r} is not one of {', '.join(REWARD_HEADS)}")
@@ -65,13 +67,17 @@ class MDRNN(nn.Module):
         self.value_hidden = value_hidden
         self.value_head = (nn.Sequential(nn.Linear(n_z + hidden, value_hidden), nn.ELU(), nn.Linear(value_hidden, 1))
                            if value_hidden else None)
+        self.policy_hidden = policy_hidden
+        self.policy_head = (nn.Sequential(nn.Linear(n_z + hidden, policy_hidden), nn.ELU(),
+                                          nn.Linear(policy_hidden, ACTION_SIZE)) if policy_hidden else None)
 
     def arch(self) -> dict:
         arch = {"n_z": self.n_z, "hidden": self.hidden, "gaussians": self.gaussians,
                 "log_sigma_min": self.log_sigma_min, "log_sigma_max": self.log_sigma_max}
         if self.reward_head != "expected":
             arch |= {"reward_head": self.reward_head, "tile_reward": self.tile_reward, "step_reward": self.step_reward}
-        return arch | ({"value_hidden": self.value_hidden} if self.value_hidden else {})
+        arch |= {"value_hidden": self.value_hidden} if self.value_hidden else {}
+        return arch | ({"policy_hidden": self.policy_hidden} if self.policy_hidden else {})
 
     def expected_reward(self, reward_out: torch.Tensor) -> torch.Tensor:
         """The reward head's output (any shape) -> the step's expected reward (same shape)."""
@@ -169,9 +175,16 @@ class MDRNN(nn.Module):
 
     def with_value_head(self, value_hidden: int) -> MDRNN:
         """A copy of this model with a fresh value head of ``value_hidden`` units (an existing
-        head is replaced); the rest of the weights are shared with this one."""
+        one is replaced); the rest of the weights, a policy head included, are shared with this one."""
         model = MDRNN(**(self.arch() | {"value_hidden": value_hidden}))
-        model.lstm, model.head = self.lstm, self.head
+        model.lstm, model.head, model.policy_head = self.lstm, self.head, self.policy_head
+        return model
+
+    def with_policy_head(self, policy_hidden: int) -> MDRNN:
+        """A copy of this model with a fresh policy head of ``policy_hidden`` units (an existing
+        one is replaced); the rest of the weights, a value head included, are shared with this one."""
+        model = MDRNN(**(self.arch() | {"policy_hidden": policy_hidden}))
+        model.lstm, model.head, model.value_head = self.lstm, self.head, self.value_head
         return model
 
     def value(self, z: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
@@ -180,6 +193,15 @@ class MDRNN(nn.Module):
         if self.value_head is None:
             raise ValueError("this MDRNN has no value head (train one with worldplan train-value)")
         return self.value_head(torch.cat([z, h], -1))[..., 0]
+
+    def policy(self, z: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+        """pi(z, h): z (..., N_z), h (..., hidden) -> (..., 3) the action (steer in [-1, 1], gas
+        and brake in [0, 1]) the planner it was distilled from would choose. Raises ValueError for
+        a model without a policy head."""
+        if self.policy_head is None:
+            raise ValueError("this MDRNN has no policy head (train one with worldplan train-prior)")
+        out = self.policy_head(torch.cat([z, h], -1))
+        return torch.cat([torch.tanh(out[..., :1]), torch.sigmoid(out[..., 1:])], -1)
 
 
 def reward_loss(pred: MDRNNOutput, reward: torch.Tensor, reward_head: str = "expected",

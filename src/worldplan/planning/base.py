@@ -25,19 +25,35 @@ class State(Protocol):
 
 class ForwardModel(Protocol):
     """A batched, stateless model: ``SimulatedEnv``, or a toy model in the tests. It may also
-    offer ``imagine`` (whole plans at once, see ``SimulatedEnv.imagine``) and, for planners with
-    ``value_weight`` > 0, ``value(states) -> (B,)`` with ``has_value`` true."""
+    offer ``imagine`` (whole plans at once, see ``SimulatedEnv.imagine``), for planners with
+    ``value_weight`` > 0 ``value(states) -> (B,)`` with ``has_value`` true, and for planners with
+    ``prior_plans`` > 0 ``policy(states) -> (B, 3)`` actions with ``has_policy`` true."""
 
     def step(self, actions: torch.Tensor, state: Any) -> tuple[Any, torch.Tensor, torch.Tensor]:
         """actions (B, 3), B states -> next states, reward (B,), terminal logit (B,)."""
         ...
 
 
-def check_value(cfg: PlannerConfig, model: ForwardModel) -> None:
-    """A planner that weighs a value needs a model that has one (a ConfigError: one line, exit 2)."""
+SEEDED = ("rhea", "rmhc")  # the planners whose populations a policy prior seeds
+
+
+def check_model(cfg: PlannerConfig, model: ForwardModel) -> None:
+    """A planner that weighs a value, or seeds its population with a policy prior, needs a model
+    that has one (a ConfigError: one line, exit 2)."""
     if cfg.value_weight > 0 and not getattr(model, "has_value", False):
         raise ConfigError(f"planner.value_weight is {cfg.value_weight} but the world model has no value head; "
                          "train one with `worldplan train-value`, or set planner.value_weight = 0")
+    if cfg.prior_plans == 0:
+        return
+    if cfg.name not in SEEDED:
+        raise ConfigError(f"planner.prior_plans seeds the populations of {' and '.join(SEEDED)}, not of "
+                          f"{cfg.name}; set planner.prior_plans = 0")
+    population = 1 if cfg.name == "rmhc" else cfg.population
+    if cfg.prior_plans > population:
+        raise ConfigError(f"planner.prior_plans is {cfg.prior_plans}, more than the population of {population}")
+    if not getattr(model, "has_policy", False):
+        raise ConfigError(f"planner.prior_plans is {cfg.prior_plans} but the world model has no policy head; "
+                          "train one with `worldplan train-prior`, or set planner.prior_plans = 0")
 
 
 class Planner(Protocol):
@@ -85,7 +101,7 @@ class PlanEvaluator:
     no fitness (with temperature > 0 a shared prefix keeps the noise it was imagined with)."""
 
     def __init__(self, cfg: PlannerConfig, model: ForwardModel, rng: np.random.Generator):
-        check_value(cfg, model)
+        check_model(cfg, model)
         self.cfg, self.model, self.rng = cfg, model, rng
         self.genes = 2 if cfg.exclusive_gas_brake else 3
         self.latent_steps = 0  # trajectories x model steps computed, for the speed figures

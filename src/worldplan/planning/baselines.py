@@ -9,7 +9,7 @@ import numpy as np
 import torch
 
 from worldplan.config import PlannerConfig
-from worldplan.planning.base import ForwardModel, PlanEvaluator, PlannerBase, check_value
+from worldplan.planning.base import ForwardModel, PlanEvaluator, PlannerBase, check_model
 from worldplan.planning.operators import decode, random_genomes
 
 
@@ -74,7 +74,7 @@ class MCTS(PlannerBase):
     rolls out randomly to the horizon. Plays the most visited root action."""
 
     def __init__(self, cfg: PlannerConfig, model: ForwardModel, rng: np.random.Generator):
-        check_value(cfg, model)
+        check_model(cfg, model)
         steer = np.linspace(-1, 1, cfg.mcts_actions)
         self.actions = np.array([[s, g, b] for s in steer for g, b in ((cfg.gas_cap, 0.0), (0.0, cfg.brake_cap))],
                                 dtype=np.float32)

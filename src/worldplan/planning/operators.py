@@ -61,6 +61,20 @@ def decode(genomes: np.ndarray, cfg: PlannerConfig) -> np.ndarray:
     return np.stack([steer, gas, brake], -1).astype(np.float32)
 
 
+def encode(actions: np.ndarray, cfg: PlannerConfig) -> np.ndarray:
+    """(..., 3) actions (steer, gas, brake) -> (..., G) genes that :func:`decode` turns back into
+    them, as near as the caps allow (clipped to [-1, 1]; a part whose cap is 0 gets the gene 0)."""
+    def share(x: np.ndarray, cap: float) -> np.ndarray:
+        return x / cap if cap > 0 else np.zeros_like(x)
+
+    steer, gas, brake = (np.asarray(actions, dtype=np.float64)[..., i] for i in range(3))
+    if cfg.exclusive_gas_brake:
+        genes = np.stack([steer, share(gas, cfg.gas_cap) - share(brake, cfg.brake_cap)], -1)
+    else:
+        genes = np.stack([steer, 2 * share(gas, cfg.gas_cap) - 1, 2 * share(brake, cfg.brake_cap) - 1], -1)
+    return np.clip(genes, -1.0, 1.0)
+
+
 # Every operator works on a batch: genomes (n, H, G) -> children (n, H, G), parents and fitness
 # as arrays, so a whole generation is a handful of numpy calls.
 

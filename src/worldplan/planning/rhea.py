@@ -5,14 +5,18 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import torch
 
 from worldplan.config import PlannerConfig
 from worldplan.planning.base import ForwardModel, PlanEvaluator, PlannerBase
-from worldplan.planning.operators import CROSSOVERS, MUTATIONS, SELECTIONS, random_genomes, shift
+from worldplan.planning.operators import CROSSOVERS, MUTATIONS, SELECTIONS, encode, random_genomes, shift
 
 
 class _Evolving(PlannerBase):
-    """A population of genomes kept between decisions (shifted by one gene with the shift buffer)."""
+    """A population of genomes kept between decisions (shifted by one gene with the shift buffer).
+    With ``prior_plans`` k > 0 the k least fit of each decision's first population (the last rows:
+    a kept population is sorted fittest first) give way to the plan the model's policy prior
+    drives from the state, and k - 1 copies of it with Gaussian noise on the genes."""
 
     population_size = 1
 
@@ -25,11 +29,32 @@ class _Evolving(PlannerBase):
         super().reset()
         self.genomes: np.ndarray | None = None
 
-    def _initial(self) -> np.ndarray:
+    def _initial(self, state: Any) -> np.ndarray:
         if self.cfg.shift_buffer and self.genomes is not None:
-            return shift(self.genomes, self.rng, self.cfg.gene_correlation)
-        return random_genomes(self.rng, self.population_size, self.cfg.horizon, self.evaluate.genes,
-                              self.cfg.gene_correlation)
+            genomes = shift(self.genomes, self.rng, self.cfg.gene_correlation)
+        else:
+            genomes = random_genomes(self.rng, self.population_size, self.cfg.horizon, self.evaluate.genes,
+                                     self.cfg.gene_correlation)
+        if self.cfg.prior_plans:
+            genomes[-self.cfg.prior_plans:] = self._prior_genomes(state, self.cfg.prior_plans)
+        return genomes
+
+    @torch.no_grad()
+    def _prior_genomes(self, state: Any, k: int) -> np.ndarray:
+        """(k, H, G): the plan of the policy prior, each of its actions chosen at the state the
+        model reaches and held for ``action_repeat`` steps, then k - 1 noisy copies of it."""
+        actions = []
+        for t in range(self.cfg.horizon):
+            action = self.model.policy(state)  # (1, 3)
+            actions.append(action)
+            if t + 1 < self.cfg.horizon:  # the state after the last action is never needed
+                for _ in range(self.cfg.action_repeat):
+                    state, _, _ = self.model.step(action, state)
+        plan = encode(torch.cat(actions).numpy(), self.cfg)[None]  # (1, H, G)
+        if k == 1:
+            return plan
+        noisy = plan + self.rng.normal(0.0, self.cfg.prior_noise, (k - 1, *plan.shape[1:]))
+        return np.concatenate([plan, np.clip(noisy, -1.0, 1.0)])
 
     def _finish(self, genomes: np.ndarray, fitness: np.ndarray) -> np.ndarray:
         self.genomes = self._record(genomes, fitness, None)
@@ -61,7 +86,7 @@ class RHEA(_Evolving):
 
     def act(self, state: Any) -> np.ndarray:
         self.evaluate.clear()
-        genomes = self._initial()
+        genomes = self._initial(state)
         fitness = self.evaluate(genomes, state)
         for _ in range(self.cfg.generations):
             elites = np.argsort(-fitness, kind="stable")[: min(self.cfg.elitism, len(genomes) - 1)]
@@ -77,7 +102,7 @@ class RMHC(_Evolving):
 
     def act(self, state: Any) -> np.ndarray:
         self.evaluate.clear()
-        genome = self._initial()
+        genome = self._initial(state)
         fitness = self.evaluate(genome, state)
         for _ in range(self.cfg.generations):
             child = self.mutate(genome, self.rng, self.cfg.gene_correlation)

@@ -1,7 +1,7 @@
 """The simulated environment (thesis 4.5.1): the learned model as a stateless, batched game.
 
 The one home of imagination: ``SimulatedEnv.imagine`` for whole plans (next z, reward, terminal;
-``value`` where they end), ``SimulatedEnv.step(actions, state) -> state', reward, terminal`` for
+``value`` where they end, ``policy``), ``SimulatedEnv.step(actions, state) -> state', reward, terminal`` for
 one step, ``SimulatedEnv.observe`` to advance with real latents. The caller holds the state, so any
 number of plans can start from one ``(z, h, c)``: rollback is free. For speed the LSTM cell is
 written out with its two input matmuls fused into one over [z, a, h] and the gates reordered so
@@ -162,8 +162,9 @@ with warnings.catch_warnings():  # TorchScript is deprecated in favour of torch.
     _imagine_steps = torch.jit.script(_imagine_steps)
 
 
-class MDRNNValue:
-    """The value part of a planning model over ``self.mdrnn``: whether it has a value head, and V."""
+class MDRNNHeads:
+    """The optional heads of a planning model over ``self.mdrnn``: whether it has a value head,
+    and V; whether it has a policy head, and pi."""
 
     mdrnn: MDRNN
 
@@ -176,8 +177,17 @@ class MDRNNValue:
         """V(z, h) of B states -> (B,), float32: the discounted return the model expects from each."""
         return self.mdrnn.value(state.z, state.h)
 
+    @property
+    def has_policy(self) -> bool:
+        return self.mdrnn.policy_head is not None
 
-class SimulatedEnv(MDRNNValue):
+    @torch.no_grad()
+    def policy(self, state: LatentState) -> torch.Tensor:
+        """pi(z, h) of B states -> (B, 3) float32 actions: what the distilled planner would play."""
+        return self.mdrnn.policy(state.z, state.h)
+
+
+class SimulatedEnv(MDRNNHeads):
     """The learned model as an environment for planners; holds no episode state of its own.
 
     ``precision`` is that of the matmuls, the bulk of the cost (the LSTM's, and the head's at

@@ -261,9 +261,11 @@ def train_mdrnn(cfg: Config, data_dirs: list[Path], vae_path: Path, out: Path, s
         if start.reward_head != m.reward_head:
             raise ConfigError(f"{init} has a reward head of kind {start.reward_head!r}, not mdrnn.reward_head = "
                               f"{m.reward_head!r}: fine-tune it with its own kind")
-        if start.value_head is not None:
-            log(f"{init}: its value head is left behind (it judged the old dynamics; train-value fits a new one)")
-        model.load_state_dict({k: v for k, v in start.state_dict().items() if not k.startswith("value_head.")})
+        for head, fits in (("value", "train-value"), ("policy", "train-prior")):
+            if getattr(start, f"{head}_head") is not None:
+                log(f"{init}: its {head} head is left behind (fitted to the old dynamics; {fits} fits a new one)")
+        model.load_state_dict({k: v for k, v in start.state_dict().items()
+                               if not k.startswith(("value_head.", "policy_head."))})
     task = MdrnnObjective(train, test, cfg.train_mdrnn.batch_size, m, cfg.train_mdrnn.batches_per_epoch)
     ident = data_id(dataset) + [str(Path(vae_path).resolve())]
     with open_writer(out) as writer:

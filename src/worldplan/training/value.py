@@ -46,6 +46,7 @@ class EpisodeStates:
 
     z: torch.Tensor  # (E, T + 1, N_z) posterior means of every frame
     h: torch.Tensor  # (E, T + 1, hidden) LSTM state before each step (zero at the start)
+    actions: torch.Tensor  # (E, T, 3) the real action of each step, 0 past an episode's end
     rewards: torch.Tensor  # (E, T), 0 past an episode's end
     continues: torch.Tensor  # (E, T) 1 - terminal
     lengths: torch.Tensor  # (E,) steps of each episode
@@ -66,16 +67,17 @@ def episode_states(mdrnn: MDRNN, encoded: list[EncodedEpisode], policies: list[s
     longest = max(len(e) for e in encoded)
     n, hid, n_z = len(encoded), mdrnn.hidden, mdrnn.n_z
     z, h = torch.zeros(n, longest + 1, n_z), torch.zeros(n, longest + 1, hid)
+    actions = torch.zeros(n, longest, encoded[0].actions.shape[-1])
     rewards, continues = torch.zeros(n, longest), torch.ones(n, longest)
     bootstrap = torch.ones(n)
     for i, e in enumerate(encoded):
         t = len(e)
         out, _ = mdrnn.lstm(torch.cat([e.mu[:-1], e.actions], -1)[None])
-        z[i, : t + 1], h[i, 1: t + 1] = e.mu, out[0]
+        z[i, : t + 1], h[i, 1: t + 1], actions[i, :t] = e.mu, out[0], e.actions
         rewards[i, :t], continues[i, :t] = e.rewards, 1 - e.terminals
         bootstrap[i] = float(e.terminals[-1] == 0)
     lengths = torch.tensor([len(e) for e in encoded])
-    return EpisodeStates(z, h, rewards, continues, lengths, bootstrap, policies)
+    return EpisodeStates(z, h, actions, rewards, continues, lengths, bootstrap, policies)
 
 
 @torch.no_grad()

@@ -1,10 +1,18 @@
-"""``worldplan tune``: NTBEA (or Optuna) over the thesis's search space, with the planner
-scenario suite as fitness.
+"""``worldplan tune``: NTBEA (or Optuna) over a planner search space (``tune.space``: the thesis's,
+or the drive space around the shipped planner), with one of two fitnesses (``tune.fitness``):
+
+- ``cases``: the planner scenario suite (five hard starts, ``tune.steps`` real steps each; the
+  thesis's fast fitness, which ranks whole drives only loosely);
+- ``drives``: what the benchmark scores, the mean score of ``tune.drive_tracks`` whole drives on
+  random tracks, new ones every evaluation (from ``tune.drive_seed``), so that the tuner's model
+  averages over tracks rather than fitting a few. Every drive is a line of ``DIR/drives.jsonl``
+  (its evaluation, seed, score, tiles, steps, ms) as it finishes.
 
 Every evaluation is one JSON line in ``DIR/evals.jsonl``, written as it finishes. A rerun replays
 the log into a fresh tuner with the same seed (which proposes the same points again) and goes on
-from there, so a killed run loses at most the evaluation in flight. The recommendation is written
-as ``DIR/best.toml``, a config file that ``play`` and ``benchmark`` take with ``--config``.
+from there; the drives an interrupted evaluation finished are kept and not driven again. The
+recommendation is written as ``DIR/best.toml``, a config file that ``play`` and ``benchmark``
+take with ``--config``.
 """
 
 from __future__ import annotations
@@ -12,6 +20,7 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import tomli_w
@@ -19,15 +28,84 @@ from matplotlib.figure import Figure
 from tqdm import tqdm
 
 from worldplan.config import Config, check_and_write_run_config
+from worldplan.evaluation.benchmark import drive_trial
 from worldplan.evaluation.planner_test import planner_test_workers, run_planner_tests
+from worldplan.evaluation.workers import model_payload, setup_agent_worker
+from worldplan.executors import Task, worker_pool
 from worldplan.files import JsonLinesWriter, read_json_lines, write_atomic
 from worldplan.models.checkpoint import load_model
 from worldplan.training.figures import save_figure
 from worldplan.tuning.ntbea import NTBEA
 from worldplan.tuning.optuna_tuner import OptunaTuner
-from worldplan.tuning.space import thesis_space
+from worldplan.tuning.space import SPACES
 
 EVALS = "evals.jsonl"
+DRIVES = "drives.jsonl"
+DRIVE_KEYS = ("seed", "score", "tiles_visited", "track_tiles", "steps", "ms_per_decision_p50", "grass_steps",
+              "backwards_steps")  # what drives.jsonl keeps of each trial
+LABELS = {"cases": "planner test reward", "drives": "mean score of the evaluation's drives"}
+
+
+class EvaluationFailed(RuntimeError):
+    """An evaluation could not be scored; the ones before it are kept."""
+
+
+class _OnWorkers:
+    """A fitness that holds its worker pool (the context manager ``self.workers``) while in use."""
+
+    workers: Any
+
+    def __enter__(self):
+        self.pool = self.workers.__enter__()
+        return self
+
+    def __exit__(self, *exc) -> bool | None:
+        return self.workers.__exit__(*exc)
+
+
+class CaseFitness(_OnWorkers):
+    """The five planner test cases, summed: ``(index, cfg, values) -> (fitness, what the log keeps)``."""
+
+    def __init__(self, cfg: Config, vae: Path, mdrnn: Path, workers: int, out: Path):
+        self.vae, self.mdrnn, self.steps = vae, mdrnn, cfg.tune.steps
+        self.workers = planner_test_workers(cfg, vae, mdrnn, workers)
+
+    def __call__(self, index: int, cfg: Config, values: dict) -> tuple[float, dict]:
+        result = run_planner_tests(cfg, self.vae, self.mdrnn, self.steps, pool=self.pool)
+        if result["failures"]:
+            raise EvaluationFailed("; ".join(result["failures"]))
+        return result["total"], {"cases": {c["case"]: c["reward"] for c in result["cases"]}}
+
+
+class DriveFitness(_OnWorkers):
+    """Whole drives on evaluation ``index``'s own random tracks, averaged; each drive is logged
+    in ``out/drives.jsonl`` as it finishes, and a resumed evaluation drives only what is missing."""
+
+    def __init__(self, cfg: Config, vae: Path, mdrnn: Path, workers: int, out: Path):
+        self.tune, self.path = cfg.tune, Path(out) / DRIVES
+        self.workers = worker_pool(cfg.executor, min(workers, cfg.tune.drive_tracks), setup_agent_worker,
+                                   (cfg.env, *model_payload(vae, mdrnn, cfg.planner)), key="--workers")
+
+    def seeds(self, index: int) -> list[int]:
+        n = self.tune.drive_tracks
+        return [self.tune.drive_seed + index * n + j for j in range(n)]
+
+    def __call__(self, index: int, cfg: Config, values: dict) -> tuple[float, dict]:
+        done = {d["seed"]: d for d in read_json_lines(self.path) if d["eval"] == index and d["values"] == values}
+        todo = [(j, seed) for j, seed in enumerate(self.seeds(index)) if seed not in done]
+        jobs = [Task((cfg.planner, j, seed), f"evaluation {index}, track {seed}") for j, seed in todo]
+        with JsonLinesWriter(self.path) as log:
+            for outcome in self.pool.map(drive_trial, jobs):
+                if not outcome.ok:
+                    raise EvaluationFailed(outcome.error)
+                drive = {"eval": index} | {k: outcome.result.get(k) for k in DRIVE_KEYS} | {"values": values}
+                log.add(drive)
+                done[drive["seed"]] = drive
+        drives = [done[seed] for seed in self.seeds(index)]
+        return float(np.mean([d["score"] for d in drives])), {"scores": {d["seed"]: d["score"] for d in drives}}
+
+
+FITNESSES = {"cases": CaseFitness, "drives": DriveFitness}
 
 
 def make_tuner(cfg: Config, sizes):
@@ -42,14 +120,14 @@ def read_evals(path: Path) -> list[dict]:
     return read_json_lines(path)
 
 
-def curve(evals: list[dict], path: Path, title: str) -> Path:
+def curve(evals: list[dict], path: Path, title: str, label: str = LABELS["cases"]) -> Path:
     fitness = [e["fitness"] for e in evals]
     fig = Figure(figsize=(6, 3.2))
     ax = fig.add_subplot(1, 1, 1)
     ax.plot(range(1, len(fitness) + 1), fitness, ".", color="0.6", label="evaluation")
     ax.plot(range(1, len(fitness) + 1), np.maximum.accumulate(fitness), "-", label="best so far")
     ax.set_xlabel("evaluations")
-    ax.set_ylabel("planner test reward")
+    ax.set_ylabel(label)
     ax.set_title(title)
     ax.legend()
     save_figure(fig, path)
@@ -61,7 +139,7 @@ def tune(cfg: Config, vae: Path, mdrnn: Path, out: Path, workers: int = 2, progr
     out.mkdir(parents=True, exist_ok=True)
     check_and_write_run_config(out, cfg, ("env", "planner", "tune"), growable=("tune.evals",),
                                inputs={"vae": vae, "mdrnn": mdrnn})
-    space = thesis_space(cfg.planner.name, with_value=load_model(mdrnn, "mdrnn").value_head is not None)
+    space = SPACES[cfg.tune.space](cfg.planner.name, with_value=load_model(mdrnn, "mdrnn").value_head is not None)
     tuner = make_tuner(cfg, space.sizes)
     done = read_evals(out / EVALS)[: cfg.tune.evals]
     for entry in done:  # replay: the same seed proposes the same points
@@ -73,19 +151,20 @@ def tune(cfg: Config, vae: Path, mdrnn: Path, out: Path, workers: int = 2, progr
         bar = tqdm(total=cfg.tune.evals, initial=len(done), unit="eval", disable=not progress)
         try:
             with JsonLinesWriter(out / EVALS) as evals_log, \
-                    planner_test_workers(cfg, vae, mdrnn, workers) as pool:
+                    FITNESSES[cfg.tune.fitness](cfg, vae, mdrnn, workers, out) as fitness_of:
                 for index in range(len(done), cfg.tune.evals):
                     point = tuner.ask()
                     start = time.perf_counter()
-                    trial_cfg = replace(cfg, planner=space.apply(point, cfg.planner))
-                    result = run_planner_tests(trial_cfg, vae, mdrnn, cfg.tune.steps, pool=pool)
-                    if result["failures"]:
-                        raise RuntimeError(f"evaluation {index} failed ({'; '.join(result['failures'])}); the "
-                                           f"{index} evaluations before it are kept, run the same command to go on")
-                    tuner.tell(point, result["total"])
-                    entry = {"eval": index, "values": space.values(point), "fitness": result["total"],
-                             "cases": {c["case"]: c["reward"] for c in result["cases"]},
-                             "seconds": round(time.perf_counter() - start, 2), "tuner": cfg.tune.tuner}
+                    try:
+                        fitness, kept = fitness_of(index, replace(cfg, planner=space.apply(point, cfg.planner)),
+                                                   space.values(point))
+                    except EvaluationFailed as err:
+                        raise RuntimeError(f"evaluation {index} failed ({err}); the {index} evaluations before it "
+                                           f"are kept, run the same command to go on") from None
+                    tuner.tell(point, fitness)
+                    entry = {"eval": index, "values": space.values(point), "fitness": fitness} | kept \
+                        | {"seconds": round(time.perf_counter() - start, 2), "tuner": cfg.tune.tuner,
+                           "scored_by": cfg.tune.fitness}
                     evals_log.add(entry)
                     done.append(entry)
                     bar.update(1)
@@ -96,7 +175,8 @@ def tune(cfg: Config, vae: Path, mdrnn: Path, out: Path, workers: int = 2, progr
     best_planner = space.apply(best, cfg.planner)
     write_atomic(out / "best.toml", ("# best planner configuration found by worldplan tune\n"
                                      + tomli_w.dumps({"planner": asdict(best_planner)})).encode())
-    curve(done, out / "curve.png", f"{cfg.tune.tuner} on {cfg.planner.name}: {len(done)} evaluations")
+    curve(done, out / "curve.png", f"{cfg.tune.tuner} on {cfg.planner.name}: {len(done)} evaluations",
+          LABELS[cfg.tune.fitness])
     return {"best": space.values(best), "evals": len(done), "best_fitness_seen": max(e["fitness"] for e in done),
             "best_toml": str(out / "best.toml"), "curve": str(out / "curve.png")}
 
@@ -116,7 +196,8 @@ def compare(dirs: list[Path], path: Path) -> list[str]:
         marks = sorted({1, len(best) // 4, len(best) // 2, len(best)} - {0})
         lines.append(f"{label}: best so far " + ", ".join(f"@{m} {best[m - 1]:.1f}" for m in marks))
     ax.set_xlabel("evaluations")
-    ax.set_ylabel("best planner test reward so far")
+    kinds = {e.get("scored_by", "cases") for evals in runs.values() for e in evals[:1]}
+    ax.set_ylabel("best so far: " + (LABELS[kinds.pop()] if len(kinds) == 1 else "fitness (of different kinds)"))
     ax.legend(fontsize=7)
     save_figure(fig, path)
     return lines

@@ -1,0 +1,152 @@
+"""Distilling a planning agent into the MDRNN's policy head pi(z, h): the planner's policy prior.
+
+The world model is frozen. Every episode a planning agent drove (collection policy ``agent``) is
+encoded and run through the LSTM with its real actions (:func:`worldplan.training.value.episode_states`),
+which gives the state s_t = (z_t, h_t) the agent planned from at each step; the head learns the
+action it played there by mean squared error, each of steer, gas and brake divided by its spread
+over the training steps (at least 0.05), so that the small pedals weigh as much as the steering. Collected with
+``collect.agent_noise = 0``, the played actions are the planner's own choices. A planner seeds
+part of its population with the plan this policy drives in the model (``planner.prior_plans``),
+as TD-MPC2 seeds its planner with samples of its policy. Judged on held-out episodes against
+the baseline that plays the training episodes' mean action everywhere.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from matplotlib.figure import Figure
+
+from worldplan.config import Config, ConfigError, check_and_write_run_config
+from worldplan.data.dataset import Dataset, data_id
+from worldplan.files import sha256_file, write_json_atomic
+from worldplan.models.checkpoint import load_model, load_world_model
+from worldplan.models.mdrnn import MDRNN
+from worldplan.training.data import encode_episodes, load_split
+from worldplan.training.figures import loss_curves, save_figure
+from worldplan.training.logging import open_writer
+from worldplan.training.loop import MODEL_FILE, Trainer
+from worldplan.training.value import EpisodeStates, episode_states
+
+EVAL_FILE = "eval.json"
+FIGURE_FILE = "prior_along_episode.png"
+DISTILLED = ("agent",)  # the collection policies a prior learns from: planning agents, never a privileged driver
+ACTION_NAMES = ("steer", "gas", "brake")
+SPREAD_FLOOR = 0.05  # the least spread an action part is divided by (a planner that never brakes has none)
+
+
+@dataclass
+class PriorBatch:
+    z: torch.Tensor  # (B, N_z)
+    h: torch.Tensor  # (B, hidden)
+    action: torch.Tensor  # (B, 3)
+
+
+class PriorObjective:
+    """The trainer's view of distillation: batches of (state, played action) of the training
+    episodes; the loss is the MSE of each action part over its spread ``scale`` (3,)."""
+
+    def __init__(self, train: EpisodeStates, test: EpisodeStates, batch_size: int):
+        self.train, self.test, self.batch_size = train, test, batch_size
+        self.index = train.steps().nonzero()  # (S, 2): episode, step
+        played = train.actions[train.steps()]
+        self.mean_action = played.mean(0)
+        self.scale = played.std(0).clamp_min(SPREAD_FLOOR)
+
+    def n_batches(self) -> int:
+        return math.ceil(len(self.index) / self.batch_size)
+
+    def batches(self, rng: np.random.Generator, generator: torch.Generator) -> Iterator[PriorBatch]:
+        order = torch.from_numpy(rng.permutation(len(self.index)))
+        for b in range(self.n_batches()):
+            e, t = self.index[order[b * self.batch_size:(b + 1) * self.batch_size]].T
+            yield PriorBatch(self.train.z[e, t], self.train.h[e, t], self.train.actions[e, t])
+
+    def frames(self, batch: PriorBatch) -> int:
+        return len(batch.action)
+
+    def _error(self, predicted: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """(B, 3) squared errors in units of each part's spread."""
+        return ((predicted - action) / self.scale).pow(2)
+
+    def loss(self, model: MDRNN, batch: PriorBatch) -> dict[str, torch.Tensor]:
+        return {"loss": self._error(model.policy(batch.z, batch.h), batch.action).mean()}
+
+    @torch.no_grad()
+    def evaluate(self, model: MDRNN) -> dict[str, float]:
+        """Held-out scaled MSE (``loss``), the mean-action baseline's, and per action part the
+        MSE and the correlation of predicted with played."""
+        steps = self.test.steps()
+        played = self.test.actions[steps]
+        predicted = model.policy(self.test.z[:, :-1][steps], self.test.h[:, :-1][steps])
+        result = {"loss": float(self._error(predicted, played).mean()),
+                  "mean_action_loss": float(self._error(self.mean_action.expand_as(played), played).mean())}
+        for i, name in enumerate(ACTION_NAMES):
+            result[f"{name}_mse"] = float((predicted[:, i] - played[:, i]).pow(2).mean())
+            both = torch.stack([predicted[:, i], played[:, i]])
+            result[f"{name}_corr"] = float(torch.corrcoef(both)[0, 1]) if both.std(1).min() > 0 else 0.0
+        return result
+
+
+def prior_figure(mdrnn: MDRNN, states: EpisodeStates, path: Path) -> Path:
+    """The played and the predicted steer, gas and brake along the longest held-out episode."""
+    i = int(states.lengths.argmax())
+    n = int(states.lengths[i])
+    with torch.no_grad():
+        predicted = mdrnn.policy(states.z[i, :n], states.h[i, :n]).numpy()
+    played = states.actions[i, :n].numpy()
+    fig = Figure(figsize=(11, 6))
+    for row, name in enumerate(ACTION_NAMES):
+        ax = fig.add_subplot(3, 1, row + 1)
+        ax.plot(np.arange(n), played[:, row], color="black", lw=0.8, label="played by the planner")
+        ax.plot(np.arange(n), predicted[:, row], color="tab:orange", lw=0.8, label="policy prior pi(z, h)")
+        ax.set_ylabel(name)
+        if row == 0:
+            ax.set_title(f"held-out episode {i} ({n} steps)", fontsize=9)
+            ax.legend(fontsize=7, loc="upper right")
+    fig.axes[-1].set_xlabel("step")
+    return save_figure(fig, path)
+
+
+def train_prior(cfg: Config, data_dirs: list[Path], vae_path: Path, mdrnn_path: Path, out: Path,
+                skip_bad: bool = False, progress: bool = True, log=print) -> dict:
+    """Fit a policy head to the frozen world model at (``vae_path``, ``mdrnn_path``) on the
+    planning agent's episodes of ``data_dirs``; ``out/model.pt`` is the MDRNN with it (and with
+    the value head it had). Resumable."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    check_and_write_run_config(out, cfg, ("prior", "train_prior"), growable=("train_prior.epochs",),
+                               inputs={"vae": vae_path, "mdrnn": mdrnn_path})
+    vae, frozen = load_world_model(vae_path, mdrnn_path)
+    dataset = Dataset(data_dirs, skip_bad=skip_bad)
+    left_out = dataset.only_policies(DISTILLED)
+    if len(dataset) < 2:
+        raise ConfigError(f"{len(dataset)} of the {len(dataset) + left_out} episodes were driven by a planning agent "
+                          f"(collect.policy = 'agent'); a prior needs at least 2 of them")
+    train_eps, test_eps = load_split(dataset, cfg.train_prior.test_fraction, cfg.train_prior.seed)
+    log(f"prior: {len(train_eps)} training and {len(test_eps)} test episodes of the agent"
+        + (f" ({left_out} of other policies left out)" if left_out else "") + f", world model {mdrnn_path}")
+    train = episode_states(frozen, encode_episodes(vae, train_eps), [str(e.meta["policy"]) for e in train_eps])
+    test = episode_states(frozen, encode_episodes(vae, test_eps), [str(e.meta["policy"]) for e in test_eps])
+    torch.manual_seed(cfg.train_prior.seed)
+    model = frozen.with_policy_head(cfg.prior.hidden)
+    for part in (model.lstm, model.head, model.value_head):
+        if part is not None:
+            part.requires_grad_(False)
+    task = PriorObjective(train, test, cfg.train_prior.batch_size)
+    ident = data_id(dataset) + [str(Path(vae_path).resolve()), str(Path(mdrnn_path).resolve())]
+    with open_writer(out) as writer:
+        history = Trainer(model, task, cfg.train_prior, out, cfg.to_dict(), writer=writer, progress=progress,
+                          log=log, data_id=ident, meta={"vae_sha256": sha256_file(vae_path)}).run()
+    best = load_model(out / MODEL_FILE, "mdrnn", n_z=vae.n_z)
+    result = task.evaluate(best) | {"test_episodes": len(test), "test_steps": int(test.steps().sum()),
+                                    "train_steps": len(task.index), "epochs": len(history)}
+    loss_curves(history, out / "loss_curves.png", "policy prior")
+    prior_figure(best, test, out / FIGURE_FILE)
+    write_json_atomic(out / EVAL_FILE, result)
+    return result
