@@ -84,6 +84,29 @@ def test_mdrnn_step_reproduces_the_sequence_module():
     assert torch.allclose(rest.mu, seq.mu[:, 4:], atol=1e-5)
 
 
+def test_following_an_episode_is_the_agents_sync_step_by_step():
+    """MDRNN.follow gives the states an agent reaches by observing one frame at a time: bit for bit
+    for one episode, to float rounding for several at once (the BLAS may round rows by batch)."""
+    from worldplan.planning.simulated_env import LatentState, SimulatedEnv
+
+    torch.manual_seed(0)
+    model = MDRNN(n_z=16, hidden=24, gaussians=3)
+    z, a = torch.randn(2, 8, 16), torch.randn(2, 7, 3)
+    h, c = model.follow(z, a)
+    assert h.shape == c.shape == (2, 8, 24) and not h[:, 0].any()
+    env = SimulatedEnv(model, 0.0, "float32")
+    for row in range(2):
+        one_h, one_c = model.follow(z[row:row + 1], a[row:row + 1])
+        state = env.initial_state(z[row, :1])
+        for t in range(7):
+            assert torch.equal(state.h[0], one_h[0, t]) and torch.equal(state.c[0], one_c[0, t])
+            state = env.observe(LatentState(z[row, t:t + 1], state.h, state.c), a[row, t:t + 1])
+        assert torch.equal(state.h[0], one_h[0, 7])
+        assert torch.allclose(one_h[0], h[row], atol=1e-6) and torch.allclose(one_c[0], c[row], atol=1e-6)
+    _, (h_seq, _) = model(z[:, :7], a)  # the sequence module agrees to float rounding
+    assert torch.allclose(h[:, 7], h_seq, atol=1e-6)
+
+
 def test_open_loop_training_predictions_are_the_planners_imagination_from_the_teacher_forced_state():
     from worldplan.models.mdrnn import open_loop_targets
     from worldplan.planning.simulated_env import LatentState, SimulatedEnv

@@ -708,7 +708,8 @@ COMMANDS = [
             _horizon_arguments, _horizon, uses_model=True),
     Command("test-planner", "a planner from the forward, left, right, U- and S-turn starts; summed reward",
             _test_planner_arguments, _test_planner, {"planner": "planner.name", **EXECUTOR_FLAGS}, uses_model=True),
-    Command("tune", "tune RHEA / RMHC with NTBEA (or Optuna) on the planner test cases or on whole drives", _tune_arguments, _tune,
+    Command("tune", "tune RHEA / RMHC with NTBEA (or Optuna) on the planner test cases or on whole drives",
+            _tune_arguments, _tune,
             {"planner": "planner.name", "evals": "tune.evals", "tuner": "tune.tuner", **EXECUTOR_FLAGS},
             uses_model=True),
     Command("iterate", "from random data alone (or from a trained model, --vae/--mdrnn/--data): plan with the "

@@ -3,8 +3,8 @@
 A planner syncs the model on the real latents up to now and then rolls it open-loop for H steps
 (30 for the shipped RHEA: 15 actions, each held 2 frames), feeding it its own predictions. Here
 the same is done from many start steps ``t0`` of held-out real episodes, with the episode's own
-actions: the model is synced on the real latents up to ``t0`` (``SimulatedEnv.observe``, as the
-agent is), then imagines ``H`` steps (``SimulatedEnv.imagine`` at temperature 0 and the planner's
+actions: the model is synced on the real latents up to ``t0`` (``MDRNN.follow``, as the agent is),
+then imagines ``H`` steps (``SimulatedEnv.imagine`` at temperature 0 and the planner's
 precision, as a plan is scored).
 At every k = 1..H it measures
 
@@ -112,14 +112,10 @@ def episode_horizon(model: SimulatedEnv, mu: torch.Tensor, actions: torch.Tensor
     starts = np.arange(context, length - horizon + 1, stride)
     if len(starts) == 0:
         return None
-    state = model.initial_state(mu[:1])
-    hs, cs = [], []
-    for t in range(int(starts[-1]) + 1):  # the agent's sync with the real frames, step by step
-        hs.append(state.h)
-        cs.append(state.c)
-        state = model.observe(LatentState(mu[t:t + 1], state.h, state.c), actions[t:t + 1])
+    last = int(starts[-1])
+    h, c = model.mdrnn.follow(mu[None, :last], actions[None, :last])  # the agent's sync, (1, last + 1, hidden)
     index = torch.from_numpy(starts)
-    root = LatentState(mu[index], torch.cat(hs)[index], torch.cat(cs)[index])
+    root = LatentState(mu[index], h[0, index], c[0, index])
     offsets = torch.arange(horizon)
     windows = index[:, None] + offsets[None]  # (S, H) steps t0 .. t0 + H - 1
     imagined = model.imagine(actions[windows], root)

@@ -134,6 +134,22 @@ class MDRNN(nn.Module):
         c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
         return torch.sigmoid(o) * torch.tanh(c), c
 
+    def follow(self, z: torch.Tensor, actions: torch.Tensor,
+               state: tuple[torch.Tensor, torch.Tensor] | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """The LSTM states along real latents and actions, as an agent in sync with the game has
+        them (the cell of :meth:`step`, one step at a time): z (B, >= T, N_z), actions (B, T, 3),
+        the state before step 0 (default zero) -> h, c (B, T + 1, hidden), the state before each
+        step and, last, after step T - 1. The one home of following a real episode: the agent
+        (``SimulatedEnv.observe``, one step a frame), the value, the prior, the probes and
+        ``worldplan horizon`` all see these states."""
+        h, c = self.initial_state(len(actions)) if state is None else state
+        hs, cs = [h], [c]
+        for t in range(actions.shape[1]):
+            h, c = self.cell(z[:, t], actions[:, t], (h, c))
+            hs.append(h)
+            cs.append(c)
+        return torch.stack(hs, 1), torch.stack(cs, 1)
+
     def forward_open_loop(self, z: torch.Tensor, actions: torch.Tensor, steps: int,
                           every: int) -> tuple[MDRNNOutput, MDRNNOutput]:
         """Teacher-forced predictions of every step, and open-loop ones as a planner makes them.

@@ -152,16 +152,14 @@ def imagine(vae: ConvVAE, mdrnn: MDRNN, episode: Episode, context: int, horizon:
     """Sync the MDRNN on the first ``context`` real frames, then dream ``horizon`` steps with the
     episode's own actions. Returns (real future frames, imagined frames (H, 64, 64, 3) uint8,
     real rewards (H,), predicted rewards (H,))."""
-    from worldplan.planning.simulated_env import SimulatedEnv
+    from worldplan.planning.simulated_env import LatentState, SimulatedEnv
 
     frames = torch.from_numpy(episode.frames)
     actions = torch.from_numpy(episode.actions)
     mu, _ = vae.encode(to_input(frames[: context + 1]))
     model = SimulatedEnv(mdrnn, temperature, "float32", generator)
-    state = model.initial_state(mu[:1])
-    for t in range(context):
-        state = model.observe(state, actions[t:t + 1])
-        state.z = mu[t + 1: t + 2]
+    h, c = mdrnn.follow(mu[None, :context], actions[None, :context])
+    state = LatentState(mu[context:context + 1], h[:, -1], c[:, -1])
     imagined = model.imagine(actions[None, context:context + horizon], state)
     real = episode.frames[context + 1: context + 1 + horizon]
     return real, vae.decode_frames(imagined.z[1:, 0]), episode.rewards[context:context + horizon], \

@@ -1,8 +1,8 @@
 """Training the MDRNN's value head V(z, h) on real episodes: TD(lambda) with a target network.
 
 The world model itself is frozen. Every real episode is encoded by the VAE (posterior means, as
-the agent sees its frames) and run through the MDRNN's LSTM with its real actions, which gives
-the state s_t = (z_t, h_t) the agent plans from at each step. The head is fitted to
+the agent sees its frames) and followed by the MDRNN's LSTM with its real actions (``MDRNN.follow``,
+the agent's own sync), which gives the state s_t = (z_t, h_t) the agent plans from at each step. The head is fitted to
 lambda-returns of the real rewards,
 
     G_t = r_t + gamma (1 - d_t) ((1 - lambda) V'(s_{t+1}) + lambda G_{t+1}),
@@ -45,7 +45,7 @@ class EpisodeStates:
     """E episodes as the frozen MDRNN sees them, padded to the longest (T steps)."""
 
     z: torch.Tensor  # (E, T + 1, N_z) posterior means of every frame
-    h: torch.Tensor  # (E, T + 1, hidden) LSTM state before each step (zero at the start)
+    h: torch.Tensor  # (E, T + 1, hidden) LSTM state before each step (zero at the start; past the end: padding's)
     actions: torch.Tensor  # (E, T, 3) the real action of each step, 0 past an episode's end
     rewards: torch.Tensor  # (E, T), 0 past an episode's end
     continues: torch.Tensor  # (E, T) 1 - terminal
@@ -62,8 +62,9 @@ class EpisodeStates:
 
 
 @torch.no_grad()
-def episode_states(mdrnn: MDRNN, encoded: list[EncodedEpisode], policies: list[str]) -> EpisodeStates:
-    """Run the LSTM over each episode with its real latents and actions."""
+def episode_states(mdrnn: MDRNN, encoded: list[EncodedEpisode], policies: list[str], chunk: int = 64) -> EpisodeStates:
+    """Follow each episode with its real latents and actions (``MDRNN.follow``: the states the
+    agent has), ``chunk`` episodes at a time."""
     longest = max(len(e) for e in encoded)
     n, hid, n_z = len(encoded), mdrnn.hidden, mdrnn.n_z
     z, h = torch.zeros(n, longest + 1, n_z), torch.zeros(n, longest + 1, hid)
@@ -72,10 +73,11 @@ def episode_states(mdrnn: MDRNN, encoded: list[EncodedEpisode], policies: list[s
     bootstrap = torch.ones(n)
     for i, e in enumerate(encoded):
         t = len(e)
-        out, _ = mdrnn.lstm(torch.cat([e.mu[:-1], e.actions], -1)[None])
-        z[i, : t + 1], h[i, 1: t + 1], actions[i, :t] = e.mu, out[0], e.actions
+        z[i, : t + 1], actions[i, :t] = e.mu, e.actions
         rewards[i, :t], continues[i, :t] = e.rewards, 1 - e.terminals
         bootstrap[i] = float(e.terminals[-1] == 0)
+    for first in range(0, n, chunk):  # past an episode's end its states follow the padding: never read
+        h[first:first + chunk] = mdrnn.follow(z[first:first + chunk], actions[first:first + chunk])[0]
     lengths = torch.tensor([len(e) for e in encoded])
     return EpisodeStates(z, h, actions, rewards, continues, lengths, bootstrap, policies)
 
