@@ -11,7 +11,6 @@ from worldplan.config import ConfigError, load_config
 from worldplan.data.collector import collect
 from worldplan.evaluation.horizon import (
     HorizonSamples,
-    discounted_returns,
     episode_horizon,
     horizon_report,
     horizon_samples,
@@ -76,8 +75,13 @@ def test_summary_is_exact_on_known_windows_and_splits_by_speed_and_heading():
     assert report["slow"]["return_corr"] == [None, None]  # too few windows to correlate
 
 
-def test_discounted_returns_run_to_the_end_of_the_episode():
-    np.testing.assert_allclose(discounted_returns(np.array([1.0, 0.0, 2.0]), 0.5), [1.5, 1.0, 2.0])
+def test_discounted_returns_run_to_the_end_of_the_episode_or_its_terminal():
+    from worldplan.training.value import discounted_returns
+
+    rewards = torch.tensor([[1.0, 0.0, 2.0], [1.0, 4.0, 2.0]])
+    assert torch.allclose(discounted_returns(rewards, 0.5), torch.tensor([[1.5, 1.0, 2.0], [3.5, 5.0, 2.0]]))
+    ended = discounted_returns(rewards, 0.5, torch.tensor([[1.0, 1.0, 1.0], [1.0, 0.0, 1.0]]))
+    assert torch.allclose(ended[1], torch.tensor([3.0, 4.0, 2.0]))  # nothing after the terminal step counts
 
 
 def test_horizon_command_writes_the_report_and_refuses_episodes_too_short(tmp_path, tiny_checkpoints, capsys):

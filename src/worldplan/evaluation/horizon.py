@@ -43,6 +43,7 @@ from worldplan.models.vae import ConvVAE
 from worldplan.planning.simulated_env import LatentState, SimulatedEnv
 from worldplan.training.data import encode_episodes
 from worldplan.training.figures import save_figure
+from worldplan.training.value import discounted_returns
 
 RESULT_FILE = "horizon.json"
 FIGURE_FILE = "horizon.png"
@@ -92,16 +93,6 @@ def _labels(episode: Episode) -> tuple[np.ndarray, np.ndarray]:
     return column["speed"], heading
 
 
-def discounted_returns(rewards: np.ndarray, gamma: float) -> np.ndarray:
-    """(T,) sum_j gamma^j r_{t+j} to the end of the episode, from each step t."""
-    out = np.zeros(len(rewards), np.float64)
-    running = 0.0
-    for t in range(len(rewards) - 1, -1, -1):
-        running = rewards[t] + gamma * running
-        out[t] = running
-    return out.astype(np.float32)
-
-
 @torch.no_grad()
 def episode_horizon(model: SimulatedEnv, mu: torch.Tensor, actions: torch.Tensor, rewards: torch.Tensor,
                     speeds: np.ndarray, horizon: int, stride: int, context: int, headings: np.ndarray | None = None,
@@ -121,7 +112,7 @@ def episode_horizon(model: SimulatedEnv, mu: torch.Tensor, actions: torch.Tensor
     imagined = model.imagine(actions[windows], root)
     predicted = imagined.z[1:].transpose(0, 1)  # (S, H, N_z): z after steps t0 .. t0 + H - 1
     real = mu[windows + 1]
-    returns = discounted_returns(rewards.numpy(), gamma)[starts]
+    returns = discounted_returns(rewards[None], gamma)[0, torch.from_numpy(starts)].numpy()
     returns[starts > length - VALUE_TAIL] = np.nan
     return HorizonSamples(
         latent_se=(predicted - real).pow(2).mean(-1).numpy(),

@@ -109,15 +109,22 @@ def lambda_returns(states: EpisodeStates, value: torch.Tensor, gamma: float, lam
     return returns
 
 
+def discounted_returns(rewards: torch.Tensor, gamma: float, continues: torch.Tensor | None = None) -> torch.Tensor:
+    """(E, T) rewards -> (E, T) sum_j gamma^j r_{t+j} from each step to the end (or to the first
+    step whose ``continues`` is 0, a terminal)."""
+    returns = torch.zeros_like(rewards)
+    following = torch.zeros(len(rewards))
+    for t in range(rewards.shape[1] - 1, -1, -1):
+        following = rewards[:, t] + gamma * (1.0 if continues is None else continues[:, t]) * following
+        returns[:, t] = following
+    return returns
+
+
 def monte_carlo_returns(states: EpisodeStates, gamma: float) -> tuple[torch.Tensor, torch.Tensor]:
     """Discounted returns of the recorded rewards (E, T), and the mask of the steps where they are
     complete to within 1% of their weight: the game ended the episode, or it went on long enough."""
     length = states.rewards.shape[1]
-    returns = torch.zeros_like(states.rewards)
-    following = torch.zeros(len(states))
-    for t in range(length - 1, -1, -1):
-        following = states.rewards[:, t] + gamma * states.continues[:, t] * following
-        returns[:, t] = following
+    returns = discounted_returns(states.rewards, gamma, states.continues)
     reach = math.ceil(math.log(0.01) / math.log(gamma)) if gamma < 1 else length
     t = torch.arange(length)[None]
     complete = states.steps() & ((states.bootstrap[:, None] == 0) | (t + reach <= states.lengths[:, None]))
