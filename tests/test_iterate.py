@@ -37,7 +37,7 @@ def test_a_refinement_round_is_kept_only_by_its_paired_gain():
 
     best = [{"seed": 1, "score": 100.0}, {"seed": 2, "score": 300.0}]
     assert paired_gain(best, [{"seed": 2, "score": 350.0}, {"seed": 1, "score": 80.0}]) == (15.0, 2)
-    with pytest.raises(ValueError, match="share no track"):
+    with pytest.raises(ValueError, match="share no finished track"):
         paired_gain(best, [{"seed": 3, "score": 0.0}])
 
 

@@ -37,7 +37,7 @@ import numpy as np
 from worldplan.config import Config, ConfigError, apply_table, check_and_write_run_config, first_difference
 from worldplan.evaluation.benchmark import TRIALS, benchmark, model_hashes, trial_seeds
 from worldplan.evaluation.model_test import run_model_tests
-from worldplan.evaluation.records import RecordError, load_run, read_trials, save_record
+from worldplan.evaluation.records import RecordError, load_run, paired_trials, read_trials, save_record, spread
 from worldplan.files import JsonLinesWriter, read_json_lines
 from worldplan.iterate import collect_episodes, frames_in
 from worldplan.models.checkpoint import load_model, load_world_model
@@ -51,11 +51,8 @@ ROUNDS = "rounds.jsonl"
 
 def paired_gain(best: list[dict], new: list[dict]) -> tuple[float, int]:
     """(mean of new - best over the tracks both drove, how many): the score that keeps a round."""
-    scores = {t["seed"]: t["score"] for t in best}
-    diffs = [t["score"] - scores[t["seed"]] for t in new if t["seed"] in scores]
-    if not diffs:
-        raise ValueError("the two benchmarks share no track")
-    return float(np.mean(diffs)), len(diffs)
+    pairs = paired_trials(best, new)
+    return spread([b["score"] - a["score"] for a, b in pairs])["mean"], len(pairs)
 
 
 def model_architecture(mdrnn: MDRNN) -> dict:

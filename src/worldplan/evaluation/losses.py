@@ -26,7 +26,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from worldplan.env.car_racing import heading_change
-from worldplan.evaluation.records import RecordError
+from worldplan.evaluation.records import RecordError, spread
 from worldplan.training.figures import save_figure
 
 TILE_PARTS = ("tiles_corner", "tiles_straight", "tiles_unplaced")
@@ -152,13 +152,6 @@ def track_row(trial: dict, zoom_frames: int, corners: np.ndarray | None, expert:
             | split_loss(trial, zoom_frames, corners) | {"levers": levers(trial, expert)})
 
 
-def _spread(values: list[float]) -> dict[str, float]:
-    """{"mean", "se" (its standard error), "median"} of (T,) values."""
-    array = np.asarray(values, dtype=float)
-    se = float(array.std(ddof=1) / np.sqrt(len(array))) if len(array) > 1 else float("nan")
-    return {"mean": float(array.mean()), "se": se, "median": float(np.median(array))}
-
-
 def largest_on(rows: list[dict]) -> dict[str, int] | None:
     """How many tracks each lever of :data:`CAUSES` is the largest on (None where one is not measured)."""
     if any(r["levers"][key] is None for r in rows for key in CAUSES):
@@ -174,7 +167,7 @@ def summarise(rows: list[dict]) -> dict:
     the largest |unexplained|."""
     levers_known = {key: [r["levers"][key] for r in rows if r["levers"][key] is not None] for key in LEVERS}
     return {"tracks": len(rows), **{key: float(np.mean([r[key] for r in rows])) for key in ("score", "loss", *PARTS)},
-            "levers": {key: _spread(v) if v else None for key, v in levers_known.items()},
+            "levers": {key: spread(v) if v else None for key, v in levers_known.items()},
             "largest_on": largest_on(rows),
             "all_tiles": int(sum(r["tiles_visited"] == r["track_tiles"] for r in rows)),
             "where_recorded": int(sum(r["where_recorded"] for r in rows)),

@@ -162,20 +162,36 @@ def summarise(trials: list[dict]) -> dict:
             "precisions": sorted({t.get("precision") or "not recorded" for t in trials})}
 
 
+def spread(values) -> dict[str, float]:
+    """{"mean", "se" (the standard error of the mean; NaN for one value), "median"} of (N,) values:
+    the one place the standard error is computed."""
+    array = np.asarray(values, dtype=float)
+    se = float(array.std(ddof=1) / np.sqrt(len(array))) if len(array) > 1 else float("nan")
+    return {"mean": float(array.mean()), "se": se, "median": float(np.median(array))}
+
+
+def paired_trials(a: list[dict], b: list[dict]) -> list[tuple[dict, dict]]:
+    """The (a, b) trials of the tracks both drove, in b's order; a ValueError where they share none."""
+    by_seed = {t["seed"]: t for t in a}
+    pairs = [(by_seed[t["seed"]], t) for t in b if t["seed"] in by_seed]
+    if not pairs:
+        raise ValueError("the two runs share no finished track")
+    return pairs
+
+
 def paired(a: dict, b: dict) -> dict:
     """``b`` against ``a`` on the tracks both finished: each side's summary on those tracks, the
     mean difference per track +- its standard error, the median difference, how often b won."""
-    by_seed = {t["seed"]: t for t in a["trials"]}
-    pairs = [(by_seed[t["seed"]], t) for t in b["trials"] if t["seed"] in by_seed]
-    if not pairs:
-        raise RecordError(f"{a['name']} and {b['name']} share no finished track")
+    try:
+        pairs = paired_trials(a["trials"], b["trials"])
+    except ValueError:
+        raise RecordError(f"{a['name']} and {b['name']} share no finished track") from None
     diff = np.array([y["score"] - x["score"] for x, y in pairs])
     first, second = summarise([x for x, _ in pairs]), summarise([y for _, y in pairs])
+    gain = spread(diff)
     return {"a": a["name"], "b": b["name"], "tracks": len(pairs), "a_summary": first, "b_summary": second,
-            "difference_mean": float(diff.mean()),
-            "difference_se": float(diff.std(ddof=1) / np.sqrt(len(diff))) if len(diff) > 1 else float("nan"),
-            "difference_median": float(np.median(diff)), "b_higher": int((diff > 0).sum()),
-            "ms_ratio": second["ms_per_decision"] / first["ms_per_decision"]}
+            "difference_mean": gain["mean"], "difference_se": gain["se"], "difference_median": gain["median"],
+            "b_higher": int((diff > 0).sum()), "ms_ratio": second["ms_per_decision"] / first["ms_per_decision"]}
 
 
 def score_matrix(runs: list[dict]) -> tuple[np.ndarray, list[int]]:
