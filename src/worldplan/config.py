@@ -261,9 +261,8 @@ class PlannerConfig:
     brake_cap: float = param(1.0, "largest brake a plan may use (thesis: 1, no cap)", low=0.0, high=1.0)
     action_repeat: int = param(1, "model steps each planned action is held for (macro actions)", low=1)
     hold_actions: bool = param(False, "the agent plays each planned action for action_repeat real frames too, "
-                                      "planning once per action (so the shift buffer keeps the plans' clock; "
-                                      "mcts, which plans single steps, holds them as long); false: it plans "
-                                      "every frame and plays one frame of each first action")
+                                      "planning once per action (so the shift buffer keeps the plans' clock); "
+                                      "false: it plans every frame and plays one frame of each first action")
     mc_rollouts: int = param(0, "random rollouts past the horizon added to each plan's fitness (0: none)", low=0,
                              high=1_000)
     mc_length: int = param(5, "length of each Monte Carlo rollout past the horizon", low=1, high=1_000)

@@ -6,11 +6,10 @@ import math
 from typing import Any
 
 import numpy as np
-import torch
 
 from worldplan.config import PlannerConfig
-from worldplan.planning.base import ForwardModel, PlanEvaluator, PlannerBase, check_model
-from worldplan.planning.operators import decode, random_genomes
+from worldplan.planning.base import ForwardModel, PlanEvaluator, PlannerBase
+from worldplan.planning.operators import decode, encode, random_genomes
 
 
 class RandomShooting(PlannerBase):
@@ -60,69 +59,66 @@ class CEM(PlannerBase):
 
 
 class _Node:
-    __slots__ = ("state", "reward", "children", "visits", "value", "depth")
+    __slots__ = ("children", "visits", "value", "depth")
 
-    def __init__(self, state: Any, reward: float, depth: int):
-        self.state, self.reward, self.depth = state, reward, depth
+    def __init__(self, depth: int):
+        self.depth = depth
         self.children: dict[int, _Node] = {}
         self.visits, self.value = 0, 0.0
 
 
 class MCTS(PlannerBase):
     """UCT over a discretised action set: ``mcts_actions`` steering values times {gas, brake}.
-    Nodes keep their model state, so each simulation steps the model once to expand and then
-    rolls out randomly to the horizon. Plays the most visited root action."""
+    Each simulation is one plan of ``horizon`` actions from the root: the tree's path (UCB
+    selection, then one untried action), then random actions of the set. It is scored by the
+    shared plan evaluator, as every other planner's plans are (the same rewards, discounting,
+    action repeat, terminal weighting and value; the tree's path is imagined once and reused),
+    and its fitness is backed up along the path: the children of a node share its prefix, so
+    comparing their mean fitness compares the returns from the node on. Plays the most visited
+    root action."""
 
     def __init__(self, cfg: PlannerConfig, model: ForwardModel, rng: np.random.Generator):
-        check_model(cfg, model)
+        self.evaluate = PlanEvaluator(cfg, model, rng)
         steer = np.linspace(-1, 1, cfg.mcts_actions)
         self.actions = np.array([[s, g, b] for s in steer for g, b in ((cfg.gas_cap, 0.0), (0.0, cfg.brake_cap))],
                                 dtype=np.float32)
+        self.genes = encode(self.actions, cfg)  # (A, G): decode gives the actions back
         super().__init__(cfg, model, rng)
 
-    @torch.no_grad()
-    def _step(self, state: Any, action: int) -> tuple[Any, float]:
-        next_state, reward, _ = self.model.step(torch.from_numpy(self.actions[action][None]), state)
-        return next_state, float(reward[0])
-
-    @torch.no_grad()
-    def _rollout(self, node: _Node) -> float:
-        """Random actions from ``node`` to the horizon: their summed reward, plus with
-        ``value_weight`` w > 0 the leaf's value w gamma^H V(s_H)."""
-        state, total = node.state, 0.0
-        for _ in range(self.cfg.horizon - node.depth):
-            state, reward = self._step(state, int(self.rng.integers(len(self.actions))))
-            total += reward
-        if self.cfg.value_weight > 0:
-            total += self.cfg.value_weight * self.cfg.gamma ** self.cfg.horizon * float(self.model.value(state)[0])
-        return total
+    def _simulate(self, root: _Node, state: Any) -> None:
+        """One simulation: select and expand a path, finish it with random actions, score the
+        plan, back its fitness up the path."""
+        node, path, chosen = root, [root], []
+        while node.depth < self.cfg.horizon and len(node.children) == len(self.actions):
+            log_n = math.log(node.visits + 1)
+            action, node = max(node.children.items(), key=lambda kv: kv[1].value / kv[1].visits
+                               + self.cfg.mcts_exploration * math.sqrt(log_n / kv[1].visits))
+            path.append(node)
+            chosen.append(action)
+        if node.depth < self.cfg.horizon:
+            untried = [a for a in range(len(self.actions)) if a not in node.children]
+            action = untried[int(self.rng.integers(len(untried)))]
+            node.children[action] = node = _Node(node.depth + 1)
+            path.append(node)
+            chosen.append(action)
+        rollout = self.rng.integers(len(self.actions), size=self.cfg.horizon - len(chosen))
+        fitness = float(self.evaluate(self.genes[np.concatenate([chosen, rollout]).astype(int)][None], state)[0])
+        for n in path:
+            n.visits += 1
+            n.value += fitness
 
     def act(self, state: Any) -> np.ndarray:
-        root = _Node(state, 0.0, 0)
+        self.evaluate.clear()
+        root = _Node(0)
         for _ in range(self.cfg.mcts_iterations):
-            node, path = root, [root]
-            while node.depth < self.cfg.horizon and len(node.children) == len(self.actions):
-                log_n = math.log(node.visits + 1)
-                node = max(node.children.values(), key=lambda c: c.value / c.visits
-                           + self.cfg.mcts_exploration * math.sqrt(log_n / c.visits))
-                path.append(node)
-            if node.depth < self.cfg.horizon:
-                untried = [a for a in range(len(self.actions)) if a not in node.children]
-                action = untried[int(self.rng.integers(len(untried)))]
-                child_state, reward = self._step(node.state, action)
-                node.children[action] = node = _Node(child_state, reward, node.depth + 1)
-                path.append(node)
-            ret = self._rollout(node)
-            for n in reversed(path):  # value = return from n's parent onwards, through n
-                ret += n.reward
-                n.visits += 1
-                n.value += ret
+            self._simulate(root, state)
         best_action, plan, node = None, [], root
         while node.children:
             action, node = max(node.children.items(), key=lambda kv: kv[1].visits)
             best_action = action if best_action is None else best_action
             plan.append(self.actions[action])
         self.last_plan = np.array(plan) if plan else None
+        self.last_evaluated = self.evaluate.scored_plans()
         return self.actions[best_action].copy()
 
 
