@@ -36,7 +36,7 @@ def test_only_the_expert_and_scenarios_import_privileged_state():
     assert not offenders, f"privileged simulator state imported by {offenders}"
 
 
-AGENT_PACKAGES = ("planning/", "models/", "training/")
+AGENT_PACKAGES = ("planning/", "models/", "training/", "iterate.py")  # the agent, and the trainer that fits it
 
 
 def test_agent_code_never_unwraps_the_environment():
@@ -63,3 +63,27 @@ def test_nothing_the_agent_learns_from_reads_the_probe_labels():
         if rel.startswith(AGENT_PACKAGES) or rel.startswith("policies/"):
             names = {n.attr for n in ast.walk(ast.parse(path.read_text())) if isinstance(n, ast.Attribute)}
             assert "labels" not in names, f"{rel} reads the privileged labels"
+
+
+def test_learning_from_nothing_starts_from_policies_that_never_see_the_simulator(monkeypatch):
+    """The iterative trainer's round 0 may only be driven by a policy that gets no privileged view
+    (the expert is refused by the config), and the agent's rounds after it see frames only."""
+    import pytest
+
+    from worldplan.config import UNPRIVILEGED_POLICIES, ConfigError, load_config
+    from worldplan.env import make_env, privileged
+    from worldplan.policies import make_policy
+
+    def refuse(*_):
+        raise AssertionError("a privileged view was made")
+
+    monkeypatch.setattr(privileged.PrivilegedView, "__init__", refuse)
+    cfg = load_config()
+    env = make_env(cfg.env)
+    for name in UNPRIVILEGED_POLICIES:
+        assert make_policy(name, cfg, env).name == name
+    with pytest.raises(AssertionError, match="privileged view"):
+        make_policy("expert", cfg, env)
+    env.close()
+    with pytest.raises(ConfigError, match="is not one of"):
+        load_config(overrides=["iterate.initial_policy=expert"])

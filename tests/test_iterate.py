@@ -18,6 +18,9 @@ def test_two_rounds_end_to_end_and_resume(tmp_path, capsys):
     rounds = [json.loads(line) for line in (out / "rounds.jsonl").read_text().splitlines()]
     assert [r["round"] for r in rounds] == [0, 1]
     assert rounds[1]["frames"] > rounds[0]["frames"]  # round 1 trained on the agent's data too
+    assert rounds[0]["kept"] and rounds[1]["best_before"] == 0 and rounds[1]["paired_tracks"] == 1  # kept if better
+    assert rounds[1]["kept"] == (rounds[1]["gain_over_best"] > 0)
+    assert rounds[0]["vae"] == str(out / "round_00/vae/model.pt")
     agent_data = Dataset([out / "data/round_01"])
     assert {e.meta["policy"] for e in agent_data} == {"agent"} and len(agent_data) == 2
     assert {e.meta["policy"] for e in Dataset([out / "data/round_00"])} == {"brownian"}
@@ -33,7 +36,7 @@ def test_two_rounds_end_to_end_and_resume(tmp_path, capsys):
 
 
 def test_a_refinement_round_is_kept_only_by_its_paired_gain():
-    from worldplan.refine import paired_gain
+    from worldplan.iterate import paired_gain
 
     best = [{"seed": 1, "score": 100.0}, {"seed": 2, "score": 300.0}]
     assert paired_gain(best, [{"seed": 2, "score": 350.0}, {"seed": 1, "score": 80.0}]) == (15.0, 2)

@@ -623,36 +623,23 @@ def _iterate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true")
 
 
-def _refine(args: argparse.Namespace, cfg: Config) -> int:
-    from worldplan.refine import refine
-
-    if not (args.vae and args.mdrnn and args.data):
-        raise ConfigError("refining a trained model takes --vae, --mdrnn and --data together")
-    out = args.out or Path("runs") / "refine"
-    rounds = refine(cfg, out, args.vae, args.mdrnn, args.data, progress=not args.no_progress, baseline=args.baseline)
-    print(f"  {'round':<7}{'score':>9}{'against best':>14}  kept")
-    for r in rounds:
-        gain = f"{r['gain_over_best']:+.1f} ({r['best_before']})" if "gain_over_best" in r else ""
-        print(f"  {r['round']:<7}{r['score_mean']:>9.1f}{gain:>14}  {'yes' if r['kept'] else 'no'}")
-    best = [r for r in rounds if r["kept"]][-1]
-    print(f"best: round {best['round']}, {args.vae} with {best['mdrnn']}; wrote {out}/rounds.jsonl")
-    return 0
-
-
 def _iterate(args: argparse.Namespace, cfg: Config) -> int:
     from worldplan.iterate import iterate
 
-    if args.vae or args.mdrnn or args.data:
-        return _refine(args, cfg)
-    if args.baseline:
-        raise ConfigError("--baseline is round 0 of refining a trained model (--vae, --mdrnn and --data)")
-    out = args.out or Path("runs") / f"iterate-{args.preset or 'default'}"
-    rounds = iterate(cfg, out, progress=not args.no_progress)
-    print(f"  {'round':<7}{'frames':>8}{'score':>16}{'model tests':>13}{'reward MSE':>12}")
+    given = bool(args.vae or args.mdrnn or args.data)
+    out = args.out or Path("runs") / ("refine" if given else f"iterate-{args.preset or 'default'}")
+    rounds = iterate(cfg, out, args.vae, args.mdrnn, args.data or (), progress=not args.no_progress,
+                     baseline=args.baseline)
+    print(f"  {'round':<7}{'frames':>9}{'score':>17}{'against best':>15}  kept{'model tests':>13}")
     for r in rounds:
-        print(f"  {r['round']:<7}{r['frames']:>8}{r['score_mean']:>9.1f} +-{r['score_std']:>5.1f}"
-              f"{r['model_tests_kept']:>9} of {r['model_tests_of']}{r['reward_mse']:>12.4f}")
-    print(f"wrote {out}/rounds.jsonl and TensorBoard scalars in {out}/tb")
+        gain = f"{r['gain_over_best']:+.1f} ({r['best_before']})" if "gain_over_best" in r else ""
+        tests = f"{r['model_tests_kept']} of {r['model_tests_of']}" if "model_tests_kept" in r else ""
+        spread = f"{r['score_mean']:.1f} +-{r['score_std']:>6.1f}" if "score_std" in r else f"{r['score_mean']:.1f}"
+        print(f"  {r['round']:<7}{r.get('frames', 0):>9}{spread:>17}{gain:>15}  {'yes' if r['kept'] else 'no ':<4}"
+              f"{tests:>13}")
+    best = [r for r in rounds if r["kept"]][-1]
+    print(f"best: round {best['round']}, {best.get('vae', args.vae)} with {best['mdrnn']}; wrote {out}/rounds.jsonl "
+          f"and TensorBoard scalars in {out}/tb")
     return 0
 
 

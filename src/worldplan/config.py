@@ -28,6 +28,7 @@ from worldplan.files import hold_run_directory, sha256_file, write_atomic
 
 POLICY_NAMES = ("brownian", "expert", "noisy_expert", "passive", "agent")
 START_MODES = ("default", "random", "corner", "grass")
+UNPRIVILEGED_POLICIES = ("brownian", "passive")  # what learning from nothing may start from
 
 
 class ConfigError(ValueError):
@@ -316,14 +317,19 @@ class IterateConfig:
     """The iterative trainer: plan with the current model, collect, retrain, repeat."""
 
     iterations: int = param(3, "rounds of collect-with-the-agent and retrain", low=1, high=1_000)
-    initial_episodes: int = param(50, "Brownian episodes the first model is trained on", low=2)
+    initial_episodes: int = param(50, "episodes the first model is trained on (from nothing)", low=2)
+    initial_policy: str = param("brownian", "who drives those episodes: a policy that reads nothing of the "
+                                            "simulator (never the expert)", choices=UNPRIVILEGED_POLICIES)
+    initial_start: str = param("random", "where those episodes start ('mixed': collect.start_mix)",
+                               choices=START_MODES + ("mixed",))
     episodes_per_iteration: int = param(20, "episodes the agent collects after each round", low=1)
-    fine_tune: bool = param(True, "start each round's models from the previous round's weights")
+    fine_tune: bool = param(True, "start each round's models from the best round's weights (else from random "
+                                  "weights, on all the data)")
     benchmark_trials: int = param(4, "random tracks of the small benchmark after each round", low=1)
     benchmark_seed: int = param(10_000, "track seed of the first of those tracks (the same tracks every round)",
                                 low=0)
-    keep_margin: float = param(0.0, "refining a trained model (iterate --vae --mdrnn): a round is kept when its "
-                                    "mean over the check tracks, paired, beats the best round's by more than this")
+    keep_margin: float = param(0.0, "a round is kept when its mean over the check tracks, paired, beats the best "
+                                    "round's by more than this")
     model_test_steps: int = param(150, "steps per scripted scenario in the model tests", low=1)
     workers: int = param(2, "processes for collection and the benchmark", low=1, high=4096)
 

@@ -1,13 +1,34 @@
-"""``worldplan iterate``: learning from random data alone (thesis 7.1).
+"""``worldplan iterate``: the iterative trainer, from nothing or from a trained model.
 
-Round 0 trains a VAE and an MDRNN on Brownian episodes. Every round then runs the model tests and
-a small benchmark, logs the score, and lets the current planning agent (with exploration noise)
-collect new episodes; the next round trains (or fine-tunes) both models on all data so far.
+Round 0 is either learnt from nothing (thesis 7.1): ``iterate.initial_episodes`` episodes of a
+policy that reads nothing of the simulator (``iterate.initial_policy``: Brownian or passive,
+from ``iterate.initial_start``), a VAE and an MDRNN trained on them; or a trained model given
+with ``--vae --mdrnn --data`` (the episodes it learnt from). A value head is fitted where the
+planner plans with one (``planner.value_weight`` > 0) or the given model has one. Round 0's agent
+drives the check tracks (``iterate.benchmark_trials`` random tracks from
+``iterate.benchmark_seed``, the same every round), or they are taken from ``baseline``
+(``--baseline``: a benchmark record of the given model on them, of the same planner and game
+settings, the same precision, and, where it recorded them, the given files' sha256: copied to
+``round_00/baseline.json``).
 
-Layout of ``DIR``: ``data/round_00`` (Brownian), ``data/round_01`` ... (the agent's), and per
-round ``round_NN/{vae,mdrnn,model_test,benchmark}``; ``rounds.jsonl`` holds one line per
-finished round and ``tb/`` the score per round. Every stage resumes by itself, and a finished
-round is not redone, so the same command continues after any interruption.
+Every later round lets the best model so far collect ``iterate.episodes_per_iteration`` episodes
+with the planner of the config (exploration noise ``collect.agent_noise``, from ``collect.start``),
+where it really goes: into corners too fast, off the road, stalled on the grass. Then the models
+are fitted again on all the data, from the best round's weights (``iterate.fine_tune``; else from
+random weights): the VAE where the trainer made it (a given VAE is kept: the frames are of the
+same kind), the MDRNN (architecture and reward head those of the model the rounds began from,
+training settings from the config), its value head where there is one (the dynamics under it
+changed). It runs the model tests and drives the check tracks; it becomes the best model only if
+its mean over them, paired track by track, beats the best one's by more than
+``iterate.keep_margin``; else the next round starts from the best again, the new episodes kept.
+Every episode records the policy that drove it (``meta.policy``).
+
+Layout of ``DIR``: ``data/round_NN`` (round 0's own episodes when learning from nothing; the
+agent's from round 1 on) and per round ``round_NN/{vae,mdrnn,value,model_test,benchmark}`` (or
+``round_00/baseline.json``); ``rounds.jsonl`` holds one line per finished round (its score, the
+paired difference with the best before it, whether it was kept, the models it names, the real
+frames behind it) and ``tb/`` the same per round. A finished round is not redone, and every stage
+resumes by itself: the same command goes on after any interruption.
 """
 
 from __future__ import annotations
@@ -17,21 +38,22 @@ from pathlib import Path
 
 import numpy as np
 
-from worldplan.config import Config, check_and_write_run_config
+from worldplan.config import Config, ConfigError, apply_table, check_and_write_run_config, first_difference
 from worldplan.data.collector import collect
-from worldplan.evaluation.benchmark import benchmark
+from worldplan.evaluation.benchmark import TRIALS, benchmark, model_hashes, trial_seeds
 from worldplan.evaluation.model_test import run_model_tests
+from worldplan.evaluation.records import RecordError, load_run, paired_trials, read_trials, save_record, spread
 from worldplan.files import JsonLinesWriter, read_json_lines
-from worldplan.models.checkpoint import load_world_model
+from worldplan.models.checkpoint import load_model, load_world_model
+from worldplan.models.mdrnn import MDRNN
+from worldplan.planning.precision import resolve
 from worldplan.training.logging import open_writer
 from worldplan.training.mdrnn import train_mdrnn
 from worldplan.training.vae import train_vae
+from worldplan.training.value import train_value
 
 ROUNDS = "rounds.jsonl"
-
-
-def _read_rounds(path: Path) -> dict[int, dict]:
-    return {entry["round"]: entry for entry in read_json_lines(path) if "round" in entry}
+LOGGED = ("score_mean", "model_tests_kept", "frames")  # the per-round TensorBoard scalars
 
 
 def collect_episodes(cfg: Config, out: Path, episodes: int, seed: int, progress: bool, **collect_fields) -> Path:
@@ -44,52 +66,195 @@ def collect_episodes(cfg: Config, out: Path, episodes: int, seed: int, progress:
     return out
 
 
-def iterate(cfg: Config, out: Path, progress: bool = True, log=print) -> list[dict]:
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    check_and_write_run_config(out, cfg, ("env", "brownian", "vae", "mdrnn", "train_vae", "train_mdrnn", "planner",
-                                          "iterate"), growable=("iterate.iterations",))
-    it = cfg.iterate
-    data = [collect_episodes(cfg, out / "data/round_00", it.initial_episodes, cfg.collect.seed, progress,
-                     policy="brownian", start="random")]
-    done = _read_rounds(out / ROUNDS)
-    with open_writer(out) as writer, JsonLinesWriter(out / ROUNDS) as rounds_log:
-        for r in range(it.iterations):
-            run = out / f"round_{r:02d}"
-            previous = out / f"round_{r - 1:02d}" if r > 0 and it.fine_tune else None
-            if r not in done:
-                log(f"round {r}: training on {len(data)} dataset(s)")
-                train_vae(cfg, data, run / "vae", progress=progress, log=log,
-                          init=previous / "vae/model.pt" if previous else None)
-                metrics = train_mdrnn(cfg, data, run / "vae/model.pt", run / "mdrnn", progress=progress, log=log,
-                                      init=previous / "mdrnn/model.pt" if previous else None)
-                vae, mdrnn = load_world_model(run / "vae/model.pt", run / "mdrnn/model.pt")
-                tests = run_model_tests(cfg, vae, mdrnn, run / "model_test", it.model_test_steps)
-                trials, failures = benchmark(cfg, run / "vae/model.pt", run / "mdrnn/model.pt", run / "benchmark",
-                                             it.benchmark_trials, "random", it.workers, first_seed=it.benchmark_seed,
-                                             progress=progress)
-                if failures:
-                    raise RuntimeError(f"round {r}: benchmark trials failed ({'; '.join(failures)}); "
-                                       f"run the same command again to retry them")
-                scores = np.array([t["score"] for t in trials])
-                entry = {"round": r, "score_mean": float(scores.mean()), "score_std": float(scores.std()),
-                         "model_tests_kept": tests["kept"], "model_tests_of": tests["of"],
-                         "reward_mse": metrics["mdrnn"]["reward_mse"], "nll_per_dim": metrics["mdrnn"]["nll_per_dim"],
-                         "datasets": len(data), "frames": sum(frames_in(d) for d in data)}
-                rounds_log.add(entry)
-                done[r] = entry
-                for key in ("score_mean", "model_tests_kept", "reward_mse", "nll_per_dim", "frames"):
-                    writer.add_scalar(f"iterate/{key}", entry[key], r)
-                writer.flush()
-                log(f"round {r}: score {entry['score_mean']:.1f} +- {entry['score_std']:.1f}, model tests kept "
-                    f"{tests['kept']} of {tests['of']}")
-            if r + 1 < it.iterations:  # the agent of this round collects the next round's data
-                data.append(collect_episodes(cfg, out / f"data/round_{r + 1:02d}", it.episodes_per_iteration,
-                                     cfg.collect.seed + 100_000 * (r + 1), progress, policy="agent", start="random",
-                                     agent_vae=str(run / "vae/model.pt"), agent_mdrnn=str(run / "mdrnn/model.pt")))
-    return [done[r] for r in sorted(done)]
-
-
 def frames_in(directory: Path) -> int:
     """Frames of a collected dataset, from its manifest."""
     return sum(entry["length"] for entry in read_json_lines(directory / "manifest.jsonl"))
+
+
+def paired_gain(best: list[dict], new: list[dict]) -> tuple[float, int]:
+    """(mean of new - best over the tracks both drove, how many): the score that keeps a round."""
+    pairs = paired_trials(best, new)
+    return spread([b["score"] - a["score"] for a, b in pairs])["mean"], len(pairs)
+
+
+def model_architecture(mdrnn: MDRNN) -> dict:
+    """The ``mdrnn`` config keys a fine-tune of ``mdrnn`` must keep: its architecture and reward
+    head come from the checkpoint, whatever the config says (training settings still come from it)."""
+    return {"hidden": mdrnn.hidden, "gaussians": mdrnn.gaussians, "log_sigma_min": mdrnn.log_sigma_min,
+            "log_sigma_max": mdrnn.log_sigma_max, "reward_head": mdrnn.reward_head}
+
+
+def _check(cfg: Config, vae: Path, mdrnn: Path, out: Path, progress: bool) -> list[dict]:
+    """The check tracks driven by (vae, mdrnn) into ``out`` (resumed where it stopped)."""
+    it = cfg.iterate
+    trials, failures = benchmark(cfg, vae, mdrnn, out, it.benchmark_trials, "random", it.workers,
+                                 first_seed=it.benchmark_seed, progress=progress)
+    if failures:
+        raise RuntimeError(f"{out}: benchmark trials failed ({'; '.join(failures)}); run the same command again "
+                           f"to retry them")
+    return trials
+
+
+def baseline_trials(record: Path, cfg: Config, vae: Path, mdrnn: Path, log=print) -> list[dict]:
+    """The check tracks' trials (sorted by track) of a benchmark record of (vae, mdrnn) on them, a
+    run directory or a compact record; ConfigError where the record is of other tracks, planner or
+    game settings, another planning precision, or (where it recorded them) other model files."""
+    try:
+        run = load_run(record)
+    except (RecordError, OSError) as err:
+        raise ConfigError(f"--baseline {record}: {err}") from None
+    it = cfg.iterate
+    by_seed = {t["seed"]: t for t in run["trials"]}
+    seeds = trial_seeds("random", it.benchmark_trials, it.benchmark_seed)
+    missing = [s for s in seeds if s not in by_seed or by_seed[s]["trial"] != s - it.benchmark_seed]
+    if missing:
+        raise ConfigError(f"--baseline {record}: holds no trial {missing[0] - it.benchmark_seed} on track "
+                          f"{missing[0]} ({len(missing)} of the {len(seeds)} check tracks missing)")
+    recorded = Config()
+    try:  # settings added since the record was made take their defaults, the behaviour before them
+        apply_table(recorded, {k: run["config"].get(k, {}) for k in ("env", "planner")}, f"--baseline {record}")
+    except ConfigError as err:
+        raise ConfigError(f"{err}: the record's settings are not this version's") from None
+    differs = first_difference(recorded, cfg, ("env", "planner"),
+                               ignore=("env.renderer",))
+    if differs:
+        key, was, now = differs
+        raise ConfigError(f"--baseline {record} was driven with {key} = {was!r}, this config has {now!r}")
+    here = resolve(cfg.planner.precision)
+    precisions = {by_seed[s].get("precision") for s in seeds}
+    if precisions - {None, here}:
+        raise ConfigError(f"--baseline {record} planned in {', '.join(sorted(precisions - {None}))}, this CPU plans "
+                          f"in {here}: one rounding changes which corner a car misses")
+    hashes = model_hashes(Path(vae).read_bytes(), Path(mdrnn).read_bytes())
+    for key, value in hashes.items():
+        if run.get(key) not in (None, value):
+            raise ConfigError(f"--baseline {record} drove a {key.split('_')[0]} with sha256 {run[key][:12]}..., "
+                              f"not {value[:12]}... ({vae if key == 'vae_sha256' else mdrnn})")
+    unchecked = [what for what, missing in (("the model files' sha256", any(run.get(k) is None for k in hashes)),
+                                            ("the precision", None in precisions)) if missing]
+    if unchecked:
+        log(f"--baseline {record} predates recording {' and '.join(unchecked)}: taken as the given model's")
+    return [by_seed[s] for s in seeds]
+
+
+def _fit(cfg: Config, run: Path, data: list[Path], vae: Path | None, best: dict | None, with_value: bool,
+         progress: bool, log) -> tuple[Path, Path, dict]:
+    """One round's models on ``data`` into ``run``: a VAE unless one is given (``vae``), the MDRNN,
+    and the value head with ``with_value``; from the ``best`` round's weights with
+    ``iterate.fine_tune``. Returns (the VAE, the planning MDRNN, the MDRNN's held-out metrics)."""
+    start = best if best is not None and cfg.iterate.fine_tune else None
+    if vae is None:
+        train_vae(cfg, data, run / "vae", progress=progress, log=log, init=start["vae"] if start else None)
+        vae = run / "vae/model.pt"
+    metrics = train_mdrnn(cfg, data, vae, run / "mdrnn", progress=progress, log=log,
+                          init=start["mdrnn"] if start else None)
+    model = run / "mdrnn/model.pt"
+    if with_value:
+        train_value(cfg, data, vae, model, run / "value", progress=progress, log=log)
+        model = run / "value/model.pt"
+    return vae, model, metrics["mdrnn"]
+
+
+def iterate(cfg: Config, out: Path, vae: Path | None = None, mdrnn: Path | None = None, data: list[Path] = (),
+            progress: bool = True, log=print, baseline: Path | None = None) -> list[dict]:
+    """Run the missing rounds (``iterate.iterations`` in all): from nothing, or from the given
+    (``vae``, ``mdrnn``) trained on ``data``; returns one entry per round, in order."""
+    given = vae is not None or mdrnn is not None or bool(data)
+    if given and not (vae and mdrnn and data):
+        raise ConfigError("refining a trained model takes --vae, --mdrnn and --data together")
+    if baseline is not None and not given:
+        raise ConfigError("--baseline is round 0 of refining a trained model (--vae, --mdrnn and --data)")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    if given:
+        start_model = load_model(mdrnn, "mdrnn")
+        with_value = start_model.value_head is not None
+        cfg = replace(cfg, mdrnn=replace(cfg.mdrnn, **model_architecture(start_model)),
+                      value=replace(cfg.value, hidden=start_model.value_hidden) if with_value else cfg.value)
+    else:
+        with_value = cfg.planner.value_weight > 0
+    done = {e["round"]: e for e in read_json_lines(out / ROUNDS) if "round" in e}
+    taken = out / "round_00/baseline.json"
+    # a record that cannot stand for round 0 is refused before anything is written
+    round0 = baseline_trials(Path(baseline), cfg, vae, mdrnn, log) if baseline is not None and 0 not in done else None
+    sections = ("env", "mdrnn", "train_mdrnn", "value", "train_value", "planner", "iterate", "collect")
+    check_and_write_run_config(out, cfg, sections + (() if given else ("brownian", "vae", "train_vae")),
+                               growable=("iterate.iterations",),
+                               inputs={"vae": Path(vae), "mdrnn": Path(mdrnn)} if given else None)
+    it = cfg.iterate
+    if given:
+        data = list(data)
+    else:
+        data = [collect_episodes(cfg, out / "data/round_00", it.initial_episodes, cfg.collect.seed, progress,
+                                 policy=it.initial_policy, start=it.initial_start)]
+    with open_writer(out) as writer, JsonLinesWriter(out / ROUNDS) as rounds_log:
+        def finish(entry: dict) -> None:
+            rounds_log.add(entry)
+            done[entry["round"]] = entry
+            for key in LOGGED:
+                if key in entry:
+                    writer.add_scalar(f"iterate/{key}", entry[key], entry["round"])
+            writer.flush()
+
+        run0 = out / "round_00"
+        if 0 not in done:
+            entry = {"round": 0, "kept": True}
+            if given:
+                best_vae, best_model = Path(vae), Path(mdrnn)
+            else:
+                log(f"round 0: training from nothing on {frames_in(data[0])} frames of {it.initial_policy} driving")
+                best_vae, best_model, metrics = _fit(cfg, run0, data, None, None, with_value, progress, log)
+                entry |= _judged(cfg, run0, best_vae, best_model) | _model_metrics(metrics)
+            if round0 is not None:
+                trials = round0
+                save_record({"name": "round_00", "baseline": str(baseline), "trials": trials}, taken)
+            else:
+                trials = _check(cfg, best_vae, best_model, run0 / "benchmark", progress)
+            entry |= _scores(trials) | {"vae": str(best_vae), "mdrnn": str(best_model),
+                                        "frames": sum(frames_in(d) for d in data)}
+            finish(entry | ({"baseline": str(baseline)} if baseline is not None else {}))
+        best = {"round": 0, "vae": Path(done[0].get("vae", vae)), "mdrnn": Path(done[0]["mdrnn"])}
+        best_trials = load_run(taken)["trials"] if taken.exists() else read_trials(run0 / "benchmark" / TRIALS)
+        for r in range(1, it.iterations):
+            run = out / f"round_{r:02d}"
+            data.append(collect_episodes(cfg, out / f"data/round_{r:02d}", it.episodes_per_iteration,
+                                         cfg.collect.seed + 100_000 * r, progress, policy="agent",
+                                         agent_vae=str(best["vae"]), agent_mdrnn=str(best["mdrnn"])))  # the best drives
+            if r in done:
+                if done[r]["kept"]:
+                    best = {"round": r, "vae": Path(done[r].get("vae", vae)), "mdrnn": Path(done[r]["mdrnn"])}
+                    best_trials = read_trials(run / "benchmark" / TRIALS)
+                continue
+            log(f"round {r}: fitting again from round {best['round']} on {len(data)} dataset(s)")
+            round_vae, model, metrics = _fit(cfg, run, data, Path(vae) if given else None, best, with_value,
+                                             progress, log)
+            tests = _judged(cfg, run, round_vae, model)
+            trials = _check(cfg, round_vae, model, run / "benchmark", progress)
+            gain, tracks = paired_gain(best_trials, trials)
+            kept = gain > it.keep_margin
+            finish({"round": r} | _scores(trials) | {"kept": kept, "gain_over_best": gain, "paired_tracks": tracks,
+                                                     "best_before": best["round"]}
+                   | tests | _model_metrics(metrics)
+                   | {"vae": str(round_vae), "mdrnn": str(model), "frames": sum(frames_in(d) for d in data)})
+            log(f"round {r}: {done[r]['score_mean']:.1f} on {tracks} tracks, {gain:+.1f} against round "
+                f"{best['round']}: {'kept' if kept else 'dropped'}")
+            if kept:
+                best, best_trials = {"round": r, "vae": round_vae, "mdrnn": model}, trials
+    return [done[r] for r in sorted(done)]
+
+
+def _judged(cfg: Config, run: Path, vae: Path, model: Path) -> dict:
+    """The model tests of a round's models: the rank orders and the costs they kept."""
+    tests = run_model_tests(cfg, *load_world_model(vae, model), run / "model_test", cfg.iterate.model_test_steps)
+    return {"model_tests_kept": tests["kept"], "model_tests_of": tests["of"], "costs_kept": tests["costs_kept"]}
+
+
+def _model_metrics(metrics: dict) -> dict:
+    return {"reward_mse": metrics["reward_mse"], "nll_per_dim": metrics["nll_per_dim"]}
+
+
+def _scores(trials: list[dict]) -> dict:
+    scores = np.array([t["score"] for t in trials])
+    return {"score_mean": float(scores.mean()), "score_std": float(scores.std())}
+
+
