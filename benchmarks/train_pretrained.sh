@@ -12,7 +12,8 @@
 #   3. mdrnn    the MDRNN (512 units, sequences of 500) on its z
 #   4. test     the scripted model tests
 #   5. value    the value head on the frozen MDRNN (the same episodes)
-#   6. probe    what its z and h know (benchmarks/probe.sh: the same labelled episodes as the shipped model's)
+#   6. probe    what its z and h know (benchmarks/recipes/probe.toml: the labelled episodes of the shipped
+#               model's probe; into runs/probe/NAME/probe)
 #   7. select   the proxy: the shipped planner parameters (src/worldplan/pretrained/rhea.toml, with
 #               the value) on SELECT random tracks outside every benchmark (8000..), this model and
 #               the shipped one side by side, one worker each, then the paired comparison
@@ -88,8 +89,8 @@ if has value && [ ! -f "$WORK/value/eval.json" ]; then
   timed train-value "$WP" train-value "$DATA" --vae "$WORK/vae/model.pt" --mdrnn "$WORK/mdrnn/model.pt" \
     --set value.gamma=0.99 --out "$WORK/value" --no-progress
 fi
-if has probe && [ ! -f "$WORK/probe/probe.json" ]; then
-  VAE="$VAE" MDRNN="$MDRNN" OUT="$WORK/probe" bash benchmarks/probe.sh
+if has probe; then
+  "$WP" recipe benchmarks/recipes/probe.toml --var NAME="$NAME" --var VAE="$VAE" --var MDRNN="$MDRNN"
 fi
 if has select; then
   # both models at once, one worker each, so that a run cut short still has paired tracks

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Does a VAE objective that weighs the indicator strip (the true-speed bar) or floors the KL keep
 # the speed in z? Same data, same budget per variant; judged by `worldplan probe` from z alone on
-# the labelled probe episodes (benchmarks/probe.sh makes them; tracks the VAEs never saw).
+# the labelled probe episodes (benchmarks/recipes/probe.toml makes them; tracks the VAEs never saw).
 #
 #   bash benchmarks/vae_variants.sh   # needs data/value-speed (benchmarks/model1/train_value.sh) and data/probe-*
 #   EPOCHS=6 BATCHES=1500 bash benchmarks/vae_variants.sh   # model1 VAE's budget
