@@ -116,6 +116,17 @@ def test_shell_script_parses(script):
     assert done.returncode == 0, done.stderr
 
 
+CONFIGS = sorted(p for p in BENCHMARKS.rglob("*.toml") if "recipes" not in p.parts and "results" not in p.parts)
+
+
+@pytest.mark.parametrize("path", CONFIGS, ids=lambda p: str(p.relative_to(BENCHMARKS)))
+def test_config_file_resolves(path):
+    """Every config file the docs run a command with resolves (its includes, keys and values)."""
+    from worldplan.config import load_config
+
+    load_config(config_file=path)
+
+
 def test_every_script_has_a_small_call_or_a_reason():
     names = [script.name for script in SCRIPTS]
     assert len(names) == len(set(names)), "two scripts of one name: key SMALL_CALLS by path"
