@@ -52,7 +52,8 @@ for row in $ROWS; do
     cem)               bench cem "$SMALL" random --planner cem --set planner.population="$POP" \
                          --set planner.generations="$GENS" --set planner.horizon="$HORIZON" \
                          --set planner.action_repeat="$REPEAT" ;;
-    mcts)              bench mcts "$SMALL" random --planner mcts --set planner.horizon="$((HORIZON * REPEAT))" \
+    mcts)              bench mcts "$SMALL" random --planner mcts --set planner.horizon="$HORIZON" \
+                         --set planner.action_repeat="$REPEAT" \
                          --set planner.mcts_iterations="${MCTS_ITERATIONS:-$((POP * GENS))}" ;;
     thesis-best)       bench thesis-best "$SMALL" random --config "$PRELIM/thesis-best-rhea.toml" ;;
     # The sweeps vary one parameter of the thesis's best RHEA (cheaper per step than the tuned one);
