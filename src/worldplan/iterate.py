@@ -3,8 +3,11 @@
 Round 0 is either learnt from nothing (thesis 7.1): ``iterate.initial_episodes`` episodes of a
 policy that reads nothing of the simulator (``iterate.initial_policy``: Brownian or passive,
 from ``iterate.initial_start``), a VAE and an MDRNN trained on them; or a trained model given
-with ``--vae --mdrnn --data`` (the episodes it learnt from). A value head is fitted where the
-planner plans with one (``planner.value_weight`` > 0) or the given model has one. Round 0's agent
+with ``--vae --mdrnn --data`` (the episodes it learnt from). A value head is fitted from nothing
+where the planner plans with one (``planner.value_weight`` > 0), and for a given model where it
+has one (a planner with a value and a given model without one is refused). A run directory is
+resumed only in the way it began (round 0 records it). No policy prior is fitted: a planner with
+``planner.prior_plans`` is refused. Round 0's agent
 drives the check tracks (``iterate.benchmark_trials`` random tracks from
 ``iterate.benchmark_seed``, the same every round), or they are taken from ``baseline``
 (``--baseline``: a benchmark record of the given model on them, of the same planner and game
@@ -53,7 +56,7 @@ from worldplan.training.vae import train_vae
 from worldplan.training.value import train_value
 
 ROUNDS = "rounds.jsonl"
-LOGGED = ("score_mean", "model_tests_kept", "frames")  # the per-round TensorBoard scalars
+LOGGED = ("score_mean", "model_tests_kept", "reward_mse", "nll_per_dim", "frames")  # per-round TensorBoard scalars
 
 
 def collect_episodes(cfg: Config, out: Path, episodes: int, seed: int, progress: bool, **collect_fields) -> Path:
@@ -164,16 +167,27 @@ def iterate(cfg: Config, out: Path, vae: Path | None = None, mdrnn: Path | None 
         raise ConfigError("refining a trained model takes --vae, --mdrnn and --data together")
     if baseline is not None and not given:
         raise ConfigError("--baseline is round 0 of refining a trained model (--vae, --mdrnn and --data)")
+    if cfg.planner.prior_plans:
+        raise ConfigError("planner.prior_plans: the trainer fits no policy prior (each round's MDRNN leaves it "
+                          "behind); set planner.prior_plans = 0")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if given:
         start_model = load_model(mdrnn, "mdrnn")
         with_value = start_model.value_head is not None
+        if cfg.planner.value_weight > 0 and not with_value:
+            raise ConfigError(f"planner.value_weight is {cfg.planner.value_weight} but {mdrnn} has no value head; "
+                              f"train one with `worldplan train-value`, or set planner.value_weight = 0")
         cfg = replace(cfg, mdrnn=replace(cfg.mdrnn, **model_architecture(start_model)),
                       value=replace(cfg.value, hidden=start_model.value_hidden) if with_value else cfg.value)
     else:
         with_value = cfg.planner.value_weight > 0
+    mode = "given" if given else "nothing"
     done = {e["round"]: e for e in read_json_lines(out / ROUNDS) if "round" in e}
+    if 0 in done and done[0].get("from") != mode:
+        was = {"given": "a given model (--vae --mdrnn --data)", "nothing": "nothing"}.get(done[0].get("from"))
+        raise ConfigError(f"{out} holds the rounds of a trainer that started from {was}; resume it the same way"
+                          if was else f"{out} holds rounds of an earlier version of the trainer; use another --out")
     taken = out / "round_00/baseline.json"
     # a record that cannot stand for round 0 is refused before anything is written
     round0 = baseline_trials(Path(baseline), cfg, vae, mdrnn, log) if baseline is not None and 0 not in done else None
@@ -198,7 +212,7 @@ def iterate(cfg: Config, out: Path, vae: Path | None = None, mdrnn: Path | None 
 
         run0 = out / "round_00"
         if 0 not in done:
-            entry = {"round": 0, "kept": True}
+            entry = {"round": 0, "kept": True, "from": mode}
             if given:
                 best_vae, best_model = Path(vae), Path(mdrnn)
             else:

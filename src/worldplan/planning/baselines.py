@@ -74,8 +74,10 @@ class MCTS(PlannerBase):
     shared plan evaluator, as every other planner's plans are (the same rewards, discounting,
     action repeat, terminal weighting and value; the tree's path is imagined once and reused),
     and its fitness is backed up along the path: the children of a node share its prefix, so
-    comparing their mean fitness compares the returns from the node on. Plays the most visited
-    root action."""
+    comparing their mean fitness compares the returns from the node on (discounted and weighed by
+    the chance of no terminal, so deep differences are smaller beside the fixed exploration term).
+    The evaluator remembers every plan of the decision to reuse prefixes, which grows with the
+    square of ``mcts_iterations``: cheap at tens to hundreds. Plays the most visited root action."""
 
     def __init__(self, cfg: PlannerConfig, model: ForwardModel, rng: np.random.Generator):
         self.evaluate = PlanEvaluator(cfg, model, rng)

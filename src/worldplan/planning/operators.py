@@ -63,7 +63,8 @@ def decode(genomes: np.ndarray, cfg: PlannerConfig) -> np.ndarray:
 
 def encode(actions: np.ndarray, cfg: PlannerConfig) -> np.ndarray:
     """(..., 3) actions (steer, gas, brake) -> (..., G) genes that :func:`decode` turns back into
-    them, as near as the caps allow (clipped to [-1, 1]; a part whose cap is 0 gets the gene 0)."""
+    them, as near as the caps allow (clipped to [-1, 1]; a part whose cap is 0 counts as 0: the
+    exclusive pedal gene leaves it out, a separate gene is -1)."""
     def share(x: np.ndarray, cap: float) -> np.ndarray:
         return x / cap if cap > 0 else np.zeros_like(x)
 

@@ -9,7 +9,7 @@ import torch
 
 from worldplan.config import PlannerConfig
 from worldplan.planning.base import ForwardModel, PlanEvaluator, PlannerBase
-from worldplan.planning.operators import CROSSOVERS, MUTATIONS, SELECTIONS, encode, random_genomes, shift
+from worldplan.planning.operators import CROSSOVERS, MUTATIONS, SELECTIONS, decode, encode, random_genomes, shift
 
 
 class _Evolving(PlannerBase):
@@ -41,16 +41,17 @@ class _Evolving(PlannerBase):
 
     @torch.no_grad()
     def _prior_genomes(self, state: Any, k: int) -> np.ndarray:
-        """(k, H, G): the plan of the policy prior, each of its actions chosen at the state the
-        model reaches and held for ``action_repeat`` steps, then k - 1 noisy copies of it."""
-        actions = []
+        """(k, H, G): the plan of the policy prior, each of its actions (as the genes decode it:
+        capped, gas or brake) chosen at the state the model reaches and held for ``action_repeat``
+        steps, then k - 1 noisy copies of it."""
+        genes = []
         for t in range(self.cfg.horizon):
-            action = self.model.policy(state)  # (1, 3)
-            actions.append(action)
+            genes.append(encode(self.model.policy(state).numpy(), self.cfg))  # (1, G): within the caps
             if t + 1 < self.cfg.horizon:  # the state after the last action is never needed
+                action = torch.from_numpy(decode(genes[-1], self.cfg))  # what the plan will be scored with
                 for _ in range(self.cfg.action_repeat):
                     state, _, _ = self.model.step(action, state)
-        plan = encode(torch.cat(actions).numpy(), self.cfg)[None]  # (1, H, G)
+        plan = np.concatenate(genes)[None]  # (1, H, G)
         if k == 1:
             return plan
         noisy = plan + self.rng.normal(0.0, self.cfg.prior_noise, (k - 1, *plan.shape[1:]))
