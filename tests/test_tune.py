@@ -72,3 +72,6 @@ def test_tuning_on_whole_drives_drives_new_tracks_each_evaluation_and_keeps_an_i
     assert read_evals(tmp_path / EVALS)[1]["fitness"] == pytest.approx(evals[1]["fitness"])
     best = load_config("tiny", tmp_path / "best.toml").planner
     assert best.gas_cap in (0.25, 0.3, 0.35, 0.4)
+    table = (tmp_path / "marginals.md").read_text().splitlines()
+    gas = [row for row in table if row.startswith("| gas_cap |")]
+    assert sum(int(row.split("|")[5]) for row in gas) == 2  # every evaluation counted once per key

@@ -604,7 +604,8 @@ def _tune(args: argparse.Namespace, cfg: Config) -> int:
     result = tune(cfg, args.vae, args.mdrnn, out, args.workers, progress=not args.no_progress)
     print(f"{cfg.tune.tuner}: {result['evals']} evaluations, best seen {result['best_fitness_seen']:.1f}")
     print("recommended: " + ", ".join(f"{k}={v}" for k, v in result["best"].items()))
-    print(f"wrote {result['best_toml']} (use it with --config), {result['curve']}, {out}/evals.jsonl")
+    print(f"wrote {result['best_toml']} (use it with --config), {result['curve']}, {result['marginals']}, "
+          f"{out}/evals.jsonl")
     return 0
 
 

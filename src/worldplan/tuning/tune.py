@@ -12,7 +12,7 @@ Every evaluation is one JSON line in ``DIR/evals.jsonl``, written as it finishes
 the log into a fresh tuner with the same seed (which proposes the same points again) and goes on
 from there; the drives an interrupted evaluation finished are kept and not driven again. The
 recommendation is written as ``DIR/best.toml``, a config file that ``play`` and ``benchmark``
-take with ``--config``.
+take with ``--config``, and ``DIR/marginals.md`` the mean fitness of each value of each key.
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ from tqdm import tqdm
 from worldplan.config import Config, check_and_write_run_config
 from worldplan.evaluation.benchmark import drive_trial
 from worldplan.evaluation.planner_test import planner_test_workers, run_planner_tests
+from worldplan.evaluation.records import spread
 from worldplan.evaluation.workers import model_payload, setup_agent_worker
 from worldplan.executors import Task, worker_pool
 from worldplan.files import JsonLinesWriter, read_json_lines, write_atomic
@@ -41,6 +42,7 @@ from worldplan.tuning.space import SPACES
 
 EVALS = "evals.jsonl"
 DRIVES = "drives.jsonl"
+MARGINALS = "marginals.md"
 DRIVE_KEYS = ("seed", "score", "tiles_visited", "track_tiles", "steps", "ms_per_decision_p50", "grass_steps",
               "backwards_steps")  # what drives.jsonl keeps of each trial
 LABELS = {"cases": "planner test reward", "drives": "mean score of the evaluation's drives"}
@@ -177,8 +179,25 @@ def tune(cfg: Config, vae: Path, mdrnn: Path, out: Path, workers: int = 2, progr
                                      + tomli_w.dumps({"planner": asdict(best_planner)})).encode())
     curve(done, out / "curve.png", f"{cfg.tune.tuner} on {cfg.planner.name}: {len(done)} evaluations",
           LABELS[cfg.tune.fitness])
+    write_atomic(out / MARGINALS, ("\n".join(marginals(done)) + "\n").encode())
     return {"best": space.values(best), "evals": len(done), "best_fitness_seen": max(e["fitness"] for e in done),
-            "best_toml": str(out / "best.toml"), "curve": str(out / "curve.png")}
+            "best_toml": str(out / "best.toml"), "curve": str(out / "curve.png"), "marginals": str(out / MARGINALS)}
+
+
+def marginals(evals: list[dict]) -> list[str]:
+    """The lines of a Markdown table: for every tuned key and each of its values, the mean fitness
+    of the evaluations that had it, its standard error and how many: what each value bought on
+    average over the rest (NTBEA's 1-tuples, read from the log)."""
+    lines = ["| key | value | mean fitness | +- se | evaluations |", "| --- | --- | ---: | ---: | ---: |"]
+    for key in evals[0]["values"] if evals else []:
+        by_value: dict = {}
+        for e in evals:
+            by_value.setdefault(e["values"][key], []).append(e["fitness"])
+        for value, fits in sorted(by_value.items(), key=lambda kv: str(kv[0])):
+            s = spread(fits)
+            se = f"{s['se']:.1f}" if len(fits) > 1 else ""
+            lines.append(f"| {key} | {value} | {s['mean']:.1f} | {se} | {len(fits)} |")
+    return lines
 
 
 def compare(dirs: list[Path], path: Path) -> list[str]:
