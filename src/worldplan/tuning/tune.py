@@ -193,7 +193,7 @@ def marginals(evals: list[dict]) -> list[str]:
         by_value: dict = {}
         for e in evals:
             by_value.setdefault(e["values"][key], []).append(e["fitness"])
-        for value, fits in sorted(by_value.items(), key=lambda kv: str(kv[0])):
+        for value, fits in sorted(by_value.items()):  # one key's values are of one type
             s = spread(fits)
             se = f"{s['se']:.1f}" if len(fits) > 1 else ""
             lines.append(f"| {key} | {value} | {s['mean']:.1f} | {se} | {len(fits)} |")
