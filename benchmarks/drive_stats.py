@@ -29,7 +29,7 @@ from worldplan import pretrained
 from worldplan.config import load_config
 from worldplan.env.car_racing import make_env
 from worldplan.evaluation.benchmark import DriveMeter
-from worldplan.evaluation.episode import run_episode
+from worldplan.evaluation.episode import PolicyAgent, run_episode
 from worldplan.executors import limit_threads
 from worldplan.models.checkpoint import load_world_model
 from worldplan.planning.agent import seeded_agent
@@ -57,20 +57,6 @@ class Recorder(DriveMeter):
                 "off_road_at": self.first_off_road(), "stopped_pct": 100.0 * float(np.mean(speed < 1.0)),
                 "grass_pct": 100.0 * float(np.mean(self.grass))} | {
                     key: meter[key] for key in ("road_speed", "mean_gas", "brake_pct", "reversals_per_100")}
-
-
-class ExpertAgent:
-    """The expert driver behind the agent interface of :func:`run_episode` (reset(), act(frame))."""
-
-    def __init__(self, policy, seed: int):
-        self.policy, self.seed, self.decision_ms = policy, seed, []
-        self.seconds: dict[str, float] = {}  # no encoding, planning or syncing: run_episode adds the game's
-
-    def reset(self) -> None:
-        self.policy.reset(np.random.default_rng(self.seed))
-
-    def act(self, frame: np.ndarray) -> np.ndarray:
-        return self.policy.act(frame)
 
 
 def _cell(column: str, value: float | None) -> str:
@@ -106,7 +92,7 @@ def main() -> None:
         if driver != "expert":
             vae, mdrnn = load_world_model(args.vae, args.mdrnn)
         for seed in args.seeds:  # a fresh agent per track, as in `worldplan benchmark` and `play`
-            agent = (ExpertAgent(make_policy("expert", cfg, env), 0) if driver == "expert" else
+            agent = (PolicyAgent(make_policy("expert", cfg, env), 0) if driver == "expert" else
                      seeded_agent(vae, mdrnn, SimulatedEnv(mdrnn, cfg.planner.temperature, cfg.planner.precision),
                                   cfg.planner))
             recorder = Recorder(env)

@@ -36,6 +36,27 @@ class EpisodeResult:
                 "seconds": {k: round(v, 3) for k, v in self.seconds.items()}}
 
 
+class PolicyAgent:
+    """A collection policy (``reset(rng)``, ``act(frame)``: e.g. the expert driver) behind the
+    agent interface of :func:`run_episode`: ``reset()`` hands it a generator seeded by ``seed``
+    (an int or a list of them) every episode; the milliseconds of each decision, no planning seconds."""
+
+    def __init__(self, policy, seed):
+        self.policy, self.seed = policy, seed
+        self.decision_ms: list[float] = []
+        self.seconds: dict[str, float] = {}
+
+    def reset(self) -> None:
+        self.policy.reset(np.random.default_rng(self.seed))
+        self.decision_ms = []
+
+    def act(self, frame: np.ndarray) -> np.ndarray:
+        began = time.perf_counter()
+        action = self.policy.act(frame)
+        self.decision_ms.append(1000 * (time.perf_counter() - began))
+        return action
+
+
 def run_episode(env: CarRacingEnv, agent: Agent, seed: int, max_steps: int | None = None, start: str | int = "default",
                 on_step: Callable[[int, np.ndarray, np.ndarray], None] | None = None) -> EpisodeResult:
     """Drive the track of ``seed`` until the game ends it (or ``max_steps``); ``on_step(t, frame,

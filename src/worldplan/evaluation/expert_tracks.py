@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -30,26 +29,6 @@ from worldplan.files import write_atomic
 EXPERT_NAME = "expert"
 
 
-class ExpertAgent:
-    """The expert driver behind the agent interface of :func:`run_episode`: ``reset()``,
-    ``act(frame)``, the milliseconds of each decision and no planning seconds."""
-
-    def __init__(self, driver, rng_seed: list[int]):
-        self.driver, self.rng_seed = driver, rng_seed
-        self.decision_ms: list[float] = []
-        self.seconds: dict[str, float] = {}
-
-    def reset(self) -> None:
-        self.driver.reset(np.random.default_rng(self.rng_seed))
-        self.decision_ms = []
-
-    def act(self, frame: np.ndarray) -> np.ndarray:
-        began = time.perf_counter()
-        action = self.driver.act(frame)
-        self.decision_ms.append(1000 * (time.perf_counter() - began))
-        return action
-
-
 def drive_expert_track(env, expert: ExpertConfig, seed: int) -> dict:
     """One track: the expert from the game's start until the game ends the episode (all tiles, a
     lap, or ``env.cfg.time_limit`` frames). Returns a compact trial (:data:`TRIAL_FIELDS`: seed,
@@ -58,11 +37,11 @@ def drive_expert_track(env, expert: ExpertConfig, seed: int) -> dict:
     with ``collect.seed`` 0 draws for episode ``seed``."""
     from worldplan.env.privileged import PrivilegedView
     from worldplan.evaluation.benchmark import DriveMeter
-    from worldplan.evaluation.episode import run_episode
+    from worldplan.evaluation.episode import PolicyAgent, run_episode
     from worldplan.planning.precision import cpu_summary
     from worldplan.policies.expert import ExpertDriver
 
-    agent = ExpertAgent(ExpertDriver(PrivilegedView(env), expert), [0, seed, 1])
+    agent = PolicyAgent(ExpertDriver(PrivilegedView(env), expert), [0, seed, 1])
     meter = DriveMeter(env)
     result = run_episode(env, agent, seed, max_steps=env.cfg.time_limit, on_step=meter).summary()
     trial = {"trial": seed} | result | meter.stats() | {"cpu": cpu_summary()}
