@@ -36,8 +36,8 @@ import torch
 from worldplan.data.dataset import Dataset
 from worldplan.evaluation.records import spearman
 from worldplan.models.checkpoint import load_world_model
-from worldplan.training.data import encode_episodes, load_split
-from worldplan.training.value import episode_states, values
+from worldplan.training.data import load_split
+from worldplan.training.value import states_of, values
 
 
 def auroc(positive: np.ndarray, negative: np.ndarray) -> float:
@@ -95,7 +95,7 @@ def main() -> None:
     vae, mdrnn = load_world_model(args.vae, args.mdrnn)
     vae.eval(), mdrnn.eval()
     with torch.no_grad():
-        states = episode_states(mdrnn, encode_episodes(vae, test), [e.meta.get("policy", "") for e in test])
+        states = states_of(vae, mdrnn, test)
         v = values(mdrnn, states).numpy()
     doomed_v, safe_v, doomed_s, safe_s, doomed_p, safe_p = [], [], [], [], [], []
     for i, e in enumerate(test):

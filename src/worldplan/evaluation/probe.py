@@ -26,9 +26,9 @@ from worldplan.data.dataset import Dataset
 from worldplan.env.privileged import all_on_grass
 from worldplan.files import write_json_atomic
 from worldplan.models.checkpoint import load_world_model
-from worldplan.training.data import encode_episodes, load_split
+from worldplan.training.data import load_split
 from worldplan.training.figures import save_figure
-from worldplan.training.value import episode_states
+from worldplan.training.value import states_of
 
 RESULT_FILE = "probe.json"
 FIGURE_FILE = "probe.png"
@@ -87,7 +87,7 @@ class ProbeData:
 
 def probe_data(vae, mdrnn, episodes) -> ProbeData:
     """Encode ``episodes`` and run the MDRNN along them with their real latents and actions."""
-    states = episode_states(mdrnn, encode_episodes(vae, episodes), [e.meta.get("policy", "") for e in episodes])
+    states = states_of(vae, mdrnn, episodes)
     frames = torch.arange(states.z.shape[1])[None] <= states.lengths[:, None]  # (E, T + 1): T + 1 frames each
     labels = {t.name: np.concatenate([t.values(e.labels, e.meta["label_names"]) for e in episodes])
               for t in TARGETS}

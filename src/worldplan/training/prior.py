@@ -27,11 +27,11 @@ from worldplan.data.dataset import Dataset, data_id
 from worldplan.files import sha256_file, write_json_atomic
 from worldplan.models.checkpoint import load_model, load_world_model
 from worldplan.models.mdrnn import MDRNN
-from worldplan.training.data import encode_episodes, load_split
+from worldplan.training.data import load_split
 from worldplan.training.figures import loss_curves, save_figure
 from worldplan.training.logging import open_writer
 from worldplan.training.loop import MODEL_FILE, Trainer
-from worldplan.training.value import EpisodeStates, episode_states
+from worldplan.training.value import EpisodeStates, states_of
 
 EVAL_FILE = "eval.json"
 FIGURE_FILE = "prior_along_episode.png"
@@ -131,8 +131,7 @@ def train_prior(cfg: Config, data_dirs: list[Path], vae_path: Path, mdrnn_path: 
     train_eps, test_eps = load_split(dataset, cfg.train_prior.test_fraction, cfg.train_prior.seed)
     log(f"prior: {len(train_eps)} training and {len(test_eps)} test episodes of the agent"
         + (f" ({left_out} of other policies left out)" if left_out else "") + f", world model {mdrnn_path}")
-    train = episode_states(frozen, encode_episodes(vae, train_eps), [str(e.meta["policy"]) for e in train_eps])
-    test = episode_states(frozen, encode_episodes(vae, test_eps), [str(e.meta["policy"]) for e in test_eps])
+    train, test = states_of(vae, frozen, train_eps), states_of(vae, frozen, test_eps)
     torch.manual_seed(cfg.train_prior.seed)
     model = frozen.with_policy_head(cfg.prior.hidden)
     for part in (model.lstm, model.head, model.value_head):

@@ -82,6 +82,12 @@ def episode_states(mdrnn: MDRNN, encoded: list[EncodedEpisode], policies: list[s
     return EpisodeStates(z, h, actions, rewards, continues, lengths, bootstrap, policies)
 
 
+def states_of(vae, mdrnn: MDRNN, episodes: list[Episode]) -> EpisodeStates:
+    """Real episodes as the frozen model sees them: encoded by ``vae`` (posterior means) and
+    followed by ``mdrnn``, each with the policy that drove it."""
+    return episode_states(mdrnn, encode_episodes(vae, episodes), [str(e.meta.get("policy", "?")) for e in episodes])
+
+
 @torch.no_grad()
 def values(mdrnn: MDRNN, states: EpisodeStates, chunk: int = 65536) -> torch.Tensor:
     """V(s_t) of every state (E, T + 1), in chunks."""
@@ -177,10 +183,6 @@ class ValueObjective:
                 "value_corr": corr}
 
 
-def _policies(episodes: list[Episode]) -> list[str]:
-    return [str(e.meta.get("policy", "?")) for e in episodes]
-
-
 def value_figure(mdrnn: MDRNN, states: EpisodeStates, gamma: float, path: Path) -> Path:
     """Predicted value against the real discounted return along up to three held-out episodes: an
     expert's, a noisy expert's (drifting out and back), and the one that stands still longest."""
@@ -223,8 +225,7 @@ def train_value(cfg: Config, data_dirs: list[Path], vae_path: Path, mdrnn_path: 
     train_eps, test_eps = load_split(dataset, cfg.train_value.test_fraction, cfg.train_value.seed)
     log(f"value: {len(train_eps)} training and {len(test_eps)} test episodes, gamma {cfg.value.gamma}, "
         f"lambda {cfg.value.lam}, world model {mdrnn_path}")
-    train = episode_states(frozen, encode_episodes(vae, train_eps), _policies(train_eps))
-    test = episode_states(frozen, encode_episodes(vae, test_eps), _policies(test_eps))
+    train, test = states_of(vae, frozen, train_eps), states_of(vae, frozen, test_eps)
     torch.manual_seed(cfg.train_value.seed)
     model = frozen.with_value_head(cfg.value.hidden)
     for part in (model.lstm, model.head):
