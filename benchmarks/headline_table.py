@@ -43,9 +43,9 @@ NO_VALUE_ROW = "RHEA, tuned, without the value (w 0)"
 ROWS = [  # (label, paths under --runs: the first that exists)
     (SHIPPED_ROW, ("headline/rhea-tuned-random", "road8-round1/road8-round1-int8")),
     (BEFORE_ROW, ("road8-round1/shipped-int8",)),
-    (BEFORE_FLOAT32_ROW, ("road8/road8-brake_cap0.3-seed0", "road8/brake_cap0.3-run")),
-    (UNCAPPED_ROW, ("road8/road8-rhea-seed0", "road8/rhea-seed0-run")),
-    (MODEL2_ROW, ("model2/model2-rhea-seed0", "model2/rhea-seed0-run")),
+    (BEFORE_FLOAT32_ROW, ("road8/road8-brake_cap0.3-seed0",)),
+    (UNCAPPED_ROW, ("road8/road8-rhea-seed0",)),
+    (MODEL2_ROW, ("model2/model2-rhea-seed0",)),
     (VALUE_ROW, (f"{VALUE}-seed0",)),
     (NO_VALUE_ROW, ("value/rhea-value0-seed0",)),
     ("RMHC, tuned (NTBEA)", ("headline/rmhc-tuned-random",)),

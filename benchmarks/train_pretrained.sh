@@ -8,7 +8,7 @@
 #               speeds, reckless corner entries and the braking that saves them, drift-outs that
 #               stall on the grass, Brownian with exclusive pedals; road, corner and grass starts
 #   2. vae      the ConvVAE with the objective that keeps the speed bar in z (HUD strip x10, edges
-#               x2, free bits 0.5: benchmarks/vae_variants.sh)
+#               x2, free bits 0.5: benchmarks/recipes/vae_variants.toml)
 #   3. mdrnn    the MDRNN (512 units, sequences of 500) on its z
 #   4. test     the scripted model tests
 #   5. value    the value head on the frozen MDRNN (the same episodes)
@@ -26,10 +26,8 @@
 #               keys joined by + change together ("planner.hold_actions=true+planner.gene_correlation=0.8":
 #               select-hold_actionstrue+gene_correlation0.8)
 #   8. benchmark  100 random tracks 0..99, paired with BASELINE, the shipped model's committed record;
-#               the records go to $WORK/records. On a CPU that plans in float32, a committed run
-#               of the same weights ($PARTIAL, float32 on the AMD EPYC; model2's by default, the
-#               weights told by the sha256 its last trial records) is taken up where it stopped (a
-#               finished one is only read again): copy a partial run there before a session ends
+#               the records go to $WORK/records; the run resumes where it stopped (runs/ does
+#               not travel between sessions: keep a partial run's compact record, marked partial)
 #   9. ship     benchmarks/ship_model.py: this model becomes the shipped one if stage 8 measured it
 #               at least 2 standard errors above BASELINE over 100 tracks (else it says why not);
 #               the model before goes to RETIRE, and CARD (what the stages measured, written from
@@ -38,7 +36,7 @@
 #   bash benchmarks/train_pretrained.sh           # stages 1-8 into runs/model3; ship is never implied
 #   STAGES="select benchmark" bash benchmarks/train_pretrained.sh
 #   STAGES=ship bash benchmarks/train_pretrained.sh   # ship it if it drove better, named model3
-#   # model2's weights on the 100 tracks (taken up from $PARTIAL on a float32 CPU), paired with model1,
+#   # model2's weights on the 100 tracks, paired with model1,
 #   # the pairing they were shipped on:
 #   WORK=runs/model2 VAE=benchmarks/models/model2/vae.pt MDRNN=benchmarks/models/model2/mdrnn.pt \
 #     BASELINE=benchmarks/results/value/rhea-value0.1-seed0.json STAGES=benchmark bash benchmarks/train_pretrained.sh
@@ -58,7 +56,6 @@ PLANNER_SETTINGS=${PLANNER_SETTINGS:-planner.brake_cap=0.3}
 SHIPPED=src/worldplan/pretrained
 BASELINE=${BASELINE:-benchmarks/results/model2/model2-rhea-seed0.json}   # the shipped model (model2), tracks 0..99
 RETIRE=${RETIRE:-benchmarks/models/model2}   # where the shipped model is kept (its folder keeps it already)
-PARTIAL=${PARTIAL:-benchmarks/results/model2/rhea-seed0-run}   # a committed run of these weights, float32
 RUN="$WORK/$(basename "$WORK")-rhea-seed0"   # stage 8, named by WORK (runs/model2: model2-rhea-seed0)
 NAME=${NAME:-$(basename "$WORK")}   # the model's name in the shipped card.json (model3, ...)
 CARD=${CARD:-benchmarks/results/$NAME/card.md}   # what its training and tests measured (write it first)
@@ -120,14 +117,6 @@ if has planner; then
   done
 fi
 if has benchmark; then
-  here=$(.venv/bin/python -c 'from worldplan.planning.precision import resolve; print(resolve("auto"))')
-  # the sha256 of the weights that drove $PARTIAL (its last trial's), and of these
-  drove=$(.venv/bin/python -c 'import json, sys; t = json.loads(open(sys.argv[1]).read().splitlines()[-1])
-print(t.get("vae_sha256"), t.get("mdrnn_sha256"))' "$PARTIAL/trials.jsonl" 2> /dev/null || echo none)
-  given="$(sha256sum < "$VAE" | cut -d' ' -f1) $(sha256sum < "$MDRNN" | cut -d' ' -f1)"
-  if [ ! -d "$RUN" ] && [ "$here" = float32 ] && [ "$drove" = "$given" ]; then
-    cp -r "$PARTIAL" "$RUN"   # the same weights at the same precision: the run is taken up
-  fi
   timed benchmark "$WP" benchmark --trials 100 --first-seed 0 --workers 2 --planner rhea --vae "$VAE" \
     --mdrnn "$MDRNN" --config $SHIPPED/rhea.toml --out "$RUN" --no-progress
   .venv/bin/python benchmarks/paired.py "$BASELINE" "$RUN" --save "$WORK/records"

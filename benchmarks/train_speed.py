@@ -44,7 +44,7 @@ def time_steps(step, steps: int, warmup: int = 2) -> float:
     return (time.perf_counter() - start) / steps
 
 
-def vae_rate(n_z: int, batch: int, steps: int) -> float:
+def vae_rate(n_z: int, batch: int, steps: int, warmup: int) -> float:
     model = ConvVAE(n_z)
     opt = torch.optim.Adam(model.parameters(), 1e-3)
     x = torch.rand(batch, 3, 64, 64)
@@ -56,10 +56,10 @@ def vae_rate(n_z: int, batch: int, steps: int) -> float:
         loss.backward()
         opt.step()
 
-    return batch / time_steps(step, steps)
+    return batch / time_steps(step, steps, warmup)
 
 
-def mdrnn_rate(n_z: int, hidden: int, seq_len: int, batch: int, steps: int) -> float:
+def mdrnn_rate(n_z: int, hidden: int, seq_len: int, batch: int, steps: int, warmup: int) -> float:
     model = MDRNN(n_z, hidden, 5)
     opt = torch.optim.Adam(model.parameters(), 1e-3)
     z, a = torch.randn(batch, seq_len, n_z), torch.rand(batch, seq_len, 3)
@@ -72,7 +72,7 @@ def mdrnn_rate(n_z: int, hidden: int, seq_len: int, batch: int, steps: int) -> f
         loss.backward()
         opt.step()
 
-    return batch * seq_len / time_steps(step, steps)
+    return batch * seq_len / time_steps(step, steps, warmup)
 
 
 def vae_variant_step(channels_last: bool, bf16: bool, vae: VaeConfig, x: list[torch.Tensor]):
@@ -101,12 +101,12 @@ def vae_variant_step(channels_last: bool, bf16: bool, vae: VaeConfig, x: list[to
     return step
 
 
-def vae_variants(rounds: int, steps: int, batch: int = 32) -> None:
+def vae_variants(rounds: int, steps: int, warmup: int, batch: int = 32) -> None:
     vae = VaeConfig(n_z=64, hud_weight=10.0, edge_weight=2.0, kl_tolerance=0.5)
     x = [torch.rand(batch, 3, 64, 64, generator=torch.Generator().manual_seed(i)) for i in range(steps)]
     variants = {name: vae_variant_step(cl, bf16, vae, x) for name, (cl, bf16) in VAE_VARIANTS.items()}
     for step in variants.values():  # warm-up: oneDNN picks its kernels on the first calls
-        time_steps(step, 1, warmup=2)
+        time_steps(step, 1, warmup=warmup)
     rates: dict[str, list[float]] = {name: [] for name in variants}
     for _ in range(rounds):  # the variants take turns, round by round
         for name, step in variants.items():
@@ -123,6 +123,8 @@ def vae_variants(rounds: int, steps: int, batch: int = 32) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=5)
+    parser.add_argument("--warmup", type=int, default=2, help="untimed steps before each timing (oneDNN picks "
+                        "its kernels on the first calls)")
     parser.add_argument("--threads", type=int, default=torch.get_num_threads())
     parser.add_argument("--vae-variants", action="store_true",
                         help="the VAE training step per memory layout and precision, side by side")
@@ -130,17 +132,17 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     if args.vae_variants:
-        vae_variants(args.rounds, args.steps)
+        vae_variants(args.rounds, args.steps, args.warmup)
         return
     torch.manual_seed(0)
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, "
           f"{torch.get_num_threads()} threads")
     for label, n_z, batch in (("thesis (N_z 64)", 64, 32), ("tiny (N_z 32)", 32, 16)):
-        print(f"VAE   {label:<38} batch {batch:>3}: {vae_rate(n_z, batch, args.steps):8.0f} images/s")
+        print(f"VAE   {label:<38} batch {batch:>3}: {vae_rate(n_z, batch, args.steps, args.warmup):8.0f} images/s")
     for label, n_z, hidden, seq_len, batch in (("thesis (N_z 64, 512 units, seq 500)", 64, 512, 500, 16),
                                                ("thesis F (N_z 32, 256 units, seq 64)", 32, 256, 64, 16),
                                                ("tiny (N_z 32, 32 units, seq 16)", 32, 32, 16, 4)):
-        rate = mdrnn_rate(n_z, hidden, seq_len, batch, args.steps)
+        rate = mdrnn_rate(n_z, hidden, seq_len, batch, args.steps, args.warmup)
         print(f"MDRNN {label:<38} batch {batch:>3}: {rate:8.0f} frames/s")
 
 

@@ -35,6 +35,7 @@ from worldplan.config import load_config
 from worldplan.env import make_env
 from worldplan.env.privileged import PROBE_LABELS, DriveLabels, PrivilegedView, wrong_way
 from worldplan.evaluation.episode import run_episode
+from worldplan.evaluation.records import load_run
 from worldplan.executors import limit_threads
 from worldplan.planning.agent import load_agent
 from worldplan.planning.base import PlanEvaluator
@@ -183,7 +184,8 @@ def main() -> None:
     parser.add_argument("--mdrnn", type=Path, required=True)
     parser.add_argument("--config", type=Path, required=True)
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    parser.add_argument("--record", type=Path, help="a benchmark run (trials.jsonl) whose score to check")
+    parser.add_argument("--record", type=Path, help="a benchmark run (its directory) or compact record whose score "
+                        "on the track to check")
     parser.add_argument("--steps", type=int, help="stop after this many steps (default: when the game ends)")
     parser.add_argument("--min-steps", type=int, default=20)
     parser.add_argument("--before", type=int, default=60)
@@ -198,8 +200,7 @@ def main() -> None:
     run = replay(args.config, args.set, args.vae, args.mdrnn, args.seed, args.trial, args.steps)
     run["summary"] = summarise(run, args.min_steps, args.before)
     if args.record:
-        trials = [json.loads(line) for line in args.record.read_text().splitlines() if line.strip()]
-        recorded = [t["score"] for t in trials if t["seed"] == args.seed]
+        recorded = [t["score"] for t in load_run(args.record)["trials"] if t["seed"] == args.seed]
         run["recorded_score"] = recorded[0] if recorded else None
         if run["recorded_score"] != run["score"]:
             print(f"warning: the replay scored {run['score']}, the record {run['recorded_score']}: not the same "

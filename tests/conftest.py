@@ -9,6 +9,13 @@ from worldplan.env import make_env  # noqa: E402
 from worldplan.files import release_run_directories  # noqa: E402
 
 
+def pytest_xdist_auto_num_workers(config):
+    """``-n auto``: a test process for each core this process may run on (not every core the
+    machine has, as a container limited to a few would otherwise start dozens), at most 8."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    return min(cores, 8)
+
+
 @pytest.fixture(autouse=True)
 def _one_writer_per_test():
     """A library call holds its run directory until the command ends (the CLI releases them); a test

@@ -14,6 +14,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -30,6 +31,7 @@ SMALL_CALLS = {
     "headline_table.py": "test_headline_table_builds_its_rows_from_the_committed_records",
     "selection_proxy.py": "test_selection_proxy_ranks_the_committed_runs",
     "planning_speed.py": "test_planning_speed_quick_times_the_shipped_planner_at_every_precision",
+    "int8_ranking.py": "test_int8_ranking_scores_the_plans_of_a_short_drive_at_each_precision",
     "ship_model.py": "test_ship_model_refuses_evidence_under_two_standard_errors",
     "drive_stats.py": "test_drive_stats_drives_a_few_steps_with_each_driver",
     "expert_score.py": "test_expert_score_scores_one_short_track",
@@ -254,6 +256,34 @@ def test_planning_speed_quick_times_the_shipped_planner_at_every_precision(tmp_p
     assert "| shipped RHEA (pretrained/rhea.toml, value w 0.1) | imagine | float32 |" in done.stdout
 
 
+def test_int8_ranking_scores_the_plans_of_a_short_drive_at_each_precision(tmp_path):
+    """Two states of a 10-frame drive of the shipped agent: float32's own scores agree with
+    themselves, so every low precision is compared with a reference it can fall short of."""
+    run_script("int8_ranking.py", "--steps", "10", "--every", "5", "--plans", "8", "--out", tmp_path / "rank.json")
+    record = json.loads((tmp_path / "rank.json").read_text())
+    result = record["result"]
+    assert {"int8, 8-bit activations", "int8, 7-bit activations"} <= set(result)
+    for kinds in result.values():
+        assert set(kinds) == {"evolved", "random"}
+        for row in kinds.values():
+            assert row["states"] == 2 and -1 <= row["spearman_min"] <= row["spearman_mean"] <= 1
+            assert 0 <= row["same_best"] <= 1 and row["regret_sd_mean"] >= 0
+    assert result["int8, 7-bit activations"]["random"]["plans_mean"] == 8
+    assert (tmp_path / "rank.md").read_text().startswith(f"cpu: {record['cpu']}")
+
+
+def test_int8_ranking_agrees_with_float32_exactly_on_float32():
+    """The measure itself: a precision scored against itself agrees fully (Spearman 1, no regret),
+    and a reversed ranking is found out."""
+    ranking = load_script("int8_ranking")
+    reference = np.array([3.0, 1.0, 2.0, 5.0])
+    same = ranking.agreement(reference, reference.copy())
+    assert same == {"spearman": pytest.approx(1.0), "same_best": True, "regret_sd": 0.0}
+    reversed_ = ranking.agreement(reference, -reference)
+    assert reversed_["spearman"] == pytest.approx(-1.0) and not reversed_["same_best"]
+    assert reversed_["regret_sd"] == pytest.approx((5.0 - 1.0) / reference.std())
+
+
 def test_planning_speed_skips_a_valued_planner_on_a_model_without_a_value(tmp_path, tiny_checkpoints):
     _, mdrnn = tiny_checkpoints  # no value head
     run_script("planning_speed.py", "--mdrnn", mdrnn, "--settings", "rhea", "thesis", "--precision", "float32",
@@ -307,10 +337,14 @@ def test_reward_probe_imagines_the_fixed_plans():
 
 
 def test_wrong_way_replays_a_few_steps(tmp_path):
-    run_script("wrong_way.py", "--seed", "8000", "--steps", "3", "--vae", SHIPPED / "vae.pt", "--mdrnn",
-               SHIPPED / "mdrnn.pt", "--config", SHIPPED / "rhea.toml", "--out", tmp_path / "replay.json")
+    record = RESULTS / "road8-round1/select-road8-round1.json"  # the shipped model's drives of tracks 8000..
+    done = run_script("wrong_way.py", "--seed", "8000", "--steps", "3", "--vae", SHIPPED / "vae.pt", "--mdrnn",
+                      SHIPPED / "mdrnn.pt", "--config", SHIPPED / "rhea.toml", "--record", record,
+                      "--out", tmp_path / "replay.json")
     replay = json.loads((tmp_path / "replay.json").read_text())
     assert replay["steps"] == 3 and replay["trial"] == 0
+    recorded = next(t["score"] for t in json.loads(record.read_text())["trials"] if t["seed"] == 8000)
+    assert replay["recorded_score"] == recorded and "not the same episode" in done.stderr  # 3 steps of 950
     assert all(len(values) == 3 for values in replay["log"].values())
     assert all(len(fitness) == 3 for fitness in replay["log"]["probe_fitness"])  # left, right, straight
     assert "summary" in replay
@@ -321,9 +355,10 @@ def test_wrong_way_replays_a_few_steps(tmp_path):
 
 @pytest.mark.slow
 def test_train_speed_times_one_step_of_each_size():
-    done = run_script("train_speed.py", "--steps", "1", "--threads", "1")
+    done = run_script("train_speed.py", "--steps", "1", "--warmup", "0", "--threads", "1")
     assert done.stdout.count("images/s") == 2 and done.stdout.count("frames/s") == 3
-    done = run_script("train_speed.py", "--vae-variants", "--rounds", "1", "--steps", "1", "--threads", "1")
+    done = run_script("train_speed.py", "--vae-variants", "--rounds", "1", "--steps", "1", "--warmup", "0",
+                      "--threads", "1")
     assert "| float32 |" in done.stdout and "| 1.00 |" in done.stdout
 
 

@@ -92,27 +92,34 @@ def refine_args(trained, out, margin):
             "--set", "collect.max_steps=40"]
 
 
+@pytest.fixture(scope="module")
+def refined(trained, tmp_path_factory):
+    """Three rounds from the given model with a margin no round can beat: (out, its arguments)."""
+    out = tmp_path_factory.mktemp("refined") / "refine"
+    args = [*refine_args(trained, out, 1e9), "--iterations", "3"]
+    assert main(args) == 0
+    return out, args
+
+
 @pytest.mark.slow
-def test_refining_a_trained_model_fine_tunes_from_the_best_round_and_resumes(trained, tmp_path, capsys):
+def test_refining_a_trained_model_fine_tunes_from_the_best_round_and_resumes(trained, refined, tmp_path, capsys):
     """Rounds from a given model with a value head: each collects with the best model so far,
     fine-tunes its MDRNN, fits the value again and drives the check track; with a margin no round
     can beat, every round starts again from the given model; a rerun redoes nothing."""
     from worldplan.models.checkpoint import load_model
 
-    out = tmp_path / "refine"
-    args = refine_args(trained, out, 1e9)
-    assert main([*args, "--iterations", "3"]) == 0
+    out, args = refined
     rounds = [json.loads(line) for line in (out / "rounds.jsonl").read_text().splitlines()]
     assert [(r["round"], r["kept"]) for r in rounds] == [(0, True), (1, False), (2, False)]
     assert [r["best_before"] for r in rounds[1:]] == [0, 0] and rounds[2]["paired_tracks"] == 1
-    refined = load_model(out / "round_02/value/model.pt")
-    assert refined.value_head is not None and (refined.hidden, refined.value_hidden) == (24, 8)  # as given
+    refined_model = load_model(out / "round_02/value/model.pt")
+    assert refined_model.value_head is not None and (refined_model.hidden, refined_model.value_hidden) == (24, 8)
     assert str(trained[1]) in (out / "data/round_02/config.toml").read_text()  # the best drove
     assert {e.meta["policy"] for e in Dataset([out / "data/round_01"])} == {"agent"}
-    assert "best: round 0" in capsys.readouterr().out
     before = (out / "rounds.jsonl").read_text()
-    assert main([*args, "--iterations", "3"]) == 0
+    assert main(args) == 0
     assert (out / "rounds.jsonl").read_text() == before
+    assert "best: round 0" in capsys.readouterr().out
     assert main(["iterate", "--preset", "tiny", "--vae", str(trained[0]), "--out", str(tmp_path / "x")]) == 2
     assert "--vae, --mdrnn and --data together" in capsys.readouterr().err
 
@@ -131,12 +138,11 @@ def test_a_kept_round_is_the_best_the_next_round_starts_from_even_after_a_restar
 
 @pytest.mark.slow
 def test_round_zero_is_taken_from_a_record_of_the_same_model_and_planner_and_refused_from_another(
-        trained, tmp_path, capsys):
+        trained, refined, tmp_path, capsys):
     """--baseline: round 0's check tracks from a benchmark of the given model instead of driving
     them again, the next round paired with them; a record of other settings, tracks or files is
     refused before anything runs."""
-    driven = tmp_path / "driven"
-    assert main([*refine_args(trained, driven, 1e9), "--iterations", "1"]) == 0
+    driven = refined[0]  # its round 0 drove the given model on the check track
     record = driven / "round_00/benchmark"
     out = tmp_path / "taken"
     args = refine_args(trained, out, 1e9)
