@@ -140,6 +140,49 @@ def test_an_unknown_var_or_stage_is_refused(tmp_path, capsys):
     assert "--stages train: not a stage of tiny (collect, vae, note)" in capsys.readouterr().err
 
 
+def test_an_optional_stage_runs_only_when_named_and_a_var_may_name_the_vars_above_it(tmp_path, capsys):
+    recipe = write_recipe(tmp_path, """
+[recipe]
+name = "optional"
+work = "{ROOT}/work"
+
+[vars]
+ROOT = "."
+NAME = "a"
+FILE = "{ROOT}/work/{NAME}.txt"
+
+[[stage]]
+name = "write"
+script = ["-c", "import pathlib, sys; pathlib.Path(sys.argv[1]).write_text('written')", "{FILE}"]
+done = "{FILE}"
+
+[[stage]]
+name = "ship"
+optional = true
+script = ["-c", "import pathlib, sys; pathlib.Path(sys.argv[1]).write_text('shipped')", "{ROOT}/work/shipped.txt"]
+""")
+    assert main(["recipe", str(recipe), "--var", "NAME=b"]) == 0
+    work = tmp_path / "work"
+    assert (work / "b.txt").read_text() == "written" and not (work / "shipped.txt").exists()
+    out = capsys.readouterr().out
+    assert "[ship] optional: runs only when named (--stages ship)" in out and "1 of 1 stages finished" in out
+    assert main(["recipe", str(recipe), "--var", "NAME=b", "--stages", "ship"]) == 0
+    assert (work / "shipped.txt").read_text() == "shipped"
+    assert "optional = true" in (work / "recipe.toml").read_text()
+    with pytest.raises(ConfigError, match=r"\{LATER\} is not a var"):
+        parse_recipe("""
+[recipe]
+name = "x"
+work = "w"
+[vars]
+EARLY = "{LATER}"
+LATER = "1"
+[[stage]]
+name = "s"
+script = ["-c", "pass"]
+""")
+
+
 def test_select_and_compare_stages_drive_the_selection_tracks_and_pair_under_the_gate(tmp_path):
     recipe = parse_recipe("""
 [recipe]

@@ -462,7 +462,8 @@ def _compare(args: argparse.Namespace, cfg: Config) -> int:
 def _recipe_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("recipe", type=Path, metavar="FILE", help="the recipe (TOML): its stages, vars, selection and gate")
     p.add_argument("--var", action="append", default=[], metavar="NAME=VALUE", help="set one of its vars (repeatable)")
-    p.add_argument("--stages", nargs="+", metavar="NAME", help="only these stages (default: all, in order)")
+    p.add_argument("--stages", nargs="+", metavar="NAME",
+                   help="only these stages (default: all but the optional ones, in order)")
     p.add_argument("--dry-run", action="store_true", help="print what would run, run nothing")
 
 
@@ -745,7 +746,7 @@ def _choose_model(args: argparse.Namespace, cfg: Config, flags: list[str]) -> Co
     if args.vae is not None:
         return cfg
     if not pretrained.available():
-        raise FileNotFoundError(f"no shipped model in {pretrained.FOLDER} (run benchmarks/train_pretrained.sh) "
+        raise FileNotFoundError(f"no shipped model in {pretrained.FOLDER} (`worldplan recipe benchmarks/recipes/world_model.toml` trains one) "
                                 f"and no --vae/--mdrnn given")
     args.vae, args.mdrnn = pretrained.VAE, pretrained.MDRNN
     tuned = pretrained.tuned_planner(cfg.planner.name)

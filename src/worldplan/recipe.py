@@ -10,6 +10,7 @@ A recipe is a TOML file::
     [vars]                                  # strings; `worldplan recipe FILE --var GAIN=4` overrides
     GAIN = "8"
     DATA = "data/model2"
+    VAE = "runs/vae{GAIN}/model.pt"         # a var may name the vars above it
 
     [selection]                             # the tracks candidates are chosen on (never the benchmark's)
     first_seed = 8000
@@ -26,7 +27,8 @@ A recipe is a TOML file::
     run = ["train-vae", "{DATA}", "--set", "vae.road_gain={GAIN}", "--out", "{work}/vae", "--no-progress"]
     done = "{work}/vae/eval.json"           # the stage is finished when this exists
 
-A stage does one of four things: ``run`` (a ``worldplan`` command), ``script`` (a Python file and
+A stage with ``optional = true`` runs only when ``--stages`` names it (e.g. shipping). A stage does
+one of four things: ``run`` (a ``worldplan`` command), ``script`` (a Python file and
 its arguments, in a fresh interpreter), ``select`` (the shipped planner parameters, or
 ``config``, on the selection tracks: a benchmark into ``out``) or ``compare`` (two benchmark runs
 paired track by track, saved as compact records; ``gate = true`` also checks the gate and fails
@@ -95,6 +97,7 @@ class Stage:
     needs: tuple[str, ...] = ()
     done: str = ""
     allow_failure: bool = False
+    optional: bool = False  # runs only when --stages names it
 
     @property
     def kind(self) -> str:
@@ -168,7 +171,8 @@ def _stage(table: dict, index: int, commands: tuple[str, ...] | None) -> Stage:
     kind = given[0]
     values = {"name": table["name"], "needs": _strings(table.get("needs", []), f"{where}.needs"),
               "done": _typed(table.get("done", ""), str, f"{where}.done"),
-              "allow_failure": _typed(table.get("allow_failure", False), bool, f"{where}.allow_failure")}
+              "allow_failure": _typed(table.get("allow_failure", False), bool, f"{where}.allow_failure"),
+              "optional": _typed(table.get("optional", False), bool, f"{where}.optional")}
     if kind in ("run", "script"):
         values[kind] = _strings(table[kind], f"{where}.{kind}")
         if not values[kind]:
@@ -244,6 +248,10 @@ def parse_recipe(text: str, source: str = "recipe", overrides: dict[str, str] | 
     bad = [k for k in variables if not re.match(r"[A-Za-z_][A-Za-z0-9_]*$", k) or k == "work"]
     if bad:
         raise ConfigError(f"{source} [vars]: {bad[0]!r} cannot be a var name")
+    earlier: dict[str, str] = {}
+    for key, value in variables.items():  # each var may name those above it
+        earlier[key] = _substitute(value, earlier, f"{source} [vars].{key}")
+    variables = earlier
     work = _substitute(head["work"], variables, f"{source} [recipe].work")
     names = variables | {"work": work}
     stages_data = data.get("stage", [])
@@ -274,7 +282,7 @@ def resolved_toml(recipe: Recipe) -> str:
     def stage(s: Stage) -> dict:
         out = {"name": s.name, s.kind: list(getattr(s, s.kind)) if s.kind in ("run", "script") else getattr(s, s.kind)}
         return out | ({"needs": list(s.needs)} if s.needs else {}) | ({"done": s.done} if s.done else {}) \
-            | ({"allow_failure": True} if s.allow_failure else {})
+            | ({"allow_failure": True} if s.allow_failure else {}) | ({"optional": True} if s.optional else {})
 
     return tomli_w.dumps({"recipe": {"name": recipe.name, "description": recipe.description, "work": str(recipe.work)},
                           "vars": recipe.vars, "selection": dataclasses.asdict(recipe.selection),
@@ -332,6 +340,9 @@ def run_recipe(recipe: Recipe, worldplan: Callable[[list[str]], int], only: list
     done = []
     for stage in recipe.stages:
         if only and stage.name not in only:
+            continue
+        if stage.optional and not only:
+            log(f"[{stage.name}] optional: runs only when named (--stages {stage.name})")
             continue
         argv = stage_argv(stage, recipe)
         shown = shlex.join(argv if stage.kind == "script" else ["worldplan", *argv])
