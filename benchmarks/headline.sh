@@ -63,7 +63,7 @@ for row in $ROWS; do
                            --set planner.horizon=$h
                        done ;;
     # Macro actions: the tuned RHEA with each planned action held for 1 or 3 model steps (the tuned
-    # one holds each for $REPEAT, fixed while tuning by benchmarks/model1/train_pretrained.sh).
+    # one holds each for $REPEAT, fixed while tuning by benchmarks/recipes/model1.toml).
     repeat)            for r in 1 3; do
                          bench "repeat$r" "$SWEEP" random --planner rhea --set planner.action_repeat=$r
                        done ;;

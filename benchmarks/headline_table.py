@@ -6,7 +6,7 @@
     python benchmarks/headline_table.py --previous runs/headline-speed   # also an earlier model's rows
 
 Each row is a run of ``benchmarks/headline.sh`` (``headline/<row>-<tracks>``),
-``benchmarks/recipes/world_model.toml`` (``road8/...``, ``model2/...``) or ``benchmarks/model1/train_value.sh``
+``benchmarks/recipes/world_model.toml`` (``road8/...``, ``model2/...``) or ``benchmarks/recipes/model1_value.toml``
 (``value/...``) under ``--runs``: a ``worldplan benchmark`` output directory or a compact record
 ``<path>.json`` (``worldplan.evaluation.records``), the first of a row's paths that exists,
 labelled with the world model it drove (``model_of``). Prints a markdown table (mean +- std over

@@ -48,7 +48,8 @@ SMALL_CALLS = {
 NO_SMALL_CALL = {
     "reward_vs_score.py": "its seven models and their benchmark runs are fixed paths under runs/, which is not "
                           "committed; a call trains nothing but needs hours of benchmarks",
-    "export_pretrained.py": "model1's export from a finished train_pretrained.sh run under runs/pretrained (retired)",
+    "export_pretrained.py": "model1's export from a finished benchmarks/recipes/model1.toml run under runs/pretrained "
+                            "(retired)",
     "ship_value.py": "model1's value head from a train-value run under runs/value (retired)",
 }
 

@@ -1,4 +1,4 @@
-"""Add a value head to model1 (after ``bash benchmarks/model1/train_value.sh``).
+"""Add a value head to model1 (after ``worldplan recipe benchmarks/recipes/model1_value.toml``).
 
     python benchmarks/model1/ship_value.py --value runs/value/train --weight 0.1 --gamma 0.99 \
         --evidence benchmarks/results/value/rhea-value0-seed0-vs-rhea-value0.1-seed0.json
@@ -68,9 +68,10 @@ def main() -> None:
     section = f"""{SECTION}
 
 `mdrnn.pt` holds a value head V(z, h) ({trained['arch']['value_hidden']} hidden units) fitted by
-`worldplan train-value` (`bash benchmarks/model1/train_value.sh`, stages collect and train) to TD(lambda)
+`worldplan train-value` (`worldplan recipe benchmarks/recipes/model1_value.toml`, stages collect-speed,
+collect-agent and train) to TD(lambda)
 returns (gamma {value_cfg['gamma']}, lambda {value_cfg['lam']}) of {value_cfg['train_steps']:,} real steps
-(the data of `benchmarks/model1/train_value.sh`: mixed driving at many speeds and the tuned RHEA's own,
+(the data of `benchmarks/recipes/model1_value.toml`: mixed driving at many speeds and the tuned RHEA's own,
 on tracks outside every benchmark), the LSTM and heads frozen. Held-out value MSE
 {value_cfg['value_mse']:.0f} against the discounted returns (the mean return: {value_cfg['mean_return_mse']:.0f}),
 correlation {value_cfg['value_corr']:.3f}. All of `mdrnn.pt` is stored in float32 since the head was

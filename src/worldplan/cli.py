@@ -746,8 +746,8 @@ def _choose_model(args: argparse.Namespace, cfg: Config, flags: list[str]) -> Co
     if args.vae is not None:
         return cfg
     if not pretrained.available():
-        raise FileNotFoundError(f"no shipped model in {pretrained.FOLDER} (`worldplan recipe benchmarks/recipes/world_model.toml` trains one) "
-                                f"and no --vae/--mdrnn given")
+        raise FileNotFoundError(f"no shipped model in {pretrained.FOLDER} (`worldplan recipe "
+                                f"benchmarks/recipes/world_model.toml` trains one) and no --vae/--mdrnn given")
     args.vae, args.mdrnn = pretrained.VAE, pretrained.MDRNN
     tuned = pretrained.tuned_planner(cfg.planner.name)
     print(f"using the shipped model in {pretrained.FOLDER}"
