@@ -5,7 +5,7 @@
     python benchmarks/headline_table.py --save benchmarks/results  # write compact records of the live runs
     python benchmarks/headline_table.py --previous runs/headline-speed   # also an earlier model's rows
 
-Each row is a run of ``benchmarks/headline.sh`` (``headline/<row>-<tracks>``),
+Each row is a run of ``benchmarks/recipes/headline.toml`` (``headline/<row>-<tracks>``),
 ``benchmarks/recipes/world_model.toml`` (``road8/...``, ``model2/...``) or ``benchmarks/recipes/model1_value.toml``
 (``value/...``) under ``--runs``: a ``worldplan benchmark`` output directory or a compact record
 ``<path>.json`` (``worldplan.evaluation.records``), the first of a row's paths that exists,
@@ -134,7 +134,7 @@ def plans_with_value(run: dict) -> bool:
 def find(runs: Path, label: str, paths: tuple[str, ...]) -> tuple[str, dict] | None:
     """(path, run) of the first of a row's runs that exists under ``runs`` (directory or compact
     record) and, for the rows about the value, planned with it (or without) as the label says."""
-    for path in paths:  # under runs/ as the scripts lay them out, or a headline.sh OUT directory's rows
+    for path in paths:  # under runs/ as the recipes lay them out, or a headline recipe OUT directory's rows
         name = Path(path).name
         for candidate in (runs / path, runs / f"{path}.json", runs / name, runs / f"{name}.json"):
             if candidate.exists():
@@ -155,9 +155,9 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=None, help="default: RUNS/headline")
     parser.add_argument("--save", type=Path, metavar="DIR",
                         help="write each row's compact record to DIR/<path>.json (commit them: benchmarks/results)")
-    parser.add_argument("--previous", type=Path, help="runs of an earlier shipped model (headline.sh with OUT=DIR, "
-                                                      "or a --save directory): its mean score per row goes in a "
-                                                      "column of its own")
+    parser.add_argument("--previous", type=Path, help="runs of an earlier shipped model (the headline recipe with "
+                                                      "--var OUT=DIR, or a --save directory): its mean score per row "
+                                                      "goes in a column of its own")
     parser.add_argument("--previous-label", default="previous model",
                         help="the heading of that column")
     args = parser.parse_args()

@@ -1,6 +1,6 @@
 """Every script under benchmarks/ still runs (issue 37): each Python script's ``--help``, a small
 real call of each script that can make one in seconds (most on the records committed under
-benchmarks/results), and ``bash -n`` on each shell script.
+benchmarks/results); and no shell scripts (experiments are recipes).
 
 The scripts are found by glob, so a new one gets its ``--help`` checked without a line here, and
 fails ``test_every_script_has_a_small_call_or_a_reason`` until it is given a small call below or a
@@ -113,10 +113,10 @@ def test_help_exits_0_and_prints_the_usage(script, helps):
     assert "-h, --help" in helped["stdout"]
 
 
-@pytest.mark.parametrize("script", SHELL_SCRIPTS, ids=lambda p: str(p.relative_to(BENCHMARKS)))
-def test_shell_script_parses(script):
-    done = subprocess.run(["bash", "-n", str(script)], capture_output=True, text=True, timeout=60)
-    assert done.returncode == 0, done.stderr
+def test_experiments_are_recipes_not_shell_scripts():
+    """A staged experiment is a recipe file (benchmarks/recipes, run by `worldplan recipe`: typed,
+    validated, resumable, recorded), not a shell script."""
+    assert not SHELL_SCRIPTS, f"write these as recipes under benchmarks/recipes: {SHELL_SCRIPTS}"
 
 
 CONFIGS = sorted(p for p in BENCHMARKS.rglob("*.toml") if "recipes" not in p.parts and "results" not in p.parts)

@@ -246,3 +246,16 @@ def test_the_shipped_recipes_parse(capsys):
         stages = parse_recipe(path.read_text(), str(path)).stages
         assert all(f"[{stage.name}] " in out for stage in stages), out
         assert f"0 of {len(stages)} stages finished" in out or "stages finished" in out
+
+
+def test_the_headline_baselines_get_the_shipped_planners_compute():
+    """The headline recipe's equal-compute vars are the shipped rhea.toml's: a planner shipped with
+    another population, generations, horizon or action repeat fails here until the recipe follows."""
+    from worldplan import pretrained
+    from worldplan.config import load_config
+
+    shipped = load_config(base_file=pretrained.tuned_planner("rhea")).planner
+    recipe = parse_recipe((Path(__file__).resolve().parents[1] / "benchmarks/recipes/headline.toml").read_text())
+    compute = {k: int(recipe.vars[k]) for k in ("POP", "GENS", "HORIZON", "REPEAT", "MCTS_ITERATIONS")}
+    assert compute == {"POP": shipped.population, "GENS": shipped.generations, "HORIZON": shipped.horizon,
+                       "REPEAT": shipped.action_repeat, "MCTS_ITERATIONS": shipped.population * shipped.generations}
