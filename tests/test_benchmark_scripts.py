@@ -32,7 +32,6 @@ SMALL_CALLS = {
     "selection_proxy.py": "test_selection_proxy_ranks_the_committed_runs",
     "planning_speed.py": "test_planning_speed_quick_times_the_shipped_planner_at_every_precision",
     "int8_ranking.py": "test_int8_ranking_scores_the_plans_of_a_short_drive_at_each_precision",
-    "ship_model.py": "test_ship_model_refuses_evidence_under_two_standard_errors",
     "drive_stats.py": "test_drive_stats_drives_a_few_steps_with_each_driver",
     "expert_score.py": "test_expert_score_scores_one_short_track",
     "render_speed.py": "test_render_speed_checks_the_fast_frames_on_a_few_steps",
@@ -182,16 +181,6 @@ def test_selection_proxy_ranks_the_committed_runs(tmp_path):
     assert fresh["resolved_pairs"] == committed["resolved_pairs"]
     by_size = {r["tracks"]: r for r in fresh["rows"]}
     assert by_size[5]["spearman_mean"] < by_size[50]["spearman_mean"] <= 1.0  # more tracks rank better
-
-
-def test_ship_model_refuses_evidence_under_two_standard_errors(tmp_path):
-    folder = tmp_path / "shipped"  # were the check to pass, it would ship here, not into the package
-    done = run_script("ship_model.py", "--vae", SHIPPED / "vae.pt", "--mdrnn", SHIPPED / "mdrnn.pt", "--evidence",
-                      RESULTS / "value" / "rhea-value0-seed0-vs-rhea-value0.1-seed0.json", "--retire",
-                      tmp_path / "retired", "--folder", folder, expect_ok=False)
-    assert done.returncode == 1
-    assert done.stderr.startswith("not shipped: rhea-value0.1-seed0 - rhea-value0-seed0 = +41.7 +- 29.5"), done.stderr
-    assert not folder.exists() and not (tmp_path / "retired").exists()
 
 
 def git_history() -> bool:

@@ -1,7 +1,8 @@
-"""benchmarks/ship_model.py: a model becomes the shipped one only on evidence, and nothing is lost."""
+"""worldplan ship: a model becomes the shipped one only on evidence, and nothing is lost."""
 
+import contextlib
 import hashlib
-import importlib.util
+import io
 import json
 import subprocess
 from pathlib import Path
@@ -9,16 +10,14 @@ from pathlib import Path
 import pytest
 import torch
 
+from worldplan import shipping
+from worldplan.cli import main
 from worldplan.config import load_config
 from worldplan.evaluation.records import paired, save_record
 from worldplan.models.checkpoint import save_model
 from worldplan.models.mdrnn import MDRNN
 from worldplan.models.vae import ConvVAE
 
-SCRIPT = Path(__file__).parents[1] / "benchmarks" / "ship_model.py"
-_spec = importlib.util.spec_from_file_location("ship_model", SCRIPT)
-ship_model = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(ship_model)
 RHEA = '[planner]\nname = "rhea"\nhorizon = 6\nvalue_weight = 0.1\n'
 
 
@@ -49,7 +48,7 @@ def setup(tmp_path):
 
 
 def hashes(folder):
-    return {f"{kind}_sha256": ship_model.sha256(folder / f"{kind}.pt") for kind in ("vae", "mdrnn")}
+    return {f"{kind}_sha256": shipping.sha256(folder / f"{kind}.pt") for kind in ("vae", "mdrnn")}
 
 
 def evidence(root, candidate, tracks, gain, planner=None, a_hashes=None, b_hashes=None):
@@ -70,14 +69,17 @@ def evidence(root, candidate, tracks, gain, planner=None, a_hashes=None, b_hashe
 
 
 def ship(root, candidate, proof, *extra):
-    """Run the script; the refusal's message, or None when it shipped."""
-    try:
-        ship_model.main(["--vae", str(candidate / "vae.pt"), "--mdrnn", str(candidate / "mdrnn.pt"),
-                         "--evidence", str(proof), "--card", str(root / "card.md"), "--retire", str(root / "retired"),
-                         "--folder", str(root / "pretrained"), *extra])
-    except SystemExit as refusal:
-        return str(refusal)
-    return None
+    """Run worldplan ship; the refusal's message (exit 1; 2 for a file that is not there), or None when
+    it shipped (exit 0)."""
+    capture = io.StringIO()
+    with contextlib.redirect_stderr(capture):
+        code = main(["ship", "--vae", str(candidate / "vae.pt"), "--mdrnn", str(candidate / "mdrnn.pt"),
+                     "--evidence", str(proof), "--card", str(root / "card.md"), "--retire", str(root / "retired"),
+                     "--folder", str(root / "pretrained"), *extra])
+    if code == 0:
+        return None
+    assert code in (1, 2), capture.getvalue()
+    return capture.getvalue().strip().splitlines()[-1].removeprefix("worldplan ship: ")
 
 
 def test_a_model_that_drove_better_on_100_tracks_is_shipped_and_the_old_one_retired(setup):
@@ -181,7 +183,7 @@ def test_a_missing_candidate_file_is_refused_not_a_traceback(setup):
     root, shipped, candidate = setup
     proof = evidence(root, candidate, 100, 50.0)
     (candidate / "mdrnn.pt").unlink()
-    assert "no such file" in ship(root, candidate, proof) and not (root / "retired").exists()
+    assert "mdrnn.pt: checkpoint does not exist" in ship(root, candidate, proof) and not (root / "retired").exists()
 
 
 def test_a_missing_card_is_refused_before_anything_moves(setup):
@@ -228,9 +230,23 @@ def test_the_weights_record_names_the_commit_that_holds_the_very_bytes(tmp_path)
     weights = tmp_path / "pretrained" / "mdrnn.pt"
     weights.parent.mkdir()
     weights.write_bytes(b"the shipped weights")
-    assert ship_model.committed_at(weights) == (None, None)  # not committed yet
+    assert shipping.committed_at(weights) == (None, None)  # not committed yet
     git("add", ".")
     git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-q", "-m", "ship")
-    assert ship_model.committed_at(weights) == (git("rev-parse", "HEAD"), "pretrained/mdrnn.pt")
+    assert shipping.committed_at(weights) == (git("rev-parse", "HEAD"), "pretrained/mdrnn.pt")
     weights.write_bytes(b"changed since")  # HEAD holds other bytes: no commit to name
-    assert ship_model.committed_at(weights) == (None, None)
+    assert shipping.committed_at(weights) == (None, None)
+
+
+def test_the_committed_value_evidence_is_refused_under_two_standard_errors(tmp_path, capsys):
+    """model1 with and without its value, +41.7 +- 29.5 over 100 tracks (1.4 standard errors): refused,
+    with the numbers, before anything is written."""
+    results = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
+    shipped = Path(shipping.pretrained.FOLDER)
+    folder = tmp_path / "shipped"  # were the check to pass, it would ship here, not into the package
+    assert main(["ship", "--vae", str(shipped / "vae.pt"), "--mdrnn", str(shipped / "mdrnn.pt"), "--evidence",
+                 str(results / "value" / "rhea-value0-seed0-vs-rhea-value0.1-seed0.json"), "--retire",
+                 str(tmp_path / "retired"), "--folder", str(folder)]) == 1
+    err = capsys.readouterr().err
+    assert "worldplan ship: not shipped: rhea-value0.1-seed0 - rhea-value0-seed0 = +41.7 +- 29.5" in err, err
+    assert not folder.exists() and not (tmp_path / "retired").exists()

@@ -11,10 +11,10 @@ import argparse
 import json
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
-from worldplan import __version__
+from worldplan import __version__, pretrained
 from worldplan.config import (
     PLANNERS,
     POLICY_NAMES,
@@ -459,6 +459,33 @@ def _compare(args: argparse.Namespace, cfg: Config) -> int:
     return 0
 
 
+def _ship_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--vae", type=Path, required=True, help="the candidate's VAE")
+    p.add_argument("--mdrnn", type=Path, required=True, help="the candidate's MDRNN, with its value head")
+    p.add_argument("--evidence", type=Path, required=True,
+                   help="worldplan compare --save's A-vs-B.json (a: the shipped model, b: the candidate)")
+    p.add_argument("--card", type=Path, help="the recipe's card (Markdown; not read where only the planner changes)")
+    p.add_argument("--retire", type=Path, required=True, help="where the model shipped before goes")
+    p.add_argument("--name", help="the model's name in card.json, which tables label its runs with "
+                                  "(default: the folder of --card)")
+    p.add_argument("--rhea", type=Path, help="the RHEA parameters the evidence used, shipped as rhea.toml "
+                                             "(default: the shipped rhea.toml, unchanged)")
+    p.add_argument("--folder", type=Path, default=pretrained.FOLDER, help="the shipped folder")
+    p.add_argument("--min-tracks", type=_positive, default=100, help="the gate: at least this many paired tracks")
+    p.add_argument("--min-se", type=float, default=2.0, help="the gate: a gain of this many standard errors")
+    p.add_argument("--max-mb", type=float, default=30.0, help="the most the two weight files may weigh")
+
+
+def _ship(args: argparse.Namespace, cfg: Config) -> int:
+    from worldplan.shipping import ShipRequest, ship_command
+
+    refusal = ship_command(ShipRequest(**{f.name: getattr(args, f.name) for f in fields(ShipRequest)}))
+    if refusal:
+        print(f"worldplan ship: not shipped: {refusal}", file=sys.stderr)
+        return 1
+    return 0
+
+
 def _recipe_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("recipe", type=Path, metavar="FILE", help="the recipe (TOML): its stages, vars, selection and gate")
     p.add_argument("--var", action="append", default=[], metavar="NAME=VALUE", help="set one of its vars (repeatable)")
@@ -691,6 +718,8 @@ COMMANDS = [
             _losses_arguments, _losses),
     Command("compare", "two benchmark runs on the same tracks, paired track by track; compact records, the gate",
             _compare_arguments, _compare),
+    Command("ship", "make a candidate the shipped model (or a planner the shipped one), only through the gate",
+            _ship_arguments, _ship),
     Command("test-model", "the 13 scripted scenarios in the real game and in the model; rank-order checks",
             _test_model_arguments, _test_model, uses_model=True),
     Command("horizon", "the model's error over the planning horizon, open-loop from real held-out driving",
@@ -730,8 +759,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _is_shipped(args: argparse.Namespace) -> bool:
-    from worldplan import pretrained
-
     return args.vae == pretrained.VAE and args.mdrnn == pretrained.MDRNN
 
 
@@ -739,8 +766,6 @@ def _choose_model(args: argparse.Namespace, cfg: Config, flags: list[str]) -> Co
     """Fill in the shipped model when neither --vae nor --mdrnn is given; the planner then starts
     from the parameters tuned for that model (rhea.toml / rmhc.toml), under the user's own
     preset, config file and --set."""
-    from worldplan import pretrained
-
     if (args.vae is None) != (args.mdrnn is None):
         raise ConfigError("give both --vae and --mdrnn, or neither to use the shipped model")
     if args.vae is not None:

@@ -4,7 +4,7 @@
 parameters tuned with NTBEA), ``CARD.md`` (data, training, tests, benchmark) and ``card.json``
 (the model's name and numbers). ``play``, ``benchmark``, ``test-model``, ``test-planner`` and
 ``tune`` use it when no ``--vae/--mdrnn`` is given. ``benchmarks/recipes/world_model.toml`` trains a
-new model from nothing on a 2-core CPU and drives it on 100 random tracks; ``benchmarks/ship_model.py``
+new model from nothing on a 2-core CPU and drives it on 100 random tracks; ``worldplan ship``
 puts it here only if it drove better than the model shipped before, which it keeps in
 ``benchmarks/models/<name>/`` (model1, the first, was made by ``benchmarks/model1/``).
 """

@@ -1,13 +1,13 @@
-"""Make a trained world model the shipped one, only if it drove better on the benchmark tracks.
+"""``worldplan ship``: make a trained world model the shipped one, only if it drove better on the benchmark tracks.
 
-    python benchmarks/ship_model.py --vae runs/model2/vae/model.pt --mdrnn runs/model2/value/model.pt \\
+    worldplan ship --vae runs/model2/vae/model.pt --mdrnn runs/model2/value/model.pt \\
         --evidence runs/model2/records/rhea-value0.1-seed0-vs-model2-rhea-seed0.json \\
         --card benchmarks/results/model2/card.md --retire benchmarks/models/model1
-    python benchmarks/ship_model.py --vae src/worldplan/pretrained/vae.pt --mdrnn src/worldplan/pretrained/mdrnn.pt \\
+    worldplan ship --vae src/worldplan/pretrained/vae.pt --mdrnn src/worldplan/pretrained/mdrnn.pt \\
         --evidence benchmarks/results/road8/road8-rhea-seed0-vs-road8-brake_cap0.3-seed0.json \\
         --rhea benchmarks/results/road8/rhea-brake_cap0.3.toml --retire benchmarks/models/road8   # the planner alone
 
-``--evidence`` is ``benchmarks/paired.py --save``'s comparison: run a is the shipped model, run b
+``--evidence`` is ``worldplan compare --save``'s comparison: run a is the shipped model, run b
 the candidate (its record lies beside it). The script refuses, with the reason, unless
 
 - the pairing covers at least ``--min-tracks`` tracks (100) and b beats a by at least
@@ -41,11 +41,11 @@ default the folder of ``--card``), the files' sha256, their sizes and the eviden
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import shutil
 import subprocess
+from dataclasses import dataclass
 from datetime import date
 from pathlib import Path
 
@@ -57,14 +57,30 @@ from worldplan.files import sha256_file as sha256
 from worldplan.models.checkpoint import CheckpointError, load_world_model
 
 SECTION = "## Benchmark: the tuned RHEA on the random tracks"
-ROOT = Path(__file__).resolve().parent.parent  # records name their models relative to it
+
+
+@dataclass(frozen=True)
+class ShipRequest:
+    """What ``worldplan ship`` is asked: the candidate's files, the evidence, where things go."""
+
+    vae: Path
+    mdrnn: Path  # with its value head
+    evidence: Path  # worldplan compare --save's A-vs-B.json, the records beside it
+    retire: Path  # where the model shipped before goes
+    card: Path | None = None  # the recipe's card (not read where only the planner changes)
+    name: str | None = None  # the model's name in card.json (default: the folder of card)
+    rhea: Path | None = None  # the RHEA parameters the evidence used, shipped as rhea.toml
+    folder: Path = pretrained.FOLDER
+    min_tracks: int = 100
+    min_se: float = 2.0
+    max_mb: float = 30.0
 
 
 class Refused(Exception):
     """A check failed: nothing was written."""
 
 
-def check(args: argparse.Namespace, folder: Path) -> tuple[dict, dict, bool]:
+def check(args: ShipRequest, folder: Path) -> tuple[dict, dict, bool]:
     """(the paired comparison, the candidate's record, whether only the planner changes: the
     candidate's weights are the shipped files), or Refused saying what is wrong."""
     try:
@@ -74,7 +90,8 @@ def check(args: argparse.Namespace, folder: Path) -> tuple[dict, dict, bool]:
         if absent:
             raise KeyError(absent[0])
     except (OSError, json.JSONDecodeError, KeyError, TypeError, RecordError) as err:
-        raise Refused(f"{args.evidence}: not paired.py --save's comparison with its records beside it ({err})") \
+        raise Refused(f"{args.evidence}: not worldplan compare --save's comparison with its records beside it "
+                      f"({err})") \
             from None
     missing = [str(p) for p in (args.vae, args.mdrnn) if not p.is_file()]
     if missing:
@@ -97,7 +114,7 @@ def check(args: argparse.Namespace, folder: Path) -> tuple[dict, dict, bool]:
                 raise Refused(f"the evidence's run drove a {kind} whose bytes differ from {given}")
             continue
         driven = Path(candidate.get(kind) or "")  # an older record: compare the file its path names
-        driven = driven if driven.is_absolute() else ROOT / driven
+        driven = driven if driven.is_absolute() else Path.cwd() / driven  # records name them from the checkout
         if driven.is_file() and sha256(driven) != sha256(given):
             raise Refused(f"the evidence's run drove {driven}, whose bytes differ from {given}")
         if not driven.is_file() and driven.resolve() != given.resolve():
@@ -137,7 +154,7 @@ def check(args: argparse.Namespace, folder: Path) -> tuple[dict, dict, bool]:
     return result, candidate, planner_only
 
 
-def same_weights(args: argparse.Namespace, folder: Path) -> bool:
+def same_weights(args: ShipRequest, folder: Path) -> bool:
     """The candidate's VAE and MDRNN are the shipped files byte for byte (only the planner changes)."""
     return all((folder / name).is_file() and sha256(folder / name) == sha256(given)
                for name, given in (("vae.pt", args.vae), ("mdrnn.pt", args.mdrnn)))
@@ -184,7 +201,7 @@ def _facts(result: dict) -> dict:
     return {k: result[k] for k in kept} | {"mean": result["b_summary"]["mean"], "std": result["b_summary"]["std"]}
 
 
-def ship_planner(args: argparse.Namespace, folder: Path, result: dict, candidate: dict) -> None:
+def ship_planner(args: ShipRequest, folder: Path, result: dict, candidate: dict) -> None:
     """The shipped weights stay; the shipped rhea.toml goes to --retire and --rhea replaces it."""
     args.retire.mkdir(parents=True, exist_ok=True)
     if (folder / "rhea.toml").is_file():
@@ -237,7 +254,7 @@ def write_weights_record(folder: Path, retire: Path) -> None:
     (retire / "weights.json").write_text(json.dumps({"files": files}, indent=1) + "\n")
 
 
-def ship(args: argparse.Namespace, folder: Path, result: dict, candidate: dict) -> None:
+def ship(args: ShipRequest, folder: Path, result: dict, candidate: dict) -> None:
     """Copy the shipped model to --retire first (it stays in place until then), then replace the
     files one by one."""
     args.retire.mkdir(parents=True, exist_ok=True)
@@ -267,30 +284,12 @@ def ship(args: argparse.Namespace, folder: Path, result: dict, candidate: dict) 
     print(f"shipped {args.vae} and {args.mdrnn} into {folder}; the model before is in {args.retire}")
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--vae", type=Path, required=True)
-    parser.add_argument("--mdrnn", type=Path, required=True, help="the MDRNN with its value head")
-    parser.add_argument("--evidence", type=Path, required=True, help="paired.py --save's comparison (JSON)")
-    parser.add_argument("--card", type=Path, help="the recipe's card (Markdown; not read where only the planner "
-                                                  "changes)")
-    parser.add_argument("--retire", type=Path, required=True, help="where the model shipped before goes")
-    parser.add_argument("--name", help="the model's name in card.json, which tables label its runs with "
-                                       "(default: the folder of --card)")
-    parser.add_argument("--rhea", type=Path, help="the RHEA parameters the evidence used, shipped as rhea.toml "
-                                                  "(default: the shipped rhea.toml, unchanged)")
-    parser.add_argument("--folder", type=Path, default=pretrained.FOLDER, help="the shipped folder")
-    parser.add_argument("--min-tracks", type=int, default=100)
-    parser.add_argument("--min-se", type=float, default=2.0)
-    parser.add_argument("--max-mb", type=float, default=30.0)
-    args = parser.parse_args(argv)
-    folder = args.folder.resolve()
+def ship_command(request: ShipRequest) -> str | None:
+    """Check the request and ship what it asks for: None once shipped, else why not (nothing written)."""
+    folder = request.folder.resolve()
     try:
-        result, candidate, planner_only = check(args, folder)
+        result, candidate, planner_only = check(request, folder)
     except Refused as err:
-        raise SystemExit(f"not shipped: {err}") from None
-    (ship_planner if planner_only else ship)(args, folder, result, candidate)
-
-
-if __name__ == "__main__":
-    main()
+        return str(err)
+    (ship_planner if planner_only else ship)(request, folder, result, candidate)
+    return None
