@@ -27,7 +27,6 @@ TIMEOUT = 300
 
 # script -> the tests below that make its small call
 SMALL_CALLS = {
-    "paired.py": "test_paired_reproduces_the_committed_comparison",
     "headline_table.py": "test_headline_table_builds_its_rows_from_the_committed_records",
     "selection_proxy.py": "test_selection_proxy_ranks_the_committed_runs",
     "planning_speed.py": "test_planning_speed_quick_times_the_shipped_planner_at_every_precision",
@@ -141,20 +140,6 @@ def test_every_script_has_a_small_call_or_a_reason():
 
 
 # ---- on committed records: seconds
-
-
-def test_paired_reproduces_the_committed_comparison(tmp_path):
-    value = RESULTS / "value"
-    done = run_script("paired.py", value / "rhea-value0-seed0.json", value / "rhea-value0.1-seed0.json",
-                      "--save", tmp_path / "records", "--markdown", tmp_path / "table.md")
-    name = "rhea-value0-seed0-vs-rhea-value0.1-seed0.json"
-    committed, fresh = (json.loads((folder / name).read_text()) for folder in (value, tmp_path / "records"))
-    for key in ("a", "b", "tracks", "b_higher"):
-        assert fresh[key] == committed[key], key
-    for key in ("difference_mean", "difference_se", "difference_median"):
-        assert fresh[key] == pytest.approx(committed[key], abs=1e-6), key
-    assert "paired over 100 tracks: +41.7 +- 29.5" in done.stdout
-    assert (tmp_path / "table.md").read_text() == done.stdout.split("wrote ")[0].rstrip("\n") + "\n"
 
 
 def test_headline_table_builds_its_rows_from_the_committed_records(tmp_path):

@@ -259,3 +259,19 @@ def test_the_headline_baselines_get_the_shipped_planners_compute():
     compute = {k: int(recipe.vars[k]) for k in ("POP", "GENS", "HORIZON", "REPEAT", "MCTS_ITERATIONS")}
     assert compute == {"POP": shipped.population, "GENS": shipped.generations, "HORIZON": shipped.horizon,
                        "REPEAT": shipped.action_repeat, "MCTS_ITERATIONS": shipped.population * shipped.generations}
+
+
+def test_compare_reproduces_the_committed_comparison(tmp_path, capsys):
+    """model1 with and without its value over 100 tracks: the committed A-vs-B.json regenerates from
+    the two committed records, and the table written with --markdown is the one printed."""
+    assert main(["compare", str(VALUE / "rhea-value0-seed0.json"), str(VALUE / "rhea-value0.1-seed0.json"),
+                 "--save", str(tmp_path / "records"), "--markdown", str(tmp_path / "table.md")]) == 0
+    out = capsys.readouterr().out
+    name = "rhea-value0-seed0-vs-rhea-value0.1-seed0.json"
+    committed, fresh = (json.loads((folder / name).read_text()) for folder in (VALUE, tmp_path / "records"))
+    for key in ("a", "b", "tracks", "b_higher"):
+        assert fresh[key] == committed[key], key
+    for key in ("difference_mean", "difference_se", "difference_median"):
+        assert fresh[key] == pytest.approx(committed[key], abs=1e-6), key
+    assert "paired over 100 tracks: +41.7 +- 29.5" in out
+    assert (tmp_path / "table.md").read_text() == out.split("wrote ")[0].rstrip("\n") + "\n"

@@ -52,7 +52,7 @@ def hashes(folder):
 
 
 def evidence(root, candidate, tracks, gain, planner=None, a_hashes=None, b_hashes=None):
-    """Records of both runs and their comparison, as paired.py --save writes them (the sha256 of
+    """Records of both runs and their comparison, as worldplan compare --save writes them (the sha256 of
     the models they drove where given, as benchmarks record them now)."""
     planner = planner or load_config(base_file=root / "pretrained" / "rhea.toml").to_dict()["planner"]
     planner = load_config(base_file=planner).to_dict()["planner"] if isinstance(planner, Path) else planner
