@@ -27,7 +27,6 @@ TIMEOUT = 300
 
 # script -> the tests below that make its small call
 SMALL_CALLS = {
-    "headline_table.py": "test_headline_table_builds_its_rows_from_the_committed_records",
     "selection_proxy.py": "test_selection_proxy_ranks_the_committed_runs",
     "planning_speed.py": "test_planning_speed_quick_times_the_shipped_planner_at_every_precision",
     "int8_ranking.py": "test_int8_ranking_scores_the_plans_of_a_short_drive_at_each_precision",
@@ -140,20 +139,6 @@ def test_every_script_has_a_small_call_or_a_reason():
 
 
 # ---- on committed records: seconds
-
-
-def test_headline_table_builds_its_rows_from_the_committed_records(tmp_path):
-    headline = load_script("headline_table")
-    done = run_script("headline_table.py", "--runs", RESULTS, "--out", tmp_path)
-    rows = json.loads((tmp_path / "headline.json").read_text())
-    for label in (headline.SHIPPED_ROW, headline.VALUE_ROW, headline.NO_VALUE_ROW):
-        assert rows[label]["tracks"] == 100, label
-    means = json.loads((RESULTS / "selection" / "proxy.json").read_text())["runs"]  # the same records' means
-    assert rows[headline.VALUE_ROW]["mean"] == pytest.approx(means["rhea-value0.1-seed0"], abs=0.01)
-    assert rows[headline.NO_VALUE_ROW]["mean"] == pytest.approx(means["rhea-value0-seed0"], abs=0.01)
-    table = (tmp_path / "headline.md").read_text()
-    assert table in done.stdout + "\n" and "World Models (learned controller, real rewards)" in table
-    assert (tmp_path / "headline.png").stat().st_size > 0 and (tmp_path / "horizon.png").stat().st_size > 0
 
 
 def test_selection_proxy_ranks_the_committed_runs(tmp_path):

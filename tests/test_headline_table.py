@@ -1,14 +1,21 @@
-"""benchmarks/headline_table.py: each row says which world model its record drove."""
+"""worldplan headline: the rows from the manifest and their records, each saying which world model it drove."""
 
 import hashlib
-import importlib.util
 import json
 from pathlib import Path
 
-SCRIPT = Path(__file__).parents[1] / "benchmarks" / "headline_table.py"
-_spec = importlib.util.spec_from_file_location("headline_table", SCRIPT)
-headline_table = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(headline_table)
+import pytest
+
+from worldplan.cli import main
+from worldplan.config import ConfigError
+from worldplan.evaluation import headline as headline_table
+from worldplan.evaluation.headline import load_manifest
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
+SHIPPED_ROW = "RHEA, tuned (NTBEA), with the learned value (w 0.1), brake capped at 0.3, int8"
+VALUE_ROW = "RHEA, tuned, with the learned value (w 0.1)"
+NO_VALUE_ROW = "RHEA, tuned, without the value (w 0)"
 
 
 def test_a_record_names_its_model_by_hash_else_by_the_folder_of_its_vae(tmp_path):
@@ -47,3 +54,34 @@ def test_a_record_names_its_model_by_hash_else_by_the_folder_of_its_vae(tmp_path
     (models / "model3" / "weights.json").write_text(json.dumps({"files": {"mdrnn.pt": {"sha256": mdrnn["model3"]}}}))
     headline_table._model_names.cache_clear()
     assert model({"vae_sha256": digest["shipped"], "mdrnn_sha256": mdrnn["model3"]}) == "model3"
+
+
+def test_headline_builds_its_rows_from_the_committed_records(tmp_path, capsys):
+    assert main(["headline", "--manifest", str(ROOT / "benchmarks/headline_rows.toml"), "--runs", str(RESULTS),
+                 "--out", str(tmp_path), "--models", str(ROOT / "benchmarks/models")]) == 0
+    out = capsys.readouterr().out
+    rows = json.loads((tmp_path / "headline.json").read_text())
+    for label in (SHIPPED_ROW, VALUE_ROW, NO_VALUE_ROW):
+        assert rows[label]["tracks"] == 100, label
+    means = json.loads((RESULTS / "selection" / "proxy.json").read_text())["runs"]  # the same records' means
+    assert rows[VALUE_ROW]["mean"] == pytest.approx(means["rhea-value0.1-seed0"], abs=0.01)
+    assert rows[NO_VALUE_ROW]["mean"] == pytest.approx(means["rhea-value0-seed0"], abs=0.01)
+    table = (tmp_path / "headline.md").read_text()
+    assert table in out + "\n" and "World Models (learned controller, real rewards)" in table
+    assert f"road8-round1 (shipped): {SHIPPED_ROW} | 772 +- 153 | 100 |" in table
+    assert (tmp_path / "headline.png").stat().st_size > 0 and (tmp_path / "horizon.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda t: t.replace("[[row]]\nlabel", "[[row]]\ncolour = 1\nlabel", 1), "unknown key 'colour'"),
+    (lambda t: t.replace('\nvalue = true', '\nvalue = "yes"', 1), "value must be true or false"),
+    (lambda t: t.replace('"RHEA, tuned, with the value, horizon 5",\n', '"no such row",\n', 1),
+     "'no such row' is not a row"),
+    (lambda t: t + '\n[[row]]\nlabel = "MCTS, equal compute"\nruns = ["x"]\n', "two rows are labelled"),
+    (lambda t: t.replace("runs = [", "runs = 3 #", 1), "runs must be a non-empty list"),
+])
+def test_a_bad_manifest_is_one_line_naming_what_is_wrong(tmp_path, change, message):
+    path = tmp_path / "rows.toml"
+    path.write_text(change((ROOT / "benchmarks/headline_rows.toml").read_text()))
+    with pytest.raises(ConfigError, match=message):
+        load_manifest(path)

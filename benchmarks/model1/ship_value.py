@@ -32,7 +32,8 @@ def main() -> None:
     parser.add_argument("--value", type=Path, default=Path("runs/value/train"), help="the train-value run")
     parser.add_argument("--weight", type=float, required=True, help="planner.value_weight the evidence used")
     parser.add_argument("--gamma", type=float, required=True, help="planner.gamma the evidence used")
-    parser.add_argument("--evidence", type=Path, required=True, help="worldplan compare --save's comparison (JSON) to quote")
+    parser.add_argument("--evidence", type=Path, required=True,
+                        help="worldplan compare --save's comparison (JSON) to quote")
     parser.add_argument("--folder", type=Path, default=FOLDER, help="the model's folder (vae.pt, mdrnn.pt, rhea.toml)")
     args = parser.parse_args()
     folder = args.folder

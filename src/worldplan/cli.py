@@ -459,6 +459,34 @@ def _compare(args: argparse.Namespace, cfg: Config) -> int:
     return 0
 
 
+def _headline_arguments(p: argparse.ArgumentParser) -> None:
+    from worldplan.evaluation.headline import KEPT_MODELS, MANIFEST
+
+    p.add_argument("--manifest", type=Path, default=MANIFEST, help="the rows, in order, and the runs each may come "
+                                                                   f"from (default: {MANIFEST})")
+    p.add_argument("--runs", type=Path, default=Path("runs"),
+                   help="where the rows' runs or compact records are (headline/..., value/...; benchmarks/results "
+                        "holds the committed ones)")
+    p.add_argument("--out", type=Path, help="where the table and figures go (default: RUNS/headline)")
+    p.add_argument("--save", type=Path, metavar="DIR",
+                   help="write each row's compact record to DIR/<run>.json (commit them: benchmarks/results)")
+    p.add_argument("--previous", type=Path, metavar="DIR", help="runs of an earlier shipped model (the headline "
+                   "recipe with --var OUT=DIR, or a --save directory): its mean per row in a column of its own")
+    p.add_argument("--previous-label", default="previous model", help="the heading of that column")
+    p.add_argument("--models", type=Path, default=KEPT_MODELS, help="the kept models, which name the rows' models")
+
+
+def _headline(args: argparse.Namespace, cfg: Config) -> int:
+    from worldplan.evaluation.headline import headline, load_manifest
+
+    text, written = headline(load_manifest(args.manifest), args.runs, args.out or args.runs / "headline", args.save,
+                             args.previous, args.previous_label, args.models)
+    print(text)
+    saved = f"; the rows' records under {args.save}" if args.save else ""
+    print(f"wrote {', '.join(str(p) for p in written)}{saved}")
+    return 0
+
+
 def _ship_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vae", type=Path, required=True, help="the candidate's VAE")
     p.add_argument("--mdrnn", type=Path, required=True, help="the candidate's MDRNN, with its value head")
@@ -720,6 +748,8 @@ COMMANDS = [
             _compare_arguments, _compare),
     Command("ship", "make a candidate the shipped model (or a planner the shipped one), only through the gate",
             _ship_arguments, _ship),
+    Command("headline", "the headline table (thesis table 5.6) and its plots from the runs a manifest names",
+            _headline_arguments, _headline),
     Command("test-model", "the 13 scripted scenarios in the real game and in the model; rank-order checks",
             _test_model_arguments, _test_model, uses_model=True),
     Command("horizon", "the model's error over the planning horizon, open-loop from real held-out driving",

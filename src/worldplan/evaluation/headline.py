@@ -1,0 +1,273 @@
+"""The headline table and plots (thesis table 5.6) from benchmark runs or their committed records.
+
+``worldplan headline`` reads a manifest (``benchmarks/headline_rows.toml``: the rows in order, each a
+label and the runs that may hold it, the thesis's own rows, the sweeps to plot) and fills each row
+from the first of its runs that exists under ``--runs``: a ``worldplan benchmark`` output directory
+or a compact record ``<run>.json`` (:mod:`worldplan.evaluation.records`), labelled with the world
+model it drove (:func:`model_of`). It prints a Markdown table (mean +- std over the trials each run
+holds, median, min, max, how many scored below 0 and at least 900, median ms per decision; with an
+earlier model's runs, its mean and trials in a last column) beside the thesis's numbers, and writes
+``headline.md``, ``headline.json``, ``headline.png`` (scores per row) and ``horizon.png`` (the
+sweeps). Rows whose runs do not exist are left out, so it can be rerun while benchmarks are going.
+"""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+
+from matplotlib.figure import Figure
+
+from worldplan import pretrained
+from worldplan.config import ConfigError, read_config_text
+from worldplan.evaluation.records import RecordError, load_run, save_record, summarise
+from worldplan.files import sha256_file
+from worldplan.training.figures import save_figure
+
+MANIFEST = Path("benchmarks/headline_rows.toml")
+KEPT_MODELS = Path("benchmarks/models")
+
+
+@dataclass(frozen=True)
+class Row:
+    label: str
+    runs: tuple[str, ...]  # paths under --runs, the first that exists fills the row
+    value: bool | None = None  # only a run that planned with (True) or without (False) the value
+
+
+@dataclass(frozen=True)
+class ThesisRow:
+    label: str
+    score: str  # as the thesis prints it
+    mean: float  # for the plot
+
+
+@dataclass(frozen=True)
+class Sweep:
+    legend: str
+    x: tuple[float, ...]  # the horizon in genes
+    rows: tuple[str, ...]  # the row label of each point
+
+
+@dataclass(frozen=True)
+class Manifest:
+    rows: tuple[Row, ...]
+    thesis: tuple[ThesisRow, ...]
+    sweeps: tuple[Sweep, ...]
+
+
+def _check_keys(table: dict, allowed: set[str], needed: set[str], where: str) -> None:
+    unknown, missing = sorted(set(table) - allowed), sorted(needed - set(table))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key {unknown[0]!r} (known: {', '.join(sorted(allowed))})")
+    if missing:
+        raise ConfigError(f"{where}: {missing[0]!r} is missing")
+
+
+def load_manifest(path: Path = MANIFEST) -> Manifest:
+    """The manifest at ``path``, every key checked (a ConfigError in one line naming what is wrong)."""
+    try:
+        data = tomllib.loads(read_config_text(Path(path)))
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{path} is not valid TOML: {err}") from None
+    _check_keys(data, {"row", "thesis", "sweep"}, {"row"}, str(path))
+    rows = []
+    for i, table in enumerate(data["row"]):
+        where = f"{path} row {i + 1}"
+        _check_keys(table, {"label", "runs", "value"}, {"label", "runs"}, where)
+        paths = table["runs"]
+        if not isinstance(paths, list) or not paths or not all(isinstance(r, str) for r in paths):
+            raise ConfigError(f"{where}: runs must be a non-empty list of paths")
+        if "value" in table and not isinstance(table["value"], bool):
+            raise ConfigError(f"{where}: value must be true or false")
+        rows.append(Row(str(table["label"]), tuple(table["runs"]), table.get("value")))
+    labels = [r.label for r in rows]
+    twice = sorted({label for label in labels if labels.count(label) > 1})
+    if twice:
+        raise ConfigError(f"{path}: two rows are labelled {twice[0]!r}")
+    thesis = []
+    for i, table in enumerate(data.get("thesis", [])):
+        _check_keys(table, {"label", "score", "mean"}, {"label", "score", "mean"}, f"{path} thesis row {i + 1}")
+        thesis.append(ThesisRow(str(table["label"]), str(table["score"]), float(table["mean"])))
+    sweeps = []
+    for i, table in enumerate(data.get("sweep", [])):
+        where = f"{path} sweep {i + 1}"
+        _check_keys(table, {"legend", "x", "rows"}, {"legend", "x", "rows"}, where)
+        if len(table["x"]) != len(table["rows"]):
+            raise ConfigError(f"{where}: x and rows differ in length")
+        unknown = [label for label in table["rows"] if label not in labels]
+        if unknown:
+            raise ConfigError(f"{where}: {unknown[0]!r} is not a row")
+        sweeps.append(Sweep(str(table["legend"]), tuple(float(x) for x in table["x"]), tuple(table["rows"])))
+    return Manifest(tuple(rows), tuple(thesis), tuple(sweeps))
+
+
+def model_of(run: dict, shipped: Path = pretrained.FOLDER, models: Path = KEPT_MODELS) -> str:
+    """The world model a run drove: by the sha256 of its MDRNN, else of its VAE, where its trials
+    carry them (models may share a VAE: model3 drives model2's), else by the folder its VAE path
+    names, each model named by its folder under ``models`` (the shipped one by the name in its
+    card.json, marked shipped). Records from before the benchmark hashed its models that name the
+    shipped folder drove model1, shipped until then."""
+    names = _model_names(Path(shipped), Path(models))
+    for key in ("mdrnn_sha256", "vae_sha256"):
+        if run.get(key):
+            return names.get(run[key], "an unknown model")
+    folder = Path(str(run.get("vae") or "")).parent
+    if folder.parent.name == "models":
+        digest = _kept_weights(Path(models) / folder.name).get("vae.pt")
+        return names.get(digest, folder.name) if digest else folder.name
+    return "model1" if folder.parts[-3:] == ("src", "worldplan", "pretrained") else str(folder)
+
+
+def _kept_weights(folder: Path) -> dict[str, str]:
+    """{file name: sha256} of a kept model's weights: from its weights.json (the weights are out of
+    the tree), else from the files themselves."""
+    record = folder / "weights.json"
+    if record.is_file():
+        return {name: entry["sha256"] for name, entry in json.loads(record.read_text())["files"].items()}
+    return {name: sha256_file(folder / name) for name in ("vae.pt", "mdrnn.pt") if (folder / name).is_file()}
+
+
+@cache
+def _model_names(shipped: Path, models: Path) -> dict[str, str]:
+    """{sha256 of a VAE or an MDRNN: its model's name} for the kept models and the shipped one (a
+    file that several kept models share names the first of them by folder: model2's VAE, which
+    model3 drives too, is model2's; their MDRNNs tell them apart)."""
+    names: dict[str, str] = {}
+    for folder in sorted(p for p in models.iterdir() if p.is_dir()) if models.is_dir() else []:
+        for digest in _kept_weights(folder).values():
+            names.setdefault(digest, folder.name)
+    card = shipped / "card.json"
+    name = json.loads(card.read_text()).get("name", "the model") if card.is_file() else "the model"
+    for part in ("vae.pt", "mdrnn.pt"):
+        if (shipped / part).is_file():
+            names[sha256_file(shipped / part)] = f"{name} (shipped)"
+    return names
+
+
+def plans_with_value(run: dict) -> bool:
+    return float(run["config"].get("planner", {}).get("value_weight", 0.0)) > 0
+
+
+def find(runs: Path, row: Row) -> tuple[str, dict] | None:
+    """(path, run) of the first of a row's runs that exists under ``runs`` (directory or compact
+    record) and plans with the value (or without) as the row asks."""
+    for path in row.runs:  # under runs/ as the recipes lay them out, or a headline recipe's OUT directory
+        name = Path(path).name
+        for candidate in (runs / path, runs / f"{path}.json", runs / name, runs / f"{name}.json"):
+            if candidate.exists():
+                try:
+                    run = load_run(candidate, name=name)
+                except RecordError:
+                    continue
+                if row.value is not None and plans_with_value(run) != row.value:
+                    continue  # e.g. a headline run from before the value was shipped
+                return path, run
+    return None
+
+
+def collect_rows(manifest: Manifest, runs: Path, previous: Path | None = None, save: Path | None = None,
+                 models: Path = KEPT_MODELS) -> dict[str, dict]:
+    """label -> the row's summary (its run, git, model and scores); an earlier model's rows under
+    "previous/" + label. With ``save``, each row's compact record goes to ``save/<path>.json``."""
+    found = {}
+    for where, key in [(runs, "")] + ([(previous, "previous/")] if previous else []):
+        for row in manifest.rows:
+            hit = find(where, row)
+            if hit is None:
+                continue
+            path, run = hit
+            found[key + row.label] = ({"run": path, "git": run.get("git"), "model": model_of(run, models=models)}
+                                      | summarise(run["trials"]))
+            if save and not key:
+                save_record(run, save / f"{path}.json")
+    return found
+
+
+def table(manifest: Manifest, found: dict[str, dict], previous_label: str | None = None) -> str:
+    """The Markdown table: the rows that ran, then the thesis's."""
+    extra = f" | {previous_label}" if previous_label else ""
+    lines = ["| method | score | trials | median | min | max | < 0 | >= 900 | ms / decision" + extra + " |",
+             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---:" + (" | ---" if extra else "") + " |"]
+    for row in manifest.rows:
+        now, before = found.get(row.label), found.get("previous/" + row.label)
+        if not now and not before:
+            continue
+        cells = ([f"{now['mean']:.0f} +- {now['std']:.0f}", now["tracks"], f"{now['median']:.0f}", f"{now['min']:.0f}",
+                  f"{now['max']:.0f}", now["below_0"], now["solved"], f"{now['ms_per_decision']:.1f}"]
+                 if now else ["not run"] + [""] * 7)
+        if previous_label:
+            cells.append(f"{before['mean']:.0f} +- {before['std']:.0f} ({before['tracks']})" if before else "")
+        lines.append(f"| {(now or before)['model']}: {row.label} | " + " | ".join(str(c) for c in cells) + " |")
+    empty = " |" * (7 + bool(previous_label))  # the cells after the thesis's score
+    lines += [f"| {t.label} | {t.score} |" + empty for t in manifest.thesis]
+    return "\n".join(lines)
+
+
+def scores_figure(manifest: Manifest, found: dict[str, dict], path: Path, previous_label: str | None = None) -> Path:
+    """Mean +- std per row that ran (and the earlier model's beside it), then the thesis's rows."""
+    rows = [(r.label, found.get(r.label), found.get("previous/" + r.label)) for r in manifest.rows
+            if r.label in found or "previous/" + r.label in found]
+    labels = [f"{(now or before)['model']}: {label}" for label, now, before in rows]
+    labels += [t.label for t in manifest.thesis]
+    fig = Figure(figsize=(9, 0.45 * len(labels) + 1))
+    ax = fig.add_subplot(1, 1, 1)
+    series = [("shipped model", [now for _, now, _ in rows], "tab:blue")]
+    if previous_label:
+        series.append((previous_label, [before for _, _, before in rows], "lightsteelblue"))
+    width = 0.8 / len(series)
+    for k, (legend, summaries, colour) in enumerate(series):
+        ran = [(i + k * width, r) for i, r in enumerate(summaries) if r]
+        ax.barh([at for at, _ in ran], [r["mean"] for _, r in ran], height=width,
+                xerr=[r["std"] for _, r in ran], color=colour, label=legend)
+    ax.barh(range(len(rows), len(labels)), [t.mean for t in manifest.thesis], color="tab:gray",
+            label="thesis table 5.6")
+    ax.set_yticks([i + (width * (len(series) - 1) / 2 if i < len(rows) else 0) for i in range(len(labels))],
+                  labels, fontsize=7)
+    ax.invert_yaxis()
+    ax.axvline(900, color="tab:green", linestyle="--", linewidth=1)
+    ax.set_xlabel("mean score (+- std over the trials)")
+    ax.legend(fontsize=7, loc="lower right")
+    return save_figure(fig, path, dpi=110)
+
+
+def sweeps_figure(manifest: Manifest, found: dict[str, dict], path: Path,
+                  previous_label: str | None = None) -> Path | None:
+    """Mean +- standard error against the horizon, per sweep with at least two points that ran;
+    None (no file) where none has."""
+    fig = Figure(figsize=(5.5, 3.4))
+    ax = fig.add_subplot(1, 1, 1)
+    swept = False
+    for prefix, model in [("", "shipped model")] + ([("previous/", previous_label)] if previous_label else []):
+        for sweep in manifest.sweeps:
+            points = [(x, found[prefix + label]) for x, label in sorted(zip(sweep.x, sweep.rows, strict=True))
+                      if prefix + label in found]
+            if len(points) > 1:
+                swept = True
+                ax.errorbar([x for x, _ in points], [r["mean"] for _, r in points],
+                            yerr=[r["std"] / r["tracks"] ** 0.5 for _, r in points], marker="o", capsize=3,
+                            label=f"{sweep.legend}, {model} ({min(r['tracks'] for _, r in points)}+ tracks)")
+    if not swept:
+        return None
+    ax.set_xlabel("horizon (genes)")
+    ax.set_ylabel("mean score (+- standard error)")
+    ax.legend(fontsize=7)
+    return save_figure(fig, path, dpi=110)
+
+
+def headline(manifest: Manifest, runs: Path, out: Path, save: Path | None = None, previous: Path | None = None,
+             previous_label: str = "previous model", models: Path = KEPT_MODELS) -> tuple[str, list[Path]]:
+    """Fill the manifest's rows from ``runs`` (and ``previous``), write the table, its JSON and the
+    figures into ``out``: (the table, the files written)."""
+    out.mkdir(parents=True, exist_ok=True)
+    found = collect_rows(manifest, runs, previous, save, models)
+    label = previous_label if previous else None
+    text = table(manifest, found, label)
+    (out / "headline.md").write_text(text + "\n")
+    (out / "headline.json").write_text(json.dumps(found, indent=2))
+    written = [out / "headline.md", out / "headline.json", scores_figure(manifest, found, out / "headline.png", label)]
+    swept = sweeps_figure(manifest, found, out / "horizon.png", label)
+    return text, written + ([swept] if swept else [])
