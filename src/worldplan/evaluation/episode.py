@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from worldplan.data.rollout import drive
 from worldplan.env.car_racing import CarRacingEnv
 from worldplan.planning.agent import Agent
 
@@ -38,16 +39,16 @@ class EpisodeResult:
 
 class PolicyAgent:
     """A collection policy (``reset(rng)``, ``act(frame)``: e.g. the expert driver) behind the
-    agent interface of :func:`run_episode`: ``reset()`` hands it a generator seeded by ``seed``
-    (an int or a list of them) every episode; the milliseconds of each decision, no planning seconds."""
+    agent interface of :func:`run_episode`: each episode's ``reset`` hands it a generator seeded by
+    ``seed`` (an int or a list of them); the milliseconds of each decision, no planning seconds."""
 
     def __init__(self, policy, seed):
         self.policy, self.seed = policy, seed
         self.decision_ms: list[float] = []
         self.seconds: dict[str, float] = {}
 
-    def reset(self) -> None:
-        self.policy.reset(np.random.default_rng(self.seed))
+    def reset(self, rng: np.random.Generator | None = None) -> None:
+        self.policy.reset(np.random.default_rng(self.seed) if rng is None else rng)
         self.decision_ms = []
 
     def act(self, frame: np.ndarray) -> np.ndarray:
@@ -60,23 +61,10 @@ class PolicyAgent:
 def run_episode(env: CarRacingEnv, agent: Agent, seed: int, max_steps: int | None = None, start: str | int = "default",
                 on_step: Callable[[int, np.ndarray, np.ndarray], None] | None = None) -> EpisodeResult:
     """Drive the track of ``seed`` until the game ends it (or ``max_steps``); ``on_step(t, frame,
-    action)`` sees every decision, e.g. to record a video."""
+    action)`` sees every decision before the game steps, e.g. to record a video."""
     began = time.perf_counter()
-    frame, _ = env.reset(seed=seed, options={"start": start})
-    game = time.perf_counter() - began
-    agent.reset()
-    steps, total = 0, 0.0
-    while max_steps is None or steps < max_steps:
-        action = agent.act(frame)
-        if on_step is not None:
-            on_step(steps, frame, action)
-        stepped = time.perf_counter()
-        frame, reward, terminated, truncated, _ = env.step(action)
-        game += time.perf_counter() - stepped
-        steps += 1
-        total += reward
-        if terminated or truncated:
-            break
+    played = drive(env, agent, seed, start, max_steps, on_action=on_step)
     visited, n_tiles = env.tiles
-    seconds = dict(agent.seconds) | {"game": game, "episode": time.perf_counter() - began}
-    return EpisodeResult(seed, env.score, total, steps, visited, n_tiles, list(agent.decision_ms), seconds)
+    seconds = dict(agent.seconds) | {"game": played.game_seconds, "episode": time.perf_counter() - began}
+    return EpisodeResult(seed, env.score, played.reward, played.steps, visited, n_tiles, list(agent.decision_ms),
+                         seconds)

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from worldplan.config import Config, EnvConfig
+from worldplan.data.rollout import Scripted, drive
 from worldplan.env.car_racing import CarRacingEnv, make_env
 from worldplan.env.privileged import PrivilegedView
 from worldplan.policies.expert import ExpertDriver
@@ -112,12 +113,7 @@ def expert_actions(cfg: Config, start: Start, steps: int) -> np.ndarray:
 
 def play_actions(env: CarRacingEnv, start: Start, actions: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
     """Play ``actions`` in the real game from ``start``: (total reward, first frame, frames (T, 64, 64, 3))."""
-    first, _ = env.reset(seed=start.seed, options={"start": start.tile})
-    total, frames = 0.0, []
-    for action in actions:
-        frame, reward, term, trunc, _ = env.step(action)
-        total += reward
-        frames.append(frame)
-        if term or trunc:
-            break
-    return total, first, np.array(frames)
+    frames = []
+    played = drive(env, Scripted(actions), start.seed, start.tile, len(actions),
+                   on_step=lambda frame, *_: frames.append(frame))
+    return played.reward, played.first, np.array(frames)

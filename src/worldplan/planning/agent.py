@@ -31,7 +31,8 @@ class Agent:
         self.vae, self.mdrnn, self.model, self.planner, self.hold = vae, mdrnn, model, planner, hold
         self.reset()
 
-    def reset(self) -> None:
+    def reset(self, rng: np.random.Generator | None = None) -> None:
+        """A new episode (``rng`` unused: the planner was seeded when the agent was made)."""
         self.planner.reset()
         self.h, self.c = self.mdrnn.initial_state(1)
         self.decision_ms: list[float] = []
