@@ -22,16 +22,12 @@ import numpy as np
 import torch
 from matplotlib.figure import Figure
 
-from worldplan.config import Config, ConfigError, check_and_write_run_config
-from worldplan.data.dataset import Dataset, data_id
-from worldplan.files import sha256_file, write_json_atomic
-from worldplan.models.checkpoint import load_model, load_world_model
+from worldplan.config import Config
+from worldplan.files import write_json_atomic
 from worldplan.models.mdrnn import MDRNN
-from worldplan.training.data import load_split
 from worldplan.training.figures import loss_curves, save_figure
-from worldplan.training.logging import open_writer
-from worldplan.training.loop import MODEL_FILE, Trainer
-from worldplan.training.value import EpisodeStates, states_of
+from worldplan.training.head import fit_head, frozen_states
+from worldplan.training.value import EpisodeStates
 
 EVAL_FILE = "eval.json"
 FIGURE_FILE = "prior_along_episode.png"
@@ -119,30 +115,16 @@ def train_prior(cfg: Config, data_dirs: list[Path], vae_path: Path, mdrnn_path: 
     planning agent's episodes of ``data_dirs``; ``out/model.pt`` is the MDRNN with it (and with
     the value head it had). Resumable."""
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    check_and_write_run_config(out, cfg, ("prior", "train_prior"), growable=("train_prior.epochs",),
-                               inputs={"vae": vae_path, "mdrnn": mdrnn_path})
-    vae, frozen = load_world_model(vae_path, mdrnn_path)
-    dataset = Dataset(data_dirs, skip_bad=skip_bad)
-    left_out = dataset.only_policies(DISTILLED)
-    if len(dataset) < 2:
-        raise ConfigError(f"{len(dataset)} of the {len(dataset) + left_out} episodes were driven by a planning agent "
-                          f"(collect.policy = 'agent'); a prior needs at least 2 of them")
-    train_eps, test_eps = load_split(dataset, cfg.train_prior.test_fraction, cfg.train_prior.seed)
-    log(f"prior: {len(train_eps)} training and {len(test_eps)} test episodes of the agent"
-        + (f" ({left_out} of other policies left out)" if left_out else "") + f", world model {mdrnn_path}")
-    train, test = states_of(vae, frozen, train_eps), states_of(vae, frozen, test_eps)
+    world = frozen_states(cfg, ("prior", "train_prior"), data_dirs, vae_path, mdrnn_path, out, skip_bad, DISTILLED,
+                          "a planning agent (collect.policy = 'agent')")
+    train, test = world.train, world.test
+    log(f"prior: {len(train)} training and {len(test)} test episodes of the agent"
+        + (f" ({world.left_out} of other policies left out)" if world.left_out else "") + f", world model {mdrnn_path}")
     torch.manual_seed(cfg.train_prior.seed)
-    model = frozen.with_policy_head(cfg.prior.hidden)
-    for part in (model.lstm, model.head, model.value_head):
-        if part is not None:
-            part.requires_grad_(False)
+    model = world.mdrnn.with_policy_head(cfg.prior.hidden)
     task = PriorObjective(train, test, cfg.train_prior.batch_size)
-    ident = data_id(dataset) + [str(Path(vae_path).resolve()), str(Path(mdrnn_path).resolve())]
-    with open_writer(out) as writer:
-        history = Trainer(model, task, cfg.train_prior, out, cfg.to_dict(), writer=writer, progress=progress,
-                          log=log, data_id=ident, meta={"vae_sha256": sha256_file(vae_path)}).run()
-    best = load_model(out / MODEL_FILE, "mdrnn", n_z=vae.n_z)
+    best, history = fit_head(model, model.policy_head, task, world, cfg, cfg.train_prior, vae_path, mdrnn_path, out,
+                             progress, log)
     result = task.evaluate(best) | {"test_episodes": len(test), "test_steps": int(test.steps().sum()),
                                     "train_steps": len(task.index), "epochs": len(history)}
     loss_curves(history, out / "loss_curves.png", "policy prior")

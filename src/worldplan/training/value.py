@@ -25,16 +25,13 @@ import numpy as np
 import torch
 from matplotlib.figure import Figure
 
-from worldplan.config import Config, ValueConfig, check_and_write_run_config
-from worldplan.data.dataset import Dataset, data_id
+from worldplan.config import Config, ValueConfig
 from worldplan.data.episode import Episode
-from worldplan.files import sha256_file, write_json_atomic
-from worldplan.models.checkpoint import load_model, load_world_model
+from worldplan.files import write_json_atomic
 from worldplan.models.mdrnn import MDRNN
-from worldplan.training.data import EncodedEpisode, encode_episodes, load_split
+from worldplan.training.data import EncodedEpisode, encode_episodes
 from worldplan.training.figures import loss_curves, save_figure
-from worldplan.training.logging import open_writer
-from worldplan.training.loop import MODEL_FILE, Trainer, model_device
+from worldplan.training.loop import model_device
 
 EVAL_FILE = "eval.json"
 FIGURE_FILE = "value_along_episodes.png"
@@ -216,28 +213,20 @@ def train_value(cfg: Config, data_dirs: list[Path], vae_path: Path, mdrnn_path: 
                 skip_bad: bool = False, progress: bool = True, log=print) -> dict:
     """Fit a value head to the frozen world model at (``vae_path``, ``mdrnn_path``) on the episodes
     of ``data_dirs``; ``out/model.pt`` is the MDRNN with its value head. Resumable."""
+    from worldplan.training.head import fit_head, frozen_states
+
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    check_and_write_run_config(out, cfg, ("value", "train_value"), growable=("train_value.epochs",),
-                               inputs={"vae": vae_path, "mdrnn": mdrnn_path})
-    vae, frozen = load_world_model(vae_path, mdrnn_path)
-    dataset = Dataset(data_dirs, skip_bad=skip_bad)
-    train_eps, test_eps = load_split(dataset, cfg.train_value.test_fraction, cfg.train_value.seed)
-    log(f"value: {len(train_eps)} training and {len(test_eps)} test episodes, gamma {cfg.value.gamma}, "
+    world = frozen_states(cfg, ("value", "train_value"), data_dirs, vae_path, mdrnn_path, out, skip_bad)
+    train, test = world.train, world.test
+    log(f"value: {len(train)} training and {len(test)} test episodes, gamma {cfg.value.gamma}, "
         f"lambda {cfg.value.lam}, world model {mdrnn_path}")
-    train, test = states_of(vae, frozen, train_eps), states_of(vae, frozen, test_eps)
     torch.manual_seed(cfg.train_value.seed)
-    model = frozen.with_value_head(cfg.value.hidden)
-    for part in (model.lstm, model.head):
-        part.requires_grad_(False)
+    model = world.mdrnn.with_value_head(cfg.value.hidden)
     train_returns, train_complete = monte_carlo_returns(train, cfg.value.gamma)
     baseline = float(train_returns[train_complete].mean()) if train_complete.any() else 0.0
     task = ValueObjective(model, train, test, cfg.value, cfg.train_value.batch_size, baseline)
-    ident = data_id(dataset) + [str(Path(vae_path).resolve()), str(Path(mdrnn_path).resolve())]
-    with open_writer(out) as writer:
-        history = Trainer(model, task, cfg.train_value, out, cfg.to_dict(), writer=writer, progress=progress,
-                          log=log, data_id=ident, meta={"vae_sha256": sha256_file(vae_path)}).run()
-    best = load_model(out / MODEL_FILE, "mdrnn", n_z=vae.n_z)
+    best, history = fit_head(model, model.value_head, task, world, cfg, cfg.train_value, vae_path, mdrnn_path, out,
+                             progress, log)
     result = task.evaluate(best) | {"gamma": cfg.value.gamma, "lam": cfg.value.lam, "baseline_mean_return": baseline,
                                     "test_episodes": len(test), "test_steps": int(task.test_complete.sum()),
                                     "train_steps": len(task.index), "epochs": len(history)}
