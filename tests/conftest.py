@@ -4,6 +4,16 @@ import pytest
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
+
+def _cores() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+if os.environ.get("PYTEST_XDIST_WORKER"):  # a test process of several: its share of the cores, set before torch loads
+    _share = str(max(1, _cores() // int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))))
+    for _name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):  # oversubscribed OpenMP threads spin: a test ran 4x slower
+        os.environ.setdefault(_name, _share)
+
 from worldplan.config import load_config  # noqa: E402
 from worldplan.env import make_env  # noqa: E402
 from worldplan.files import release_run_directories  # noqa: E402
@@ -12,8 +22,7 @@ from worldplan.files import release_run_directories  # noqa: E402
 def pytest_xdist_auto_num_workers(config):
     """``-n auto``: a test process for each core this process may run on (not every core the
     machine has, as a container limited to a few would otherwise start dozens), at most 8."""
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-    return min(cores, 8)
+    return min(_cores(), 8)
 
 
 @pytest.fixture(autouse=True)

@@ -116,7 +116,7 @@ def test_experiments_are_recipes_not_shell_scripts():
     assert not SHELL_SCRIPTS, f"write these as recipes under benchmarks/recipes: {SHELL_SCRIPTS}"
 
 
-CONFIGS = sorted(p for p in BENCHMARKS.rglob("*.toml") if "recipes" not in p.parts and "results" not in p.parts)
+CONFIGS = sorted(p for p in BENCHMARKS.rglob("*.toml") if not {"recipes", "manifests", "results"} & set(p.parts))
 
 
 @pytest.mark.parametrize("path", CONFIGS, ids=lambda p: str(p.relative_to(BENCHMARKS)))

@@ -15,11 +15,11 @@ def test_presets_exist_and_resolve():
 
 
 @pytest.mark.parametrize("path", sorted(p for p in Path(__file__).parents[1].glob("benchmarks/**/*.toml")
-                                         if "recipes" not in p.parts), ids=lambda p: p.name)
+                                         if not {"recipes", "manifests"} & set(p.parts)), ids=lambda p: p.name)
 def test_every_benchmark_config_loads(path):
     """The configs of the benchmarks (the shipped models' training configs among them) name only
-    real keys with valid values (the recipes under benchmarks/recipes are not configs:
-    tests/test_recipe.py parses them)."""
+    real keys with valid values (the recipes under benchmarks/recipes and the manifests under
+    benchmarks/manifests are not configs: tests/test_recipe.py and test_headline_table.py read them)."""
     load_config(config_file=path)
 
 

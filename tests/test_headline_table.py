@@ -57,7 +57,7 @@ def test_a_record_names_its_model_by_hash_else_by_the_folder_of_its_vae(tmp_path
 
 
 def test_headline_builds_its_rows_from_the_committed_records(tmp_path, capsys):
-    assert main(["headline", "--manifest", str(ROOT / "benchmarks/headline_rows.toml"), "--runs", str(RESULTS),
+    assert main(["headline", "--manifest", str(ROOT / "benchmarks/manifests/headline.toml"), "--runs", str(RESULTS),
                  "--out", str(tmp_path), "--models", str(ROOT / "benchmarks/models")]) == 0
     out = capsys.readouterr().out
     rows = json.loads((tmp_path / "headline.json").read_text())
@@ -82,6 +82,6 @@ def test_headline_builds_its_rows_from_the_committed_records(tmp_path, capsys):
 ])
 def test_a_bad_manifest_is_one_line_naming_what_is_wrong(tmp_path, change, message):
     path = tmp_path / "rows.toml"
-    path.write_text(change((ROOT / "benchmarks/headline_rows.toml").read_text()))
+    path.write_text(change((ROOT / "benchmarks/manifests/headline.toml").read_text()))
     with pytest.raises(ConfigError, match=message):
         load_manifest(path)

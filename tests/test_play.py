@@ -72,7 +72,7 @@ class Scripted:
     def __init__(self, actions):
         self.actions, self.decision_ms, self.seconds = actions, [], {}
 
-    def reset(self):
+    def reset(self, rng=None):
         self.step = 0
 
     def act(self, frame):

@@ -1,6 +1,6 @@
 """The headline table and plots (thesis table 5.6) from benchmark runs or their committed records.
 
-``worldplan headline`` reads a manifest (``benchmarks/headline_rows.toml``: the rows in order, each a
+``worldplan headline`` reads a manifest (``benchmarks/manifests/headline.toml``: the rows in order, each a
 label and the runs that may hold it, the thesis's own rows, the sweeps to plot) and fills each row
 from the first of its runs that exists under ``--runs``: a ``worldplan benchmark`` output directory
 or a compact record ``<run>.json`` (:mod:`worldplan.evaluation.records`), labelled with the world
@@ -27,7 +27,7 @@ from worldplan.evaluation.records import RecordError, load_run, save_record, sum
 from worldplan.files import sha256_file
 from worldplan.training.figures import save_figure
 
-MANIFEST = Path("benchmarks/headline_rows.toml")
+MANIFEST = Path("benchmarks/manifests/headline.toml")
 KEPT_MODELS = Path("benchmarks/models")
 
 
