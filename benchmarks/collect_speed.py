@@ -53,20 +53,27 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=8)
     parser.add_argument("--steps", type=int, default=400)
     parser.add_argument("--executor", choices=("local", "ray"), default="local")
+    parser.add_argument("--rounds", type=int, default=2, help="runs per worker count, interleaved (1, 2, 2, 1, ...)")
+    parser.add_argument("--memory-episodes", type=int, default=10,
+                        help="N of the memory check: N and 4N short episodes")
     args = parser.parse_args()
+    if min(args.rounds, args.memory_episodes, args.episodes, args.steps) < 1:
+        parser.error("--rounds, --memory-episodes, --episodes and --steps must be at least 1")
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}; "
           f"executor {args.executor}")
     rates: dict[int, list[float]] = {1: [], 2: []}
-    for workers in (1, 2, 2, 1):  # interleaved, so drift in machine speed hits both alike
+    order = [(1, 2) if r % 2 == 0 else (2, 1) for r in range(args.rounds)]
+    for workers in (k for pair in order for k in pair):  # interleaved, so drift in machine speed hits both alike
         r = run(args.episodes, args.steps, workers, seed=100, executor=args.executor)
         rates[workers].append(r["steps"] / r["seconds"])
         print(f"K={workers}: {r['steps']} steps in {r['seconds']:.1f} s = {rates[workers][-1]:.0f} env steps/s "
               f"(start-up and writing included)")
     mean = {k: sum(v) / len(v) for k, v in rates.items()}
     print(f"mean env steps/s: K=1 {mean[1]:.0f}, K=2 {mean[2]:.0f}; speed-up K=2 / K=1: {mean[2] / mean[1]:.2f}x")
-    small, large = (run(n, 50, 2, seed=200, executor=args.executor) for n in (10, 40))
-    print(f"collector peak memory: {small['peak_rss_mib']:.0f} MiB for 10 episodes, "
-          f"{large['peak_rss_mib']:.0f} MiB for 40 episodes")
+    n = args.memory_episodes
+    small, large = (run(count, 50, 2, seed=200, executor=args.executor) for count in (n, 4 * n))
+    print(f"collector peak memory: {small['peak_rss_mib']:.0f} MiB for {n} episodes, "
+          f"{large['peak_rss_mib']:.0f} MiB for {4 * n} episodes")
 
 
 if __name__ == "__main__":

@@ -129,19 +129,22 @@ def main() -> None:
     parser.add_argument("--vae-variants", action="store_true",
                         help="the VAE training step per memory layout and precision, side by side")
     parser.add_argument("--rounds", type=int, default=3, help="--vae-variants: rounds of --steps steps per variant")
+    parser.add_argument("--batch", type=int, default=32, help="--vae-variants: frames per batch")
+    parser.add_argument("--tiny-only", action="store_true", help="only the tiny sizes (a check in seconds)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     if args.vae_variants:
-        vae_variants(args.rounds, args.steps, args.warmup)
+        vae_variants(args.rounds, args.steps, args.warmup, args.batch)
         return
     torch.manual_seed(0)
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, "
           f"{torch.get_num_threads()} threads")
-    for label, n_z, batch in (("thesis (N_z 64)", 64, 32), ("tiny (N_z 32)", 32, 16)):
+    for label, n_z, batch in (("thesis (N_z 64)", 64, 32), ("tiny (N_z 32)", 32, 16))[1 if args.tiny_only else 0:]:
         print(f"VAE   {label:<38} batch {batch:>3}: {vae_rate(n_z, batch, args.steps, args.warmup):8.0f} images/s")
-    for label, n_z, hidden, seq_len, batch in (("thesis (N_z 64, 512 units, seq 500)", 64, 512, 500, 16),
-                                               ("thesis F (N_z 32, 256 units, seq 64)", 32, 256, 64, 16),
-                                               ("tiny (N_z 32, 32 units, seq 16)", 32, 32, 16, 4)):
+    sizes = (("thesis (N_z 64, 512 units, seq 500)", 64, 512, 500, 16),
+             ("thesis F (N_z 32, 256 units, seq 64)", 32, 256, 64, 16),
+             ("tiny (N_z 32, 32 units, seq 16)", 32, 32, 16, 4))
+    for label, n_z, hidden, seq_len, batch in sizes[2 if args.tiny_only else 0:]:
         rate = mdrnn_rate(n_z, hidden, seq_len, batch, args.steps, args.warmup)
         print(f"MDRNN {label:<38} batch {batch:>3}: {rate:8.0f} frames/s")
 

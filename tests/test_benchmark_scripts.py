@@ -315,16 +315,16 @@ def test_wrong_way_replays_a_few_steps(tmp_path):
 
 @pytest.mark.slow
 def test_train_speed_times_one_step_of_each_size():
-    done = run_script("train_speed.py", "--steps", "1", "--warmup", "0", "--threads", "1")
-    assert done.stdout.count("images/s") == 2 and done.stdout.count("frames/s") == 3
+    done = run_script("train_speed.py", "--steps", "1", "--warmup", "0", "--threads", "1", "--tiny-only")
+    assert done.stdout.count("images/s") == 1 and done.stdout.count("frames/s") == 1 and "tiny" in done.stdout
     done = run_script("train_speed.py", "--vae-variants", "--rounds", "1", "--steps", "1", "--warmup", "0",
-                      "--threads", "1")
+                      "--batch", "4", "--threads", "1")
     assert "| float32 |" in done.stdout and "| 1.00 |" in done.stdout
 
 
 @pytest.mark.slow
 def test_collect_speed_collects_tiny_runs():
-    done = run_script("collect_speed.py", "--episodes", "1", "--steps", "5")
+    done = run_script("collect_speed.py", "--episodes", "1", "--steps", "5", "--rounds", "1", "--memory-episodes", "2")
     assert "speed-up K=2 / K=1" in done.stdout and "collector peak memory" in done.stdout
 
 

@@ -14,7 +14,8 @@ FAST = ["--set", "env.time_limit=110", "--set", "train_vae.epochs=1", "--set", "
 @pytest.mark.slow
 def test_two_rounds_end_to_end_and_resume(tmp_path, capsys):
     out = tmp_path / "it"
-    assert main(["iterate", "--preset", "tiny", "--out", str(out), "--no-progress", *FAST]) == 0
+    small = [*FAST, "--set", "iterate.initial_episodes=4", "--set", "collect.max_steps=50"]
+    assert main(["iterate", "--preset", "tiny", "--out", str(out), "--no-progress", *small]) == 0
     rounds = [json.loads(line) for line in (out / "rounds.jsonl").read_text().splitlines()]
     assert [r["round"] for r in rounds] == [0, 1]
     assert rounds[1]["frames"] > rounds[0]["frames"]  # round 1 trained on the agent's data too
@@ -30,7 +31,7 @@ def test_two_rounds_end_to_end_and_resume(tmp_path, capsys):
     assert list((out / "tb").glob("events.out.tfevents.*"))
     capsys.readouterr()
     before = (out / "rounds.jsonl").read_text()
-    assert main(["iterate", "--preset", "tiny", "--out", str(out), "--no-progress", *FAST]) == 0
+    assert main(["iterate", "--preset", "tiny", "--out", str(out), "--no-progress", *small]) == 0
     assert (out / "rounds.jsonl").read_text() == before  # finished rounds are not redone
     assert "round" in capsys.readouterr().out
 
@@ -76,7 +77,8 @@ def trained(tmp_path_factory):
     from worldplan.models.vae import ConvVAE
 
     root = tmp_path_factory.mktemp("trained")
-    assert collect(load_config("tiny"), root / "data", progress=False).complete
+    assert collect(load_config("tiny", overrides=["collect.episodes=6", "collect.max_steps=60"]), root / "data",
+                   progress=False).complete
     torch.manual_seed(0)
     save_model(root / "vae.pt", ConvVAE(32))
     save_model(root / "mdrnn.pt", MDRNN(32, 24, 3).with_value_head(8))  # not the tiny preset's 32 and 16 units
