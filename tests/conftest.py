@@ -4,13 +4,10 @@ import pytest
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
-
-def _cores() -> int:
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-
+from worldplan.executors import usable_cores  # noqa: E402 (does not load torch)
 
 if os.environ.get("PYTEST_XDIST_WORKER"):  # a test process of several: its share of the cores, set before torch loads
-    _share = str(max(1, _cores() // int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))))
+    _share = str(max(1, usable_cores() // int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))))
     for _name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):  # oversubscribed OpenMP threads spin: a test ran 4x slower
         os.environ.setdefault(_name, _share)
 
@@ -22,7 +19,7 @@ from worldplan.files import release_run_directories  # noqa: E402
 def pytest_xdist_auto_num_workers(config):
     """``-n auto``: a test process for each core this process may run on (not every core the
     machine has, as a container limited to a few would otherwise start dozens), at most 8."""
-    return min(_cores(), 8)
+    return min(usable_cores(), 8)
 
 
 @pytest.fixture(autouse=True)

@@ -325,12 +325,18 @@ class RayPool:
 # ---------------------------------------------------------------------------------------------- choice
 
 
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity where the OS tells it, as in a container
+    given a few of a machine's cores), else the machine's."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
 def check_local_workers(cfg: ExecutorConfig, workers: int, key: str, cores: int | None = None) -> None:
     """Refuse more local workers (times ``executor.threads``) than this machine has cores, before any
     start: each holds the game and the models (about 0.4 GB) and beyond the cores each only runs
     slower. Two workers are always allowed (the default, on any machine); a Ray cluster has its own
     cores. Raises ConfigError naming ``key``."""
-    cores = cores or os.cpu_count() or 1
+    cores = cores or usable_cores()
     if cfg.name == "local" and workers * cfg.threads > max(2, cores):
         raise ConfigError(f"{key} = {workers} with executor.threads = {cfg.threads} asks for {workers * cfg.threads} "
                           f"cores and about {0.4 * workers:.1f} GB; this machine has {cores} cores: use {key} <= "

@@ -48,7 +48,8 @@ class PolicyAgent:
         self.seconds: dict[str, float] = {}
 
     def reset(self, rng: np.random.Generator | None = None) -> None:
-        self.policy.reset(np.random.default_rng(self.seed) if rng is None else rng)
+        """A new episode, from a generator of its own seed (``rng`` unused, as for a planning agent)."""
+        self.policy.reset(np.random.default_rng(self.seed))
         self.decision_ms = []
 
     def act(self, frame: np.ndarray) -> np.ndarray:
