@@ -29,8 +29,8 @@ from worldplan.config import load_config
 from worldplan.data.collector import collect
 cfg = load_config(overrides=sys.argv[2:])
 if cfg.executor.name == "ray":
-    import ray
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    from worldplan.executors import init_ray
+    init_ray(num_cpus=2)
 report = collect(cfg, Path(sys.argv[1]), progress=False)
 assert report.complete, report.failures
 print(json.dumps({"steps": report.steps, "seconds": report.seconds,

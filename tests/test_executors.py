@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from worldplan.config import ExecutorConfig
-from worldplan.executors import Task, worker_pool
+from worldplan.executors import Task, init_ray, worker_pool
 
 _setup_dir: Path | None = None
 
@@ -32,6 +32,10 @@ def flaky(x: int, marker: str) -> int:
         path.write_text("tried")
         raise RuntimeError(f"first attempt at {x}")
     return x
+
+
+def niceness(x: int) -> int:
+    return os.nice(0)
 
 
 def always_raises(x: int) -> int:
@@ -103,7 +107,7 @@ def ray_cluster():
     ray = pytest.importorskip("ray")
     # The helpers above travel by value: Ray's workers do not import the tests package.
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    init_ray(num_cpus=2)
     yield ExecutorConfig(name="ray", retries=1)
     ray.shutdown()
 
@@ -122,6 +126,9 @@ def test_ray_sets_actors_up_once_retries_failures_and_reports_what_is_missing(ra
         assert [o.result[0] for o in outcomes] == [i * i for i in range(6)]
         setups = {int(p.name.split("-")[1]) for p in tmp_path.glob("setup-*")}
         assert {o.result[1] for o in outcomes} <= setups and len(setups) <= 2
+
+        # at the caller's priority, not Ray's nice 15, which starved them beside any other busy process
+        assert [o.result for o in run_on_pool(niceness, [(0,), (1,)])] == [os.nice(0)] * 2
 
         [outcome] = run_on_pool(flaky, [(3, str(tmp_path / "marker"))])
         assert outcome.ok and outcome.result == 3 and outcome.attempts == 2

@@ -244,6 +244,18 @@ def _ray():
     return ray
 
 
+def init_ray(address: str = "", **options) -> None:
+    """Join the Ray cluster at ``address`` (or ``RAY_ADDRESS``), else start a local one whose workers
+    run at the ordinary priority: Ray starts them at nice 15, and beside any other busy process (a
+    training run, a second test process) they starved, a 3-episode tiny collection on 2 busy cores
+    taking 96 s against 6 s at nice 0. ``options`` go to ``ray.init`` (e.g. ``num_cpus``)."""
+    ray = _ray()
+    if address or os.environ.get("RAY_ADDRESS"):
+        ray.init(address=address or None, include_dashboard=False, log_to_driver=False, **options)
+    else:
+        ray.init(include_dashboard=False, log_to_driver=False, _system_config={"worker_niceness": 0}, **options)
+
+
 class _Actor:
     """A Ray worker: runs the setup once, then tasks one at a time."""
 
@@ -263,7 +275,7 @@ class RayPool:
                  address: str, log: Log):
         ray = self.ray = _ray()
         if not ray.is_initialized():
-            ray.init(address=address or None, include_dashboard=False, log_to_driver=False)
+            init_ray(address)
         self.workers, self.retries, self.threads, self.log = workers, retries, threads, log
         self._actor_class = ray.remote(num_cpus=1, max_restarts=0, max_task_retries=0)(_Actor)
         self._setup = (setup, ray.put(setup_args))  # sent to the object store once, fetched once per actor
