@@ -70,6 +70,11 @@ def test_headline_builds_its_rows_from_the_committed_records(tmp_path, capsys):
     assert table in out + "\n" and "World Models (learned controller, real rewards)" in table
     assert f"road8-round1 (shipped): {SHIPPED_ROW} | 772 +- 153 | 100 |" in table
     assert (tmp_path / "headline.png").stat().st_size > 0 and (tmp_path / "horizon.png").stat().st_size > 0
+    points = {(p["label"], p["tracks"]): p for p in json.loads((tmp_path / "frames.json").read_text())}
+    shipped = points["road8-round1", "benchmark"]  # the frames curve's points: the same records
+    assert (shipped["trials"], round(shipped["mean"])) == (100, 772) and shipped["se"] == pytest.approx(153 / 99 ** 0.5,
+                                                                                                          abs=0.1)
+    assert points["model2", "selection"]["trials"] == 20 and (tmp_path / "frames.png").stat().st_size > 0
 
 
 @pytest.mark.parametrize("change, message", [
@@ -79,6 +84,9 @@ def test_headline_builds_its_rows_from_the_committed_records(tmp_path, capsys):
      "'no such row' is not a row"),
     (lambda t: t + '\n[[row]]\nlabel = "MCTS, equal compute"\nruns = ["x"]\n', "two rows are labelled"),
     (lambda t: t.replace("runs = [", "runs = 3 #", 1), "runs must be a non-empty list"),
+    (lambda t: t.replace('data = "expert"', 'data = "mixed"', 1), "data must be one of 'expert', 'random'"),
+    (lambda t: t.replace("frames = 300822", "frames = 0", 1), "frames must be a positive whole number"),
+    (lambda t: t.replace('tracks = "benchmark"', "", 1), "'tracks' is missing"),
 ])
 def test_a_bad_manifest_is_one_line_naming_what_is_wrong(tmp_path, change, message):
     path = tmp_path / "rows.toml"

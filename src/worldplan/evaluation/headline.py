@@ -7,8 +7,10 @@ or a compact record ``<run>.json`` (:mod:`worldplan.evaluation.records`), labell
 model it drove (:func:`model_of`). It prints a Markdown table (mean +- std over the trials each run
 holds, median, min, max, how many scored below 0 and at least 900, median ms per decision; with an
 earlier model's runs, its mean and trials in a last column) beside the thesis's numbers, and writes
-``headline.md``, ``headline.json``, ``headline.png`` (scores per row) and ``horizon.png`` (the
-sweeps). Rows whose runs do not exist are left out, so it can be rerun while benchmarks are going.
+``headline.md``, ``headline.json``, ``headline.png`` (scores per row), ``horizon.png`` (the
+sweeps) and ``frames.png`` with ``frames.json`` (the manifest's points: score against the real frames each model learned
+from, expert data against random data only, on the benchmark and on the selection tracks). Rows
+and points whose runs do not exist are left out, so it can be rerun while benchmarks are going.
 """
 
 from __future__ import annotations
@@ -20,10 +22,11 @@ from functools import cache
 from pathlib import Path
 
 from matplotlib.figure import Figure
+from matplotlib.ticker import NullFormatter
 
 from worldplan import pretrained
 from worldplan.config import ConfigError, read_config_text
-from worldplan.evaluation.records import RecordError, load_run, save_record, summarise
+from worldplan.evaluation.records import RecordError, load_run, save_record, spread, summarise
 from worldplan.files import sha256_file
 from worldplan.training.figures import save_figure
 
@@ -52,11 +55,25 @@ class Sweep:
     rows: tuple[str, ...]  # the row label of each point
 
 
+DATA = {"expert": "expert data (a driver that reads the simulator)", "random": "random data only"}
+TRACKS = {"benchmark": "the benchmark's random tracks", "selection": "the 20 selection tracks (8000-8019)"}
+
+
+@dataclass(frozen=True)
+class Point:
+    label: str  # the model
+    data: str  # a key of DATA: what the model (and every model it was fine-tuned from) learned from
+    frames: int  # the real frames behind it: its own data and that of every model it was fine-tuned from
+    tracks: str  # a key of TRACKS: the panel it goes in
+    runs: tuple[str, ...]  # as Row.runs
+
+
 @dataclass(frozen=True)
 class Manifest:
     rows: tuple[Row, ...]
     thesis: tuple[ThesisRow, ...]
     sweeps: tuple[Sweep, ...]
+    points: tuple[Point, ...] = ()
 
 
 def _check_keys(table: dict, allowed: set[str], needed: set[str], where: str) -> None:
@@ -73,14 +90,12 @@ def load_manifest(path: Path = MANIFEST) -> Manifest:
         data = tomllib.loads(read_config_text(Path(path)))
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{path} is not valid TOML: {err}") from None
-    _check_keys(data, {"row", "thesis", "sweep"}, {"row"}, str(path))
+    _check_keys(data, {"row", "thesis", "sweep", "point"}, {"row"}, str(path))
     rows = []
     for i, table in enumerate(data["row"]):
         where = f"{path} row {i + 1}"
         _check_keys(table, {"label", "runs", "value"}, {"label", "runs"}, where)
-        paths = table["runs"]
-        if not isinstance(paths, list) or not paths or not all(isinstance(r, str) for r in paths):
-            raise ConfigError(f"{where}: runs must be a non-empty list of paths")
+        _check_runs(table["runs"], where)
         if "value" in table and not isinstance(table["value"], bool):
             raise ConfigError(f"{where}: value must be true or false")
         rows.append(Row(str(table["label"]), tuple(table["runs"]), table.get("value")))
@@ -102,7 +117,24 @@ def load_manifest(path: Path = MANIFEST) -> Manifest:
         if unknown:
             raise ConfigError(f"{where}: {unknown[0]!r} is not a row")
         sweeps.append(Sweep(str(table["legend"]), tuple(float(x) for x in table["x"]), tuple(table["rows"])))
-    return Manifest(tuple(rows), tuple(thesis), tuple(sweeps))
+    points = []
+    for i, table in enumerate(data.get("point", [])):
+        where = f"{path} point {i + 1}"
+        _check_keys(table, {"label", "data", "frames", "tracks", "runs"}, {"label", "data", "frames", "tracks", "runs"},
+                    where)
+        for key, known in (("data", DATA), ("tracks", TRACKS)):
+            if table[key] not in known:
+                raise ConfigError(f"{where}: {key} must be one of {', '.join(map(repr, known))}, not {table[key]!r}")
+        if not isinstance(table["frames"], int) or table["frames"] <= 0:
+            raise ConfigError(f"{where}: frames must be a positive whole number, not {table['frames']!r}")
+        _check_runs(table["runs"], where)
+        points.append(Point(str(table["label"]), table["data"], table["frames"], table["tracks"], tuple(table["runs"])))
+    return Manifest(tuple(rows), tuple(thesis), tuple(sweeps), tuple(points))
+
+
+def _check_runs(paths, where: str) -> None:
+    if not isinstance(paths, list) or not paths or not all(isinstance(r, str) for r in paths):
+        raise ConfigError(f"{where}: runs must be a non-empty list of paths")
 
 
 def model_of(run: dict, shipped: Path = pretrained.FOLDER, models: Path = KEPT_MODELS) -> str:
@@ -152,7 +184,7 @@ def plans_with_value(run: dict) -> bool:
     return float(run["config"].get("planner", {}).get("value_weight", 0.0)) > 0
 
 
-def find(runs: Path, row: Row) -> tuple[str, dict] | None:
+def find(runs: Path, row: Row | Point) -> tuple[str, dict] | None:
     """(path, run) of the first of a row's runs that exists under ``runs`` (directory or compact
     record) and plans with the value (or without) as the row asks."""
     for path in row.runs:  # under runs/ as the recipes lay them out, or a headline recipe's OUT directory
@@ -163,7 +195,7 @@ def find(runs: Path, row: Row) -> tuple[str, dict] | None:
                     run = load_run(candidate, name=name)
                 except RecordError:
                     continue
-                if row.value is not None and plans_with_value(run) != row.value:
+                if getattr(row, "value", None) is not None and plans_with_value(run) != row.value:
                     continue  # e.g. a headline run from before the value was shipped
                 return path, run
     return None
@@ -258,6 +290,48 @@ def sweeps_figure(manifest: Manifest, found: dict[str, dict], path: Path,
     return save_figure(fig, path, dpi=110)
 
 
+def collect_points(manifest: Manifest, runs: Path) -> list[dict]:
+    """The manifest's points whose runs exist under ``runs``: each its fields, its run and the
+    mean, standard error and count of its tracks' scores."""
+    found = []
+    for point in manifest.points:
+        hit = find(runs, point)
+        if hit is not None:
+            path, run = hit
+            scores = spread([t["score"] for t in run["trials"]])
+            found.append({"label": point.label, "data": point.data, "frames": point.frames, "tracks": point.tracks,
+                          "run": path, "mean": scores["mean"], "se": scores["se"], "trials": len(run["trials"])})
+    return found
+
+
+def frames_figure(points: list[dict], path: Path) -> Path:
+    """Score (mean +- standard error) against the real frames behind each model (log scale): one
+    panel per kind of tracks that ``points`` (at least one) use, expert data and random data only apart."""
+    panels = [kind for kind in TRACKS if any(p["tracks"] == kind for p in points)]
+    fig = Figure(figsize=(5.2 * len(panels), 3.8))
+    style = {"expert": ("tab:blue", "o"), "random": ("tab:orange", "s")}
+    for k, kind in enumerate(panels):
+        ax = fig.add_subplot(1, len(panels), k + 1)
+        for data, (colour, marker) in style.items():
+            mine = [p for p in points if p["tracks"] == kind and p["data"] == data]
+            if mine:
+                ax.errorbar([p["frames"] for p in mine], [p["mean"] for p in mine], yerr=[p["se"] for p in mine],
+                            fmt=marker, color=colour, capsize=3, label=DATA[data])
+            for p in mine:
+                ax.annotate(f"{p['label']} ({p['trials']})", (p["frames"], p["mean"]), fontsize=6,
+                            xytext=(4, 3), textcoords="offset points")
+        ax.set_xscale("log")
+        ax.xaxis.set_minor_formatter(NullFormatter())
+        ax.set_xlim(min(p["frames"] for p in points) / 3, max(p["frames"] for p in points) * 3)
+        ax.set_ylim(min(0.0, min(p["mean"] - p["se"] for p in points) - 50), 950)
+        ax.axhline(900, color="tab:green", linestyle="--", linewidth=1)
+        ax.set_title(TRACKS[kind], fontsize=9)
+        ax.set_xlabel("real frames the model learned from")
+        ax.set_ylabel("mean score (+- standard error; tracks in brackets)")
+        ax.legend(fontsize=7, loc="lower left")
+    return save_figure(fig, path, dpi=110)
+
+
 def headline(manifest: Manifest, runs: Path, out: Path, save: Path | None = None, previous: Path | None = None,
              previous_label: str = "previous model", models: Path = KEPT_MODELS) -> tuple[str, list[Path]]:
     """Fill the manifest's rows from ``runs`` (and ``previous``), write the table, its JSON and the
@@ -270,4 +344,8 @@ def headline(manifest: Manifest, runs: Path, out: Path, save: Path | None = None
     (out / "headline.json").write_text(json.dumps(found, indent=2))
     written = [out / "headline.md", out / "headline.json", scores_figure(manifest, found, out / "headline.png", label)]
     swept = sweeps_figure(manifest, found, out / "horizon.png", label)
+    points = collect_points(manifest, runs)
+    if points:
+        (out / "frames.json").write_text(json.dumps(points, indent=2))
+        written += [out / "frames.json", frames_figure(points, out / "frames.png")]
     return text, written + ([swept] if swept else [])
