@@ -22,6 +22,18 @@ def pytest_xdist_auto_num_workers(config):
     return min(usable_cores(), 8)
 
 
+# The files that take longest (seconds each, on 2 busy cores, 2026-12-24), run first so that the test
+# processes end together: each file stays in one process (--dist loadfile), and one of these drawn
+# last kept a process busy for minutes after the other had finished.
+HEAVY_FIRST = ("test_iterate.py", "test_training.py", "test_collector.py", "test_benchmark_scripts.py",
+               "test_env.py", "test_run_records.py", "test_executors.py", "test_tune.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(HEAVY_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: each file's tests in order
+
+
 @pytest.fixture(autouse=True)
 def _one_writer_per_test():
     """A library call holds its run directory until the command ends (the CLI releases them); a test
