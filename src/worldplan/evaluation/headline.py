@@ -184,10 +184,10 @@ def plans_with_value(run: dict) -> bool:
     return float(run["config"].get("planner", {}).get("value_weight", 0.0)) > 0
 
 
-def find(runs: Path, row: Row | Point) -> tuple[str, dict] | None:
-    """(path, run) of the first of a row's runs that exists under ``runs`` (directory or compact
-    record) and plans with the value (or without) as the row asks."""
-    for path in row.runs:  # under runs/ as the recipes lay them out, or a headline recipe's OUT directory
+def find(runs: Path, paths: tuple[str, ...], value: bool | None = None) -> tuple[str, dict] | None:
+    """(path, run) of the first of ``paths`` (a row's or a point's runs) that exists under ``runs``
+    (directory or compact record) and, where ``value`` is given, plans with the value (or without)."""
+    for path in paths:  # under runs/ as the recipes lay them out, or a headline recipe's OUT directory
         name = Path(path).name
         for candidate in (runs / path, runs / f"{path}.json", runs / name, runs / f"{name}.json"):
             if candidate.exists():
@@ -195,7 +195,7 @@ def find(runs: Path, row: Row | Point) -> tuple[str, dict] | None:
                     run = load_run(candidate, name=name)
                 except RecordError:
                     continue
-                if getattr(row, "value", None) is not None and plans_with_value(run) != row.value:
+                if value is not None and plans_with_value(run) != value:
                     continue  # e.g. a headline run from before the value was shipped
                 return path, run
     return None
@@ -208,7 +208,7 @@ def collect_rows(manifest: Manifest, runs: Path, previous: Path | None = None, s
     found = {}
     for where, key in [(runs, "")] + ([(previous, "previous/")] if previous else []):
         for row in manifest.rows:
-            hit = find(where, row)
+            hit = find(where, row.runs, row.value)
             if hit is None:
                 continue
             path, run = hit
@@ -295,7 +295,7 @@ def collect_points(manifest: Manifest, runs: Path) -> list[dict]:
     mean, standard error and count of its tracks' scores."""
     found = []
     for point in manifest.points:
-        hit = find(runs, point)
+        hit = find(runs, point.runs)
         if hit is not None:
             path, run = hit
             scores = spread([t["score"] for t in run["trials"]])
