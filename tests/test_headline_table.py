@@ -9,7 +9,7 @@ import pytest
 from worldplan.cli import main
 from worldplan.config import ConfigError
 from worldplan.evaluation import headline as headline_table
-from worldplan.evaluation.headline import load_manifest
+from worldplan.evaluation.headline import label_heights, load_manifest
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
@@ -75,6 +75,11 @@ def test_headline_builds_its_rows_from_the_committed_records(tmp_path, capsys):
     assert (shipped["trials"], round(shipped["mean"])) == (100, 772) and shipped["se"] == pytest.approx(153 / 99 ** 0.5,
                                                                                                           abs=0.1)
     assert points["model2", "selection"]["trials"] == 20 and (tmp_path / "frames.png").stat().st_size > 0
+
+
+def test_labels_of_points_at_nearly_the_same_score_are_written_apart():
+    assert label_heights([500.0, 800.0, 200.0], gap=40.0) == [500.0, 800.0, 200.0]  # far apart: where they are
+    assert label_heights([580.0, 590.0, 560.0], gap=40.0) == [550.0, 590.0, 510.0]  # the lower moved down
 
 
 @pytest.mark.parametrize("change, message", [

@@ -10,6 +10,7 @@ import torch
 
 from worldplan.cli import main
 from worldplan.config import EnvConfig, PlannerConfig
+from worldplan.data.rollout import Scripted, drive
 from worldplan.env import make_env
 from worldplan.evaluation.benchmark import TRIALS, DriveMeter, read_trials
 from worldplan.evaluation.episode import run_episode
@@ -66,26 +67,12 @@ def test_play_writes_video_map_and_result(checkpoints, tmp_path, capsys):
     assert result["torch_threads"] == threads + 1  # planned with a benchmark worker's threads
 
 
-class Scripted:
-    """A driver that plays a fixed list of actions (the agent interface of run_episode)."""
-
-    def __init__(self, actions):
-        self.actions, self.decision_ms, self.seconds = actions, [], {}
-
-    def reset(self, rng=None):
-        self.step = 0
-
-    def act(self, frame):
-        self.step += 1
-        return self.actions[self.step - 1]
-
-
 def test_the_benchmark_records_how_the_car_drove():
     env = make_env(EnvConfig())
     weave = [np.array([0.5 if t // 10 % 2 == 0 else -0.5, 0.3, 0.0], dtype=np.float32) for t in range(40)]
     actions = weave + [np.array([0.0, 0.0, 1.0], dtype=np.float32)] * 10 + [np.zeros(3, np.float32)] * 30
     meter = DriveMeter(env)
-    assert run_episode(env, Scripted(actions), seed=3, max_steps=80, on_step=meter).steps == 80
+    assert drive(env, Scripted(np.stack(actions)), seed=3, max_steps=80, on_action=meter).steps == 80
     drove = meter.stats()
     assert drove["mean_gas"] == pytest.approx(0.3 * 40 / 80) and drove["brake_pct"] == pytest.approx(100 * 10 / 80)
     assert drove["reversals_per_100"] == pytest.approx(100 * 3 / 80)  # +, -, +, -: three sign changes
@@ -106,7 +93,7 @@ def test_the_meter_sees_a_car_turned_against_the_track_and_counts_it_only_on_the
     u_turn = [np.array([0.0, 0.5, 0.0], np.float32)] * 10 + [np.array([1.0, 0.1, 0.0], np.float32)] * 60 \
         + [np.array([0.0, 0.0, 0.5], np.float32)] * 20
     meter = DriveMeter(env)
-    run_episode(env, Scripted(u_turn), seed=3, max_steps=len(u_turn), on_step=meter)
+    drive(env, Scripted(np.stack(u_turn)), seed=3, max_steps=len(u_turn), on_action=meter)
     backwards = np.abs(meter.angle) > np.pi / 2
     assert not backwards[:40].any() and backwards[-30:].all()  # turned round by full lock
     assert all(meter.grass[-30:])  # the turn is wider than the road: it ends on the grass

@@ -304,6 +304,16 @@ def collect_points(manifest: Manifest, runs: Path) -> list[dict]:
     return found
 
 
+def label_heights(heights: list[float], gap: float) -> list[float]:
+    """Where to write each point's label: at its own height, moved down just enough that no two
+    labels are closer than ``gap`` (labels of points at nearly the same score would overlap)."""
+    placed = [0.0] * len(heights)
+    lowest = float("inf")
+    for i in sorted(range(len(heights)), key=lambda i: -heights[i]):
+        lowest = placed[i] = min(heights[i], lowest - gap)
+    return placed
+
+
 def frames_figure(points: list[dict], path: Path) -> Path:
     """Score (mean +- standard error) against the real frames behind each model (log scale): one
     panel per kind of tracks that ``points`` (at least one) use, expert data and random data only apart."""
@@ -317,13 +327,16 @@ def frames_figure(points: list[dict], path: Path) -> Path:
             if mine:
                 ax.errorbar([p["frames"] for p in mine], [p["mean"] for p in mine], yerr=[p["se"] for p in mine],
                             fmt=marker, color=colour, capsize=3, label=DATA[data])
-            for p in mine:
-                ax.annotate(f"{p['label']} ({p['trials']})", (p["frames"], p["mean"]), fontsize=6,
-                            xytext=(4, 3), textcoords="offset points")
+        bottom = min(0.0, min(p["mean"] - p["se"] for p in points) - 50)
+        mine = [p for p in points if p["tracks"] == kind]
+        for p, y in zip(mine, label_heights([p["mean"] for p in mine], gap=0.045 * (950 - bottom)), strict=True):
+            ax.annotate(f"{p['label']} ({p['trials']})", (p["frames"], p["mean"]), xytext=(p["frames"] * 1.06, y),
+                        textcoords="data", fontsize=6, va="center",
+                        arrowprops=dict(arrowstyle="-", linewidth=0.4, color="grey") if y != p["mean"] else None)
         ax.set_xscale("log")
         ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_xlim(min(p["frames"] for p in points) / 3, max(p["frames"] for p in points) * 3)
-        ax.set_ylim(min(0.0, min(p["mean"] - p["se"] for p in points) - 50), 950)
+        ax.set_ylim(bottom, 950)
         ax.axhline(900, color="tab:green", linestyle="--", linewidth=1)
         ax.set_title(TRACKS[kind], fontsize=9)
         ax.set_xlabel("real frames the model learned from")
