@@ -6,7 +6,8 @@
 One process, one thread: the two renderers take turns (round by round, so drift in the machine's
 speed hits both alike) on the same tracks with the same Brownian actions, and every frame of the
 fast one is checked equal to the stock one's. Prints the steps per second of each (the zoom
-frames of ``reset`` not counted) and their ratio.
+frames of ``reset`` not counted) and their ratio, then the milliseconds of a fast ``reset`` (its 50
+zoom frames stepped, only the last drawn) against the same reset drawing every zoom frame.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import torch  # noqa: E402
 
 from worldplan.config import BrownianConfig, load_config  # noqa: E402
 from worldplan.env import make_env  # noqa: E402
+from worldplan.env.car_racing import NO_OP  # noqa: E402
 from worldplan.planning.precision import cpu_summary  # noqa: E402
 from worldplan.policies.brownian import BrownianPolicy  # noqa: E402
 
@@ -38,6 +40,22 @@ def drive(env, seed: int, steps: int) -> tuple[np.ndarray, float]:
         env.step(policy.act(frames[-1]))
         frames.append(env.raw_frame.copy())
     return np.stack(frames), time.perf_counter() - started
+
+
+def reset_ms(env, seeds: range) -> tuple[float, float]:
+    """Milliseconds of ``env.reset`` per track, and of the same reset with every zoom frame drawn."""
+    game = env.env.unwrapped
+    undrawn = drawn = 0.0
+    for seed in seeds:
+        started = time.perf_counter()
+        env.reset(seed=seed)
+        undrawn += time.perf_counter() - started
+        started = time.perf_counter()
+        game.reset(seed=seed)
+        for _ in range(env.cfg.zoom_frames):
+            game.step(NO_OP)
+        drawn += time.perf_counter() - started
+    return 1000 * undrawn / len(seeds), 1000 * drawn / len(seeds)
 
 
 def main() -> None:
@@ -70,6 +88,9 @@ def main() -> None:
     rate = {r: steps / s for r, s in seconds.items()}
     print(f"{steps} steps each, every frame equal: stock {rate['stock']:.0f} steps/s, fast {rate['fast']:.0f} "
           f"steps/s, x{rate['fast'] / rate['stock']:.2f}")
+    undrawn, drawn = reset_ms(envs["fast"], range(100, 100 + 2 * args.tracks))
+    print(f"reset (fast renderer): {undrawn:.0f} ms with the zoom frames undrawn, {drawn:.0f} ms drawing each one, "
+          f"x{drawn / undrawn:.2f}")
 
 
 if __name__ == "__main__":

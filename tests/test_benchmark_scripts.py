@@ -287,7 +287,7 @@ def test_expert_score_scores_one_short_track():
 
 def test_render_speed_checks_the_fast_frames_on_a_few_steps():
     done = run_script("render_speed.py", "--rounds", "1", "--tracks", "1", "--steps", "5")
-    assert "5 steps each, every frame equal" in done.stdout
+    assert "5 steps each, every frame equal" in done.stdout and "ms with the zoom frames undrawn" in done.stdout
 
 
 def test_reward_probe_imagines_the_fixed_plans():

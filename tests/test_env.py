@@ -56,6 +56,21 @@ def test_zoom_frames_run_inside_reset_and_count_towards_score_and_time_limit():
     assert trunc and steps == 10  # 60-frame limit includes the 50 zoom frames
 
 
+@pytest.mark.parametrize("renderer", ["fast", "stock"])
+def test_the_zoom_frames_left_undrawn_leave_the_settled_frame_and_the_game_as_drawing_them_does(renderer):
+    from worldplan.env.car_racing import NO_OP, StartableCarRacing
+
+    env = make_env(EnvConfig(zoom_frames=50, renderer=renderer))
+    frame, _ = env.reset(seed=4, options={"start": "random"})
+    game = StartableCarRacing(renderer=renderer)  # every zoom frame drawn, as the game itself does
+    game.reset(seed=4, options={"start": "random"})
+    drawn = [game.step(NO_OP)[0] for _ in range(50)]
+    assert all(f is not None for f in drawn) and np.array_equal(env.raw_frame, drawn[-1])
+    for _ in range(5):
+        assert np.array_equal(env.env.step(np.array([0.3, 0.5, 0.0]))[0], game.step(np.array([0.3, 0.5, 0.0]))[0])
+    assert frame.shape == (64, 64, 3) and env.env.unwrapped.draw_frames
+
+
 def test_settled_frame_differs_from_unsettled():
     zoomed = make_env(EnvConfig(zoom_frames=0))
     settled = make_env(EnvConfig(zoom_frames=50))

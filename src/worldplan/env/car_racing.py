@@ -80,6 +80,12 @@ class StartableCarRacing(CarRacing):
         if renderer not in ("stock", "fast"):
             raise ValueError(f"renderer must be 'stock' or 'fast', got {renderer!r}")
         self._road_renderer = RoadRenderer() if renderer == "fast" else None
+        self.draw_frames = True  # False: steps return no frame (the zoom frames nobody sees)
+
+    def _render(self, mode: str):
+        if mode == "state_pixels" and not self.draw_frames:  # drawing changes nothing in the game
+            return None
+        return super()._render(mode)
 
     def _render_road(self, zoom, translation, angle):
         if self._road_renderer is None:
@@ -167,12 +173,18 @@ class CarRacingEnv(gym.Wrapper):
         self.frames = 0
 
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
-        raw, _ = self.env.reset(seed=seed, options=options)
-        self.score, self.frames = 0.0, 0
-        for _ in range(self.cfg.zoom_frames):
-            raw, reward, _, _, _ = self.env.step(NO_OP)
-            self.score += float(reward)
-            self.frames += 1
+        game, zoom = self.env.unwrapped, self.cfg.zoom_frames
+        game.draw_frames = zoom == 0  # only the last zoom frame is seen: the others are not drawn
+        try:
+            raw, _ = self.env.reset(seed=seed, options=options)
+            self.score, self.frames = 0.0, 0
+            for i in range(zoom):
+                game.draw_frames = i == zoom - 1
+                raw, reward, _, _, _ = self.env.step(NO_OP)
+                self.score += float(reward)
+                self.frames += 1
+        finally:
+            game.draw_frames = True
         self.raw_frame = raw
         info = {"start_tile": self.env.unwrapped.start_tile, "zoom_reward": self.score}
         return resize_frame(raw, self.cfg.frame_size), info
