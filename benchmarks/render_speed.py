@@ -53,8 +53,10 @@ def reset_ms(env, seeds: range) -> tuple[float, float]:
         started = time.perf_counter()
         game.reset(seed=seed)
         for _ in range(env.cfg.zoom_frames):
-            game.step(NO_OP)
+            last = game.step(NO_OP)[0]
         drawn += time.perf_counter() - started
+        if not np.array_equal(env.raw_frame, last):
+            raise SystemExit(f"track {seed}: the reset's settled frame differs from the game's with every frame drawn")
     return 1000 * undrawn / len(seeds), 1000 * drawn / len(seeds)
 
 

@@ -2,8 +2,9 @@
 
 Two pieces:
 
-* :class:`StartableCarRacing` is gymnasium's ``CarRacing`` with one addition: the episode may
-  begin on any road tile. After the parent builds a track, the track and its tiles are rotated
+* :class:`StartableCarRacing` is gymnasium's ``CarRacing`` with two additions: the episode may
+  begin on any road tile, and with ``draw_frames`` False its steps return no frame (None) instead
+  of drawing one. After the parent builds a track, the track and its tiles are rotated
   so that the chosen tile becomes tile 0, and the car is created there by the parent's own
   ``reset``. Tile indices, the lap-completion rule (touch tile 0 after 95% of the tiles) and the
   +1000/N reward therefore work exactly as in an episode that starts at the game's own start.
@@ -15,9 +16,10 @@ Two pieces:
 The zoom frames. For its first second (50 frames) the game's camera zooms in from far away, so
 those frames look unlike every later frame. We run them inside ``reset()`` with the no-op action
 (the car stands still while the camera settles), so that an agent, a policy and a dataset only
-ever see settled frames. The game still charges -0.1 per zoom frame, and those frames count
-towards its 1000-frame limit: ``score`` and the time limit include them, so a score here is the
-game's own score for the whole episode.
+ever see settled frames; only the last of them is drawn (drawing changes nothing in the game).
+The game still charges -0.1 per zoom frame, and those frames count towards its 1000-frame limit:
+``score`` and the time limit include them, so a score here is the game's own score for the whole
+episode.
 """
 
 from __future__ import annotations

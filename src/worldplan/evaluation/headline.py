@@ -328,10 +328,12 @@ def frames_figure(points: list[dict], path: Path) -> Path:
                 ax.errorbar([p["frames"] for p in mine], [p["mean"] for p in mine], yerr=[p["se"] for p in mine],
                             fmt=marker, color=colour, capsize=3, label=DATA[data])
         bottom = min(0.0, min(p["mean"] - p["se"] for p in points) - 50)
-        mine = [p for p in points if p["tracks"] == kind]
-        for p, y in zip(mine, label_heights([p["mean"] for p in mine], gap=0.045 * (950 - bottom)), strict=True):
-            ax.annotate(f"{p['label']} ({p['trials']})", (p["frames"], p["mean"]), xytext=(p["frames"] * 1.06, y),
-                        textcoords="data", fontsize=6, va="center",
+        mine, gap = [p for p in points if p["tracks"] == kind], 0.045 * (950 - bottom)
+        heights = label_heights([p["mean"] for p in mine], gap)
+        for p, y in zip(mine, heights, strict=True):
+            beside = max(q["frames"] for q, h in zip(mine, heights, strict=True) if abs(h - y) < 2 * gap)
+            ax.annotate(f"{p['label']} ({p['trials']})", (p["frames"], p["mean"]), xytext=(beside * 1.1, y),
+                        textcoords="data", fontsize=6, va="center",  # right of the points whose labels are near
                         arrowprops=dict(arrowstyle="-", linewidth=0.4, color="grey") if y != p["mean"] else None)
         ax.set_xscale("log")
         ax.xaxis.set_minor_formatter(NullFormatter())
