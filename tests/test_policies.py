@@ -41,6 +41,20 @@ def test_exclusive_gas_brake_never_presses_both():
     assert ((both[:, 1] > 0) & (both[:, 2] > 0)).any()
 
 
+def test_a_pedal_bias_reads_the_same_walk_higher_and_stays_exclusive():
+    def drive(bias):
+        policy = BrownianPolicy(BrownianConfig(dt=0.1, exclusive_gas_brake=True, pedal_bias=bias))
+        policy.reset(np.random.default_rng(3))
+        return np.array([policy.act(FRAME) for _ in range(3000)])
+
+    plain, biased = drive(0.0), drive(0.4)
+    assert np.array_equal(plain[:, 0], biased[:, 0])  # the same walk: steering untouched
+    pedal = plain[:, 1] - plain[:, 2]
+    assert np.allclose(biased[:, 1] - biased[:, 2], np.clip(pedal + 0.4, -1, 1), atol=1e-6)
+    assert biased[:, 1].mean() > plain[:, 1].mean() + 0.1 and biased[:, 2].mean() < plain[:, 2].mean()
+    assert not ((biased[:, 1] > 0) & (biased[:, 2] > 0)).any() and biased.max() <= 1.0
+
+
 def test_same_rng_same_actions():
     policy = BrownianPolicy(BrownianConfig())
     assert np.array_equal(_actions(policy, 100, seed=3), _actions(policy, 100, seed=3))

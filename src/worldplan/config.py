@@ -74,6 +74,9 @@ class BrownianConfig:
                       low=1e-6, high=10.0)
     exclusive_gas_brake: bool = param(False, "one component in [-1, 1] drives gas (>0) or brake (<0), "
                                              "never both")
+    pedal_bias: float = param(0.0, "with exclusive_gas_brake: added to that component before it is split "
+                                   "into gas and brake (> 0: more gas, less brake; the walk itself is unchanged)",
+                              low=-1.0, high=1.0)
 
 
 @dataclass

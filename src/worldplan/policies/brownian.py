@@ -12,7 +12,8 @@ class BrownianPolicy:
     """Each action component follows a clipped Brownian motion, so consecutive actions are close.
 
     With ``exclusive_gas_brake`` the walk runs over ``(steer, pedal)`` with ``pedal`` in [-1, 1];
-    ``pedal > 0`` is gas, ``pedal < 0`` is brake, so gas and brake are never pressed together.
+    ``pedal > 0`` is gas, ``pedal < 0`` is brake, so gas and brake are never pressed together;
+    ``pedal_bias`` shifts the pedal before that split (the walk is the same, only read higher).
     """
 
     name = "brownian"
@@ -38,5 +39,6 @@ class BrownianPolicy:
         self._state = np.clip(self._state + step, low, high)
         if self.cfg.exclusive_gas_brake:
             steer, pedal = self._state
+            pedal = min(max(pedal + self.cfg.pedal_bias, -1.0), 1.0)
             return np.array([steer, max(pedal, 0.0), max(-pedal, 0.0)], dtype=np.float32)
         return self._state.astype(np.float32)
