@@ -14,7 +14,8 @@ def test_collect_then_inspect(tmp_path, capsys):
     assert "3 episodes written now" in text and "90 steps" in text
     assert load_config(config_file=out / "config.toml").collect.episodes == 3
     assert main(["inspect", str(out)]) == 0
-    assert "3 episodes, 90 steps" in capsys.readouterr().out
+    shown = capsys.readouterr().out
+    assert "3 episodes, 90 steps" in shown and "tiles an episode" in shown and " nan" not in shown
     # damage one file: inspect names it, --skip-bad reports the rest
     victim = sorted(out.glob("ep_*.npz"))[1]
     victim.write_bytes(victim.read_bytes()[:200])

@@ -117,19 +117,22 @@ class Dataset:
 
 
 def summary(dataset: Dataset) -> str:
-    """A few lines a person reads after collecting: counts, frames, scores by policy, disk size,
-    starts and how the episodes ended."""
+    """A few lines a person reads after collecting: counts, frames, scores and tiles driven by
+    policy, disk size, starts and how the episodes ended."""
     by_policy: dict[str, list[EpisodeRef]] = {}
     for ref in dataset.episodes:
         by_policy.setdefault(str(ref.meta.get("policy")), []).append(ref)
     size = sum(ref.path.stat().st_size for ref in dataset.episodes)
     lines = [f"{len(dataset)} episodes, {dataset.total_steps} steps, {size / 2**20:.1f} MiB on disk"]
-    lines.append(f"  {'policy':<14}{'episodes':>9}{'steps':>9}{'mean score':>12}{'min':>9}{'max':>9}")
+    lines.append(f"  {'policy':<14}{'episodes':>9}{'steps':>9}{'mean score':>12}{'min':>9}{'max':>9}"
+                 f"{'tiles an episode':>18}")
     for policy in sorted(by_policy):
         refs = by_policy[policy]
         scores = [float(r.meta.get("score", 0.0)) for r in refs]
+        tiles = [r.meta["tiles_visited"] for r in refs if "tiles_visited" in r.meta]  # the zoom's start tiles included
         lines.append(f"  {policy:<14}{len(refs):>9}{sum(r.length for r in refs):>9}"
-                     f"{sum(scores) / len(scores):>12.1f}{min(scores):>9.1f}{max(scores):>9.1f}")
+                     f"{sum(scores) / len(scores):>12.1f}{min(scores):>9.1f}{max(scores):>9.1f}"
+                     f"{sum(tiles) / len(tiles) if tiles else float('nan'):>18.1f}")
     starts: dict[str, int] = {}
     for ref in dataset.episodes:
         starts[str(ref.meta.get("start"))] = starts.get(str(ref.meta.get("start")), 0) + 1
