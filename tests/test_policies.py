@@ -42,12 +42,8 @@ def test_exclusive_gas_brake_never_presses_both():
 
 
 def test_a_pedal_bias_reads_the_same_walk_higher_and_stays_exclusive():
-    def drive(bias):
-        policy = BrownianPolicy(BrownianConfig(dt=0.1, exclusive_gas_brake=True, pedal_bias=bias))
-        policy.reset(np.random.default_rng(3))
-        return np.array([policy.act(FRAME) for _ in range(3000)])
-
-    plain, biased = drive(0.0), drive(0.4)
+    plain, biased = (_actions(BrownianPolicy(BrownianConfig(dt=0.1, exclusive_gas_brake=True, pedal_bias=bias)), 3000,
+                              seed=3) for bias in (0.0, 0.4))
     assert np.array_equal(plain[:, 0], biased[:, 0])  # the same walk: steering untouched
     pedal = plain[:, 1] - plain[:, 2]
     assert np.allclose(biased[:, 1] - biased[:, 2], np.clip(pedal + 0.4, -1, 1), atol=1e-6)

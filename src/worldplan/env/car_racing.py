@@ -188,7 +188,7 @@ class CarRacingEnv(gym.Wrapper):
         finally:
             game.draw_frames = True
         self.raw_frame = raw
-        info = {"start_tile": self.env.unwrapped.start_tile, "zoom_reward": self.score}
+        info = {"start_tile": game.start_tile, "zoom_reward": self.score}
         return resize_frame(raw, self.cfg.frame_size), info
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
