@@ -40,6 +40,7 @@ SMALL_CALLS = {
     "value_foresight.py": "test_value_foresight_scores_the_value_on_a_fresh_labelled_dataset",
     "case_proxy.py": "test_case_proxy_drives_the_cases_of_two_committed_records",
     "restore_weights.py": "test_restore_weights_brings_a_kept_model_back_from_git_history",
+    "carry_run.py": "test_iterate.py::test_two_rounds_end_to_end_resume_and_carry",  # carries a tiny iterate run
 }
 # script -> why it has no small call (its --help is still checked)
 NO_SMALL_CALL = {
@@ -127,6 +128,14 @@ def test_config_file_resolves(path):
     load_config(config_file=path)
 
 
+def defined(test: str) -> bool:
+    """Whether ``test`` (a test of this file, or ``FILE::NAME`` of another test file) exists."""
+    if "::" in test:
+        file, name = test.split("::")
+        return f"\ndef {name}(" in (ROOT / "tests" / file).read_text()
+    return callable(globals().get(test))
+
+
 def test_every_script_has_a_small_call_or_a_reason():
     names = [script.name for script in SCRIPTS]
     assert len(names) == len(set(names)), "two scripts of one name: key SMALL_CALLS by path"
@@ -134,7 +143,7 @@ def test_every_script_has_a_small_call_or_a_reason():
     assert not uncovered, f"give these a small call in this file, or a reason in NO_SMALL_CALL: {uncovered}"
     assert not set(SMALL_CALLS) & set(NO_SMALL_CALL)
     assert set(SMALL_CALLS) | set(NO_SMALL_CALL) <= set(names), "an entry for a script that is gone"
-    missing = [test for test in SMALL_CALLS.values() if not callable(globals().get(test))]
+    missing = [test for test in SMALL_CALLS.values() if not defined(test)]
     assert not missing, f"SMALL_CALLS names tests that do not exist: {missing}"
 
 

@@ -1,7 +1,12 @@
-"""The iterative trainer: two tiny rounds end to end, then a rerun that redoes nothing."""
+"""The iterative trainer: two tiny rounds end to end, then a rerun that redoes nothing, and the same
+run carried to a new directory without its data (benchmarks/carry_run.py)."""
 
+import importlib.util
 import json
+import sys
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 from worldplan.cli import main
@@ -11,8 +16,17 @@ FAST = ["--set", "env.time_limit=110", "--set", "train_vae.epochs=1", "--set", "
         "--set", "iterate.benchmark_trials=1", "--set", "iterate.model_test_steps=10"]
 
 
+def load_carry_run():
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "carry_run.py"
+    spec = importlib.util.spec_from_file_location("carry_run", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["carry_run"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
 @pytest.mark.slow
-def test_two_rounds_end_to_end_and_resume(tmp_path, capsys):
+def test_two_rounds_end_to_end_resume_and_carry(tmp_path, capsys):
     out = tmp_path / "it"
     small = [*FAST, "--set", "iterate.initial_episodes=4", "--set", "collect.max_steps=50"]
     assert main(["iterate", "--preset", "tiny", "--out", str(out), "--no-progress", *small]) == 0
@@ -34,6 +48,28 @@ def test_two_rounds_end_to_end_and_resume(tmp_path, capsys):
     assert main(["iterate", "--preset", "tiny", "--out", str(out), "--no-progress", *small]) == 0
     assert (out / "rounds.jsonl").read_text() == before  # finished rounds are not redone
     assert "round" in capsys.readouterr().out
+
+    # carried without its data: the kept models and check trials travel, the episodes are collected again
+    carry = load_carry_run()
+    records, models, moved = tmp_path / "records", tmp_path / "models/it", tmp_path / "moved"
+    manifest = carry.save(out, records, str(models), log=lambda _: None)
+    kept = [r["round"] for r in rounds if r["kept"]]
+    assert sorted(p.name for p in tmp_path.glob("models/*")) == [f"it-round{r}" for r in kept]
+    assert manifest["rounds"]["1"]["check"] == "round_01-select.json"
+    assert (records / "round_01-model_test.json").is_file()
+    (models.parent / "it-round0/vae.pt").write_bytes(b"not the VAE")
+    with pytest.raises(carry.CarryError, match="not the file the run used"):
+        carry.restore_run(records, moved, log=lambda _: None)
+    assert not moved.exists()  # a bad file is found before anything is written
+    (models.parent / "it-round0/vae.pt").write_bytes((out / "round_00/vae/model.pt").read_bytes())
+    carry.restore_run(records, moved, log=lambda _: None)
+    assert main(["iterate", "--preset", "tiny", "--out", str(moved), "--no-progress", *small]) == 0
+    assert (moved / "rounds.jsonl").read_text() == before.replace(str(out), str(moved))  # no round redone
+    for data in ("data/round_00", "data/round_01"):  # the same episodes, driven again by the same models
+        again, first = Dataset([moved / data]), Dataset([out / data])
+        for a, b in zip(again, first, strict=True):
+            np.testing.assert_array_equal(a.actions, b.actions)
+            np.testing.assert_array_equal(a.frames, b.frames)
 
 
 def test_a_refinement_round_is_kept_only_by_its_paired_gain():
