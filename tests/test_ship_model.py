@@ -218,7 +218,7 @@ def test_a_planner_measured_on_the_shipped_weights_ships_alone_and_the_weights_s
     assert facts["planner"]["benchmark"]["tracks"] == 100 and facts["planner"]["shipped_as"] == str(capped)
 
 
-def test_the_weights_record_names_the_commit_that_holds_the_very_bytes(tmp_path):
+def test_the_weights_record_names_the_commit_that_holds_the_very_bytes(tmp_path, monkeypatch):
     def git(*words):
         return subprocess.run(["git", "-C", str(tmp_path), *words], check=True, capture_output=True,
                               text=True).stdout.strip()
@@ -234,6 +234,8 @@ def test_the_weights_record_names_the_commit_that_holds_the_very_bytes(tmp_path)
     git("add", ".")
     git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-q", "-m", "ship")
     assert shipping.committed_at(weights) == (git("rev-parse", "HEAD"), "pretrained/mdrnn.pt")
+    monkeypatch.chdir(tmp_path)  # a path relative to the working directory names the same file
+    assert shipping.committed_at(Path("pretrained/mdrnn.pt")) == (git("rev-parse", "HEAD"), "pretrained/mdrnn.pt")
     weights.write_bytes(b"changed since")  # HEAD holds other bytes: no commit to name
     assert shipping.committed_at(weights) == (None, None)
 

@@ -232,7 +232,7 @@ def committed_at(path: Path) -> tuple[str | None, str | None]:
     try:
         top = Path(git("rev-parse", "--show-toplevel"))
         where = path.resolve().relative_to(top.resolve()).as_posix()
-        if git("rev-parse", f"HEAD:{where}") != git("hash-object", str(path)):
+        if git("rev-parse", f"HEAD:{where}") != git("hash-object", str(path.resolve())):  # git -C moved the cwd
             return None, None
         return git("rev-parse", "HEAD"), where
     except (subprocess.SubprocessError, FileNotFoundError, ValueError):  # no git, not a clone, outside it
