@@ -91,7 +91,6 @@ def save(run: Path, records: Path, models: str, log=print) -> dict:
                 shutil.copyfile(here / source, records / f"round_{r:02d}-{name}.json")
         if entry["kept"]:
             folder = Path(f"{models}-round{r}")
-            item["models"] = shown_path(folder)
             item["files"] = {}
             for key, name in MODEL_FILES.items():
                 if key not in entry:
@@ -100,6 +99,7 @@ def save(run: Path, records: Path, models: str, log=print) -> dict:
                 item["files"][key] = {"file": name, "in_run": relative, "path": entry[key],
                                       "sha256": sha256_file(entry[key])}
                 if relative is not None:  # a given model's file stays where it is: restore checks it there
+                    item["models"] = shown_path(folder)
                     folder.mkdir(parents=True, exist_ok=True)
                     if not (folder / name).is_file() or sha256_file(folder / name) != item["files"][key]["sha256"]:
                         shutil.copyfile(entry[key], folder / name)
