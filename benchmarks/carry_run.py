@@ -147,8 +147,12 @@ def restore_run(records: Path, run: Path, log=print) -> list[dict]:
     except (OSError, json.JSONDecodeError) as err:
         raise CarryError(f"{records}: no carried run ({err})") from None
     old = Path(manifest["run"])
-    moved = [{k: (str(run / inside(v, old)) if k in MODEL_FILES and inside(v, old) else v) for k, v in e.items()}
-             for e in rounds]
+
+    def moved_path(key: str, value):  # a model file inside the old run directory, at its place in the new one
+        relative = inside(value, old) if key in MODEL_FILES else None
+        return str(run / relative) if relative else value
+
+    moved = [{k: moved_path(k, v) for k, v in e.items()} for e in rounds]
     text = "".join(json.dumps(e) + "\n" for e in moved)
     if (run / ROUNDS).exists() and (run / ROUNDS).read_text() != text:
         raise CarryError(f"{run} already holds other rounds; restore into a new directory")

@@ -8,7 +8,6 @@ reason in ``NO_SMALL_CALL``. Calls that take more than a few seconds are marked 
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import subprocess
 import sys
@@ -16,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from script_loader import load_script
 
 ROOT = Path(__file__).resolve().parents[1]
 BENCHMARKS = ROOT / "benchmarks"
@@ -60,15 +60,6 @@ def run_script(script: str, *args, expect_ok: bool = True) -> subprocess.Complet
     if expect_ok:
         assert done.returncode == 0, f"{script} exited {done.returncode}:\n{done.stdout[-3000:]}\n{done.stderr[-3000:]}"
     return done
-
-
-def load_script(name: str):
-    """benchmarks/<name>.py as a module (its functions, without running main)."""
-    spec = importlib.util.spec_from_file_location(name, BENCHMARKS / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module  # where its dataclasses look themselves up
-    spec.loader.exec_module(module)
-    return module
 
 
 # Runs each script given as __main__ with --help, one after the other, in one fresh interpreter (each

@@ -1,28 +1,17 @@
 """The iterative trainer: two tiny rounds end to end, then a rerun that redoes nothing, and the same
 run carried to a new directory without its data (benchmarks/carry_run.py)."""
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from script_loader import load_script
 
 from worldplan.cli import main
 from worldplan.data.dataset import Dataset
 
 FAST = ["--set", "env.time_limit=110", "--set", "train_vae.epochs=1", "--set", "train_mdrnn.epochs=2",
         "--set", "iterate.benchmark_trials=1", "--set", "iterate.model_test_steps=10"]
-
-
-def load_carry_run():
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "carry_run.py"
-    spec = importlib.util.spec_from_file_location("carry_run", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["carry_run"] = module
-    spec.loader.exec_module(module)
-    return module
 
 
 @pytest.mark.slow
@@ -50,7 +39,7 @@ def test_two_rounds_end_to_end_resume_and_carry(tmp_path, capsys):
     assert "round" in capsys.readouterr().out
 
     # carried without its data: the kept models and check trials travel, the episodes are collected again
-    carry = load_carry_run()
+    carry = load_script("carry_run")
     records, models, moved = tmp_path / "records", tmp_path / "models/it", tmp_path / "moved"
     manifest = carry.save(out, records, str(models), log=lambda _: None)
     kept = [r["round"] for r in rounds if r["kept"]]

@@ -1,14 +1,10 @@
 """benchmarks/value_foresight.py: the cases past the horizon and the AUROC that scores the value on them."""
 
-import importlib.util
-from pathlib import Path
 
 import numpy as np
+from script_loader import load_script
 
-SCRIPT = Path(__file__).parents[1] / "benchmarks" / "value_foresight.py"
-_spec = importlib.util.spec_from_file_location("value_foresight", SCRIPT)
-value_foresight = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(value_foresight)
+value_foresight = load_script("value_foresight")
 
 
 def test_auroc_is_the_chance_a_positive_outscores_a_negative_with_ties_at_half():

@@ -1,14 +1,10 @@
 """benchmarks/wrong_way.py: a benchmark trial replayed step by step, and its wrong-way stretches."""
 
-import importlib.util
-from pathlib import Path
 
 import numpy as np
+from script_loader import load_script
 
-SCRIPT = Path(__file__).parents[1] / "benchmarks" / "wrong_way.py"
-_spec = importlib.util.spec_from_file_location("wrong_way", SCRIPT)
-wrong_way = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(wrong_way)
+wrong_way = load_script("wrong_way")
 
 TINY_PLANNER = """
 [planner]
