@@ -204,3 +204,63 @@ def test_without_turns_the_expert_never_turns_round():
     for _ in range(50):
         frame, *_ = env.step(driver.act(frame))
         assert driver.direction == 1
+
+
+def _agent_policy(tiny_checkpoints, excursions: float, noise: float = 0.1):
+    from worldplan.policies.agent import AgentPolicy
+
+    vae, mdrnn = tiny_checkpoints
+    cfg = load_config(preset="tiny", overrides=["planner.population=4", "planner.generations=1"])
+    return AgentPolicy(str(vae), str(mdrnn), cfg.planner, noise, excursions, excursion_steps=6)
+
+
+def test_agent_excursions_hold_a_random_action_sync_the_model_with_it_and_are_recorded(tiny_checkpoints):
+    import torch
+
+    policy = _agent_policy(tiny_checkpoints, excursions=0.05)
+    policy.reset(np.random.default_rng(3))
+    frames = np.random.default_rng(4).integers(0, 256, (300, 64, 64, 3), dtype=np.uint8)
+    actions, follows_played = [], []
+    for frame in frames:
+        actions.append(policy.act(frame))
+        played = policy.model.observe(policy.agent.state, torch.from_numpy(actions[-1])[None])
+        follows_played.append(torch.equal(played.h, policy.agent.h))
+    actions = np.array(actions)
+    excursions = policy.episode_meta()["excursions"]
+    assert len(excursions) >= 3
+    inside = np.zeros(len(frames), bool)
+    for first, steps in excursions:
+        held = actions[first:first + steps]
+        assert steps == 6 or first + steps == len(frames)
+        assert (held == held[0]).all() and held[0, 2] == 0.0 and -1 <= held[0, 0] <= 1 and 0 <= held[0, 1] <= 1
+        inside[first:first + steps] = True
+    assert all(np.array(follows_played)[inside])  # the agent's model saw the action the car played
+    assert not inside.all() and np.all(actions >= ACTION_LOW) and np.all(actions <= ACTION_HIGH)
+    assert 0.1 < inside.mean() < 0.6  # a chance of 0.05 a step to begin 6 steps: about a fifth of the steps
+
+
+def test_without_excursions_the_agent_policy_draws_as_before_and_records_none(tiny_checkpoints):
+    frames = np.random.default_rng(5).integers(0, 256, (40, 64, 64, 3), dtype=np.uint8)
+    policy = _agent_policy(tiny_checkpoints, excursions=0.0)
+    rng = np.random.default_rng(7)
+    policy.reset(rng)
+    played = [policy.act(frame) for frame in frames]
+    assert policy.episode_meta() == {}
+    again = _agent_policy(tiny_checkpoints, excursions=0.0, noise=0.0)  # the planner's own actions, same seeds
+    again.reset(np.random.default_rng(7))
+    noise = np.random.default_rng(7)
+    noise.integers(2**63), noise.integers(2**63)  # what reset drew for the planner and the model
+    for frame, action in zip(frames, played, strict=True):
+        planned = again.act(frame)
+        expected = np.clip(planned + 0.1 * noise.standard_normal(3), ACTION_LOW, ACTION_HIGH)
+        np.testing.assert_allclose(action, expected, rtol=0, atol=1e-6)
+
+
+def test_an_episode_records_the_excursions_its_agent_played(env, tiny_checkpoints):
+    from worldplan.data.rollout import rollout
+
+    policy = _agent_policy(tiny_checkpoints, excursions=0.1)
+    episode = rollout(env, policy, seed=11, start="default", max_steps=60, rng=np.random.default_rng(0))
+    assert episode.meta["policy"] == "agent" and episode.meta["excursions"] == policy.episode_meta()["excursions"]
+    for first, steps in episode.meta["excursions"]:
+        assert (episode.actions[first:first + steps] == episode.actions[first]).all()

@@ -139,6 +139,10 @@ class CollectConfig:
     agent_mdrnn: str = param("", "policy 'agent': the MDRNN checkpoint of the planning agent that drives")
     agent_noise: float = param(0.1, "policy 'agent': std of the Gaussian exploration noise added to its actions",
                                low=0.0)
+    agent_excursions: float = param(0.0, "policy 'agent': the chance at each step (outside one) that an excursion "
+                                    "begins: a random action (steer in [-1, 1], gas in [0, 1], no brake) held for "
+                                    "agent_excursion_steps steps in place of the planner's; 0: none", low=0.0, high=1.0)
+    agent_excursion_steps: int = param(15, "policy 'agent': steps one excursion holds its random action", low=1)
 
 
 @dataclass

@@ -131,6 +131,7 @@ def rollout(env: CarRacingEnv, policy: Policy, seed: int, start: str | int, max_
             "frame_size": int(played.first.shape[0])}
     if labeller is not None:
         meta["label_names"] = list(labeller.names)
+    meta |= getattr(policy, "episode_meta", dict)()  # a policy's own account of the episode, where it keeps one
     return Episode(
         frames=np.stack([played.first, *frames]),
         actions=np.asarray(actions, dtype=np.float32),

@@ -51,11 +51,18 @@ class Agent:
         return self.vae.decode_frames(self.model.imagine(actions, self.planned_from).z[1:, 0])
 
     @torch.no_grad()
-    def act(self, frame: np.ndarray) -> np.ndarray:
-        """frame (64, 64, 3) uint8 -> action (3,) float32."""
+    def act(self, frame: np.ndarray, play: np.ndarray | None = None) -> np.ndarray:
+        """frame (64, 64, 3) uint8 -> action (3,) float32. With ``play`` (3,), the agent plans
+        nothing and plays it (an exploring collector's own action), the model synced with it; the
+        next frame plans afresh."""
         start = time.perf_counter()
         self.z = self.vae.encode_frame(frame)
         state = self.state = LatentState(self.z, self.h, self.c)
+        if play is not None:
+            action = np.asarray(play, dtype=np.float32)
+            synced = self.model.observe(state, torch.from_numpy(action)[None])
+            self.h, self.c, self.held_frames = synced.h, synced.c, 0
+            return action.copy()
         encoded = time.perf_counter()
         decides = self.held_frames == 0
         if decides:

@@ -24,7 +24,8 @@ def make_policy(name: str, cfg: Config, env: CarRacingEnv) -> Policy:
         from worldplan.policies.agent import AgentPolicy
 
         c = cfg.collect
-        return AgentPolicy(c.agent_vae, c.agent_mdrnn, cfg.planner, c.agent_noise)
+        return AgentPolicy(c.agent_vae, c.agent_mdrnn, cfg.planner, c.agent_noise, c.agent_excursions,
+                           c.agent_excursion_steps)
     raise ValueError(f"unknown policy {name!r}")
 
 
