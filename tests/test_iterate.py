@@ -196,6 +196,8 @@ def test_round_zero_is_taken_from_a_record_of_the_same_model_and_planner_and_ref
 @pytest.mark.parametrize("refinement, planner", [
     ("refine_road8.toml", "src/worldplan/pretrained/rhea.toml"),  # the shipped planner
     ("refine_model2.toml", "benchmarks/models/road8/rhea.toml"),  # the one shipped when model2's round 1 drove
+    ("from_nothing.toml", "src/worldplan/pretrained/rhea.toml"),
+    ("excursions.toml", "src/worldplan/pretrained/rhea.toml"),
 ])
 def test_the_refinement_configs_plan_with_the_planner_shipped_at_their_time(refinement, planner):
     from pathlib import Path
@@ -206,3 +208,16 @@ def test_the_refinement_configs_plan_with_the_planner_shipped_at_their_time(refi
     refine = load_config(None, root / "benchmarks" / refinement, [])
     assert refine.planner == load_config(base_file=root / planner).planner
     assert (refine.iterate.benchmark_trials, refine.iterate.benchmark_seed) == (20, 8000)  # the selection tracks
+
+
+def test_the_excursion_refinement_differs_from_the_run_it_refines_only_in_its_excursions_tracks_and_rounds():
+    from pathlib import Path
+
+    from worldplan.config import first_difference, load_config
+
+    root = Path(__file__).parents[1] / "benchmarks"
+    base, excursions = (load_config(None, root / name, []) for name in ("from_nothing.toml", "excursions.toml"))
+    assert excursions.collect.agent_excursions > 0 and base.collect.agent_excursions == 0
+    assert first_difference(base, excursions, ("env", "vae", "mdrnn", "train_mdrnn", "value", "planner", "collect",
+                                               "iterate"),
+                            ("collect.agent_excursions", "collect.seed", "iterate.iterations")) is None
