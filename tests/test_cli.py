@@ -16,6 +16,7 @@ def test_collect_then_inspect(tmp_path, capsys):
     assert main(["inspect", str(out)]) == 0
     shown = capsys.readouterr().out
     assert "3 episodes, 90 steps" in shown and "tiles an episode" in shown and " nan" not in shown
+    assert "how they drove" in shown and "on the grass" in shown  # from the probe labels, for measuring
     # damage one file: inspect names it, --skip-bad reports the rest
     victim = sorted(out.glob("ep_*.npz"))[1]
     victim.write_bytes(victim.read_bytes()[:200])

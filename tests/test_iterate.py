@@ -210,7 +210,7 @@ def test_the_refinement_configs_plan_with_the_planner_shipped_at_their_time(refi
     assert (refine.iterate.benchmark_trials, refine.iterate.benchmark_seed) == (20, 8000)  # the selection tracks
 
 
-def test_the_excursion_refinement_differs_from_the_run_it_refines_only_in_its_excursions_tracks_and_rounds():
+def test_the_excursion_refinement_differs_from_the_run_it_refines_only_in_its_exploration_tracks_and_rounds():
     from pathlib import Path
 
     from worldplan.config import first_difference, load_config
@@ -220,4 +220,5 @@ def test_the_excursion_refinement_differs_from_the_run_it_refines_only_in_its_ex
     assert excursions.collect.agent_excursions > 0 and base.collect.agent_excursions == 0
     assert first_difference(base, excursions, ("env", "vae", "mdrnn", "train_mdrnn", "value", "planner", "collect",
                                                "iterate"),
-                            ("collect.agent_excursions", "collect.seed", "iterate.iterations")) is None
+                            ("collect.agent_noise", "collect.agent_excursions", "collect.seed",
+                             "iterate.iterations")) is None

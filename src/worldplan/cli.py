@@ -110,10 +110,13 @@ def _inspect_arguments(p: argparse.ArgumentParser) -> None:
 
 def _inspect(args: argparse.Namespace, cfg: Config) -> int:
     from worldplan.data.dataset import Dataset, summary
+    from worldplan.evaluation.dataset_drive import drive_summary
 
     dataset = Dataset(args.dirs, skip_bad=args.skip_bad)
     bad = dataset.verify()
     print(summary(dataset))
+    if drive := drive_summary(dataset):
+        print(drive)
     if dataset.skipped:
         print(f"{len(dataset.skipped)} bad files skipped", file=sys.stderr)
     return 0 if not bad else 1

@@ -252,6 +252,14 @@ def _read_labels(archive: zipfile.ZipFile, path: Path) -> np.ndarray | None:
     return _read_array(archive, path, "labels") if "labels.npy" in archive.namelist() else None
 
 
+def read_labels(path: Path | str) -> np.ndarray | None:
+    """The privileged labels (T + 1, K) of an episode file, or None where it has none, reading only
+    them (cheap: the frames are not decompressed). For measuring; raises EpisodeFileError."""
+    path = Path(path)
+    with _open(path) as archive:
+        return _read_labels(archive, path)
+
+
 def _read_frames_header(archive: zipfile.ZipFile, path: Path) -> np.ndarray:
     """A zero-strided stand-in of the frames with their shape and dtype, read from the header alone."""
     with _member_errors(path, "frames.npy"), archive.open("frames.npy") as stream:
