@@ -198,6 +198,7 @@ def test_round_zero_is_taken_from_a_record_of_the_same_model_and_planner_and_ref
     ("refine_model2.toml", "benchmarks/models/road8/rhea.toml"),  # the one shipped when model2's round 1 drove
     ("from_nothing.toml", "src/worldplan/pretrained/rhea.toml"),
     ("excursions.toml", "src/worldplan/pretrained/rhea.toml"),
+    ("noise_free.toml", "src/worldplan/pretrained/rhea.toml"),
 ])
 def test_the_refinement_configs_plan_with_the_planner_shipped_at_their_time(refinement, planner):
     from pathlib import Path
