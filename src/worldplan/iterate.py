@@ -15,7 +15,8 @@ settings, the same precision, and, where it recorded them, the given files' sha2
 ``round_00/baseline.json``).
 
 Every later round lets the best model so far collect ``iterate.episodes_per_iteration`` episodes
-with the planner of the config (exploration noise ``collect.agent_noise``, from ``collect.start``),
+with the planner of the config (exploration noise ``collect.agent_noise``, excursions
+``collect.agent_excursions``; from ``collect.start``),
 where it really goes: into corners too fast, off the road, stalled on the grass. Then the models
 are fitted again on all the data, from the best round's weights (``iterate.fine_tune``; else from
 random weights): the VAE where the trainer made it (a given VAE is kept: the frames are of the
