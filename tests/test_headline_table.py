@@ -69,8 +69,8 @@ def test_headline_builds_its_rows_from_the_committed_records(tmp_path, capsys):
     table = (tmp_path / "headline.md").read_text()
     assert table in out + "\n" and "World Models (learned controller, real rewards)" in table
     assert f"road8-round1 (shipped): {SHIPPED_ROW} | 772 +- 153 | 100 |" in table
-    [random_only] = [label for label in rows if label.startswith("from random data only")]  # issue 36's row
-    assert rows[random_only]["tracks"] == 100 and "real frames" in random_only
+    random_only = [label for label in rows if label.startswith("from random data only")]  # issue 36's rows
+    assert random_only and all(rows[label]["tracks"] == 100 and "real frames" in label for label in random_only)
     assert (tmp_path / "headline.png").stat().st_size > 0 and (tmp_path / "horizon.png").stat().st_size > 0
     points = {(p["label"], p["tracks"]): p for p in json.loads((tmp_path / "frames.json").read_text())}
     shipped = points["road8-round1", "benchmark"]  # the frames curve's points: the same records
