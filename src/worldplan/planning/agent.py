@@ -58,19 +58,17 @@ class Agent:
         start = time.perf_counter()
         self.z = self.vae.encode_frame(frame)
         state = self.state = LatentState(self.z, self.h, self.c)
-        if play is not None:
-            action = np.asarray(play, dtype=np.float32)
-            synced = self.model.observe(state, torch.from_numpy(action)[None])
-            self.h, self.c, self.held_frames = synced.h, synced.c, 0
-            return action.copy()
         encoded = time.perf_counter()
-        decides = self.held_frames == 0
-        if decides:
-            self.planned_from = state
-            self.held = np.asarray(self.planner.act(state), dtype=np.float32)
-            self.held_frames = self.hold
-        action = self.held
-        self.held_frames -= 1
+        decides = play is None and self.held_frames == 0
+        if play is not None:
+            action, self.held_frames = np.asarray(play, dtype=np.float32), 0
+        else:
+            if decides:
+                self.planned_from = state
+                self.held = np.asarray(self.planner.act(state), dtype=np.float32)
+                self.held_frames = self.hold
+            action = self.held
+            self.held_frames -= 1
         planned = time.perf_counter()
         synced = self.model.observe(state, torch.from_numpy(action)[None])
         self.h, self.c = synced.h, synced.c

@@ -34,13 +34,17 @@ class AgentPolicy:
         self.model = SimulatedEnv(mdrnn, cfg.temperature, cfg.precision)
         self.agent = Agent(vae, mdrnn, self.model, make_planner(cfg, self.model, np.random.default_rng(0)),
                            hold=frames_per_decision(cfg))
-        self.reset(np.random.default_rng(0))
+        self._rng = np.random.default_rng(0)
+        self._begin_episode()
 
     def reset(self, rng: np.random.Generator) -> None:
         self._rng = rng
         self.agent.planner = make_planner(self.cfg, self.model, np.random.default_rng(rng.integers(2**63)))
         self.model.generator = torch.Generator().manual_seed(int(rng.integers(2**63)))
         self.agent.reset()
+        self._begin_episode()
+
+    def _begin_episode(self) -> None:
         self._step, self._left, self._excursion = 0, 0, None
         self._played: list[list[int]] = []  # [first step, steps] of each excursion
 

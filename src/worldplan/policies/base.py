@@ -10,7 +10,9 @@ import numpy as np
 class Policy(Protocol):
     """Maps the current frame to an action ``(steer, gas, brake)``.
 
-    ``reset(rng)`` is called after every ``env.reset``; all randomness comes from ``rng``.
+    ``reset(rng)`` is called after every ``env.reset``; all randomness comes from ``rng``. A policy
+    may also have ``episode_meta() -> dict``, merged into the recorded episode's ``meta`` (the
+    agent's excursions).
     """
 
     name: str
