@@ -254,6 +254,54 @@ def test_sequences_of_64_and_500_steps(seq_len):
     assert torch.allclose(batch.z[0, 1:], batch.z_next[0, :-1])
 
 
+def _policy_episode(policy: str, length: int = 100) -> EncodedEpisode:
+    return EncodedEpisode(torch.zeros(length + 1, 4), torch.zeros(length + 1, 4), torch.zeros(length, 3),
+                          torch.zeros(length), torch.zeros(length), policy)
+
+
+def test_policy_weights_draw_each_policy_s_windows_that_many_times():
+    episodes = [_policy_episode("brownian") for _ in range(40)] + [_policy_episode("agent") for _ in range(10)]
+    plain = SequenceSampler(episodes, 50)
+    assert plain.windows(np.random.default_rng(3)) == SequenceSampler(episodes, 50, {}).windows(
+        np.random.default_rng(3))  # no weights: the very windows drawn before weights existed
+    weighted = SequenceSampler(episodes, 50, {"brownian": 0.25, "agent": 1.5})
+    assert weighted.mix() == {"brownian": 20.0, "agent": 30.0}  # 2 windows an episode, times the weight
+    draws = [weighted.windows(np.random.default_rng(seed)) for seed in range(50)]
+    for windows in draws:
+        policies = [episodes[i].policy for i, _ in windows]
+        assert policies.count("agent") == 30  # 2 x 1.5: whole, no chance
+    brownian = [sum(episodes[i].policy == "brownian" for i, _ in windows) for windows in draws]
+    assert 17 < np.mean(brownian) < 23 and len(set(brownian)) > 1  # 0.5 an episode, by chance
+    with pytest.raises(ConfigError, match="weigh every training episode at 0"):
+        SequenceSampler(episodes, 50, {"brownian": 0.0, "agent": 0.0})
+
+
+def test_policy_weights_config_takes_known_policies_and_none():
+    cfg = load_config("tiny", overrides=["train_mdrnn.policy_weights={brownian = 0.5}"])
+    assert cfg.train_mdrnn.policy_weights == {"brownian": 0.5}
+    assert load_config("tiny").train_mdrnn.policy_weights == {}
+    from worldplan.config import config_from_toml
+    assert config_from_toml(load_config("tiny").to_toml(), "round trip").train_mdrnn.policy_weights == {}
+    with pytest.raises(ConfigError, match="train_mdrnn.policy_weights.walker: unknown name"):
+        load_config("tiny", overrides=["train_mdrnn.policy_weights={walker = 1}"])
+    with pytest.raises(ConfigError, match="non-negative"):
+        load_config("tiny", overrides=["train_mdrnn.policy_weights={agent = -1}"])
+
+
+def test_an_mdrnn_trains_on_policy_weighted_windows(world, tmp_path, capsys):
+    policies = sorted({json.loads(line)["policy"] for line in (world / "data/manifest.jsonl").read_text().splitlines()})
+    kept, *others = policies
+    weights = "{" + ", ".join([f"{kept} = 2"] + [f"{p} = 0" for p in others]) + "}"
+    args = ["train-mdrnn", "--preset", "tiny", str(world / "data"), "--vae", str(world / "vae/model.pt"),
+            "--set", "train_mdrnn.epochs=1", "--no-progress"]
+    assert main(args + ["--set", f"train_mdrnn.policy_weights={weights}", "--out", str(tmp_path / "weighted")]) == 0
+    logged = [line for line in capsys.readouterr().out.splitlines() if "windows an epoch by policy" in line]
+    assert len(logged) == 1 and all(f"{p} 0" in logged[0] for p in others) and f"{kept} 0" not in logged[0]
+    zero = "{" + ", ".join(f"{p} = 0" for p in policies) + "}"
+    assert main(args + ["--set", f"train_mdrnn.policy_weights={zero}", "--out", str(tmp_path / "none")]) == 2
+    assert "weigh every training episode at 0" in capsys.readouterr().err
+
+
 def test_training_device_resolution_and_batches_moved_whole():
     import dataclasses
 

@@ -36,12 +36,14 @@ class ConfigError(ValueError):
 
 
 def param(default: Any, doc: str, *, low: float | None = None, high: float | None = None,
-          choices: tuple[str, ...] | None = None, keys: tuple[str, ...] | None = None) -> Any:
+          choices: tuple[str, ...] | None = None, keys: tuple[str, ...] | None = None,
+          proportions: bool = True) -> Any:
     """A config field with a one-line ``doc``, an optional inclusive range and allowed values.
 
-    ``keys`` restricts the keys of a ``dict[str, float]`` field.
+    ``keys`` restricts the keys of a ``dict[str, float]`` field; such a field holds proportions (not
+    empty, not all zero) unless ``proportions`` is false (weights: any or none may be given).
     """
-    meta = {"doc": doc, "low": low, "high": high, "choices": choices, "keys": keys}
+    meta = {"doc": doc, "low": low, "high": high, "choices": choices, "keys": keys, "proportions": proportions}
     if isinstance(default, (dict, list)):
         return field(default_factory=lambda: type(default)(default), metadata=meta)
     return field(default=default, metadata=meta)
@@ -228,6 +230,9 @@ class TrainConfig:
                                     "run stops", low=1)
     seq_len: int = param(64, "MDRNN only: training sequence length (thesis: 64 or 500)", low=1)
     batches_per_epoch: int = param(0, "cap on batches per epoch (0: one pass over the training data)", low=0)
+    policy_weights: dict = param({}, "MDRNN only: an epoch draws from each training episode this many times "
+                                     "its windows, by the policy that drove it (meta.policy; e.g. {brownian = "
+                                     "0.25}; a policy not named: 1)", keys=POLICY_NAMES, proportions=False)
     device: str = param("auto", "where the model trains: cpu, cuda, or auto (cuda when torch sees a GPU)",
                         choices=("auto", "cpu", "cuda"))
 
@@ -462,7 +467,7 @@ def _check_value(key: str, f: dataclasses.Field, kind: Any, value: Any) -> Any:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise ConfigError(f"{key}.{k}: expected a finite non-negative number, got {v!r}")
             out[k] = float(v)
-        if not out or sum(out.values()) <= 0:
+        if meta["proportions"] and (not out or sum(out.values()) <= 0):
             raise ConfigError(f"{key}: proportions must not all be zero")
         return out
     else:  # pragma: no cover - a programming error, not a user error

@@ -62,6 +62,7 @@ class EncodedEpisode:
     actions: torch.Tensor  # (T, 3)
     rewards: torch.Tensor  # (T,)
     terminals: torch.Tensor  # (T,) float: 1 where the game ended the episode
+    policy: str = ""  # the collection policy that drove it (meta.policy)
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -72,7 +73,8 @@ def encode_episodes(vae: ConvVAE, episodes: list[Episode]) -> list[EncodedEpisod
     for episode in episodes:
         mu, logvar = vae.encode_frames(torch.from_numpy(episode.frames))
         out.append(EncodedEpisode(mu, logvar, torch.from_numpy(episode.actions),
-                                  torch.from_numpy(episode.rewards), torch.from_numpy(episode.terminated).float()))
+                                  torch.from_numpy(episode.rewards), torch.from_numpy(episode.terminated).float(),
+                                  str(episode.meta.get("policy", ""))))
     return out
 
 
@@ -87,23 +89,39 @@ class SequenceBatch:
 
 class SequenceSampler:
     """Windows of ``seq_len`` steps drawn from episodes, with z re-sampled from the VAE posterior
-    ``N(mu, sigma)`` for every batch, never a fixed encoding."""
+    ``N(mu, sigma)`` for every batch, never a fixed encoding. ``weights`` (policy -> w, others 1)
+    draw w times an episode's windows from the episodes that policy drove (a fraction by chance)."""
 
-    def __init__(self, episodes: list[EncodedEpisode], seq_len: int):
+    def __init__(self, episodes: list[EncodedEpisode], seq_len: int, weights: dict[str, float] | None = None):
         self.seq_len = seq_len
         self.episodes = [e for e in episodes if len(e) >= seq_len]
         self.dropped = len(episodes) - len(self.episodes)
         if not self.episodes:
             longest = max((len(e) for e in episodes), default=0)
             raise ConfigError(f"no episode is as long as train_mdrnn.seq_len={seq_len} (longest: {longest} steps)")
+        self.weights = [float((weights or {}).get(e.policy, 1.0)) for e in self.episodes]
+        if not any(self.weights):
+            raise ConfigError(f"train_mdrnn.policy_weights {weights} weigh every training episode at 0 (policies: "
+                              f"{', '.join(sorted({e.policy for e in self.episodes}))})")
 
     def windows(self, rng: np.random.Generator) -> list[tuple[int, int]]:
-        """(episode, start) pairs covering each episode about once, at random offsets, shuffled."""
+        """(episode, start) pairs covering each episode about once (times its weight), at random
+        offsets, shuffled."""
         pairs = []
-        for i, episode in enumerate(self.episodes):
+        for i, (episode, weight) in enumerate(zip(self.episodes, self.weights, strict=True)):
             count = max(1, len(episode) // self.seq_len)
+            if weight != 1.0:  # unweighted episodes draw exactly what they drew before weights
+                expected = count * weight
+                count = int(expected) + int(rng.random() < expected - int(expected))
             pairs += [(i, int(s)) for s in rng.integers(0, len(episode) - self.seq_len + 1, size=count)]
         return [pairs[j] for j in rng.permutation(len(pairs))]
+
+    def mix(self) -> dict[str, float]:
+        """Expected windows an epoch per policy."""
+        out: dict[str, float] = {}
+        for episode, weight in zip(self.episodes, self.weights, strict=True):
+            out[episode.policy] = out.get(episode.policy, 0.0) + max(1, len(episode) // self.seq_len) * weight
+        return out
 
     def batch(self, windows: list[tuple[int, int]], generator: torch.Generator) -> SequenceBatch:
         L = self.seq_len

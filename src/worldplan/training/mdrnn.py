@@ -43,14 +43,14 @@ class MdrnnObjective:
     def __init__(self, train: SequenceSampler, test: SequenceSampler, batch_size: int, cfg: MdrnnConfig,
                  batches_per_epoch: int = 0):
         self.train, self.test, self.batch_size, self.cfg, self.cap = train, test, batch_size, cfg, batches_per_epoch
-        self._n = math.ceil(len(train.windows(np.random.default_rng(0))) / batch_size)
+        self._n = math.ceil(sum(train.mix().values()) / batch_size)
 
     def n_batches(self) -> int:
         return min(self._n, self.cap) if self.cap else self._n
 
     def batches(self, rng: np.random.Generator, generator: torch.Generator) -> Iterator[SequenceBatch]:
-        windows = self.train.windows(rng)
-        for b in range(self.n_batches()):
+        windows = self.train.windows(rng)  # weighted: about as many as expected, one draw to the next
+        for b in range(min(self.n_batches(), math.ceil(len(windows) / self.batch_size))):
             yield self.train.batch(windows[b * self.batch_size:(b + 1) * self.batch_size], generator)
 
     def frames(self, batch: SequenceBatch) -> int:
@@ -179,9 +179,11 @@ def imagination_figure(vae: ConvVAE, mdrnn: MDRNN, episode: Episode, path: Path,
 
 
 def _samplers(vae: ConvVAE, train_eps: list[Episode], test_eps: list[Episode], seq_len: int,
-              log) -> tuple[SequenceSampler, SequenceSampler, list[EncodedEpisode]]:
+              log, weights: dict[str, float] | None = None) -> tuple[SequenceSampler, SequenceSampler,
+                                                                     list[EncodedEpisode]]:
+    """Training windows weighted by ``weights`` (policy -> w); the held-out ones never are."""
     encoded_train, encoded_test = encode_episodes(vae, train_eps), encode_episodes(vae, test_eps)
-    train, test = SequenceSampler(encoded_train, seq_len), SequenceSampler(encoded_test, seq_len)
+    train, test = SequenceSampler(encoded_train, seq_len, weights), SequenceSampler(encoded_test, seq_len)
     if train.dropped or test.dropped:
         log(f"warning: {train.dropped + test.dropped} episodes shorter than seq_len={seq_len} are not used")
     return train, test, encoded_test
@@ -241,7 +243,10 @@ def train_mdrnn(cfg: Config, data_dirs: list[Path], vae_path: Path, out: Path, s
     vae = load_model(vae_path, "vae")
     dataset = Dataset(data_dirs, skip_bad=skip_bad)
     train_eps, test_eps = load_split(dataset, cfg.train_mdrnn.test_fraction, cfg.train_mdrnn.seed)
-    train, test, _ = _samplers(vae, train_eps, test_eps, cfg.train_mdrnn.seq_len, log)
+    train, test, _ = _samplers(vae, train_eps, test_eps, cfg.train_mdrnn.seq_len, log, cfg.train_mdrnn.policy_weights)
+    if cfg.train_mdrnn.policy_weights:
+        log("MDRNN: windows an epoch by policy, weighted " + ", ".join(
+            f"{policy} {n:.0f}" for policy, n in sorted(train.mix().items())))
     log(f"MDRNN: {len(train.episodes)} training and {len(test.episodes)} test episodes, "
         f"sequences of {cfg.train_mdrnn.seq_len} steps, z resampled from the posterior of {vae_path}")
     torch.manual_seed(cfg.train_mdrnn.seed)
