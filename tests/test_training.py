@@ -376,6 +376,45 @@ def test_train_value_writes_a_planning_model_and_resumes_to_the_same_weights(wor
         load_agent(vae, mdrnn, planner_cfg)
 
 
+def test_value_policy_weights_draw_each_policy_s_steps_that_many_times():
+    from worldplan.config import ValueConfig
+    from worldplan.training.value import EpisodeStates, ValueObjective
+
+    n, steps = 6, 10
+    policies = ["brownian"] * 4 + ["agent"] * 2
+    states = EpisodeStates(torch.zeros(n, steps + 1, 4), torch.zeros(n, steps + 1, 8), torch.zeros(n, steps, 3),
+                           torch.zeros(n, steps), torch.ones(n, steps), torch.full((n,), steps), torch.ones(n),
+                           policies)
+
+    def objective(weights):
+        return ValueObjective(None, states, states, ValueConfig(), batch_size=4, baseline=0.0, weights=weights)
+
+    plain, unnamed = objective(None), objective({"passive": 3.0})
+    assert torch.equal(plain._order(np.random.default_rng(1)), unnamed._order(np.random.default_rng(1)))
+    weighted = objective({"brownian": 0.5, "agent": 2.0})
+    assert weighted.mix() == {"brownian": 20.0, "agent": 40.0} and weighted.n_batches() == 15
+    for seed in range(20):
+        drawn = [policies[int(weighted.index[i, 0])] for i in weighted._order(np.random.default_rng(seed))]
+        assert drawn.count("agent") == 40 and 0 < drawn.count("brownian") < 40
+    with pytest.raises(ConfigError, match="weigh every training episode at 0"):
+        objective({"brownian": 0.0, "agent": 0.0})
+
+
+def test_value_trains_on_policy_weighted_steps_and_the_vae_refuses_weights(world, tmp_path, capsys):
+    policies = sorted({json.loads(line)["policy"] for line in (world / "data/manifest.jsonl").read_text().splitlines()})
+    kept, *others = policies
+    weights = "{" + ", ".join([f"{kept} = 2"] + [f"{p} = 0" for p in others]) + "}"
+    assert main(["train-value", "--preset", "tiny", str(world / "data"), "--vae", str(world / "vae/model.pt"),
+                 "--mdrnn", str(world / "mdrnn/model.pt"), "--set", "train_value.epochs=1", "--set",
+                 f"train_value.policy_weights={weights}", "--no-progress", "--out", str(tmp_path / "value")]) == 0
+    logged = [line for line in capsys.readouterr().out.splitlines() if "steps an epoch by policy" in line]
+    assert len(logged) == 1 and all(f"{p} 0" in logged[0] for p in others) and f"{kept} 0" not in logged[0]
+    assert main(["train-vae", "--preset", "tiny", str(world / "data"), "--set", "train_vae.policy_weights={agent = 2}",
+                 "--no-progress", "--out", str(tmp_path / "vae")]) == 2
+    assert "the VAE's frames are not weighed by policy" in capsys.readouterr().err
+    assert not (tmp_path / "vae").exists()
+
+
 @pytest.mark.slow
 def test_value_training_stops_on_inf_returns(world, tmp_path, capsys):
     _with_huge_rewards(world / "data", tmp_path / "nan", which=set(range(100)))

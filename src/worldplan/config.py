@@ -230,9 +230,10 @@ class TrainConfig:
                                     "run stops", low=1)
     seq_len: int = param(64, "MDRNN only: training sequence length (thesis: 64 or 500)", low=1)
     batches_per_epoch: int = param(0, "cap on batches per epoch (0: one pass over the training data)", low=0)
-    policy_weights: dict = param({}, "MDRNN only: an epoch draws from each training episode this many times "
-                                     "its windows, by the policy that drove it (meta.policy; e.g. {brownian = "
-                                     "0.25}; a policy not named: 1)", keys=POLICY_NAMES, proportions=False)
+    policy_weights: dict = param({}, "MDRNN and value only: an epoch draws from each training episode this many "
+                                     "times its windows (value: its steps), by the policy that drove it "
+                                     "(meta.policy; e.g. {brownian = 0.25}; a policy not named: 1)",
+                                 keys=POLICY_NAMES, proportions=False)
     device: str = param("auto", "where the model trains: cpu, cuda, or auto (cuda when torch sees a GPU)",
                         choices=("auto", "cpu", "cuda"))
 

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from matplotlib.figure import Figure
 
-from worldplan.config import Config
+from worldplan.config import Config, ConfigError
 from worldplan.files import write_json_atomic
 from worldplan.models.mdrnn import MDRNN
 from worldplan.training.figures import loss_curves, save_figure
@@ -114,6 +114,9 @@ def train_prior(cfg: Config, data_dirs: list[Path], vae_path: Path, mdrnn_path: 
     """Fit a policy head to the frozen world model at (``vae_path``, ``mdrnn_path``) on the
     planning agent's episodes of ``data_dirs``; ``out/model.pt`` is the MDRNN with it (and with
     the value head it had). Resumable."""
+    if cfg.train_prior.policy_weights:
+        raise ConfigError("train_prior.policy_weights: the prior learns from the planning agent's episodes "
+                          "only; nothing to weigh")
     out = Path(out)
     world = frozen_states(cfg, ("prior", "train_prior"), data_dirs, vae_path, mdrnn_path, out, skip_bad, DISTILLED,
                           "a planning agent (collect.policy = 'agent')")

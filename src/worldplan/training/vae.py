@@ -95,6 +95,9 @@ def train_vae(cfg: Config, data_dirs: list[Path], out: Path, skip_bad: bool = Fa
               log=print, init: Path | None = None) -> dict:
     """Train (or resume training) a ConvVAE in ``out``; returns the evaluation dict it wrote.
     ``init``: a VAE checkpoint to start from (fine-tuning) instead of random weights."""
+    if cfg.train_vae.policy_weights:
+        raise ConfigError("train_vae.policy_weights: the VAE's frames are not weighed by policy (the MDRNN's and "
+                          "the value's are: train_mdrnn.policy_weights, train_value.policy_weights)")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     check_and_write_run_config(out, cfg, ("vae", "train_vae"), growable=("train_vae.epochs",))

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 from matplotlib.figure import Figure
 
-from worldplan.config import Config, ValueConfig
+from worldplan.config import Config, ConfigError, ValueConfig
 from worldplan.data.episode import Episode
 from worldplan.files import write_json_atomic
 from worldplan.models.mdrnn import MDRNN
@@ -146,19 +146,41 @@ class ValueObjective:
     recomputed with the current head at the start of every epoch."""
 
     def __init__(self, model: MDRNN, train: EpisodeStates, test: EpisodeStates, cfg: ValueConfig, batch_size: int,
-                 baseline: float):
+                 baseline: float, weights: dict[str, float] | None = None):
         self.model, self.train, self.test, self.cfg, self.batch_size = model, train, test, cfg, batch_size
         self.index = train.steps().nonzero()  # (S, 2): episode, step
+        by_episode = np.array([float((weights or {}).get(p, 1.0)) for p in train.policies])
+        self.step_weights = by_episode[self.index[:, 0].numpy()]  # (S,) draws of each step an epoch
+        if not self.step_weights.any():
+            raise ConfigError(f"train_value.policy_weights {weights} weigh every training episode at 0 "
+                              f"(policies: {', '.join(sorted(set(train.policies)))})")
         self.baseline = baseline
         self.test_returns, self.test_complete = monte_carlo_returns(test, cfg.gamma)
 
     def n_batches(self) -> int:
-        return math.ceil(len(self.index) / self.batch_size)
+        return math.ceil(self.step_weights.sum() / self.batch_size)
+
+    def mix(self) -> dict[str, float]:
+        """Expected steps an epoch per policy."""
+        out: dict[str, float] = {}
+        for e, weight in zip(self.index[:, 0].tolist(), self.step_weights, strict=True):
+            out[self.train.policies[e]] = out.get(self.train.policies[e], 0.0) + float(weight)
+        return out
+
+    def _order(self, rng: np.random.Generator) -> torch.Tensor:
+        """This epoch's steps (rows of ``index``), shuffled: each step once, or its weight's draws
+        (a fraction by chance) where any weight is not 1."""
+        if (self.step_weights == 1.0).all():  # unweighted: exactly the order drawn before weights
+            return torch.from_numpy(rng.permutation(len(self.index)))
+        whole = np.floor(self.step_weights)
+        copies = whole.astype(int) + (rng.random(len(whole)) < self.step_weights - whole)
+        picked = np.repeat(np.arange(len(whole)), copies)
+        return torch.from_numpy(picked[rng.permutation(len(picked))])
 
     def batches(self, rng: np.random.Generator, generator: torch.Generator) -> Iterator[ValueBatch]:
         targets = lambda_returns(self.train, values(self.model, self.train), self.cfg.gamma, self.cfg.lam)
-        order = torch.from_numpy(rng.permutation(len(self.index)))
-        for b in range(self.n_batches()):
+        order = self._order(rng)
+        for b in range(min(self.n_batches(), math.ceil(len(order) / self.batch_size))):
             e, t = self.index[order[b * self.batch_size:(b + 1) * self.batch_size]].T
             yield ValueBatch(self.train.z[e, t], self.train.h[e, t], targets[e, t])
 
@@ -224,7 +246,11 @@ def train_value(cfg: Config, data_dirs: list[Path], vae_path: Path, mdrnn_path: 
     model = world.mdrnn.with_value_head(cfg.value.hidden)
     train_returns, train_complete = monte_carlo_returns(train, cfg.value.gamma)
     baseline = float(train_returns[train_complete].mean()) if train_complete.any() else 0.0
-    task = ValueObjective(model, train, test, cfg.value, cfg.train_value.batch_size, baseline)
+    task = ValueObjective(model, train, test, cfg.value, cfg.train_value.batch_size, baseline,
+                          cfg.train_value.policy_weights)
+    if cfg.train_value.policy_weights:
+        log("value: steps an epoch by policy, weighted " + ", ".join(
+            f"{policy} {n:.0f}" for policy, n in sorted(task.mix().items())))
     best, history = fit_head(model, model.value_head, task, world, cfg, cfg.train_value, vae_path, mdrnn_path, out,
                              progress, log)
     result = task.evaluate(best) | {"gamma": cfg.value.gamma, "lam": cfg.value.lam, "baseline_mean_return": baseline,
