@@ -199,6 +199,7 @@ def test_round_zero_is_taken_from_a_record_of_the_same_model_and_planner_and_ref
     ("from_nothing.toml", "src/worldplan/pretrained/rhea.toml"),
     ("excursions.toml", "src/worldplan/pretrained/rhea.toml"),
     ("noise_free.toml", "src/worldplan/pretrained/rhea.toml"),
+    ("weighted.toml", "src/worldplan/pretrained/rhea.toml"),
 ])
 def test_the_refinement_configs_plan_with_the_planner_shipped_at_their_time(refinement, planner):
     from pathlib import Path
@@ -223,3 +224,16 @@ def test_the_excursion_refinement_differs_from_the_run_it_refines_only_in_its_ex
                                                "iterate"),
                             ("collect.agent_noise", "collect.agent_excursions", "collect.seed",
                              "iterate.iterations")) is None
+
+
+def test_the_weighted_refinement_differs_from_the_noise_free_one_only_in_its_batches_tracks_and_rounds():
+    from pathlib import Path
+
+    from worldplan.config import first_difference, load_config
+
+    root = Path(__file__).parents[1] / "benchmarks"
+    noise_free, weighted = (load_config(None, root / name, []) for name in ("noise_free.toml", "weighted.toml"))
+    assert weighted.train_mdrnn.policy_weights == {"brownian": 0.35} and not noise_free.train_mdrnn.policy_weights
+    assert first_difference(noise_free, weighted, ("env", "vae", "mdrnn", "train_mdrnn", "value", "train_value",
+                                                   "planner", "collect", "iterate"),
+                            ("train_mdrnn.policy_weights", "collect.seed", "iterate.iterations")) is None
