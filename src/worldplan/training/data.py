@@ -87,6 +87,16 @@ class SequenceBatch:
     terminals: torch.Tensor  # (B, L)
 
 
+def policy_weights(policies: list[str], weights: dict[str, float] | None, section: str) -> np.ndarray:
+    """(E,) the weight of each episode by the policy that drove it (1 where ``weights`` names none);
+    ConfigError where every one is 0 (``section``: the trainer whose ``policy_weights`` they are)."""
+    out = np.array([float((weights or {}).get(p, 1.0)) for p in policies])
+    if not out.any():
+        raise ConfigError(f"{section}.policy_weights {weights} weigh every training episode at 0 (policies: "
+                          f"{', '.join(sorted(set(policies)))})")
+    return out
+
+
 class SequenceSampler:
     """Windows of ``seq_len`` steps drawn from episodes, with z re-sampled from the VAE posterior
     ``N(mu, sigma)`` for every batch, never a fixed encoding. ``weights`` (policy -> w, others 1)
@@ -99,10 +109,7 @@ class SequenceSampler:
         if not self.episodes:
             longest = max((len(e) for e in episodes), default=0)
             raise ConfigError(f"no episode is as long as train_mdrnn.seq_len={seq_len} (longest: {longest} steps)")
-        self.weights = [float((weights or {}).get(e.policy, 1.0)) for e in self.episodes]
-        if not any(self.weights):
-            raise ConfigError(f"train_mdrnn.policy_weights {weights} weigh every training episode at 0 (policies: "
-                              f"{', '.join(sorted({e.policy for e in self.episodes}))})")
+        self.weights = policy_weights([e.policy for e in self.episodes], weights, "train_mdrnn").tolist()
 
     def windows(self, rng: np.random.Generator) -> list[tuple[int, int]]:
         """(episode, start) pairs covering each episode about once (times its weight), at random

@@ -25,11 +25,11 @@ import numpy as np
 import torch
 from matplotlib.figure import Figure
 
-from worldplan.config import Config, ConfigError, ValueConfig
+from worldplan.config import Config, ValueConfig
 from worldplan.data.episode import Episode
 from worldplan.files import write_json_atomic
 from worldplan.models.mdrnn import MDRNN
-from worldplan.training.data import EncodedEpisode, encode_episodes
+from worldplan.training.data import EncodedEpisode, encode_episodes, policy_weights
 from worldplan.training.figures import loss_curves, save_figure
 from worldplan.training.loop import model_device
 
@@ -149,11 +149,8 @@ class ValueObjective:
                  baseline: float, weights: dict[str, float] | None = None):
         self.model, self.train, self.test, self.cfg, self.batch_size = model, train, test, cfg, batch_size
         self.index = train.steps().nonzero()  # (S, 2): episode, step
-        by_episode = np.array([float((weights or {}).get(p, 1.0)) for p in train.policies])
+        by_episode = policy_weights(train.policies, weights, "train_value")
         self.step_weights = by_episode[self.index[:, 0].numpy()]  # (S,) draws of each step an epoch
-        if not self.step_weights.any():
-            raise ConfigError(f"train_value.policy_weights {weights} weigh every training episode at 0 "
-                              f"(policies: {', '.join(sorted(set(train.policies)))})")
         self.baseline = baseline
         self.test_returns, self.test_complete = monte_carlo_returns(test, cfg.gamma)
 
