@@ -21,8 +21,8 @@ from worldplan.models.vae import ConvVAE
 RHEA = '[planner]\nname = "rhea"\nhorizon = 6\nvalue_weight = 0.1\n'
 
 
-def record(name, scores, planner, vae, mdrnn):
-    trials = [{"trial": i, "seed": i, "score": s, "ms_per_decision_p50": 30.0, "longest_still_steps": 0}
+def record(name, scores, planner, vae, mdrnn, first_seed=0):
+    trials = [{"trial": i, "seed": first_seed + i, "score": s, "ms_per_decision_p50": 30.0, "longest_still_steps": 0}
               for i, s in enumerate(scores)]
     return {"name": name, "config": {"planner": planner}, "git": "x", "vae": str(vae), "mdrnn": str(mdrnn),
             "trials": trials}
@@ -51,15 +51,15 @@ def hashes(folder):
     return {f"{kind}_sha256": shipping.sha256(folder / f"{kind}.pt") for kind in ("vae", "mdrnn")}
 
 
-def evidence(root, candidate, tracks, gain, planner=None, a_hashes=None, b_hashes=None):
+def evidence(root, candidate, tracks, gain, planner=None, a_hashes=None, b_hashes=None, first_seed=0):
     """Records of both runs and their comparison, as worldplan compare --save writes them (the sha256 of
     the models they drove where given, as benchmarks record them now)."""
     planner = planner or load_config(base_file=root / "pretrained" / "rhea.toml").to_dict()["planner"]
     planner = load_config(base_file=planner).to_dict()["planner"] if isinstance(planner, Path) else planner
     base = [100.0 + 37 * (i % 7) for i in range(tracks)]
-    a = record("old", base, planner, "old/vae.pt", "old/mdrnn.pt")
+    a = record("old", base, planner, "old/vae.pt", "old/mdrnn.pt", first_seed)
     b = record("new", [s + gain + 10 * (i % 3 - 1) for i, s in enumerate(base)], planner,
-               candidate / "vae.pt", candidate / "mdrnn.pt")
+               candidate / "vae.pt", candidate / "mdrnn.pt", first_seed)
     a, b = a | (a_hashes or {}), b | (b_hashes or {})
     folder = root / "records"
     save_record(a, folder / "old.json")
@@ -114,6 +114,19 @@ def test_weak_or_mismatched_evidence_ships_nothing(setup, tracks, gain, planner,
     assert refusal.startswith("not shipped") and reason in refusal
     assert {p.name: p.read_bytes() for p in shipped.iterdir()} == before
     assert not (root / "retired").exists()
+
+
+def test_a_gain_on_the_test_tracks_ships_nothing(setup):
+    """The test tracks only report: the same gain that ships on tracks 0-99 is refused there."""
+    root, shipped, candidate = setup
+    proof = evidence(root, candidate, 100, 50.0, first_seed=9_000_000)
+    refusal = ship(root, candidate, proof)
+    assert "the test tracks (9,000,000-9,000,099), which only report" in refusal
+    assert not (root / "retired").exists()
+    old = json.loads(proof.read_text())
+    del old["seeds"]  # a comparison saved before it named its tracks: the records beside it do
+    proof.write_text(json.dumps(old))
+    assert "which only report: ship on the gate's tracks" in ship(root, candidate, proof)
 
 
 def test_evidence_driven_with_other_weights_is_refused(setup):

@@ -29,6 +29,7 @@ from worldplan.config import (
 from worldplan.data.episode import EpisodeFileError
 from worldplan.files import RunDirectoryBusy, held_run_directories, release_run_directories
 from worldplan.models.checkpoint import CheckpointError
+from worldplan.tracks import TestTrackError
 from worldplan.training.loop import TrainingError
 
 
@@ -846,7 +847,8 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as err:
         print(f"worldplan {args.command}: config error: {err}", file=sys.stderr)
         return 2
-    except (FileNotFoundError, EpisodeFileError, CheckpointError, TrainingError, RunDirectoryBusy) as err:
+    except (FileNotFoundError, EpisodeFileError, CheckpointError, TrainingError, RunDirectoryBusy,
+            TestTrackError) as err:
         print(f"worldplan {args.command}: error: {err}", file=sys.stderr)
         return 2
     except OSError as err:  # --out is a file, a read-only directory, a full disk

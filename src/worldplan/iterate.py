@@ -51,6 +51,7 @@ from worldplan.files import JsonLinesWriter, read_json_lines
 from worldplan.models.checkpoint import load_model, load_world_model
 from worldplan.models.mdrnn import MDRNN
 from worldplan.planning.precision import resolve
+from worldplan.tracks import refuse_test_range
 from worldplan.training.logging import open_writer
 from worldplan.training.mdrnn import train_mdrnn
 from worldplan.training.vae import train_vae
@@ -168,6 +169,7 @@ def iterate(cfg: Config, out: Path, vae: Path | None = None, mdrnn: Path | None 
         raise ConfigError("refining a trained model takes --vae, --mdrnn and --data together")
     if baseline is not None and not given:
         raise ConfigError("--baseline is round 0 of refining a trained model (--vae, --mdrnn and --data)")
+    refuse_test_range(cfg.iterate.benchmark_seed, cfg.iterate.benchmark_trials, "choosing the rounds to keep")
     if cfg.planner.prior_plans:
         raise ConfigError("planner.prior_plans: the trainer fits no policy prior (each round's MDRNN leaves it "
                           "behind); set planner.prior_plans = 0")

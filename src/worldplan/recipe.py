@@ -59,6 +59,7 @@ import tomli_w
 
 from worldplan.config import ConfigError, read_config_text
 from worldplan.files import JsonLinesWriter, hold_run_directory, write_atomic
+from worldplan.tracks import TestTrackError, refuse_test_range
 
 LOG = "recipe.jsonl"
 RESOLVED = "recipe.toml"
@@ -268,9 +269,13 @@ def parse_recipe(text: str, source: str = "recipe", overrides: dict[str, str] | 
     twice = sorted({n for n in seen if seen.count(n) > 1})
     if twice:
         raise ConfigError(f"{source}: two stages are named {twice[0]!r}")
+    selection = _table(Selection, data.get("selection", {}), f"{source} [selection]")
+    try:
+        refuse_test_range(selection.first_seed, selection.trials, f"{source} [selection]")
+    except TestTrackError as err:
+        raise ConfigError(str(err)) from None
     return Recipe(name=head["name"], work=Path(work), stages=tuple(stages), description=head.get("description", ""),
-                  vars=variables, selection=_table(Selection, data.get("selection", {}), f"{source} [selection]"),
-                  gate=_table(Gate, data.get("gate", {}), f"{source} [gate]"))
+                  vars=variables, selection=selection, gate=_table(Gate, data.get("gate", {}), f"{source} [gate]"))
 
 
 def load_recipe(path: Path, overrides: dict[str, str] | None = None, commands: tuple[str, ...] | None = None) -> Recipe:

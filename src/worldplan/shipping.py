@@ -55,6 +55,7 @@ from worldplan.evaluation.compare import gate_refusal
 from worldplan.evaluation.records import RecordError, driving_table, load_run
 from worldplan.files import sha256_file as sha256
 from worldplan.models.checkpoint import CheckpointError, load_world_model
+from worldplan.tracks import TEST, on_test_set
 
 SECTION = "## Benchmark: the tuned RHEA on the random tracks"
 
@@ -103,6 +104,10 @@ def check(args: ShipRequest, folder: Path) -> tuple[dict, dict, bool]:
         baseline = load_run(args.evidence.parent / f"{result['a']}.json")
     except RecordError as err:
         raise Refused(f"the shipped model's record: {err}") from None
+    tested = on_test_set(t["seed"] for run in (baseline, candidate) for t in run["trials"])
+    if tested:
+        raise Refused(f"the evidence's records drove {len(tested)} of {TEST.describe()}, which only report: "
+                      f"ship on the gate's tracks")
     for kind, given in (("vae", args.vae), ("mdrnn", args.mdrnn)):
         drove_shipped = baseline.get(f"{kind}_sha256")
         if drove_shipped and (folder / f"{kind}.pt").is_file() and drove_shipped != sha256(folder / f"{kind}.pt"):

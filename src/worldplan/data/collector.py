@@ -36,6 +36,7 @@ from worldplan.data.episode import (
 from worldplan.data.rollout import rollout
 from worldplan.executors import Task, check_local_workers, worker_pool
 from worldplan.files import TMP_PREFIX, JsonLinesWriter, read_json_lines, set_aside_torn_tail, write_atomic
+from worldplan.tracks import refuse_test_range
 
 MANIFEST = "manifest.jsonl"
 
@@ -192,6 +193,7 @@ def collect(cfg: Config, out: Path, progress: bool = True, run_task: TaskFn | No
     ``executor.retries`` times, then reported in ``CollectReport.failures`` with its seed.
     """
     out = Path(out)
+    refuse_test_range(cfg.collect.seed, cfg.collect.episodes, "collecting data")
     check_local_workers(cfg.executor, min(cfg.collect.workers, cfg.collect.episodes), "collect.workers")
     out.mkdir(parents=True, exist_ok=True)
     check_and_write_run_config(out, cfg, ("env", "brownian", "expert", "collect"),

@@ -18,6 +18,7 @@ import json
 from pathlib import Path
 
 from worldplan.evaluation.records import RecordError, driving_table, load_run, paired, save_record
+from worldplan.tracks import TEST, VALIDATION, on_test_set
 
 
 def markdown(result: dict) -> str:
@@ -50,6 +51,10 @@ def gate_refusal(result: dict, min_tracks: int = 100, min_se: float = 2.0) -> st
     """Why the comparison does not pass the gate (b at least ``min_se`` standard errors of the
     paired difference above a, over at least ``min_tracks`` tracks), or None where it does."""
     diff, se, tracks = result["difference_mean"], result["difference_se"], result["tracks"]
+    tested = on_test_set(result.get("seeds", []))
+    if tested:
+        return (f"{len(tested)} of the tracks paired (seed {tested[0]:,} first) are {TEST.describe()}, which only "
+                f"report: the gate runs on {VALIDATION.describe()}")
     if tracks < min_tracks:
         return f"the comparison pairs {tracks} tracks; the gate needs {min_tracks}"
     if not diff >= min_se * se:

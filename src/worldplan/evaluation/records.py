@@ -181,7 +181,8 @@ def paired_trials(a: list[dict], b: list[dict]) -> list[tuple[dict, dict]]:
 
 def paired(a: dict, b: dict) -> dict:
     """``b`` against ``a`` on the tracks both finished: each side's summary on those tracks, the
-    mean difference per track +- its standard error, the median difference, how often b won."""
+    mean difference per track +- its standard error, the median difference, how often b won, and
+    the seeds of the tracks paired (in b's order)."""
     try:
         pairs = paired_trials(a["trials"], b["trials"])
     except ValueError:
@@ -189,7 +190,8 @@ def paired(a: dict, b: dict) -> dict:
     diff = np.array([y["score"] - x["score"] for x, y in pairs])
     first, second = summarise([x for x, _ in pairs]), summarise([y for _, y in pairs])
     gain = spread(diff)
-    return {"a": a["name"], "b": b["name"], "tracks": len(pairs), "a_summary": first, "b_summary": second,
+    return {"a": a["name"], "b": b["name"], "tracks": len(pairs), "seeds": [y["seed"] for _, y in pairs],
+            "a_summary": first, "b_summary": second,
             "difference_mean": gain["mean"], "difference_se": gain["se"], "difference_median": gain["median"],
             "b_higher": int((diff > 0).sum()), "ms_ratio": second["ms_per_decision"] / first["ms_per_decision"]}
 

@@ -13,6 +13,7 @@ from worldplan.config import ConfigError
 from worldplan.data.dataset import Dataset
 from worldplan.data.episode import Episode
 from worldplan.models.vae import ConvVAE
+from worldplan.tracks import refuse_test_tracks
 
 
 def split_episodes(n: int, test_fraction: float, seed: int) -> tuple[list[int], list[int]]:
@@ -32,6 +33,7 @@ def load_split(dataset: Dataset, test_fraction: float, seed: int) -> tuple[list[
     leave nothing to test on, in which case all episodes are split together."""
     if len(dataset) < 2:
         raise ConfigError(f"need at least 2 episodes to hold some out for testing, the dataset has {len(dataset)}")
+    refuse_test_tracks((ref.meta.get("seed") for ref in dataset.episodes), "learning from")
     groups: dict[Path, list[int]] = {}
     for i, ref in enumerate(dataset.episodes):
         groups.setdefault(ref.path.parent, []).append(i)

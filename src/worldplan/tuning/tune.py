@@ -39,6 +39,7 @@ from worldplan.training.figures import save_figure
 from worldplan.tuning.ntbea import NTBEA
 from worldplan.tuning.optuna_tuner import OptunaTuner
 from worldplan.tuning.space import SPACES
+from worldplan.tracks import refuse_test_range
 
 EVALS = "evals.jsonl"
 DRIVES = "drives.jsonl"
@@ -137,6 +138,8 @@ def curve(evals: list[dict], path: Path, title: str, label: str = LABELS["cases"
 
 
 def tune(cfg: Config, vae: Path, mdrnn: Path, out: Path, workers: int = 2, progress: bool = True, log=print) -> dict:
+    if cfg.tune.fitness == "drives":
+        refuse_test_range(cfg.tune.drive_seed, cfg.tune.evals * cfg.tune.drive_tracks, "tuning the planner")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     check_and_write_run_config(out, cfg, ("env", "planner", "tune"), growable=("tune.evals",),
