@@ -16,6 +16,9 @@ RESULTS = ROOT / "benchmarks" / "results"
 SHIPPED_ROW = "RHEA, tuned (NTBEA), with the learned value (w 0.1), brake capped at 0.3, int8"
 VALUE_ROW = "RHEA, tuned, with the learned value (w 0.1)"
 NO_VALUE_ROW = "RHEA, tuned, without the value (w 0)"
+EXPERT_ROW = "drives by the track's geometry, read from the simulator (the ceiling; not a learner)"
+RANDOM_ONLY_ROW = next(label for label in (r.label for r in load_manifest(ROOT / "benchmarks/manifests/headline.toml").rows)
+                       if label.startswith("from random data only"))
 
 
 def test_a_record_names_its_model_by_hash_else_by_the_folder_of_its_vae(tmp_path):
@@ -69,6 +72,7 @@ def test_headline_builds_its_rows_from_the_committed_records(tmp_path, capsys):
     table = (tmp_path / "headline.md").read_text()
     assert table in out + "\n" and "World Models (learned controller, real rewards)" in table
     assert f"road8-round1 (shipped): {SHIPPED_ROW} | 772 +- 153 | 100 |" in table
+    assert "World Models (learned controller, real rewards) (Ha and Schmidhuber" in table  # with its source
     random_only = [label for label in rows if label.startswith("from random data only")]  # issue 36's rows
     assert random_only and all(rows[label]["tracks"] == 100 and "real frames" in label for label in random_only)
     assert (tmp_path / "headline.png").stat().st_size > 0 and (tmp_path / "horizon.png").stat().st_size > 0
@@ -77,6 +81,51 @@ def test_headline_builds_its_rows_from_the_committed_records(tmp_path, capsys):
     assert (shipped["trials"], round(shipped["mean"])) == (100, 772) and shipped["se"] == pytest.approx(153 / 99 ** 0.5,
                                                                                                           abs=0.1)
     assert points["model2", "selection"]["trials"] == 20 and (tmp_path / "frames.png").stat().st_size > 0
+    test = rows["test/" + SHIPPED_ROW]  # the same agent on the test tracks, beside its figure on 0-99
+    assert test["tracks"] == 100 and test["run"] == "test/shipped"
+    assert rows["test/" + RANDOM_ONLY_ROW]["tracks"] == 100 and rows["test/" + EXPERT_ROW]["tracks"] == 100
+
+
+def test_the_readme_table_is_the_one_the_records_write():
+    """README.md's headline is written by `worldplan headline --readme README.md`: a changed record,
+    label or row shows here until the README is written again."""
+    manifest = load_manifest(ROOT / "benchmarks/manifests/headline.toml")
+    found, missing = headline_table.collect_rows(manifest, RESULTS, models=ROOT / "benchmarks/models")
+    readme = (ROOT / "README.md").read_text()
+    block = readme[readme.index(headline_table.README_BEGIN) + len(headline_table.README_BEGIN):
+                   readme.index(headline_table.README_END)]
+    assert not missing and block.strip() == headline_table.readme_table(manifest, found), \
+        "README.md's headline differs from its records: worldplan headline --runs benchmarks/results --readme README.md"
+
+
+def test_a_row_without_a_record_is_an_error_and_a_partial_table_names_it(tmp_path, capsys):
+    manifest = tmp_path / "rows.toml"
+    manifest.write_text((ROOT / "benchmarks/manifests/headline.toml").read_text()
+                        + '\n[[row]]\nlabel = "not driven yet"\nruns = ["nowhere/none"]\n')
+    args = ["headline", "--manifest", str(manifest), "--runs", str(RESULTS), "--out", str(tmp_path / "out"),
+            "--models", str(ROOT / "benchmarks/models")]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no record under" in err[0] and "'not driven yet'" in err[0]
+    assert not (tmp_path / "out").exists()  # nothing written
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# x\n{headline_table.README_BEGIN}\nold\n{headline_table.README_END}\n")
+    assert main([*args, "--partial", "--readme", str(readme)]) == 2  # a partial table is not the README's
+    assert "old" in readme.read_text()
+    assert main([*args, "--partial"]) == 0
+    assert "left out, no record yet: not driven yet" in capsys.readouterr().err
+
+
+def test_readme_markers_are_needed_and_only_the_block_between_them_changes(tmp_path):
+    readme = tmp_path / "README.md"
+    readme.write_text("# title\nno markers\n")
+    with pytest.raises(ConfigError, match="no headline markers"):
+        headline_table.write_readme(readme, "| a |")
+    text = f"# title\n\n{headline_table.README_BEGIN}\n| old |\n{headline_table.README_END}\n\nafter\n"
+    readme.write_text(text)
+    assert headline_table.write_readme(readme, "| new |")
+    assert readme.read_text() == text.replace("| old |\n", "\n| new |\n\n")
+    assert not headline_table.write_readme(readme, "| new |")  # the same table: the file is left as it is
 
 
 def test_labels_of_points_at_nearly_the_same_score_are_written_apart():
@@ -89,7 +138,10 @@ def test_labels_of_points_at_nearly_the_same_score_are_written_apart():
     (lambda t: t.replace('\nvalue = true', '\nvalue = "yes"', 1), "value must be true or false"),
     (lambda t: t.replace('"RHEA, tuned, with the value, horizon 5",\n', '"no such row",\n', 1),
      "'no such row' is not a row"),
-    (lambda t: t + '\n[[row]]\nlabel = "MCTS, equal compute"\nruns = ["x"]\n', "two rows are labelled"),
+    (lambda t: t + '\n[[row]]\nlabel = "DQN-free row"\nruns = ["x"]\n[[row]]\nlabel = "DQN-free row"\nruns = ["y"]\n',
+     "two rows are labelled"),
+    (lambda t: t.replace('source = "thesis table 5.6"\n', "", 1), "'source' is missing"),
+    (lambda t: t.replace("readme = true", "readme = 1", 1), "readme must be true or false"),
     (lambda t: t.replace("runs = [", "runs = 3 #", 1), "runs must be a non-empty list"),
     (lambda t: t.replace('data = "expert"', 'data = "mixed"', 1), "data must be one of 'expert', 'random'"),
     (lambda t: t.replace("frames = 300822", "frames = 0", 1), "frames must be a positive whole number"),

@@ -478,16 +478,24 @@ def _headline_arguments(p: argparse.ArgumentParser) -> None:
                    "recipe with --var OUT=DIR, or a --save directory): its mean per row in a column of its own")
     p.add_argument("--previous-label", default="previous model", help="the heading of that column")
     p.add_argument("--models", type=Path, default=KEPT_MODELS, help="the kept models, which name the rows' models")
+    p.add_argument("--partial", action="store_true",
+                   help="leave out the rows and points whose runs hold no record yet, and name them (an error "
+                        "otherwise)")
+    p.add_argument("--readme", type=Path, metavar="FILE",
+                   help="write the rows marked readme = true into FILE between its headline markers (README.md)")
 
 
 def _headline(args: argparse.Namespace, cfg: Config) -> int:
     from worldplan.evaluation.headline import headline, load_manifest
 
-    text, written = headline(load_manifest(args.manifest), args.runs, args.out or args.runs / "headline", args.save,
-                             args.previous, args.previous_label, args.models)
+    text, written, missing = headline(load_manifest(args.manifest), args.runs, args.out or args.runs / "headline",
+                                      args.save, args.previous, args.previous_label, args.models, args.partial,
+                                      args.readme)
     print(text)
     saved = f"; the rows' records under {args.save}" if args.save else ""
     print(f"wrote {', '.join(str(p) for p in written)}{saved}")
+    if missing:
+        print(f"left out, no record yet: {'; '.join(missing)}", file=sys.stderr)
     return 0
 
 

@@ -1,16 +1,22 @@
-"""The headline table and plots (thesis table 5.6) from benchmark runs or their committed records.
+"""The headline table and plots (thesis table 5.6) from committed records, and the README's table.
 
-``worldplan headline`` reads a manifest (``benchmarks/manifests/headline.toml``: the rows in order, each a
-label and the runs that may hold it, the thesis's own rows, the sweeps to plot) and fills each row
-from the first of its runs that exists under ``--runs``: a ``worldplan benchmark`` output directory
-or a compact record ``<run>.json`` (:mod:`worldplan.evaluation.records`), labelled with the world
-model it drove (:func:`model_of`). It prints a Markdown table (mean +- std over the trials each run
-holds, median, min, max, how many scored below 0 and at least 900, median ms per decision; with an
-earlier model's runs, its mean and trials in a last column) beside the thesis's numbers, and writes
-``headline.md``, ``headline.json``, ``headline.png`` (scores per row), ``horizon.png`` (the
-sweeps) and ``frames.png`` with ``frames.json`` (the manifest's points: score against the real frames each model learned
-from, expert data against random data only, on the benchmark and on the selection tracks). Rows
-and points whose runs do not exist are left out, so it can be rerun while benchmarks are going.
+``worldplan headline`` reads a manifest (``benchmarks/manifests/headline.toml``: the rows in order,
+each a label, the runs that hold its validation figure (tracks 0-99) and, where it was driven
+there, the runs that hold its test-track figure (9,000,000-9,000,099); the published rows, each
+with its source; the sweeps and the frames curve's points) and fills each row from the first of
+its runs that exists under ``--runs``: a ``worldplan benchmark`` output directory or a compact
+record ``<run>.json`` (:mod:`worldplan.evaluation.records`), labelled with the world model it
+drove (:func:`model_of`). A row or point whose runs hold no record is an error
+(:class:`MissingRecord`), unless asked for a partial table (``--partial``, while benchmarks are
+going), which names what it left out. It prints a Markdown table (mean +- std over the trials each
+run holds, median, min, max, how many scored below 0 and at least 900, median ms per decision, the
+test tracks' mean; with an earlier model's runs, its mean and trials in a last column) beside the
+published numbers, and writes ``headline.md``, ``headline.json``, ``headline.png`` (scores per
+row), ``horizon.png`` (the sweeps) and ``frames.png`` with ``frames.json`` (score against the real
+frames each model learned from, expert data against random data only, on the validation and on
+the selection tracks). With ``--readme``, the rows marked ``readme = true`` go into the README
+between :data:`README_BEGIN` and :data:`README_END` (:func:`write_readme`); a test fails when the
+README differs from what the records write.
 """
 
 from __future__ import annotations
@@ -27,25 +33,40 @@ from matplotlib.ticker import NullFormatter
 from worldplan import pretrained
 from worldplan.config import ConfigError, read_config_text
 from worldplan.evaluation.records import RecordError, load_run, save_record, spread, summarise
-from worldplan.files import sha256_file
+from worldplan.files import sha256_file, write_atomic
+from worldplan.tracks import TEST, VALIDATION, on_test_set
 from worldplan.training.figures import save_figure
 
 MANIFEST = Path("benchmarks/manifests/headline.toml")
 KEPT_MODELS = Path("benchmarks/models")
+README_BEGIN = ("<!-- headline: written by `worldplan headline --readme README.md` from the records that "
+                "benchmarks/manifests/headline.toml names; edit those, not this table -->")
+README_END = "<!-- headline: end -->"
+
+
+class MissingRecord(ConfigError):
+    """A manifest row or point whose runs hold no record."""
 
 
 @dataclass(frozen=True)
 class Row:
     label: str
-    runs: tuple[str, ...]  # paths under --runs, the first that exists fills the row
+    runs: tuple[str, ...]  # paths under --runs, the first that exists fills the row (its validation figure)
     value: bool | None = None  # only a run that planned with (True) or without (False) the value
+    test: tuple[str, ...] = ()  # the same agent on the test tracks, where it was driven there
+    readme: bool = False  # the row is in the README's table
+    model: str | None = None  # what drove, where no world model names it (the expert driver)
 
 
 @dataclass(frozen=True)
 class ThesisRow:
+    """A published number: the thesis's or a paper's, on its own tracks and protocol."""
+
     label: str
-    score: str  # as the thesis prints it
+    score: str  # as its source prints it
     mean: float  # for the plot
+    source: str  # where it is published
+    readme: bool = False
 
 
 @dataclass(frozen=True)
@@ -94,19 +115,27 @@ def load_manifest(path: Path = MANIFEST) -> Manifest:
     rows = []
     for i, table in enumerate(data["row"]):
         where = f"{path} row {i + 1}"
-        _check_keys(table, {"label", "runs", "value"}, {"label", "runs"}, where)
+        _check_keys(table, {"label", "runs", "value", "test", "readme", "model"}, {"label", "runs"}, where)
         _check_runs(table["runs"], where)
-        if "value" in table and not isinstance(table["value"], bool):
-            raise ConfigError(f"{where}: value must be true or false")
-        rows.append(Row(str(table["label"]), tuple(table["runs"]), table.get("value")))
+        if "test" in table:
+            _check_runs(table["test"], where + " test")
+        for key in ("value", "readme"):
+            if key in table and not isinstance(table[key], bool):
+                raise ConfigError(f"{where}: {key} must be true or false")
+        rows.append(Row(str(table["label"]), tuple(table["runs"]), table.get("value"), tuple(table.get("test", ())),
+                        table.get("readme", False), table.get("model")))
     labels = [r.label for r in rows]
     twice = sorted({label for label in labels if labels.count(label) > 1})
     if twice:
         raise ConfigError(f"{path}: two rows are labelled {twice[0]!r}")
     thesis = []
     for i, table in enumerate(data.get("thesis", [])):
-        _check_keys(table, {"label", "score", "mean"}, {"label", "score", "mean"}, f"{path} thesis row {i + 1}")
-        thesis.append(ThesisRow(str(table["label"]), str(table["score"]), float(table["mean"])))
+        where = f"{path} thesis row {i + 1}"
+        _check_keys(table, {"label", "score", "mean", "source", "readme"}, {"label", "score", "mean", "source"}, where)
+        if "readme" in table and not isinstance(table["readme"], bool):
+            raise ConfigError(f"{where}: readme must be true or false")
+        thesis.append(ThesisRow(str(table["label"]), str(table["score"]), float(table["mean"]), str(table["source"]),
+                                table.get("readme", False)))
     sweeps = []
     for i, table in enumerate(data.get("sweep", [])):
         where = f"{path} sweep {i + 1}"
@@ -201,29 +230,63 @@ def find(runs: Path, paths: tuple[str, ...], value: bool | None = None) -> tuple
     return None
 
 
+def _check_tracks(run: dict, path: str, test: bool, where: str) -> None:
+    """A row's test run holds only test tracks, its validation run none (a ConfigError otherwise)."""
+    seeds = [t["seed"] for t in run["trials"]]
+    tested = on_test_set(seeds)
+    if test and len(tested) != len(seeds):
+        raise ConfigError(f"{where}: {path} holds tracks off {TEST.describe()}; its test runs must be driven there")
+    if not test and tested:
+        raise ConfigError(f"{where}: {path} holds {len(tested)} of {TEST.describe()}: list it under the row's test "
+                          f"runs, which only report")
+
+
 def collect_rows(manifest: Manifest, runs: Path, previous: Path | None = None, save: Path | None = None,
-                 models: Path = KEPT_MODELS) -> dict[str, dict]:
-    """label -> the row's summary (its run, git, model and scores); an earlier model's rows under
-    "previous/" + label. With ``save``, each row's compact record goes to ``save/<path>.json``."""
-    found = {}
+                 models: Path = KEPT_MODELS, partial: bool = False) -> tuple[dict[str, dict], list[str]]:
+    """(label -> the row's summary (its run, git, model and scores); the same agent on the test
+    tracks under "test/" + label; an earlier model's rows under "previous/" + label, and the rows
+    left out). A row whose runs (or test runs) hold no record under ``runs`` raises MissingRecord,
+    unless ``partial``; an earlier model's rows may be missing. With ``save``, each record goes to
+    ``save/<path>.json``."""
+    found, missing = {}, []
     for where, key in [(runs, "")] + ([(previous, "previous/")] if previous else []):
         for row in manifest.rows:
-            hit = find(where, row.runs, row.value)
-            if hit is None:
-                continue
-            path, run = hit
-            found[key + row.label] = ({"run": path, "git": run.get("git"), "model": model_of(run, models=models)}
-                                      | summarise(run["trials"]))
-            if save and not key:
-                save_record(run, save / f"{path}.json")
-    return found
+            for prefix, paths in (("", row.runs), ("test/", row.test)):
+                if not paths or key and prefix:
+                    continue
+                hit = find(where, paths, row.value)
+                if hit is None:
+                    if not key:
+                        missing.append(row.label + (" (test tracks)" if prefix else ""))
+                    continue
+                path, run = hit
+                _check_tracks(run, path, bool(prefix), f"row {row.label!r}")
+                found[key + prefix + row.label] = ({"run": path, "git": run.get("git"),
+                                                    "model": row.model or model_of(run, models=models)}
+                                                   | summarise(run["trials"]))
+                if save and not key:
+                    save_record(run, save / f"{path}.json")
+    if missing and not partial:
+        raise MissingRecord(f"no record under {runs} for the row {missing[0]!r}"
+                            + (f" and {len(missing) - 1} more" if len(missing) > 1 else "")
+                            + " (a table while benchmarks run: --partial)")
+    return found, missing
+
+
+def _cell(summary: dict | None) -> str:
+    if not summary:
+        return ""
+    return f"{summary['mean']:.0f} +- {summary['std']:.0f}" + ("" if summary["tracks"] == 100
+                                                               else f" ({summary['tracks']} tracks)")
 
 
 def table(manifest: Manifest, found: dict[str, dict], previous_label: str | None = None) -> str:
-    """The Markdown table: the rows that ran, then the thesis's."""
+    """The Markdown table: the rows that ran, each with the test tracks' figure where it was driven
+    there, then the published rows with their sources."""
     extra = f" | {previous_label}" if previous_label else ""
-    lines = ["| method | score | trials | median | min | max | < 0 | >= 900 | ms / decision" + extra + " |",
-             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---:" + (" | ---" if extra else "") + " |"]
+    lines = ["| method | score | trials | median | min | max | < 0 | >= 900 | ms / decision | test tracks" + extra
+             + " |", "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---" + (" | ---" if extra else "")
+             + " |"]
     for row in manifest.rows:
         now, before = found.get(row.label), found.get("previous/" + row.label)
         if not now and not before:
@@ -231,12 +294,44 @@ def table(manifest: Manifest, found: dict[str, dict], previous_label: str | None
         cells = ([f"{now['mean']:.0f} +- {now['std']:.0f}", now["tracks"], f"{now['median']:.0f}", f"{now['min']:.0f}",
                   f"{now['max']:.0f}", now["below_0"], now["solved"], f"{now['ms_per_decision']:.1f}"]
                  if now else ["not run"] + [""] * 7)
+        cells.append(_cell(found.get("test/" + row.label)))
         if previous_label:
             cells.append(f"{before['mean']:.0f} +- {before['std']:.0f} ({before['tracks']})" if before else "")
         lines.append(f"| {(now or before)['model']}: {row.label} | " + " | ".join(str(c) for c in cells) + " |")
-    empty = " |" * (7 + bool(previous_label))  # the cells after the thesis's score
-    lines += [f"| {t.label} | {t.score} |" + empty for t in manifest.thesis]
+    empty = " |" * (8 + bool(previous_label))  # the cells after the published score
+    lines += [f"| {t.label} ({t.source}) | {t.score} |" + empty for t in manifest.thesis]
     return "\n".join(lines)
+
+
+def readme_table(manifest: Manifest, found: dict[str, dict]) -> str:
+    """The README's tables: the rows marked ``readme``, the test tracks beside tracks 0-99, then the
+    published rows marked ``readme`` with their sources."""
+    lines = [f"| agent | test tracks ({TEST.first:,}-{TEST.last:,}) | median | tracks {VALIDATION.first}-{VALIDATION.last} "
+             "| median |", "| --- | --- | ---: | --- | ---: |"]
+    for row in manifest.rows:
+        now, test = found.get(row.label), found.get("test/" + row.label)
+        if row.readme and now:
+            median = f"{test['median']:.0f}" if test else ""
+            lines.append(f"| {now['model']}: {row.label} | {_cell(test)} | {median} | {_cell(now)} | "
+                         f"{now['median']:.0f} |")
+    published = [t for t in manifest.thesis if t.readme]
+    if published:
+        lines += ["", "| published, on its own tracks and protocol | score | source |", "| --- | --- | --- |"]
+        lines += [f"| {t.label} | {t.score} | {t.source} |" for t in published]
+    return "\n".join(lines)
+
+
+def write_readme(path: Path, text: str) -> bool:
+    """Put ``text`` between the README's markers (atomically); whether the file changed. A README
+    without both markers, in order, is a ConfigError."""
+    old = Path(path).read_text()
+    begin, end = old.find(README_BEGIN), old.find(README_END)
+    if begin < 0 or end < begin:
+        raise ConfigError(f"{path} has no headline markers ({README_BEGIN!r} ... {README_END!r})")
+    new = old[:begin] + README_BEGIN + "\n\n" + text + "\n\n" + old[end:]
+    if new != old:
+        write_atomic(Path(path), new.encode())
+    return new != old
 
 
 def scores_figure(manifest: Manifest, found: dict[str, dict], path: Path, previous_label: str | None = None) -> Path:
@@ -256,7 +351,7 @@ def scores_figure(manifest: Manifest, found: dict[str, dict], path: Path, previo
         ax.barh([at for at, _ in ran], [r["mean"] for _, r in ran], height=width,
                 xerr=[r["std"] for _, r in ran], color=colour, label=legend)
     ax.barh(range(len(rows), len(labels)), [t.mean for t in manifest.thesis], color="tab:gray",
-            label="thesis table 5.6")
+            label="published (their own tracks)")
     ax.set_yticks([i + (width * (len(series) - 1) / 2 if i < len(rows) else 0) for i in range(len(labels))],
                   labels, fontsize=7)
     ax.invert_yaxis()
@@ -290,12 +385,16 @@ def sweeps_figure(manifest: Manifest, found: dict[str, dict], path: Path,
     return save_figure(fig, path, dpi=110)
 
 
-def collect_points(manifest: Manifest, runs: Path) -> list[dict]:
-    """The manifest's points whose runs exist under ``runs``: each its fields, its run and the
-    mean, standard error and count of its tracks' scores."""
+def collect_points(manifest: Manifest, runs: Path, partial: bool = False) -> list[dict]:
+    """The manifest's points, each its fields, its run and the mean, standard error and count of
+    its tracks' scores; a point with no record under ``runs`` raises MissingRecord unless
+    ``partial`` (then it is left out)."""
     found = []
     for point in manifest.points:
         hit = find(runs, point.runs)
+        if hit is None and not partial:
+            raise MissingRecord(f"no record under {runs} for the frames curve's point {point.label!r} "
+                                f"({point.tracks} tracks)")
         if hit is not None:
             path, run = hit
             scores = spread([t["score"] for t in run["trials"]])
@@ -348,19 +447,26 @@ def frames_figure(points: list[dict], path: Path) -> Path:
 
 
 def headline(manifest: Manifest, runs: Path, out: Path, save: Path | None = None, previous: Path | None = None,
-             previous_label: str = "previous model", models: Path = KEPT_MODELS) -> tuple[str, list[Path]]:
+             previous_label: str = "previous model", models: Path = KEPT_MODELS, partial: bool = False,
+             readme: Path | None = None) -> tuple[str, list[Path], list[str]]:
     """Fill the manifest's rows from ``runs`` (and ``previous``), write the table, its JSON and the
-    figures into ``out``: (the table, the files written)."""
+    figures into ``out`` and, with ``readme``, the README's table: (the table, the files written,
+    the rows left out of a ``partial`` table)."""
+    found, missing = collect_rows(manifest, runs, previous, save, models, partial)
+    points = collect_points(manifest, runs, partial)
     out.mkdir(parents=True, exist_ok=True)
-    found = collect_rows(manifest, runs, previous, save, models)
     label = previous_label if previous else None
     text = table(manifest, found, label)
     (out / "headline.md").write_text(text + "\n")
     (out / "headline.json").write_text(json.dumps(found, indent=2))
     written = [out / "headline.md", out / "headline.json", scores_figure(manifest, found, out / "headline.png", label)]
     swept = sweeps_figure(manifest, found, out / "horizon.png", label)
-    points = collect_points(manifest, runs)
     if points:
         (out / "frames.json").write_text(json.dumps(points, indent=2))
         written += [out / "frames.json", frames_figure(points, out / "frames.png")]
-    return text, written + ([swept] if swept else [])
+    if readme is not None:
+        if missing:
+            raise ConfigError(f"--readme: a partial table ({len(missing)} rows without records) is not the README's")
+        write_readme(readme, readme_table(manifest, found))
+        written.append(readme)
+    return text, written + ([swept] if swept else []), missing
