@@ -141,7 +141,7 @@ def test_labels_of_points_at_nearly_the_same_score_are_written_apart():
     (lambda t: t + '\n[[row]]\nlabel = "DQN-free row"\nruns = ["x"]\n[[row]]\nlabel = "DQN-free row"\nruns = ["y"]\n',
      "two rows are labelled"),
     (lambda t: t.replace('source = "thesis table 5.6"\n', "", 1), "'source' is missing"),
-    (lambda t: t.replace("readme = true", "readme = 1", 1), "readme must be true or false"),
+    (lambda t: t.replace("\nreadme = true", "\nreadme = 1", 1), "readme must be true or false"),
     (lambda t: t.replace("runs = [", "runs = 3 #", 1), "runs must be a non-empty list"),
     (lambda t: t.replace('data = "expert"', 'data = "mixed"', 1), "data must be one of 'expert', 'random'"),
     (lambda t: t.replace("frames = 300822", "frames = 0", 1), "frames must be a positive whole number"),

@@ -29,6 +29,7 @@ from worldplan.config import (
 from worldplan.data.episode import EpisodeFileError
 from worldplan.files import RunDirectoryBusy, held_run_directories, release_run_directories
 from worldplan.models.checkpoint import CheckpointError
+from worldplan.data.lineage import NotRandomOnly
 from worldplan.tracks import TestTrackError
 from worldplan.training.loop import TrainingError
 
@@ -130,6 +131,18 @@ def _data_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("data", nargs="+", type=Path, metavar="DATA", help="dataset directories")
     p.add_argument("--skip-bad", action="store_true", help="warn about bad episode files and go on without them")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--random-only", action="store_true",
+                   help="refuse any episode driven by a policy that reads the simulator (expert, noisy_expert) and "
+                        "any model that learned from one")
+
+
+def _lineage_line(result: dict) -> str:
+    """One line of what the model learned from (its lineage's totals)."""
+    t = result["lineage"]["totals"]
+    kind = {True: "random data only", False: "data of a policy that reads the simulator",
+            None: "not known whether random-only (a model it was built on predates lineages)"}[t["random_only"]]
+    parts = ", ".join(f"{p} {c['episodes']} episodes / {c['frames']:,} frames" for p, c in t["by_policy"].items())
+    return f"  learned from {t['frames']:,} real frames ({parts}): {kind}"
 
 
 def _train_vae_arguments(p: argparse.ArgumentParser) -> None:
@@ -142,9 +155,11 @@ def _train_vae(args: argparse.Namespace, cfg: Config) -> int:
     from worldplan.training.vae import train_vae
 
     out = args.out or Path("runs") / f"vae-{args.preset or 'default'}-seed{cfg.train_vae.seed}"
-    result = train_vae(cfg, args.data, out, skip_bad=args.skip_bad, progress=not args.no_progress)
+    result = train_vae(cfg, args.data, out, skip_bad=args.skip_bad, progress=not args.no_progress,
+                       random_only=args.random_only)
     print(f"{out}/model.pt: VAE test MSE {result['vae']['test_mse']:.5f} per pixel; figures "
           f"{out}/reconstructions.png, {out}/loss_curves.png; metrics {out}/eval.json")
+    print(_lineage_line(result))
     return 0
 
 
@@ -175,9 +190,10 @@ def _train_mdrnn(args: argparse.Namespace, cfg: Config) -> int:
 
     out = args.out or Path("runs") / f"mdrnn-{args.preset or 'default'}-seed{cfg.train_mdrnn.seed}"
     result = train_mdrnn(cfg, args.data, args.vae, out, skip_bad=args.skip_bad, progress=not args.no_progress,
-                         init=args.init)
+                         init=args.init, random_only=args.random_only)
     print(f"{out}/model.pt trained; figures {out}/imagined.png, {out}/loss_curves.png; metrics {out}/eval.json")
     _print_world_model_report(result)
+    print(_lineage_line(result))
     return 0
 
 
@@ -195,11 +211,13 @@ def _train_value(args: argparse.Namespace, cfg: Config) -> int:
     from worldplan.training.value import EVAL_FILE, FIGURE_FILE, train_value
 
     out = args.out or Path("runs") / f"value-seed{cfg.train_value.seed}"
-    r = train_value(cfg, args.data, args.vae, args.mdrnn, out, skip_bad=args.skip_bad, progress=not args.no_progress)
+    r = train_value(cfg, args.data, args.vae, args.mdrnn, out, skip_bad=args.skip_bad, progress=not args.no_progress,
+                    random_only=args.random_only)
     print(f"{out}/model.pt: the MDRNN with its value head (plan with it: --mdrnn {out}/model.pt "
           f"--set planner.value_weight=1 --set planner.gamma={cfg.value.gamma})")
     print(f"  held-out value MSE {r['value_mse']:.2f} against the discounted returns (the mean-return baseline: "
           f"{r['mean_return_mse']:.2f}), correlation {r['value_corr']:.3f} over {r['test_steps']} steps")
+    print(_lineage_line(r))
     print(f"wrote {out}/{EVAL_FILE}, {out}/{FIGURE_FILE}, {out}/loss_curves.png")
     return 0
 
@@ -208,7 +226,8 @@ def _train_prior(args: argparse.Namespace, cfg: Config) -> int:
     from worldplan.training.prior import EVAL_FILE, FIGURE_FILE, train_prior
 
     out = args.out or Path("runs") / f"prior-seed{cfg.train_prior.seed}"
-    r = train_prior(cfg, args.data, args.vae, args.mdrnn, out, skip_bad=args.skip_bad, progress=not args.no_progress)
+    r = train_prior(cfg, args.data, args.vae, args.mdrnn, out, skip_bad=args.skip_bad, progress=not args.no_progress,
+                    random_only=args.random_only)
     print(f"{out}/model.pt: the MDRNN with its policy prior (plan with it: --mdrnn {out}/model.pt "
           f"--set planner.prior_plans=4)")
     print(f"  held-out loss {r['loss']:.3f} (the mean action's: {r['mean_action_loss']:.3f}) over {r['test_steps']} "
@@ -856,7 +875,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"worldplan {args.command}: config error: {err}", file=sys.stderr)
         return 2
     except (FileNotFoundError, EpisodeFileError, CheckpointError, TrainingError, RunDirectoryBusy,
-            TestTrackError) as err:
+            TestTrackError, NotRandomOnly) as err:
         print(f"worldplan {args.command}: error: {err}", file=sys.stderr)
         return 2
     except OSError as err:  # --out is a file, a read-only directory, a full disk

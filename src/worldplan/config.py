@@ -345,6 +345,9 @@ class IterateConfig:
                                     "round's by more than this")
     model_test_steps: int = param(150, "steps per scripted scenario in the model tests", low=1)
     workers: int = param(2, "processes for collection and the benchmark", low=1, high=4096)
+    random_only: bool = param(False, "refuse every episode driven by a policy that reads the simulator (expert, "
+                                     "noisy_expert) and every model that learned from one, in every mode (from "
+                                     "nothing, or --vae --mdrnn --data) and every trainer of every round")
 
 
 @dataclass

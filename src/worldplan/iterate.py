@@ -44,6 +44,8 @@ import numpy as np
 
 from worldplan.config import Config, ConfigError, apply_table, check_and_write_run_config, first_difference
 from worldplan.data.collector import collect
+from worldplan.data.dataset import Dataset
+from worldplan.data.lineage import model_lineage, refuse_privileged_episodes, refuse_privileged_model, totals
 from worldplan.evaluation.benchmark import TRIALS, benchmark, model_hashes, trial_seeds
 from worldplan.evaluation.model_test import run_model_tests
 from worldplan.evaluation.records import RecordError, load_run, paired_trials, read_trials, save_record, spread
@@ -148,14 +150,16 @@ def _fit(cfg: Config, run: Path, data: list[Path], vae: Path | None, best: dict 
     and the value head with ``with_value``; from the ``best`` round's weights with
     ``iterate.fine_tune``. Returns (the VAE, the planning MDRNN, the MDRNN's held-out metrics)."""
     start = best if best is not None and cfg.iterate.fine_tune else None
+    only = cfg.iterate.random_only
     if vae is None:
-        train_vae(cfg, data, run / "vae", progress=progress, log=log, init=start["vae"] if start else None)
+        train_vae(cfg, data, run / "vae", progress=progress, log=log, init=start["vae"] if start else None,
+                  random_only=only)
         vae = run / "vae/model.pt"
     metrics = train_mdrnn(cfg, data, vae, run / "mdrnn", progress=progress, log=log,
-                          init=start["mdrnn"] if start else None)
+                          init=start["mdrnn"] if start else None, random_only=only)
     model = run / "mdrnn/model.pt"
     if with_value:
-        train_value(cfg, data, vae, model, run / "value", progress=progress, log=log)
+        train_value(cfg, data, vae, model, run / "value", progress=progress, log=log, random_only=only)
         model = run / "value/model.pt"
     return vae, model, metrics["mdrnn"]
 
@@ -173,6 +177,10 @@ def iterate(cfg: Config, out: Path, vae: Path | None = None, mdrnn: Path | None 
     if cfg.planner.prior_plans:
         raise ConfigError("planner.prior_plans: the trainer fits no policy prior (each round's MDRNN leaves it "
                           "behind); set planner.prior_plans = 0")
+    if given and cfg.iterate.random_only:  # before anything is written
+        refuse_privileged_episodes(Dataset(data), "this iterate run")
+        for model in (vae, mdrnn):
+            refuse_privileged_model(model, "this iterate run", log)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if given:
@@ -196,7 +204,7 @@ def iterate(cfg: Config, out: Path, vae: Path | None = None, mdrnn: Path | None 
     round0 = baseline_trials(Path(baseline), cfg, vae, mdrnn, log) if baseline is not None and 0 not in done else None
     sections = ("env", "mdrnn", "train_mdrnn", "value", "train_value", "planner", "iterate", "collect")
     check_and_write_run_config(out, cfg, sections + (() if given else ("brownian", "vae", "train_vae")),
-                               growable=("iterate.iterations",),
+                               growable=("iterate.iterations",), resumable=("iterate.random_only",),
                                inputs={"vae": Path(vae), "mdrnn": Path(mdrnn)} if given else None)
     it = cfg.iterate
     if given:
@@ -228,7 +236,7 @@ def iterate(cfg: Config, out: Path, vae: Path | None = None, mdrnn: Path | None 
             else:
                 trials = _check(cfg, best_vae, best_model, run0 / "benchmark", progress)
             entry |= _scores(trials) | {"vae": str(best_vae), "mdrnn": str(best_model),
-                                        "frames": sum(frames_in(d) for d in data)}
+                                        "frames": sum(frames_in(d) for d in data), "lineage": _learned(best_model)}
             finish(entry | ({"baseline": str(baseline)} if baseline is not None else {}))
         best = {"round": 0, "vae": Path(done[0].get("vae", vae)), "mdrnn": Path(done[0]["mdrnn"])}
         best_trials = load_run(taken)["trials"] if taken.exists() else read_trials(run0 / "benchmark" / TRIALS)
@@ -252,7 +260,8 @@ def iterate(cfg: Config, out: Path, vae: Path | None = None, mdrnn: Path | None 
             finish({"round": r} | _scores(trials) | {"kept": kept, "gain_over_best": gain, "paired_tracks": tracks,
                                                      "best_before": best["round"]}
                    | tests | _model_metrics(metrics)
-                   | {"vae": str(round_vae), "mdrnn": str(model), "frames": sum(frames_in(d) for d in data)})
+                   | {"vae": str(round_vae), "mdrnn": str(model), "frames": sum(frames_in(d) for d in data),
+                      "lineage": _learned(model)})
             log(f"round {r}: {done[r]['score_mean']:.1f} on {tracks} tracks, {gain:+.1f} against round "
                 f"{best['round']}: {'kept' if kept else 'dropped'}")
             if kept:
@@ -264,6 +273,12 @@ def _judged(cfg: Config, run: Path, vae: Path, model: Path) -> dict:
     """The model tests of a round's models: the rank orders and the costs they kept."""
     tests = run_model_tests(cfg, *load_world_model(vae, model), run / "model_test", cfg.iterate.model_test_steps)
     return {"model_tests_kept": tests["kept"], "model_tests_of": tests["of"], "costs_kept": tests["costs_kept"]}
+
+
+def _learned(model: Path) -> dict | None:
+    """What the planning model learned from: its lineage's totals (None where it predates lineages)."""
+    lineage = model_lineage(model)
+    return totals(lineage) if lineage is not None else None
 
 
 def _model_metrics(metrics: dict) -> dict:

@@ -17,6 +17,7 @@ import torch
 
 from worldplan.config import Config, ConfigError, TrainConfig, check_and_write_run_config
 from worldplan.data.dataset import Dataset, data_id
+from worldplan.data.lineage import training_lineage
 from worldplan.files import sha256_file
 from worldplan.models.checkpoint import load_model, load_world_model
 from worldplan.models.mdrnn import MDRNN
@@ -36,16 +37,18 @@ class FrozenStates:
     train: EpisodeStates
     test: EpisodeStates
     left_out: int  # episodes of other collection policies than those asked for
+    lineage: dict  # what the head learns from: these episodes and the world model's lineage
 
 
 def frozen_states(cfg: Config, sections: tuple[str, str], data_dirs: list[Path], vae_path: Path, mdrnn_path: Path,
                   out: Path, skip_bad: bool = False, policies: tuple[str, ...] | None = None,
-                  drivers: str = "") -> FrozenStates:
+                  drivers: str = "", random_only: bool = False, log: Callable[[str], None] = print) -> FrozenStates:
     """The run ``out`` of the head whose config ``sections`` are (head, trainer), e.g. ("value",
     "train_value"): its config checked against an earlier run's and written, then the world model
     at (``vae_path``, ``mdrnn_path``) and the episodes of ``data_dirs`` (only those ``policies``
     drove, where given: at least 2; ``drivers`` names them in the refusal) split by the trainer's
-    seed and followed by the model."""
+    seed and followed by the model; with ``random_only``, episodes or a world model of a policy
+    that reads the simulator are refused."""
     out.mkdir(parents=True, exist_ok=True)
     train_cfg: TrainConfig = getattr(cfg, sections[1])
     check_and_write_run_config(out, cfg, sections, growable=(f"{sections[1]}.epochs",),
@@ -56,9 +59,10 @@ def frozen_states(cfg: Config, sections: tuple[str, str], data_dirs: list[Path],
     if policies and len(dataset) < 2:
         raise ConfigError(f"{len(dataset)} of the {len(dataset) + left_out} episodes were driven by "
                           f"{drivers or ' or '.join(policies)}; a {sections[0]} needs at least 2 of them")
+    lineage = training_lineage(dataset, [vae_path, mdrnn_path], random_only, f"the {sections[0]}'s training", log)
     train_eps, test_eps = load_split(dataset, train_cfg.test_fraction, train_cfg.seed)
     return FrozenStates(vae, frozen, dataset, states_of(vae, frozen, train_eps), states_of(vae, frozen, test_eps),
-                        left_out)
+                        left_out, lineage)
 
 
 def fit_head(model: MDRNN, head: torch.nn.Module, task, world: FrozenStates, cfg: Config, train_cfg: TrainConfig,
@@ -72,5 +76,5 @@ def fit_head(model: MDRNN, head: torch.nn.Module, task, world: FrozenStates, cfg
     ident = data_id(world.dataset) + [str(Path(vae_path).resolve()), str(Path(mdrnn_path).resolve())]
     with open_writer(out) as writer:
         history = Trainer(model, task, train_cfg, out, cfg.to_dict(), writer=writer, progress=progress, log=log,
-                          data_id=ident, meta={"vae_sha256": sha256_file(vae_path)}).run()
+                          data_id=ident, meta={"vae_sha256": sha256_file(vae_path), "lineage": world.lineage}).run()
     return load_model(out / MODEL_FILE, "mdrnn", n_z=world.vae.n_z), history

@@ -13,6 +13,7 @@ import torch
 
 from worldplan.config import Config, ConfigError, MdrnnConfig, check_and_write_run_config
 from worldplan.data.dataset import Dataset, data_id
+from worldplan.data.lineage import training_lineage
 from worldplan.data.episode import Episode
 from worldplan.files import sha256_file
 from worldplan.models.checkpoint import load_model
@@ -229,10 +230,11 @@ def world_model_report(vae: ConvVAE, mdrnn: MDRNN, cfg: Config, train: SequenceS
 
 
 def train_mdrnn(cfg: Config, data_dirs: list[Path], vae_path: Path, out: Path, skip_bad: bool = False,
-                progress: bool = True, log=print, init: Path | None = None) -> dict:
+                progress: bool = True, log=print, init: Path | None = None, random_only: bool = False) -> dict:
     """Train (or resume) an MDRNN on ``data_dirs`` encoded by the VAE at ``vae_path``; write the
     figures and ``eval.json`` into ``out`` and return the evaluation. ``init``: an MDRNN
-    checkpoint of the same architecture to start from (fine-tuning)."""
+    checkpoint of the same architecture to start from (fine-tuning); with ``random_only``, episodes,
+    a VAE or an ``init`` of a policy that reads the simulator are refused."""
     if cfg.mdrnn.overshoot == 1 or cfg.mdrnn.overshoot > cfg.train_mdrnn.seq_len:
         raise ConfigError(f"mdrnn.overshoot is {cfg.mdrnn.overshoot}: 0 (off) or 2 to train_mdrnn.seq_len "
                           f"({cfg.train_mdrnn.seq_len}) open-loop steps (the first is the one-step prediction)")
@@ -242,6 +244,8 @@ def train_mdrnn(cfg: Config, data_dirs: list[Path], vae_path: Path, out: Path, s
                                inputs={"vae": vae_path} | ({"init": init} if init is not None else {}))
     vae = load_model(vae_path, "vae")
     dataset = Dataset(data_dirs, skip_bad=skip_bad)
+    lineage = training_lineage(dataset, [vae_path] + ([init] if init is not None else []), random_only,
+                               "the MDRNN's training", log)
     train_eps, test_eps = load_split(dataset, cfg.train_mdrnn.test_fraction, cfg.train_mdrnn.seed)
     train, test, _ = _samplers(vae, train_eps, test_eps, cfg.train_mdrnn.seq_len, log, cfg.train_mdrnn.policy_weights)
     if cfg.train_mdrnn.policy_weights:
@@ -273,9 +277,9 @@ def train_mdrnn(cfg: Config, data_dirs: list[Path], vae_path: Path, out: Path, s
     ident = data_id(dataset) + [str(Path(vae_path).resolve())]
     with open_writer(out) as writer:
         history = Trainer(model, task, cfg.train_mdrnn, out, cfg.to_dict(), writer=writer, progress=progress,
-                          log=log, data_id=ident, meta={"vae_sha256": sha256_file(vae_path)}).run()
+                          log=log, data_id=ident, meta={"vae_sha256": sha256_file(vae_path), "lineage": lineage}).run()
         best = load_model(out / MODEL_FILE, "mdrnn", n_z=vae.n_z)
-        result = world_model_report(vae, best, cfg, train, test, test_eps)
+        result = world_model_report(vae, best, cfg, train, test, test_eps) | {"lineage": lineage}
         for key, value in result["mdrnn"].items():
             writer.add_scalar(f"eval/final_{key}", value, len(history))
     loss_curves(history, out / "loss_curves.png", "MDRNN")

@@ -110,7 +110,7 @@ def prior_figure(mdrnn: MDRNN, states: EpisodeStates, path: Path) -> Path:
 
 
 def train_prior(cfg: Config, data_dirs: list[Path], vae_path: Path, mdrnn_path: Path, out: Path,
-                skip_bad: bool = False, progress: bool = True, log=print) -> dict:
+                skip_bad: bool = False, progress: bool = True, log=print, random_only: bool = False) -> dict:
     """Fit a policy head to the frozen world model at (``vae_path``, ``mdrnn_path``) on the
     planning agent's episodes of ``data_dirs``; ``out/model.pt`` is the MDRNN with it (and with
     the value head it had). Resumable."""
@@ -119,7 +119,7 @@ def train_prior(cfg: Config, data_dirs: list[Path], vae_path: Path, mdrnn_path: 
                           "only; nothing to weigh")
     out = Path(out)
     world = frozen_states(cfg, ("prior", "train_prior"), data_dirs, vae_path, mdrnn_path, out, skip_bad, DISTILLED,
-                          "a planning agent (collect.policy = 'agent')")
+                          "a planning agent (collect.policy = 'agent')", random_only, log)
     train, test = world.train, world.test
     log(f"prior: {len(train)} training and {len(test)} test episodes of the agent"
         + (f" ({world.left_out} of other policies left out)" if world.left_out else "") + f", world model {mdrnn_path}")
@@ -132,5 +132,6 @@ def train_prior(cfg: Config, data_dirs: list[Path], vae_path: Path, mdrnn_path: 
                                     "train_steps": len(task.index), "epochs": len(history)}
     loss_curves(history, out / "loss_curves.png", "policy prior")
     prior_figure(best, test, out / FIGURE_FILE)
+    result["lineage"] = world.lineage
     write_json_atomic(out / EVAL_FILE, result)
     return result

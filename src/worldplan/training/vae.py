@@ -12,6 +12,7 @@ import torch
 
 from worldplan.config import Config, ConfigError, VaeConfig, check_and_write_run_config
 from worldplan.data.dataset import Dataset, data_id
+from worldplan.data.lineage import training_lineage
 from worldplan.models.checkpoint import load_model
 from worldplan.models.vae import ConvVAE, pixel_weights, to_frames, to_input, vae_loss
 from worldplan.training.data import load_split, stack_frames
@@ -92,9 +93,10 @@ def reconstruction_figure(model: ConvVAE, frames: torch.Tensor, path: Path, n: i
 
 
 def train_vae(cfg: Config, data_dirs: list[Path], out: Path, skip_bad: bool = False, progress: bool = True,
-              log=print, init: Path | None = None) -> dict:
+              log=print, init: Path | None = None, random_only: bool = False) -> dict:
     """Train (or resume training) a ConvVAE in ``out``; returns the evaluation dict it wrote.
-    ``init``: a VAE checkpoint to start from (fine-tuning) instead of random weights."""
+    ``init``: a VAE checkpoint to start from (fine-tuning) instead of random weights; with
+    ``random_only``, episodes or an ``init`` of a policy that reads the simulator are refused."""
     if cfg.train_vae.policy_weights:
         raise ConfigError("train_vae.policy_weights: the VAE's frames are not weighed by policy (the MDRNN's and "
                           "the value's are: train_mdrnn.policy_weights, train_value.policy_weights)")
@@ -102,6 +104,7 @@ def train_vae(cfg: Config, data_dirs: list[Path], out: Path, skip_bad: bool = Fa
     out.mkdir(parents=True, exist_ok=True)
     check_and_write_run_config(out, cfg, ("vae", "train_vae"), growable=("train_vae.epochs",))
     dataset = Dataset(data_dirs, skip_bad=skip_bad)
+    lineage = training_lineage(dataset, [init] if init is not None else [], random_only, "the VAE's training", log)
     train_eps, test_eps = load_split(dataset, cfg.train_vae.test_fraction, cfg.train_vae.seed)
     train, test = stack_frames(train_eps), stack_frames(test_eps)
     log(f"VAE: {len(train)} training frames from {len(train_eps)} episodes, {len(test)} test frames from "
@@ -113,11 +116,12 @@ def train_vae(cfg: Config, data_dirs: list[Path], out: Path, skip_bad: bool = Fa
     task = VaeObjective(train, test, cfg.train_vae.batch_size, cfg.vae, cfg.train_vae.batches_per_epoch)
     with open_writer(out) as writer:
         history = Trainer(model, task, cfg.train_vae, out, cfg.to_dict(), writer=writer, progress=progress,
-                          log=log, data_id=data_id(dataset)).run()
+                          log=log, data_id=data_id(dataset), meta={"lineage": lineage}).run()
     best = load_model(out / MODEL_FILE, "vae")
     metrics = evaluate_vae(best, test, cfg.vae)
     result = {"vae": {"test_mse": metrics["mse"], "test_kl": metrics["kl"], "test_loss": metrics["loss"],
-                      "epochs": len(history), "train_frames": len(train), "test_frames": len(test)}}
+                      "epochs": len(history), "train_frames": len(train), "test_frames": len(test)},
+              "lineage": lineage}
     reconstruction_figure(best, test, out / "reconstructions.png")
     loss_curves(history, out / "loss_curves.png", "ConvVAE")
     (out / "eval.json").write_text(json.dumps(result, indent=2))

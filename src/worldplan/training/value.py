@@ -229,13 +229,14 @@ def value_figure(mdrnn: MDRNN, states: EpisodeStates, gamma: float, path: Path) 
 
 
 def train_value(cfg: Config, data_dirs: list[Path], vae_path: Path, mdrnn_path: Path, out: Path,
-                skip_bad: bool = False, progress: bool = True, log=print) -> dict:
+                skip_bad: bool = False, progress: bool = True, log=print, random_only: bool = False) -> dict:
     """Fit a value head to the frozen world model at (``vae_path``, ``mdrnn_path``) on the episodes
     of ``data_dirs``; ``out/model.pt`` is the MDRNN with its value head. Resumable."""
     from worldplan.training.head import fit_head, frozen_states
 
     out = Path(out)
-    world = frozen_states(cfg, ("value", "train_value"), data_dirs, vae_path, mdrnn_path, out, skip_bad)
+    world = frozen_states(cfg, ("value", "train_value"), data_dirs, vae_path, mdrnn_path, out, skip_bad,
+                          random_only=random_only, log=log)
     train, test = world.train, world.test
     log(f"value: {len(train)} training and {len(test)} test episodes, gamma {cfg.value.gamma}, "
         f"lambda {cfg.value.lam}, world model {mdrnn_path}")
@@ -257,5 +258,6 @@ def train_value(cfg: Config, data_dirs: list[Path], vae_path: Path, mdrnn_path: 
         if result["mean_return_mse"] > 0 else None
     loss_curves(history, out / "loss_curves.png", "value head")
     value_figure(best, test, cfg.value.gamma, out / FIGURE_FILE)
+    result["lineage"] = world.lineage
     write_json_atomic(out / EVAL_FILE, result)
     return result
