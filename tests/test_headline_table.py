@@ -17,8 +17,8 @@ SHIPPED_ROW = "RHEA, tuned (NTBEA), with the learned value (w 0.1), brake capped
 VALUE_ROW = "RHEA, tuned, with the learned value (w 0.1)"
 NO_VALUE_ROW = "RHEA, tuned, without the value (w 0)"
 EXPERT_ROW = "drives by the track's geometry, read from the simulator (the ceiling; not a learner)"
-RANDOM_ONLY_ROW = next(label for label in (r.label for r in load_manifest(ROOT / "benchmarks/manifests/headline.toml").rows)
-                       if label.startswith("from random data only"))
+RANDOM_ONLY_ROW = next(r.label for r in load_manifest(ROOT / "benchmarks/manifests/headline.toml").rows
+                       if "weighted.toml" in r.label)
 
 
 def test_a_record_names_its_model_by_hash_else_by_the_folder_of_its_vae(tmp_path):
@@ -72,9 +72,11 @@ def test_headline_builds_its_rows_from_the_committed_records(tmp_path, capsys):
     table = (tmp_path / "headline.md").read_text()
     assert table in out + "\n" and "World Models (learned controller, real rewards)" in table
     assert f"road8-round1 (shipped): {SHIPPED_ROW} | 772 +- 153 | 100 |" in table
-    assert "World Models (learned controller, real rewards) (Ha and Schmidhuber" in table  # with its source
-    random_only = [label for label in rows if label.startswith("from random data only")]  # issue 36's rows
-    assert random_only and all(rows[label]["tracks"] == 100 and "real frames" in label for label in random_only)
+    assert "World Models (learned controller, real rewards) [Ha and Schmidhuber" in table  # with its source
+    random_only = [row for row in rows.values() if row["label"].startswith("from random data only")]  # issue 36's
+    assert len(random_only) == 3 and all(row["tracks"] == 100 for row in random_only)
+    assert rows[RANDOM_ONLY_ROW]["label"].startswith("from random data only (497,800 real frames: 224 episodes of "
+                                                     "agent, 300 episodes of brownian): ")  # from its lineage
     assert (tmp_path / "headline.png").stat().st_size > 0 and (tmp_path / "horizon.png").stat().st_size > 0
     points = {(p["label"], p["tracks"]): p for p in json.loads((tmp_path / "frames.json").read_text())}
     shipped = points["road8-round1", "benchmark"]  # the frames curve's points: the same records

@@ -32,6 +32,7 @@ from matplotlib.ticker import NullFormatter
 
 from worldplan import pretrained
 from worldplan.config import ConfigError, read_config_text
+from worldplan.data.lineage import model_lineage, totals
 from worldplan.evaluation.records import RecordError, load_run, save_record, spread, summarise
 from worldplan.files import sha256_file, write_atomic
 from worldplan.tracks import TEST, VALIDATION, on_test_set
@@ -56,6 +57,7 @@ class Row:
     test: tuple[str, ...] = ()  # the same agent on the test tracks, where it was driven there
     readme: bool = False  # the row is in the README's table
     model: str | None = None  # what drove, where no world model names it (the expert driver)
+    lineage: bool = False  # the label begins with what the model learned from, read from its lineage
 
 
 @dataclass(frozen=True)
@@ -115,15 +117,15 @@ def load_manifest(path: Path = MANIFEST) -> Manifest:
     rows = []
     for i, table in enumerate(data["row"]):
         where = f"{path} row {i + 1}"
-        _check_keys(table, {"label", "runs", "value", "test", "readme", "model"}, {"label", "runs"}, where)
+        _check_keys(table, {"label", "runs", "value", "test", "readme", "model", "lineage"}, {"label", "runs"}, where)
         _check_runs(table["runs"], where)
         if "test" in table:
             _check_runs(table["test"], where + " test")
-        for key in ("value", "readme"):
+        for key in ("value", "readme", "lineage"):
             if key in table and not isinstance(table[key], bool):
                 raise ConfigError(f"{where}: {key} must be true or false")
         rows.append(Row(str(table["label"]), tuple(table["runs"]), table.get("value"), tuple(table.get("test", ())),
-                        table.get("readme", False), table.get("model")))
+                        table.get("readme", False), table.get("model"), table.get("lineage", False)))
     labels = [r.label for r in rows]
     twice = sorted({label for label in labels if labels.count(label) > 1})
     if twice:
@@ -209,6 +211,37 @@ def _model_names(shipped: Path, models: Path) -> dict[str, str]:
     return names
 
 
+def lineage_of(run: dict, shipped: Path = pretrained.FOLDER, models: Path = KEPT_MODELS) -> dict | None:
+    """The lineage of the MDRNN a run drove (by the sha256 its trials recorded): a kept model's
+    ``lineage.json``, else the lineage its checkpoint carries, where its weights are here; None
+    where neither is known."""
+    digest = run.get("mdrnn_sha256")
+    if not digest:
+        return None
+    folders = [Path(shipped)] + (sorted(p for p in Path(models).iterdir() if p.is_dir()) if Path(models).is_dir()
+                                 else [])
+    for folder in folders:
+        if _kept_weights(folder).get("mdrnn.pt") != digest and not (
+                folder == Path(shipped) and (folder / "mdrnn.pt").is_file() and sha256_file(folder / "mdrnn.pt") == digest):
+            continue
+        if (folder / "lineage.json").is_file():
+            return json.loads((folder / "lineage.json").read_text())
+        if (folder / "mdrnn.pt").is_file():
+            found = model_lineage(folder / "mdrnn.pt")
+            if found is not None:
+                return found
+    return None
+
+
+def lineage_label(lineage: dict) -> str:
+    """What a model learned from, in words: the kind of data, its real frames and episodes by policy."""
+    t = totals(lineage)
+    kind = {True: "from random data only", False: "with data of a driver that reads the simulator",
+            None: "from data of unknown lineage"}[t["random_only"]]
+    episodes = ", ".join(f"{c['episodes']} episodes of {policy}" for policy, c in t["by_policy"].items())
+    return f"{kind} ({t['frames']:,} real frames: {episodes})"
+
+
 def plans_with_value(run: dict) -> bool:
     return float(run["config"].get("planner", {}).get("value_weight", 0.0)) > 0
 
@@ -261,7 +294,14 @@ def collect_rows(manifest: Manifest, runs: Path, previous: Path | None = None, s
                     continue
                 path, run = hit
                 _check_tracks(run, path, bool(prefix), f"row {row.label!r}")
-                found[key + prefix + row.label] = ({"run": path, "git": run.get("git"),
+                label = row.label
+                if row.lineage:
+                    lineage = lineage_of(run, models=models)
+                    if lineage is None:
+                        raise ConfigError(f"row {row.label!r}: the model {path} drove has no lineage here "
+                                          f"(a kept model's lineage.json, or a checkpoint that carries one)")
+                    label = f"{lineage_label(lineage)}: {row.label}"
+                found[key + prefix + row.label] = ({"run": path, "git": run.get("git"), "label": label,
                                                     "model": row.model or model_of(run, models=models)}
                                                    | summarise(run["trials"]))
                 if save and not key:
@@ -297,9 +337,10 @@ def table(manifest: Manifest, found: dict[str, dict], previous_label: str | None
         cells.append(_cell(found.get("test/" + row.label)))
         if previous_label:
             cells.append(f"{before['mean']:.0f} +- {before['std']:.0f} ({before['tracks']})" if before else "")
-        lines.append(f"| {(now or before)['model']}: {row.label} | " + " | ".join(str(c) for c in cells) + " |")
+        lines.append(f"| {(now or before)['model']}: {(now or before)['label']} | " + " | ".join(str(c) for c in cells)
+                     + " |")
     empty = " |" * (8 + bool(previous_label))  # the cells after the published score
-    lines += [f"| {t.label} ({t.source}) | {t.score} |" + empty for t in manifest.thesis]
+    lines += [f"| {t.label} [{t.source}] | {t.score} |" + empty for t in manifest.thesis]
     return "\n".join(lines)
 
 
@@ -312,7 +353,7 @@ def readme_table(manifest: Manifest, found: dict[str, dict]) -> str:
         now, test = found.get(row.label), found.get("test/" + row.label)
         if row.readme and now:
             median = f"{test['median']:.0f}" if test else ""
-            lines.append(f"| {now['model']}: {row.label} | {_cell(test)} | {median} | {_cell(now)} | "
+            lines.append(f"| {now['model']}: {now['label']} | {_cell(test)} | {median} | {_cell(now)} | "
                          f"{now['median']:.0f} |")
     published = [t for t in manifest.thesis if t.readme]
     if published:
@@ -385,10 +426,11 @@ def sweeps_figure(manifest: Manifest, found: dict[str, dict], path: Path,
     return save_figure(fig, path, dpi=110)
 
 
-def collect_points(manifest: Manifest, runs: Path, partial: bool = False) -> list[dict]:
+def collect_points(manifest: Manifest, runs: Path, partial: bool = False, models: Path = KEPT_MODELS) -> list[dict]:
     """The manifest's points, each its fields, its run and the mean, standard error and count of
     its tracks' scores; a point with no record under ``runs`` raises MissingRecord unless
-    ``partial`` (then it is left out)."""
+    ``partial`` (then it is left out); where the model's lineage is known, its frames and kind of
+    data must be the point's (a ConfigError otherwise)."""
     found = []
     for point in manifest.points:
         hit = find(runs, point.runs)
@@ -397,6 +439,13 @@ def collect_points(manifest: Manifest, runs: Path, partial: bool = False) -> lis
                                 f"({point.tracks} tracks)")
         if hit is not None:
             path, run = hit
+            lineage = lineage_of(run, models=models)
+            if lineage is not None and totals(lineage)["frames"] != point.frames:
+                raise ConfigError(f"the frames curve's point {point.label!r} says {point.frames:,} real frames, the "
+                                  f"lineage of the model {path} drove {totals(lineage)['frames']:,}")
+            if lineage is not None and totals(lineage)["random_only"] is not (point.data == "random"):
+                raise ConfigError(f"the frames curve's point {point.label!r} says {DATA[point.data]}, the lineage of "
+                                  f"the model {path} drove says otherwise")
             scores = spread([t["score"] for t in run["trials"]])
             found.append({"label": point.label, "data": point.data, "frames": point.frames, "tracks": point.tracks,
                           "run": path, "mean": scores["mean"], "se": scores["se"], "trials": len(run["trials"])})
@@ -453,7 +502,7 @@ def headline(manifest: Manifest, runs: Path, out: Path, save: Path | None = None
     figures into ``out`` and, with ``readme``, the README's table: (the table, the files written,
     the rows left out of a ``partial`` table)."""
     found, missing = collect_rows(manifest, runs, previous, save, models, partial)
-    points = collect_points(manifest, runs, partial)
+    points = collect_points(manifest, runs, partial, models)
     out.mkdir(parents=True, exist_ok=True)
     label = previous_label if previous else None
     text = table(manifest, found, label)
