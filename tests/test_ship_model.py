@@ -24,8 +24,8 @@ RHEA = '[planner]\nname = "rhea"\nhorizon = 6\nvalue_weight = 0.1\n'
 def record(name, scores, planner, vae, mdrnn, first_seed=0):
     trials = [{"trial": i, "seed": first_seed + i, "score": s, "ms_per_decision_p50": 30.0, "longest_still_steps": 0}
               for i, s in enumerate(scores)]
-    return {"name": name, "config": {"planner": planner}, "git": "x", "vae": str(vae), "mdrnn": str(mdrnn),
-            "trials": trials}
+    return {"name": name, "config": {"planner": planner, "env": load_config().to_dict()["env"]}, "git": "x",
+            "vae": str(vae), "mdrnn": str(mdrnn), "trials": trials}
 
 
 @pytest.fixture
@@ -52,15 +52,17 @@ def hashes(folder):
 
 
 def evidence(root, candidate, tracks, gain, planner=None, a_hashes=None, b_hashes=None, first_seed=0):
-    """Records of both runs and their comparison, as worldplan compare --save writes them (the sha256 of
-    the models they drove where given, as benchmarks record them now)."""
-    planner = planner or load_config(base_file=root / "pretrained" / "rhea.toml").to_dict()["planner"]
+    """Records of both runs and their comparison, as worldplan compare --save writes them: a the
+    shipped agent (its files' sha256 unless a_hashes, its rhea.toml), b the candidate (the sha256 of
+    the models it drove where given, with ``planner``, by default the shipped one)."""
+    shipped_planner = load_config(base_file=root / "pretrained" / "rhea.toml").to_dict()["planner"]
+    planner = planner or shipped_planner
     planner = load_config(base_file=planner).to_dict()["planner"] if isinstance(planner, Path) else planner
     base = [100.0 + 37 * (i % 7) for i in range(tracks)]
-    a = record("old", base, planner, "old/vae.pt", "old/mdrnn.pt", first_seed)
+    a = record("old", base, shipped_planner, "old/vae.pt", "old/mdrnn.pt", first_seed)
     b = record("new", [s + gain + 10 * (i % 3 - 1) for i, s in enumerate(base)], planner,
                candidate / "vae.pt", candidate / "mdrnn.pt", first_seed)
-    a, b = a | (a_hashes or {}), b | (b_hashes or {})
+    a, b = a | (hashes(root / "pretrained") if a_hashes is None else a_hashes), b | (b_hashes or {})
     folder = root / "records"
     save_record(a, folder / "old.json")
     save_record(b, folder / "new.json")
@@ -127,6 +129,36 @@ def test_a_gain_on_the_test_tracks_ships_nothing(setup):
     del old["seeds"]  # a comparison saved before it named its tracks: the records beside it do
     proof.write_text(json.dumps(old))
     assert "which only report: ship on the gate's tracks" in ship(root, candidate, proof)
+
+
+@pytest.mark.parametrize("change, reason", [
+    (lambda a: a["config"].update(planner=a["config"]["planner"] | {"horizon": 9}),
+     "did not plan with the shipped rhea.toml"),
+    (lambda a: a["config"]["env"].update(time_limit=500), "was driven with env.time_limit = 500"),
+    (lambda a: a.pop("mdrnn_sha256"), "does not record the mdrnn.pt it drove"),
+])
+def test_a_baseline_must_be_the_shipped_agent_on_the_benchmarks_env(setup, change, reason):
+    """The shipped model's record is what the candidate beat: another planner, a shorter clock or
+    files it does not name would let another model ship."""
+    root, shipped, candidate = setup
+    proof = evidence(root, candidate, 100, 50.0)
+    baseline = json.loads((proof.parent / "old.json").read_text())
+    change(baseline)
+    save_record(baseline, proof.parent / "old.json")
+    refusal = ship(root, candidate, proof)
+    assert refusal.startswith("not shipped") and reason in refusal
+    assert not (root / "retired").exists()
+
+
+def test_identical_runs_ship_nothing(setup):
+    root, shipped, candidate = setup
+    proof = evidence(root, candidate, 100, 0.0)
+    old = json.loads((proof.parent / "old.json").read_text())
+    new = json.loads((proof.parent / "new.json").read_text())
+    new["trials"] = old["trials"]  # the same scores: a planner file whose change the planner never reads
+    save_record(new, proof.parent / "new.json")
+    proof.write_text(json.dumps(paired(old, new)))
+    assert "scored the same on every track" in ship(root, candidate, proof)
 
 
 def test_evidence_driven_with_other_weights_is_refused(setup):

@@ -459,6 +459,9 @@ def _compare_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--min-tracks", type=_positive, metavar="N",
                    help="with --min-se: the gate; exit 1 unless b beats a by min-se standard errors over N tracks")
     p.add_argument("--min-se", type=float, metavar="K", help="the gate's standard errors (with --min-tracks)")
+    p.add_argument("--allow-different", action="store_true",
+                   help="compare runs driven with other env settings or in another precision (refused otherwise); "
+                        "the comparison records what differs")
 
 
 def _compare(args: argparse.Namespace, cfg: Config) -> int:
@@ -468,7 +471,7 @@ def _compare(args: argparse.Namespace, cfg: Config) -> int:
     if (args.min_tracks is None) != (args.min_se is None):
         raise ConfigError("give both --min-tracks and --min-se for the gate, or neither")
     try:
-        result, text = compare(args.a, args.b, args.save, args.markdown)
+        result, text = compare(args.a, args.b, args.save, args.markdown, args.allow_different)
     except RecordError as err:
         print(f"worldplan compare: error: {err}", file=sys.stderr)
         return 2

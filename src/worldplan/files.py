@@ -51,7 +51,12 @@ def write_atomic(path: Path, data: bytes) -> None:
             handle.flush()
             os.fsync(handle.fileno())
         os.replace(tmp, path)
-    except BaseException:  # a full disk, an interrupt: leave no partial temporary file behind
+    except OSError as err:  # a full disk: no partial temporary file left, and the error names the file
+        tmp.unlink(missing_ok=True)
+        if err.filename is None:
+            raise OSError(err.errno, err.strerror, str(path)) from err
+        raise
+    except BaseException:  # an interrupt: leave no partial temporary file behind
         tmp.unlink(missing_ok=True)
         raise
     directory = os.open(path.parent, os.O_RDONLY)

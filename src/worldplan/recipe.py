@@ -32,7 +32,8 @@ one of four things: ``run`` (a ``worldplan`` command), ``script`` (a Python file
 its arguments, in a fresh interpreter), ``select`` (the shipped planner parameters, or
 ``config``, on the selection tracks: a benchmark into ``out``) or ``compare`` (two benchmark runs
 paired track by track, saved as compact records; ``gate = true`` also checks the gate and fails
-the stage when the comparison does not pass it). ``{work}`` and every var are substituted in all
+the stage when the comparison does not pass it; ``allow_different = true`` compares runs driven
+with other env settings or in other precisions). ``{work}`` and every var are substituted in all
 strings; an unknown name is an error before anything runs.
 
 The runner is resumable: a stage whose ``done`` file exists is skipped, every command it runs
@@ -157,7 +158,7 @@ def _strings(value, where: str) -> tuple[str, ...]:
 
 
 SELECT_KEYS = {"vae", "mdrnn", "out", "config", "set"}
-COMPARE_KEYS = {"a", "b", "save", "gate"}
+COMPARE_KEYS = {"a", "b", "save", "gate", "allow_different"}
 
 
 def _stage(table: dict, index: int, commands: tuple[str, ...] | None) -> Stage:
@@ -193,8 +194,8 @@ def _stage(table: dict, index: int, commands: tuple[str, ...] | None) -> Stage:
         for key, value in spec.items():
             if key == "set":
                 _strings(value, f"{where}.{kind}.set")
-            elif key == "gate":
-                _typed(value, bool, f"{where}.{kind}.gate")
+            elif key in ("gate", "allow_different"):
+                _typed(value, bool, f"{where}.{kind}.{key}")
             else:
                 _typed(value, str, f"{where}.{kind}.{key}")
         values[kind] = dict(spec)
@@ -310,7 +311,8 @@ def stage_argv(stage: Stage, recipe: Recipe) -> list[str]:
     spec = stage.compare
     gate = recipe.gate
     gate = ["--min-tracks", str(gate.min_tracks), "--min-se", str(gate.min_se)] if spec.get("gate") else []
-    return ["compare", spec["a"], spec["b"], "--save", spec["save"], *gate]
+    allow = ["--allow-different"] if spec.get("allow_different") else []
+    return ["compare", spec["a"], spec["b"], "--save", spec["save"], *gate, *allow]
 
 
 def _check_resume(recipe: Recipe) -> None:

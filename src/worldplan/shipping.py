@@ -50,8 +50,8 @@ from datetime import date
 from pathlib import Path
 
 from worldplan import pretrained
-from worldplan.config import load_config
-from worldplan.evaluation.compare import gate_refusal
+from worldplan.config import Config, load_config
+from worldplan.evaluation.compare import IGNORED_ENV, gate_refusal
 from worldplan.evaluation.records import RecordError, driving_table, load_run
 from worldplan.files import sha256_file as sha256
 from worldplan.models.checkpoint import CheckpointError, load_world_model
@@ -108,8 +108,26 @@ def check(args: ShipRequest, folder: Path) -> tuple[dict, dict, bool]:
     if tested:
         raise Refused(f"the evidence's records drove {len(tested)} of {TEST.describe()}, which only report: "
                       f"ship on the gate's tracks")
+    benchmark_env = {k: v for k, v in Config().to_dict()["env"].items() if k not in IGNORED_ENV}
+    for role, run in (("shipped model's", baseline), ("candidate's", candidate)):
+        env = run.get("config", {}).get("env")
+        if not isinstance(env, dict):
+            raise Refused(f"the {role} run {run['name']} does not record its env settings: drive it again with "
+                          f"worldplan benchmark")
+        for key, value in benchmark_env.items():
+            if env.get(key, value) != value:
+                raise Refused(f"the {role} run {run['name']} was driven with env.{key} = {env[key]!r}, the "
+                              f"benchmark's is {value!r}")
+    shipped_planner_file = folder / "rhea.toml"
+    if shipped_planner_file.is_file() and baseline["config"].get("planner") != \
+            load_config(base_file=shipped_planner_file).to_dict()["planner"]:
+        raise Refused(f"the evidence's run {result['a']} did not plan with the shipped {shipped_planner_file.name}: "
+                      f"compare with a benchmark of the shipped agent")
     for kind, given in (("vae", args.vae), ("mdrnn", args.mdrnn)):
         drove_shipped = baseline.get(f"{kind}_sha256")
+        if not drove_shipped and (folder / f"{kind}.pt").is_file():
+            raise Refused(f"the evidence's run {result['a']} does not record the {kind}.pt it drove: compare with a "
+                          f"benchmark of the model in {folder}")
         if drove_shipped and (folder / f"{kind}.pt").is_file() and drove_shipped != sha256(folder / f"{kind}.pt"):
             raise Refused(f"the evidence's run {result['a']} did not drive the shipped {kind}.pt: compare with "
                           f"a benchmark of the model in {folder}")

@@ -17,7 +17,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from worldplan.evaluation.records import RecordError, driving_table, load_run, paired, save_record
+from worldplan.evaluation.records import RecordError, driving_table, load_run, paired, paired_trials, save_record
+from worldplan.files import write_atomic
 from worldplan.tracks import TEST, VALIDATION, on_test_set
 
 
@@ -51,24 +52,53 @@ def gate_refusal(result: dict, min_tracks: int = 100, min_se: float = 2.0) -> st
     """Why the comparison does not pass the gate (b at least ``min_se`` standard errors of the
     paired difference above a, over at least ``min_tracks`` tracks), or None where it does."""
     diff, se, tracks = result["difference_mean"], result["difference_se"], result["tracks"]
+    if result.get("identical", diff == 0 and se == 0):
+        return f"{result['b']} and {result['a']} scored the same on every track: no difference passes the gate"
     tested = on_test_set(result.get("seeds", []))
     if tested:
         return (f"{len(tested)} of the tracks paired (seed {tested[0]:,} first) are {TEST.describe()}, which only "
                 f"report: the gate runs on {VALIDATION.describe()}")
     if tracks < min_tracks:
         return f"the comparison pairs {tracks} tracks; the gate needs {min_tracks}"
-    if not diff >= min_se * se:
+    if not (diff > 0 and diff >= min_se * se):
         return (f"{result['b']} - {result['a']} = {diff:+.1f} +- {se:.1f} over {tracks} tracks: "
                 f"not {min_se:g} standard errors above {result['a']}")
     return None
 
 
-def compare(a_path: Path, b_path: Path, save: Path | None = None, table: Path | None = None) -> tuple[dict, str]:
+IGNORED_ENV = ("renderer",)  # env keys that do not change the game: the renderers draw the same frames
+
+
+def differences(a: dict, b: dict) -> list[str]:
+    """What makes two runs not comparable: each env setting they were driven with that differs
+    (where both recorded it), and their planning precisions, as "key: a's against b's"."""
+    env_a, env_b = a.get("config", {}).get("env", {}), b.get("config", {}).get("env", {})
+    found = [f"env.{key}: {env_a[key]!r} against {env_b[key]!r}" for key in sorted(set(env_a) & set(env_b))
+             if key not in IGNORED_ENV and env_a[key] != env_b[key]]
+    precisions = [sorted({t.get("precision") for t in run["trials"]} - {None}) for run in (a, b)]
+    if all(precisions) and precisions[0] != precisions[1]:
+        found.append(f"precision: {', '.join(precisions[0])} against {', '.join(precisions[1])}")
+    return found
+
+
+def compare(a_path: Path, b_path: Path, save: Path | None = None, table: Path | None = None,
+            allow_differences: bool = False) -> tuple[dict, str]:
     """(the paired comparison of run b against run a, its Markdown table); with ``save``, both
-    compact records and ``A-vs-B.json`` are written there, with ``table`` the table. Raises
-    RecordError."""
+    compact records and ``A-vs-B.json`` are written there (atomically), with ``table`` the table.
+    Raises RecordError for runs that are not comparable: driven with other env settings or in
+    another precision (unless ``allow_differences``, and then the comparison records them under
+    "allowed_differences"), or whose scores are the same on every track."""
     a, b = load_run(Path(a_path)), load_run(Path(b_path))
+    differs = differences(a, b)
+    if differs and not allow_differences:
+        raise RecordError(f"{a['name']} and {b['name']} were driven differently ({'; '.join(differs)}): not "
+                          f"comparable (--allow-different compares them and records it)")
     result = paired(a, b)
+    diff = [y["score"] - x["score"] for x, y in paired_trials(a["trials"], b["trials"])]
+    if not any(diff):
+        raise RecordError(f"{a['name']} and {b['name']} scored the same on all {len(diff)} tracks: the same agent "
+                          f"twice, or a setting the planner never reads")
+    result |= {"identical": False} | ({"allowed_differences": differs} if differs else {})
     if save is not None:
         if a["name"] == b["name"]:
             raise RecordError(f"both runs are named {a['name']}: their records would be one file in {save}")
@@ -76,8 +106,10 @@ def compare(a_path: Path, b_path: Path, save: Path | None = None, table: Path | 
         save.mkdir(parents=True, exist_ok=True)
         for run in (a, b):
             save_record(run, save / f"{run['name']}.json")
-        (save / f"{a['name']}-vs-{b['name']}.json").write_text(json.dumps(result, indent=1) + "\n")
+        write_atomic(save / f"{a['name']}-vs-{b['name']}.json", (json.dumps(result, indent=1) + "\n").encode())
     text = markdown(result)
+    if differs:
+        text += "\n\nnot alike, allowed: " + "; ".join(differs)
     if table is not None:
-        Path(table).write_text(text + "\n")
+        write_atomic(Path(table), (text + "\n").encode())
     return result, text

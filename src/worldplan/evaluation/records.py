@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from worldplan.files import read_json_lines
+from worldplan.files import read_json_lines, write_atomic
 
 TRIAL_FIELDS = ("trial", "seed", "score", "tiles_visited", "track_tiles", "steps", "ms_per_decision_p50",
                 "longest_still_steps", "grass_steps", "backwards_steps", "road_speed", "mean_gas", "brake_pct",
@@ -85,9 +85,11 @@ def load_run(path: Path | str, name: str | None = None) -> dict:
 
 
 def save_record(run: dict, path: Path) -> Path:
-    """Write ``run`` (as :func:`load_run` returns it) as one compact JSON line."""
+    """Write ``run`` (as :func:`load_run` returns it) as one compact JSON line, atomically: a record
+    there before is replaced whole or left as it was."""
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(run, separators=(",", ":")) + "\n")
+    write_atomic(path, (json.dumps(run, separators=(",", ":")) + "\n").encode())
     return path
 
 
@@ -170,8 +172,23 @@ def spread(values) -> dict[str, float]:
     return {"mean": float(array.mean()), "se": se, "median": float(np.median(array))}
 
 
+def repeated_track(trials: list[dict]) -> int | None:
+    """The first seed that ``trials`` list twice (None where each track is there once)."""
+    seen: set[int] = set()
+    for t in trials:
+        if t["seed"] in seen:
+            return t["seed"]
+        seen.add(t["seed"])
+    return None
+
+
 def paired_trials(a: list[dict], b: list[dict]) -> list[tuple[dict, dict]]:
-    """The (a, b) trials of the tracks both drove, in b's order; a ValueError where they share none."""
+    """The (a, b) trials of the tracks both drove, in b's order; a ValueError where they share none
+    or either lists a track twice (it would count twice)."""
+    for trials in (a, b):
+        twice = repeated_track(trials)
+        if twice is not None:
+            raise ValueError(f"lists track {twice} twice: a pairing takes each track once")
     by_seed = {t["seed"]: t for t in a}
     pairs = [(by_seed[t["seed"]], t) for t in b if t["seed"] in by_seed]
     if not pairs:
@@ -183,6 +200,10 @@ def paired(a: dict, b: dict) -> dict:
     """``b`` against ``a`` on the tracks both finished: each side's summary on those tracks, the
     mean difference per track +- its standard error, the median difference, how often b won, and
     the seeds of the tracks paired (in b's order)."""
+    for run in (a, b):
+        twice = repeated_track(run["trials"])
+        if twice is not None:
+            raise RecordError(f"{run['name']} lists track {twice} twice: a pairing takes each track once")
     try:
         pairs = paired_trials(a["trials"], b["trials"])
     except ValueError:
