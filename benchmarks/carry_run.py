@@ -26,12 +26,22 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import shutil
 import sys
 from pathlib import Path
 
 from worldplan.evaluation.records import RecordError, load_run, save_record
-from worldplan.files import read_json_lines, sha256_file, shown_path, write_atomic
+from worldplan.files import (
+    LOCK,
+    RunDirectoryBusy,
+    hold_run_directory,
+    read_json_lines,
+    release_run_directories,
+    sha256_file,
+    shown_path,
+    write_atomic,
+)
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from restore_weights import RestoreError, read_weights, restore  # noqa: E402  (a script beside this one)
@@ -154,8 +164,6 @@ def restore_run(records: Path, run: Path, log=print) -> list[dict]:
 
     moved = [{k: moved_path(k, v) for k, v in e.items()} for e in rounds]
     text = "".join(json.dumps(e) + "\n" for e in moved)
-    if (run / ROUNDS).exists() and (run / ROUNDS).read_text() != text:
-        raise CarryError(f"{run} already holds other rounds; restore into a new directory")
     sources = {}  # every file is found and checked before anything is written
     for entry in rounds:
         item = manifest["rounds"][str(entry["round"])]
@@ -165,6 +173,15 @@ def restore_run(records: Path, run: Path, log=print) -> list[dict]:
                     sources[run / item["files"][key]["in_run"]] = model_file(item, key, log)
                 else:
                     model_file(item, key, log)
+    run.mkdir(parents=True, exist_ok=True)
+    hold_run_directory(run)  # one writer: not while an iterate (or another restore) writes there
+    if (run / ROUNDS).exists() and (run / ROUNDS).read_text() != text:
+        raise CarryError(f"{run} already holds other rounds; restore into a new directory")
+    foreign = sorted(p.name for p in run.iterdir() if p.name not in (LOCK, "config.toml")
+                     and not re.fullmatch(r"round_\d\d", p.name))  # what no restore writes (one cut short: these)
+    if foreign and not (run / ROUNDS).exists():
+        raise CarryError(f"{run} holds {foreign[0]} and is no restored run of these records: restore into an empty "
+                         f"directory")
     for target, source in sources.items():
         target.parent.mkdir(parents=True, exist_ok=True)
         write_atomic(target, source.read_bytes())
@@ -203,9 +220,11 @@ def main(argv: list[str] | None = None) -> int:
             save(args.run, args.records, args.models)
         else:
             restore_run(args.records, args.run)
-    except (CarryError, RecordError) as err:
+    except (CarryError, RecordError, RunDirectoryBusy) as err:
         print(f"carry_run: {err}", file=sys.stderr)
         return 1
+    finally:
+        release_run_directories()
     return 0
 
 

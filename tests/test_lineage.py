@@ -119,3 +119,46 @@ def test_a_model_from_before_lineages_is_taken_as_declared_with_a_warning(tmp_pa
                                                     "complete": True}})
     with pytest.raises(NotRandomOnly, match="learned from episodes driven by 'expert'"):
         refuse_privileged_model(path, "this run", said.append)
+
+
+def test_a_resume_on_data_collected_again_with_other_content_is_refused(tmp_path, capsys):
+    data = _episodes(tmp_path / "data", ["brownian"] * 4)
+    out = tmp_path / "vae"
+    args = ["train-vae", "--preset", "tiny", str(data), "--out", str(out), "--no-progress",
+            "--set", "train_vae.batches_per_epoch=1"]
+    assert main([*args, "--set", "train_vae.epochs=1"]) == 0
+    episode = load_episode(data / episode_file(2))
+    episode.frames[1:] = 200  # the same directory, names and count; other frames
+    save_episode(episode, data / episode_file(2))
+    capsys.readouterr()
+    line = _refused([*args, "--set", "train_vae.epochs=2"], capsys)
+    assert "trained on other episodes under the same directories" in line
+
+
+def test_carry_run_restores_only_into_an_empty_directory_or_its_own_run_and_takes_the_lock(tmp_path):
+    import subprocess
+    import sys
+
+    from script_loader import load_script
+
+    carry = load_script("carry_run")
+    records = tmp_path / "records"
+    records.mkdir()
+    (records / "carry.json").write_text(json.dumps({"run": "runs/old", "rounds": {}}))
+    (records / "rounds.jsonl").write_text("")
+    data = _episodes(tmp_path / "data", ["brownian"])  # a dataset, not a run
+    before = sorted(p.name for p in data.iterdir())
+    assert carry.main(["restore", str(records), str(data)]) == 1
+    assert sorted(p.name for p in data.iterdir() if p.name != ".worldplan.lock") == before
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from worldplan.files import "
+                               "hold_run_directory; hold_run_directory(sys.argv[1]); print('held', flush=True); "
+                               "time.sleep(60)", str(tmp_path / "busy")], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(carry.RunDirectoryBusy):
+            carry.restore_run(records, tmp_path / "busy", log=lambda _: None)
+    finally:
+        holder.kill()
+        holder.wait()
+    assert carry.main(["restore", str(records), str(tmp_path / "new")]) == 0  # an empty (new) directory
+    assert carry.main(["restore", str(records), str(tmp_path / "new")]) == 0  # again: its own run

@@ -99,6 +99,8 @@ class Trainer:
                  data_id: list | None = None, meta: dict | None = None):
         self.model, self.task, self.cfg, self.run_dir = model, task, cfg, Path(run_dir)
         self.meta = meta or {}  # written into every checkpoint (e.g. the sha256 of the VAE the data was encoded with)
+        lineage = self.meta.get("lineage") or {"data": []}
+        self.data_content = [entry["sha256"] for entry in lineage["data"]]  # what the episodes hold, by directory
         self.config, self.writer, self.progress, self.log = config, writer, progress, log
         self.data_id = data_id or []
         self.device = resolve_device(cfg.device)
@@ -118,7 +120,7 @@ class Trainer:
         return {"model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
                 "schedule": self.schedule.state_dict(), "history": self.history, "best": self.best,
                 "since_best": self.since_best, "epoch": self.epoch, "stopped_early": self.stopped_early,
-                "data": self.data_id}
+                "data": self.data_id, "data_content": self.data_content}
 
     def _save_state(self) -> None:
         buffer = io.BytesIO()
@@ -141,6 +143,9 @@ class Trainer:
         if state["data"] != self.data_id:
             raise TrainingError(f"{self.run_dir} was trained on other data ({state['data']}); "
                                 f"use another --out or the same data to resume")
+        if state.get("data_content", self.data_content) != self.data_content:  # states before content hashes: paths
+            raise TrainingError(f"{self.run_dir} was trained on other episodes under the same directories (their "
+                                f"content differs: collected again?); use another --out or the same data to resume")
         self.model.load_state_dict(state["model"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.schedule.load_state_dict(state["schedule"])
