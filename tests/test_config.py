@@ -47,6 +47,11 @@ def test_overrides_apply_in_order_and_parse_toml_values(tmp_path):
     ("collect.mix={car = 1}", "collect.mix.car: unknown name"),
     ("collect.mix={expert = 0}", "collect.mix: proportions must not all be zero"),
     ("collect.seed", "expected section.key=value"),
+    ("collect.mix={expert = 1e308, brownian = 1e308}", "collect.mix.expert: 1e+308 is above the maximum 1e+06"),
+    ("collect.start_mix={random = 1e308}", "collect.start_mix.random: 1e+308 is above the maximum 1e+06"),
+    ("train_mdrnn.policy_weights={brownian = 1e10}", "train_mdrnn.policy_weights.brownian: 10000000000.0 is above "
+                                                     "the maximum 100"),
+    ("planner.value_weight=1e300", "planner.value_weight: 1e+300 is above the maximum 1000.0"),
 ])
 def test_bad_values_are_one_line_errors_naming_the_key(override, message):
     with pytest.raises(ConfigError) as err:
@@ -120,3 +125,11 @@ def test_a_bad_include_is_a_one_line_error_naming_the_file(tmp_path, text, messa
     with pytest.raises(ConfigError) as err:
         load_config(config_file=path)
     assert message in str(err.value) and "\n" not in str(err.value)
+
+
+def test_a_config_file_with_a_byte_order_mark_is_read_with_one_warning(tmp_path, capsys):
+    path = tmp_path / "bom.toml"
+    path.write_bytes(b"\xef\xbb\xbf[collect]\nseed = 7\n")  # as some editors save UTF-8
+    assert load_config(config_file=path).collect.seed == 7
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "begins with a UTF-8 byte-order mark" in err[0]

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -29,6 +31,7 @@ from worldplan.config import (
 from worldplan.data.episode import EpisodeFileError
 from worldplan.files import RunDirectoryBusy, held_run_directories, release_run_directories
 from worldplan.models.checkpoint import CheckpointError
+from worldplan.planning.base import NonFiniteFitness
 from worldplan.data.lineage import NotRandomOnly
 from worldplan.tracks import TestTrackError
 from worldplan.training.loop import TrainingError
@@ -862,7 +865,35 @@ def _check_partners(args: argparse.Namespace, cfg: Config) -> None:
             print(f"warning: {warning}", file=sys.stderr)
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM: ends a command the way Ctrl-C does (finished work kept, workers stopped, one line)."""
+
+
+def _terminate(signum, frame) -> None:
+    raise Terminated()
+
+
+def _ignore_signals() -> None:
+    """A second Ctrl-C or SIGTERM while a stopped command cleans up (the workers, the run locks)
+    would end it in a traceback: from the first on, they are ignored."""
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, signal.SIG_IGN)
+
+
 def main(argv: list[str] | None = None) -> int:
+    in_main_thread = threading.current_thread() is threading.main_thread()
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)} if in_main_thread else {}
+    if in_main_thread:
+        signal.signal(signal.SIGTERM, _terminate)
+    try:
+        return _main(argv)
+    finally:
+        if argv is not None:  # called as a library (a recipe's stage, a test): leave the caller's handlers
+            for signum, handler in handlers.items():
+                signal.signal(signum, handler)
+
+
+def _main(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
     outer = held_run_directories()  # a recipe's stage runs inside the recipe's command
     flags = [f"{key}={getattr(args, name)!r}" if isinstance(getattr(args, name), str)
@@ -878,7 +909,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"worldplan {args.command}: config error: {err}", file=sys.stderr)
         return 2
     except (FileNotFoundError, EpisodeFileError, CheckpointError, TrainingError, RunDirectoryBusy,
-            TestTrackError, NotRandomOnly) as err:
+            TestTrackError, NotRandomOnly, NonFiniteFitness) as err:
         print(f"worldplan {args.command}: error: {err}", file=sys.stderr)
         return 2
     except OSError as err:  # --out is a file, a read-only directory, a full disk
@@ -886,10 +917,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"worldplan {args.command}: error: {err.strerror or err}{where} (is --out a file, the directory "
               f"read-only or the disk full?)", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"\nworldplan {args.command}: interrupted; finished work is kept, run the same command "
-              f"to continue", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as err:
+        if threading.current_thread() is threading.main_thread():
+            _ignore_signals()
+        how, code = ("terminated (SIGTERM)", 143) if isinstance(err, Terminated) else ("interrupted", 130)
+        print(f"\nworldplan {args.command}: {how}; finished work is kept, run the same command to continue",
+              file=sys.stderr)
+        return code
     finally:
         release_run_directories(keep=outer)
 

@@ -9,12 +9,14 @@ names the key. Nothing in the library reads a config file by itself: commands re
 
 from __future__ import annotations
 
+import codecs
 import dataclasses
 import difflib
 import errno
 import json
 import math
 import os
+import sys
 import tomllib
 import typing
 from dataclasses import dataclass, field
@@ -134,9 +136,9 @@ class CollectConfig:
     start: str = param("default", "where episodes start: the game's start, a random road tile, a corner; "
                                   "'mixed' draws from start_mix", choices=START_MODES + ("mixed",))
     mix: dict = param({"expert": 0.2, "noisy_expert": 0.4, "brownian": 0.3, "passive": 0.1},
-                      "policy proportions for policy='mixed'", keys=POLICY_NAMES)
+                      "policy proportions for policy='mixed'", keys=POLICY_NAMES, high=1e6)
     start_mix: dict = param({"default": 0.3, "random": 0.4, "corner": 0.3},
-                            "start proportions for start='mixed'", keys=START_MODES)
+                            "start proportions for start='mixed'", keys=START_MODES, high=1e6)
     agent_vae: str = param("", "policy 'agent': the VAE checkpoint of the planning agent that drives")
     agent_mdrnn: str = param("", "policy 'agent': the MDRNN checkpoint of the planning agent that drives")
     agent_noise: float = param(0.1, "policy 'agent': std of the Gaussian exploration noise added to its actions",
@@ -233,7 +235,7 @@ class TrainConfig:
     policy_weights: dict = param({}, "MDRNN and value only: an epoch draws from each training episode this many "
                                      "times its windows (value: its steps), by the policy that drove it "
                                      "(meta.policy; e.g. {brownian = 0.25}; a policy not named: 1)",
-                                 keys=POLICY_NAMES, proportions=False)
+                                 keys=POLICY_NAMES, proportions=False, high=100.0)
     device: str = param("auto", "where the model trains: cpu, cuda, or auto (cuda when torch sees a GPU)",
                         choices=("auto", "cpu", "cuda"))
 
@@ -256,7 +258,7 @@ class PlannerConfig:
                          high=1.0)
     value_weight: float = param(0.0, "weight w of the learned value past the horizon: fitness + w gamma^T V(s_T), "
                                      "steps masked by the terminal head (MCTS: the value of its leaves; 0: no "
-                                     "value; needs an MDRNN with a value head)", low=0.0)
+                                     "value; needs an MDRNN with a value head)", low=0.0, high=1000.0)
     mutation: str = param("uniform_subset", "which genes a mutation resamples",
                           choices=("uniform_1", "uniform_all", "uniform_subset"))
     genetic_operator: str = param("both", "how children are made", choices=("crossover", "mutation", "both"))
@@ -470,6 +472,8 @@ def _check_value(key: str, f: dataclasses.Field, kind: Any, value: Any) -> Any:
                 raise ConfigError(f"{key}.{k}: unknown name; choose from {', '.join(meta['keys'])}")
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise ConfigError(f"{key}.{k}: expected a finite non-negative number, got {v!r}")
+            if meta["high"] is not None and v > meta["high"]:
+                raise ConfigError(f"{key}.{k}: {v!r} is above the maximum {meta['high']:g}")
             out[k] = float(v)
         if meta["proportions"] and (not out or sum(out.values()) <= 0):
             raise ConfigError(f"{key}: proportions must not all be zero")
@@ -545,6 +549,10 @@ def read_config_text(path: Path, included_by: Path | None = None) -> str:
     path = Path(path)
     try:
         data = path.read_bytes()
+        if data.startswith(codecs.BOM_UTF8):  # as some editors save UTF-8; TOML has no place for it
+            print(f"warning: config file {str(path)!r} begins with a UTF-8 byte-order mark; read without it",
+                  file=sys.stderr)
+            data = data[len(codecs.BOM_UTF8):]
         return data.decode("utf-8")
     except IsADirectoryError:
         reason = "is a directory, not a file"

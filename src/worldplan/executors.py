@@ -24,6 +24,7 @@ import multiprocessing as mp
 import os
 import signal
 import sys
+import threading
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -96,6 +97,9 @@ def _die_with_parent(parent_pid: int) -> None:
 
 def _local_init(parent_pid: int, started: Any, threads: int, setup: Callable | None, setup_args: tuple) -> None:
     global _started
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole process group: the parent stops us
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # blocked since the spawn: now ignored
     _die_with_parent(parent_pid)
     _started = started
     limit_threads(threads)
@@ -107,6 +111,26 @@ def _announce_and_run(fn: Callable, index: int, args: tuple) -> Any:
     """Tell the parent this worker now runs task ``index`` (so a death can be pinned on it)."""
     _started.put((os.getpid(), index))
     return fn(*args)
+
+
+def _main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
+
+
+@contextmanager
+def _children_ignore_ctrl_c() -> Iterator[None]:
+    """Workers started inside (a submit spawns them) begin with Ctrl-C blocked, a mask their exec
+    inherits, until their initializer ignores it: one pressed while they import cannot end them in
+    a traceback (the parent stops them). In the parent it is only held back: a Ctrl-C pressed
+    meanwhile arrives as soon as the submits are made."""
+    block = _main_thread() and hasattr(signal, "pthread_sigmask")
+    if block:
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        if block:
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
 
 def _drain(queue: Any) -> set[int]:
@@ -134,9 +158,22 @@ class LocalPool:
         return pool, started
 
     def close(self, cancel: bool = False) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(wait=not cancel, cancel_futures=cancel)
-            self._pool = None
+        """Shut the workers down: after their tasks, or with ``cancel`` at once (they ignore Ctrl-C,
+        so they are terminated, and a second Ctrl-C meanwhile cannot leave them running)."""
+        if self._pool is None:
+            return
+        if cancel:
+            previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if _main_thread() else None
+            try:
+                for process in list((self._pool._processes or {}).values()):  # noqa: SLF001 - no public way
+                    process.terminate()
+                self._pool.shutdown(wait=True, cancel_futures=True)
+            finally:
+                if previous is not None:
+                    signal.signal(signal.SIGINT, previous)
+        else:
+            self._pool.shutdown(wait=True)
+        self._pool = None
 
     def map(self, fn: Callable, tasks: Sequence[Task]) -> Iterator[Outcome]:
         attempts = [0] * len(tasks)
@@ -186,7 +223,8 @@ class LocalPool:
         """Run ``batch`` on ``pool``, yielding outcomes; returns (whether a worker died, the tasks in
         flight then, the tasks not started then). Tasks that raise are resubmitted while attempts
         remain."""
-        futures: dict[Future, int] = {pool.submit(_announce_and_run, fn, i, tasks[i].args): i for i in batch}
+        with _children_ignore_ctrl_c():
+            futures: dict[Future, int] = {pool.submit(_announce_and_run, fn, i, tasks[i].args): i for i in batch}
         settled: set[int] = set()  # finished, or failed for good
         seen_started: set[int] = set()
         broken = False
@@ -212,7 +250,8 @@ class LocalPool:
                 elif not broken:  # (on a broken pool it runs again with the unsettled ones)
                     self.log(f"{tasks[index].label} failed ({message}); trying again")
                     try:
-                        retry = pool.submit(_announce_and_run, fn, index, tasks[index].args)
+                        with _children_ignore_ctrl_c():
+                            retry = pool.submit(_announce_and_run, fn, index, tasks[index].args)
                     except BrokenProcessPool:
                         broken = True
                         continue

@@ -90,6 +90,10 @@ class PlannerBase:
         return genomes[order]
 
 
+class NonFiniteFitness(ArithmeticError):
+    """Plans scored NaN or infinite: the model or the planner's weights give no order to choose by."""
+
+
 class PlanEvaluator:
     """Scores genomes by the reward the model predicts, all of them as one batch per step.
 
@@ -156,7 +160,12 @@ class PlanEvaluator:
                 * self.model.value(final)
         if self.cfg.mc_rollouts:
             fitness += self._discounts(length + 1)[-1] * self._monte_carlo(final)
-        return fitness.double().numpy()
+        scores = fitness.double().numpy()
+        if not np.isfinite(scores).all():
+            raise NonFiniteFitness(f"{int((~np.isfinite(scores)).sum())} of {len(scores)} plans have a fitness that "
+                                   f"is not finite (planner.value_weight {self.cfg.value_weight:g}): the model's "
+                                   f"predictions overflow, so no plan can be chosen")
+        return scores
 
     def _accumulate(self, rewards: torch.Tensor, terminal_logits: torch.Tensor, first: np.ndarray,
                     before_return: torch.Tensor, before_log_alive: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
