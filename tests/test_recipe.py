@@ -103,6 +103,36 @@ script = ["-c", "import pathlib, sys; pathlib.Path(sys.argv[1]).write_text('afte
     assert "[fails] exit 3, allowed" in capsys.readouterr().out
 
 
+def test_every_stage_is_checked_before_the_first_runs(tmp_path, capsys):
+    """A bad --set in the last stage is found before the first stage has run for an hour."""
+    bad = TINY.replace('"train_vae.epochs=1"', '"train_vae.epoch=1"')
+    recipe = write_recipe(tmp_path, bad)
+    assert main(["recipe", str(recipe)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "stage 'vae'" in err[0] and "unknown key 'train_vae.epoch'" in err[0]
+    assert not (tmp_path / "work-3").exists()  # nothing ran, not even the collection
+    flag = write_recipe(tmp_path, TINY.replace('"--workers", "1"', '"--wrokers", "1"'))
+    assert main(["recipe", str(flag)]) == 2
+    assert "stage 'collect'" in capsys.readouterr().err and not (tmp_path / "work-3").exists()
+
+
+def test_a_stage_whose_last_run_failed_is_run_again_though_its_done_file_exists(tmp_path, capsys):
+    flaky = TINY + """
+[[stage]]
+name = "flaky"
+script = ["-c", "import pathlib, sys; p = pathlib.Path(sys.argv[1]); first = not p.exists(); p.write_text('x'); sys.exit(4 if first else 0)", "{work}/flaky.txt"]
+done = "{work}/flaky.txt"
+"""
+    recipe = write_recipe(tmp_path, flaky)
+    assert main(["recipe", str(recipe), "--stages", "flaky"]) == 4  # wrote its done file, then failed
+    assert (tmp_path / "work-3" / "flaky.txt").exists()
+    capsys.readouterr()
+    assert main(["recipe", str(recipe), "--stages", "flaky"]) == 0  # not finished: it runs again, and passes
+    assert "the stage's last run failed: running it again" in capsys.readouterr().out
+    assert main(["recipe", str(recipe), "--stages", "flaky"]) == 0
+    assert "[flaky] finished" in capsys.readouterr().out
+
+
 def test_a_missing_input_is_named_before_its_stage_runs(tmp_path, capsys):
     recipe = write_recipe(tmp_path)
     assert main(["recipe", str(recipe), "--stages", "vae"]) == 2

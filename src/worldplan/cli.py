@@ -570,7 +570,7 @@ def _recipe(args: argparse.Namespace, cfg: Config) -> int:
         overrides[name] = value
     recipe = load_recipe(args.recipe, overrides, tuple(command.name for command in COMMANDS))
     try:
-        ran = run_recipe(recipe, main, args.stages, args.dry_run)
+        ran = run_recipe(recipe, main, args.stages, args.dry_run, check=check_command)
     except StageFailed as err:
         print(f"worldplan recipe: {err}; run the same command to go on from there", file=sys.stderr)
         return err.code
@@ -806,8 +806,16 @@ COMMANDS = [
 ]
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="worldplan", description=__doc__.splitlines()[0])
+class _CheckingParser(argparse.ArgumentParser):
+    """A parser whose errors raise ConfigError instead of printing usage and exiting: what a recipe
+    checks its stages' command lines with before the first stage runs."""
+
+    def error(self, message: str):
+        raise ConfigError(message)
+
+
+def build_parser(parser_class: type[argparse.ArgumentParser] = argparse.ArgumentParser) -> argparse.ArgumentParser:
+    parser = parser_class(prog="worldplan", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"worldplan {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for command in COMMANDS:
@@ -893,12 +901,27 @@ def main(argv: list[str] | None = None) -> int:
                 signal.signal(signum, handler)
 
 
+def _flag_overrides(args: argparse.Namespace) -> list[str]:
+    """The command's own flags that set config keys (``--trials`` -> benchmark.trials), as --set items."""
+    return [f"{key}={getattr(args, name)!r}" if isinstance(getattr(args, name), str) else f"{key}={getattr(args, name)}"
+            for name, key in args.flags.items() if getattr(args, name, None) is not None]
+
+
+def check_command(argv: list[str]) -> None:
+    """Raise ConfigError (one line) where ``argv`` is no valid ``worldplan`` command line: its
+    command, flags, preset and every ``--set`` key and value, and its ``--config`` file where it
+    exists already (an earlier stage may write it). Runs nothing."""
+    if argv and argv[0] in ("-h", "--help", "--version"):
+        raise ConfigError(f"{argv[0]} is not a stage")
+    args = build_parser(_CheckingParser).parse_args(argv)
+    config = args.config if args.config is not None and Path(args.config).is_file() else None
+    load_config(args.preset, config, [*args.overrides, *_flag_overrides(args)])
+
+
 def _main(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
     outer = held_run_directories()  # a recipe's stage runs inside the recipe's command
-    flags = [f"{key}={getattr(args, name)!r}" if isinstance(getattr(args, name), str)
-             else f"{key}={getattr(args, name)}"
-             for name, key in args.flags.items() if getattr(args, name, None) is not None]
+    flags = _flag_overrides(args)
     try:
         cfg = load_config(args.preset, args.config, [*args.overrides, *flags])
         if args.uses_model and not getattr(args, "replay", None) and not getattr(args, "compare", None):

@@ -59,7 +59,7 @@ from pathlib import Path
 import tomli_w
 
 from worldplan.config import ConfigError, read_config_text
-from worldplan.files import JsonLinesWriter, hold_run_directory, write_atomic
+from worldplan.files import JsonLinesWriter, hold_run_directory, read_json_lines, write_atomic
 from worldplan.tracks import TestTrackError, refuse_test_range
 
 LOG = "recipe.jsonl"
@@ -330,20 +330,53 @@ def _check_resume(recipe: Recipe) -> None:
         write_atomic(path, new.encode())
 
 
+def _selected(recipe: Recipe, only: list[str] | None) -> list[Stage]:
+    """The stages a run takes, in order: those ``only`` names, else all but the optional ones."""
+    return [s for s in recipe.stages if (s.name in only if only else not s.optional)]
+
+
+def check_stages(stages: list[Stage], recipe: Recipe, check: Callable[[list[str]], None]) -> None:
+    """Every stage's command line checked by ``check`` (a worldplan command's parser and config)
+    and every script found, before the first stage runs: a ConfigError naming the stage."""
+    for stage in stages:
+        argv = stage_argv(stage, recipe)
+        if stage.kind == "script":
+            if not stage.script[0].startswith("-") and not Path(stage.script[0]).is_file():  # -c CODE, -m MODULE
+                raise ConfigError(f"stage {stage.name!r}: the script {stage.script[0]} does not exist")
+            continue
+        try:
+            check(argv)
+        except ConfigError as err:
+            raise ConfigError(f"stage {stage.name!r} ({shlex.join(['worldplan', *argv])}): {err}") from None
+
+
+def _finished_cleanly(recipe: Recipe) -> dict[str, bool]:
+    """stage name -> whether its last recorded run in ``recipe.jsonl`` ended well (exit 0, or a
+    finding of a stage allowed to fail)."""
+    allowed = {s.name for s in recipe.stages if s.allow_failure}
+    return {e["stage"]: e.get("exit") == 0 or (e["stage"] in allowed and isinstance(e.get("exit"), int))
+            for e in read_json_lines(recipe.work / LOG) if isinstance(e, dict) and "stage" in e}
+
+
 def run_recipe(recipe: Recipe, worldplan: Callable[[list[str]], int], only: list[str] | None = None,
-               dry_run: bool = False, log=print) -> list[dict]:
+               dry_run: bool = False, log=print, check: Callable[[list[str]], None] | None = None) -> list[dict]:
     """Run the recipe's stages in order (``only``: those named), skipping finished ones, each
     worldplan command by ``worldplan(argv) -> exit code`` (the command line's entry point); returns
-    one record per stage (what ran, or why it was skipped). Raises StageFailed on a stage that
-    failed and may not, FileNotFoundError on a missing input."""
+    one record per stage (what ran, or why it was skipped). With ``check``, every stage's command
+    line is checked by it before anything runs. A stage is finished when its ``done`` file exists
+    and its last recorded run ended well (a ``done`` file of a run that failed is not enough).
+    Raises StageFailed on a stage that failed and may not, FileNotFoundError on a missing input."""
     names = [s.name for s in recipe.stages]
     unknown = [n for n in only or [] if n not in names]
     if unknown:
         raise ConfigError(f"--stages {unknown[0]}: not a stage of {recipe.name} ({', '.join(names)})")
+    if check is not None:
+        check_stages(_selected(recipe, only), recipe, check)
     if not dry_run:
         recipe.work.mkdir(parents=True, exist_ok=True)
         hold_run_directory(recipe.work)
         _check_resume(recipe)
+    cleanly = _finished_cleanly(recipe)
     done = []
     for stage in recipe.stages:
         if only and stage.name not in only:
@@ -354,9 +387,11 @@ def run_recipe(recipe: Recipe, worldplan: Callable[[list[str]], int], only: list
         argv = stage_argv(stage, recipe)
         shown = shlex.join(argv if stage.kind == "script" else ["worldplan", *argv])
         if stage.done and Path(stage.done).exists():
-            log(f"[{stage.name}] finished ({stage.done} exists)")
-            done.append({"stage": stage.name, "skipped": "finished"})
-            continue
+            if cleanly.get(stage.name, True):
+                log(f"[{stage.name}] finished ({stage.done} exists)")
+                done.append({"stage": stage.name, "skipped": "finished"})
+                continue
+            log(f"[{stage.name}] {stage.done} exists, but the stage's last run failed: running it again")
         missing = [p for p in stage.needs if not Path(p).exists()]
         if dry_run:
             log(f"[{stage.name}] {shown}" + (f"  (needs {', '.join(missing)}: not there yet)" if missing else ""))
