@@ -4,7 +4,10 @@ import contextlib
 import hashlib
 import io
 import json
+import os
+import signal
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -297,3 +300,44 @@ def test_the_committed_value_evidence_is_refused_under_two_standard_errors(tmp_p
     err = capsys.readouterr().err
     assert "worldplan ship: not shipped: rhea-value0.1-seed0 - rhea-value0-seed0 = +41.7 +- 29.5" in err, err
     assert not folder.exists() and not (tmp_path / "retired").exists()
+
+
+def _pair(folder):
+    return tuple(shipping.sha256(folder / name) for name in ("vae.pt", "mdrnn.pt"))
+
+
+KILL_POINTS = ["retired vae.pt", "retired mdrnn.pt", "retired card.json", "retired rhea.toml", "retired CARD.md",
+               "staged vae.pt", "staged mdrnn.pt", "staged CARD.md", "staged card.json", "journal",
+               "moved vae.pt", "moved mdrnn.pt", "moved CARD.md", "moved card.json"]
+
+
+def _ship_killed_at(root, candidate, proof, point):
+    """The ship command in a process of its own, SIGKILLed at ``point`` (None: not killed)."""
+    argv = [sys.executable, "-m", "worldplan", "ship", "--vae", str(candidate / "vae.pt"), "--mdrnn",
+            str(candidate / "mdrnn.pt"), "--evidence", str(proof), "--card", str(root / "card.md"), "--retire",
+            str(root / "retired"), "--folder", str(root / "pretrained")]
+    env = os.environ | ({shipping.KILL_AT: point} if point else {})
+    return subprocess.run(argv, env=env, capture_output=True, text=True)
+
+
+@pytest.mark.parametrize("point", [pytest.param(p, marks=[] if p == "moved vae.pt" else pytest.mark.slow)
+                                   for p in KILL_POINTS])
+def test_a_ship_killed_at_any_step_leaves_one_whole_model_and_the_same_command_finishes_it(setup, point):
+    """A kill between the two weight files used to leave the new VAE beside the old MDRNN, which
+    would not load, and a ship that could not finish."""
+    root, shipped, candidate = setup
+    old, new = _pair(shipped), _pair(candidate)
+    proof = evidence(root, candidate, 100, 50.0)
+    killed = _ship_killed_at(root, candidate, proof, point)
+    assert killed.returncode == -signal.SIGKILL, killed.stderr
+    shipping.finish_interrupted_ship(shipped)  # what play and benchmark do before they load it
+    assert _pair(shipped) in (old, new)  # one model, whole
+    from worldplan.models.checkpoint import load_world_model
+
+    load_world_model(shipped / "vae.pt", shipped / "mdrnn.pt")
+    again = _ship_killed_at(root, candidate, proof, None)  # the same command, to the end
+    if _pair(shipped) == old:
+        assert again.returncode == 0, again.stderr
+    assert _pair(shipped) == new and _pair(root / "retired") == old
+    assert not (shipped / ".ship-journal.json").exists() and not (shipped / ".ship-incoming").exists()
+    assert json.loads((shipped / "card.json").read_text())["files"]["mdrnn.pt"]["sha256"] == new[1]

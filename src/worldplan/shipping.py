@@ -32,8 +32,11 @@ out of git there, ``.gitignore``; ``weights.json`` records their sha256, size an
 holds them, for ``benchmarks/restore_weights.py``; a new folder, or one
 that keeps the shipped weights already, byte for byte, and no other ``rhea.toml``; the old records
 replay from there; a line
-atop the card says when it was retired), and puts the candidate's files in byte for byte, each
-replaced atomically (planning with the shipped files is planning with the benchmarked model);
+atop the card says when it was retired), and puts the candidate's files in byte for byte as one
+change: staged beside the old ones, then a journal, then moved in (:func:`install_all`), so a kill
+at any point leaves one whole model, the old or the new, and ``play``, ``benchmark`` or the same
+``ship`` command finishes an interrupted one (planning with the shipped files is planning with the
+benchmarked model);
 ``CARD.md`` becomes the recipe's card (``--card``, what its training and tests measured) and a
 section on the benchmark from the evidence; ``card.json`` holds the model's name (``--name``,
 default the folder of ``--card``), the files' sha256, their sizes and the evidence's numbers.
@@ -41,19 +44,22 @@ default the folder of ``--card``), the files' sha256, their sizes and the eviden
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
-import shutil
+import signal
 import subprocess
 from dataclasses import dataclass
 from datetime import date
 from pathlib import Path
 
 from worldplan import pretrained
+from worldplan.pretrained import INCOMING, JOURNAL, finish_interrupted_ship
 from worldplan.config import Config, load_config
 from worldplan.evaluation.compare import IGNORED_ENV, gate_refusal
 from worldplan.evaluation.records import RecordError, driving_table, load_run
 from worldplan.files import sha256_file as sha256
+from worldplan.files import write_atomic
 from worldplan.models.checkpoint import CheckpointError, load_world_model
 from worldplan.tracks import TEST, on_test_set
 
@@ -169,8 +175,9 @@ def check(args: ShipRequest, folder: Path) -> tuple[dict, dict, bool]:
     if kept.is_file() and shipped_rhea.is_file() and kept.read_bytes() != shipped_rhea.read_bytes():
         raise Refused(f"{kept} already holds other planner parameters: keep the shipped rhea.toml elsewhere")
     held = [n for n in ("vae.pt", "mdrnn.pt", "CARD.md") if (args.retire / n).exists()]
-    keeps_it = all((args.retire / n).is_file() and (folder / n).is_file()
-                   and sha256(args.retire / n) == sha256(folder / n) for n in ("vae.pt", "mdrnn.pt"))
+    weights = [n for n in ("vae.pt", "mdrnn.pt") if (args.retire / n).exists()]
+    keeps_it = bool(weights) and all((folder / n).is_file() and sha256(args.retire / n) == sha256(folder / n)
+                                     for n in weights)  # the shipped weights (or some, copied when a kill came)
     if held and not keeps_it:
         raise Refused(f"{args.retire} already holds {', '.join(held)}: retire the shipped model to a new folder "
                       f"(or to one that keeps its very weights)")
@@ -208,14 +215,34 @@ median {result["difference_median"]:+.1f}; {labels[1]} scored higher on {result[
 """
 
 
-def _install(folder: Path, name: str, source: Path | None = None, text: str | None = None) -> None:
-    """folder/name <- source's bytes or text, atomically: a crash leaves the old file or the new."""
-    partial = folder / f".{name}.partial"
-    if source is not None:
-        shutil.copyfile(source, partial)
-    else:
-        partial.write_text(text)
-    os.replace(partial, folder / name)
+KILL_AT = "WORLDPLAN_SHIP_KILL_AT"  # fault injection for the tests: SIGKILL this process at the named step
+
+
+def _step(name: str) -> None:
+    """A point where a ship may be killed; with KILL_AT naming it, the process kills itself there
+    (how tests/test_ship_model.py proves that every point leaves one whole model)."""
+    if os.environ.get(KILL_AT) == name:
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
+def install_all(folder: Path, files: dict[str, bytes]) -> None:
+    """Put ``files`` (name -> bytes) into ``folder`` as one change: each is staged beside the old
+    ones, then the journal (the commit point) is written, then they are moved into place. A kill
+    before the journal leaves the old files; after it,
+    :func:`~worldplan.pretrained.finish_interrupted_ship` (which ``play``, ``benchmark`` and ``ship``
+    run first) moves in the rest."""
+    finish_interrupted_ship(folder)
+    incoming = folder / INCOMING
+    incoming.mkdir()
+    for name, data in files.items():
+        write_atomic(incoming / name, data)
+        _step(f"staged {name}")
+    write_atomic(folder / JOURNAL, json.dumps({"files": list(files)}).encode())
+    _step("journal")
+    for name in files:
+        os.replace(incoming / name, folder / name)
+        _step(f"moved {name}")
+    finish_interrupted_ship(folder)
 
 
 def _facts(result: dict) -> dict:
@@ -228,8 +255,7 @@ def ship_planner(args: ShipRequest, folder: Path, result: dict, candidate: dict)
     """The shipped weights stay; the shipped rhea.toml goes to --retire and --rhea replaces it."""
     args.retire.mkdir(parents=True, exist_ok=True)
     if (folder / "rhea.toml").is_file():
-        shutil.copy2(folder / "rhea.toml", args.retire / "rhea.toml")
-    _install(folder, "rhea.toml", args.rhea)
+        write_atomic(args.retire / "rhea.toml", (folder / "rhea.toml").read_bytes())
     today = date.today().isoformat()
     intro = (f"The same weights, planning with `{args.rhea}` (now `rhea.toml`) instead of the parameters "
              f"kept in `{args.retire / 'rhea.toml'}`. ")
@@ -237,11 +263,11 @@ def ship_planner(args: ShipRequest, folder: Path, result: dict, candidate: dict)
                                 "the same weights with the planner shipped before",
                                 ("the planner shipped before", "this planner"), intro)
     card = (folder / "CARD.md").read_text().rstrip("\n") + "\n\n" + section
-    _install(folder, "CARD.md", text=card)
     facts = json.loads((folder / "card.json").read_text()) if (folder / "card.json").is_file() else {}
     facts["planner"] = {"since": today, "shipped_as": str(args.rhea), "retired_to": str(args.retire / "rhea.toml"),
                         "benchmark": _facts(result)}
-    _install(folder, "card.json", text=json.dumps(facts, indent=1) + "\n")
+    install_all(folder, {"rhea.toml": args.rhea.read_bytes(), "CARD.md": card.encode(),
+                         "card.json": (json.dumps(facts, indent=1) + "\n").encode()})
     print(section)
     print(f"shipped the planner {args.rhea} as {folder / 'rhea.toml'}; the one before is in {args.retire}")
 
@@ -283,26 +309,26 @@ def ship(args: ShipRequest, folder: Path, result: dict, candidate: dict) -> None
     args.retire.mkdir(parents=True, exist_ok=True)
     for name in ("vae.pt", "mdrnn.pt", "card.json", "rhea.toml", "rmhc.toml"):
         if (folder / name).is_file():
-            shutil.copy2(folder / name, args.retire / name)
+            write_atomic(args.retire / name, (folder / name).read_bytes())
+            _step(f"retired {name}")
     write_weights_record(folder, args.retire)
     if (folder / "CARD.md").is_file():
-        (args.retire / "CARD.md").write_text(
+        write_atomic(args.retire / "CARD.md", (
             f"> Shipped until {date.today().isoformat()}, when the model trained as {args.mdrnn} replaced it. "
             f"Records of this model name its files by their old place, src/worldplan/pretrained/: they are "
-            f"here now.\n\n" + (folder / "CARD.md").read_text())
-    _install(folder, "vae.pt", args.vae)
-    _install(folder, "mdrnn.pt", args.mdrnn)
+            f"here now.\n\n" + (folder / "CARD.md").read_text()).encode())
+        _step("retired CARD.md")
+    new = {"vae.pt": args.vae.read_bytes(), "mdrnn.pt": args.mdrnn.read_bytes()}
     if args.rhea:
-        _install(folder, "rhea.toml", args.rhea)
+        new["rhea.toml"] = args.rhea.read_bytes()
     card = args.card.read_text().rstrip("\n") + "\n\n" + benchmark_section(result, candidate)
-    _install(folder, "CARD.md", text=card)
-    files = {name: {"sha256": sha256(folder / name), "bytes": (folder / name).stat().st_size}
-             for name in ("vae.pt", "mdrnn.pt")}
+    files = {name: {"sha256": hashlib.sha256(data).hexdigest(), "bytes": len(data)}
+             for name, data in new.items() if name.endswith(".pt")}
     facts = {"name": args.name or args.card.parent.name, "files": files,
              "trained_as": {"vae": str(args.vae), "mdrnn": str(args.mdrnn)},
              "benchmark": _facts(result),
              "retired_to": str(args.retire)}
-    _install(folder, "card.json", text=json.dumps(facts, indent=1) + "\n")
+    install_all(folder, new | {"CARD.md": card.encode(), "card.json": (json.dumps(facts, indent=1) + "\n").encode()})
     print(card)
     print(f"shipped {args.vae} and {args.mdrnn} into {folder}; the model before is in {args.retire}")
 
@@ -310,6 +336,10 @@ def ship(args: ShipRequest, folder: Path, result: dict, candidate: dict) -> None
 def ship_command(request: ShipRequest) -> str | None:
     """Check the request and ship what it asks for: None once shipped, else why not (nothing written)."""
     folder = request.folder.resolve()
+    finished = finish_interrupted_ship(folder)
+    if finished:
+        print(f"finished the ship a kill interrupted: {', '.join(finished)} moved into {folder}")
+        return None
     try:
         result, candidate, planner_only = check(request, folder)
     except Refused as err:
