@@ -29,7 +29,7 @@ from worldplan.config import (
     preset_names,
 )
 from worldplan.data.episode import EpisodeFileError
-from worldplan.files import RunDirectoryBusy, held_run_directories, release_run_directories
+from worldplan.files import RunDirectoryBusy, held_run_directories, release_run_directories, write_json_atomic
 from worldplan.models.checkpoint import CheckpointError
 from worldplan.planning.base import NonFiniteFitness
 from worldplan.data.lineage import NotRandomOnly
@@ -271,7 +271,7 @@ def _eval_model(args: argparse.Namespace, cfg: Config) -> int:
     vae, mdrnn = load_world_model(args.vae, args.mdrnn)
     result = evaluate_world_model(vae, mdrnn, cfg, args.data, skip_bad=args.skip_bad)
     if args.out:
-        args.out.write_text(json.dumps(result, indent=2))
+        write_json_atomic(args.out, result)
         print(f"wrote {args.out}")
     _print_world_model_report(result)
     return 0
@@ -622,7 +622,7 @@ def _horizon_arguments(p: argparse.ArgumentParser) -> None:
 
 def _horizon(args: argparse.Namespace, cfg: Config) -> int:
     from worldplan.evaluation.horizon import FIGURE_FILE, RESULT_FILE, horizon_figure, run_horizon, table
-    from worldplan.files import sha256_file, write_json_atomic
+    from worldplan.files import sha256_file
     from worldplan.models.checkpoint import load_world_model
     from worldplan.planning.precision import resolve
 

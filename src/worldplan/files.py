@@ -75,9 +75,9 @@ def remove_stale_temporaries(directory: Path, name: str) -> list[Path]:
     return stale
 
 
-def write_json_atomic(path: Path, record: dict) -> None:
+def write_json_atomic(path: Path, record: dict | list, indent: int = 2) -> None:
     """``record`` as indented JSON, written with :func:`write_atomic`."""
-    write_atomic(path, (json.dumps(record, indent=2) + "\n").encode())
+    write_atomic(path, (json.dumps(record, indent=indent) + "\n").encode())
 
 
 def read_json_lines(path: Path) -> list[dict]:

@@ -300,7 +300,7 @@ def write_weights_record(folder: Path, retire: Path) -> None:
             if commit is None:
                 print(f"warning: {folder / name} is not committed at HEAD: {retire / 'weights.json'} names no "
                       f"commit to restore it from")
-    (retire / "weights.json").write_text(json.dumps({"files": files}, indent=1) + "\n")
+    write_atomic(retire / "weights.json", (json.dumps({"files": files}, indent=1) + "\n").encode())
 
 
 def ship(args: ShipRequest, folder: Path, result: dict, candidate: dict) -> None:

@@ -34,7 +34,7 @@ from worldplan import pretrained
 from worldplan.config import ConfigError, read_config_text
 from worldplan.data.lineage import model_lineage, totals
 from worldplan.evaluation.records import RecordError, load_run, save_record, spread, summarise
-from worldplan.files import sha256_file, write_atomic
+from worldplan.files import sha256_file, write_atomic, write_json_atomic
 from worldplan.tracks import TEST, VALIDATION, on_test_set
 from worldplan.training.figures import save_figure
 
@@ -506,12 +506,12 @@ def headline(manifest: Manifest, runs: Path, out: Path, save: Path | None = None
     out.mkdir(parents=True, exist_ok=True)
     label = previous_label if previous else None
     text = table(manifest, found, label)
-    (out / "headline.md").write_text(text + "\n")
-    (out / "headline.json").write_text(json.dumps(found, indent=2))
+    write_atomic(out / "headline.md", (text + "\n").encode())
+    write_json_atomic(out / "headline.json", found)
     written = [out / "headline.md", out / "headline.json", scores_figure(manifest, found, out / "headline.png", label)]
     swept = sweeps_figure(manifest, found, out / "horizon.png", label)
     if points:
-        (out / "frames.json").write_text(json.dumps(points, indent=2))
+        write_json_atomic(out / "frames.json", points)
         written += [out / "frames.json", frames_figure(points, out / "frames.png")]
     if readme is not None:
         if missing:

@@ -19,7 +19,6 @@ and figure; the tracks' corners and the expert's drive come from
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +26,7 @@ from matplotlib.figure import Figure
 
 from worldplan.env.car_racing import heading_change
 from worldplan.evaluation.records import RecordError, spread
+from worldplan.files import write_atomic, write_json_atomic
 from worldplan.training.figures import save_figure
 
 TILE_PARTS = ("tiles_corner", "tiles_straight", "tiles_unplaced")
@@ -284,7 +284,7 @@ def write_report(result: dict, out: Path) -> list[Path]:
     """OUT/losses.json (everything, per track), OUT/losses.md (the table), OUT/losses.png."""
     out.mkdir(parents=True, exist_ok=True)
     paths = [out / "losses.json", out / "losses.md", out / "losses.png"]
-    paths[0].write_text(json.dumps(result, indent=1) + "\n")
-    paths[1].write_text("\n".join([*table_lines(result), "", *notes(result)]) + "\n")
+    write_json_atomic(paths[0], result, indent=1)
+    write_atomic(paths[1], ("\n".join([*table_lines(result), "", *notes(result)]) + "\n").encode())
     plot_losses(result, paths[2])
     return paths

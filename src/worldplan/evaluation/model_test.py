@@ -8,7 +8,6 @@ medium > slow > still, road > grass, and perfect > failed for each kind of turn.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,6 +18,7 @@ from matplotlib.figure import Figure
 from worldplan.config import Config
 from worldplan.env import make_env
 from worldplan.evaluation.scenarios import expert_actions, find_starts, play_actions, scripted
+from worldplan.files import write_json_atomic
 from worldplan.models.mdrnn import MDRNN
 from worldplan.models.vae import ConvVAE
 from worldplan.planning.simulated_env import SimulatedEnv
@@ -114,5 +114,5 @@ def run_model_tests(cfg: Config, vae: ConvVAE, mdrnn: MDRNN, out: Path, steps: i
                "costs": [str(c) for c in costs], "costs_kept": all(c.holds for c in costs),
                "real_rank_orders_hold": all(c.holds for c in real_checks), "steps": steps}
     bar_chart(results, out / "model_test.png", f"model kept {kept} of {len(model_checks)} rank orders")
-    (out / "model_test.json").write_text(json.dumps(summary, indent=2))
+    write_json_atomic(out / "model_test.json", summary)
     return summary

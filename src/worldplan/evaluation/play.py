@@ -9,7 +9,6 @@ these plots only, never by the agent.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +22,7 @@ from worldplan.env import make_env
 from worldplan.env.privileged import PrivilegedView
 from worldplan.evaluation.episode import EpisodeResult, run_episode
 from worldplan.evaluation.video import write_video
+from worldplan.files import write_json_atomic
 from worldplan.planning.agent import Agent, load_agent
 from worldplan.planning.precision import cpu_summary, resolve
 from worldplan.training.figures import save_figure
@@ -168,6 +168,6 @@ def play(cfg: Config, vae_path: Path, mdrnn_path: Path, seed: int, out: Path, ma
         summary["video"] = str(out / "play.mp4")
     summary["trajectory"] = str(track_map(view, recorder, result, out / "trajectory.png",
                                           f"{cfg.planner.name} on track seed {seed}"))
-    (out / "result.json").write_text(json.dumps(summary | {"config": cfg.to_dict()}, indent=2))
+    write_json_atomic(out / "result.json", summary | {"config": cfg.to_dict()})
     env.close()
     return summary

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Iterator
 from dataclasses import fields
@@ -15,7 +14,7 @@ from worldplan.config import Config, ConfigError, MdrnnConfig, check_and_write_r
 from worldplan.data.dataset import Dataset, data_id
 from worldplan.data.lineage import training_lineage
 from worldplan.data.episode import Episode
-from worldplan.files import sha256_file
+from worldplan.files import sha256_file, write_json_atomic
 from worldplan.models.checkpoint import load_model
 from worldplan.models.mdrnn import MDRNN, MDRNNOutput, mdrnn_loss, open_loop_targets, tile_constants
 from worldplan.models.vae import ConvVAE, to_input
@@ -285,5 +284,5 @@ def train_mdrnn(cfg: Config, data_dirs: list[Path], vae_path: Path, out: Path, s
     loss_curves(history, out / "loss_curves.png", "MDRNN")
     longest = max(test_eps, key=len)
     imagination_figure(vae, best, longest, out / "imagined.png", m.temperature)
-    (out / "eval.json").write_text(json.dumps(result, indent=2))
+    write_json_atomic(out / "eval.json", result)
     return result

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Iterator
 from pathlib import Path
@@ -13,6 +12,7 @@ import torch
 from worldplan.config import Config, ConfigError, VaeConfig, check_and_write_run_config
 from worldplan.data.dataset import Dataset, data_id
 from worldplan.data.lineage import training_lineage
+from worldplan.files import write_json_atomic
 from worldplan.models.checkpoint import load_model
 from worldplan.models.vae import ConvVAE, pixel_weights, to_frames, to_input, vae_loss
 from worldplan.training.data import load_split, stack_frames
@@ -124,5 +124,5 @@ def train_vae(cfg: Config, data_dirs: list[Path], out: Path, skip_bad: bool = Fa
               "lineage": lineage}
     reconstruction_figure(best, test, out / "reconstructions.png")
     loss_curves(history, out / "loss_curves.png", "ConvVAE")
-    (out / "eval.json").write_text(json.dumps(result, indent=2))
+    write_json_atomic(out / "eval.json", result)
     return result
