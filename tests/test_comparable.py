@@ -14,9 +14,9 @@ from worldplan.evaluation.records import save_record
 ENV = load_config().to_dict()["env"]
 
 
-def _record(path, scores, env=None, precision="int8", seeds=None):
+def _record(path, scores, env=None, precision="int8", seeds=None, cpu="AMD EPYC [avx2 avx512f avx512_vnni]"):
     seeds = list(range(len(scores))) if seeds is None else seeds
-    trials = [{"trial": i, "seed": seed, "score": s, "ms_per_decision_p50": 30.0, "precision": precision}
+    trials = [{"trial": i, "seed": seed, "score": s, "ms_per_decision_p50": 30.0, "precision": precision, "cpu": cpu}
               for i, (seed, s) in enumerate(zip(seeds, scores, strict=True))]
     return save_record({"name": path.stem, "config": {"env": env or ENV, "planner": {}}, "git": "x", "vae": None,
                         "mdrnn": None, "trials": trials}, path)
@@ -53,6 +53,7 @@ def test_a_record_that_lists_a_track_twice_is_refused(tmp_path, capsys):
     ({"env": ENV | {"time_limit": 500}}, "env.time_limit: 1000 against 500"),
     ({"env": ENV | {"zoom_frames": 0}}, "env.zoom_frames: 50 against 0"),
     ({"precision": "float32"}, "precision: int8 against float32"),
+    ({"cpu": "AMD EPYC [avx2]"}, "precision: int8 against int8 (7-bit activations)"),
 ])
 def test_runs_driven_differently_are_refused_unless_allowed_and_then_the_record_says_so(tmp_path, capsys, other,
                                                                                          said):

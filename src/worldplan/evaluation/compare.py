@@ -69,13 +69,22 @@ def gate_refusal(result: dict, min_tracks: int = 100, min_se: float = 2.0) -> st
 IGNORED_ENV = ("renderer",)  # env keys that do not change the game: the renderers draw the same frames
 
 
+def effective_precision(trial: dict) -> str | None:
+    """The precision a trial planned in, int8 told apart by its activations: 7-bit on a CPU
+    without AVX-512 VNNI (its recorded flags), where the plans differ from 8-bit's."""
+    precision, cpu = trial.get("precision"), trial.get("cpu")
+    if precision == "int8" and cpu and "[" in cpu and "avx512_vnni" not in cpu:
+        return "int8 (7-bit activations)"
+    return precision
+
+
 def differences(a: dict, b: dict) -> list[str]:
     """What makes two runs not comparable: each env setting they were driven with that differs
     (where both recorded it), and their planning precisions, as "key: a's against b's"."""
     env_a, env_b = a.get("config", {}).get("env", {}), b.get("config", {}).get("env", {})
     found = [f"env.{key}: {env_a[key]!r} against {env_b[key]!r}" for key in sorted(set(env_a) & set(env_b))
              if key not in IGNORED_ENV and env_a[key] != env_b[key]]
-    precisions = [sorted({t.get("precision") for t in run["trials"]} - {None}) for run in (a, b)]
+    precisions = [sorted({effective_precision(t) for t in run["trials"]} - {None}) for run in (a, b)]
     if all(precisions) and precisions[0] != precisions[1]:
         found.append(f"precision: {', '.join(precisions[0])} against {', '.join(precisions[1])}")
     return found
