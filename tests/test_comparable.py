@@ -53,7 +53,7 @@ def test_a_record_that_lists_a_track_twice_is_refused(tmp_path, capsys):
     ({"env": ENV | {"time_limit": 500}}, "env.time_limit: 1000 against 500"),
     ({"env": ENV | {"zoom_frames": 0}}, "env.zoom_frames: 50 against 0"),
     ({"precision": "float32"}, "precision: int8 against float32"),
-    ({"cpu": "AMD EPYC [avx2]"}, "precision: int8 against int8 (7-bit activations)"),
+    ({"cpu": "AMD EPYC [avx2]"}, "precision: int8 against int8 with 7-bit activations"),
 ])
 def test_runs_driven_differently_are_refused_unless_allowed_and_then_the_record_says_so(tmp_path, capsys, other,
                                                                                          said):

@@ -74,7 +74,7 @@ def effective_precision(trial: dict) -> str | None:
     without AVX-512 VNNI (its recorded flags), where the plans differ from 8-bit's."""
     precision, cpu = trial.get("precision"), trial.get("cpu")
     if precision == "int8" and cpu and "[" in cpu and "avx512_vnni" not in cpu:
-        return "int8 (7-bit activations)"
+        return "int8 with 7-bit activations"
     return precision
 
 

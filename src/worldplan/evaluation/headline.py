@@ -33,6 +33,7 @@ from matplotlib.ticker import NullFormatter
 from worldplan import pretrained
 from worldplan.config import ConfigError, read_config_text
 from worldplan.data.lineage import model_lineage, totals
+from worldplan.evaluation.compare import effective_precision
 from worldplan.evaluation.records import RecordError, load_run, save_record, spread, summarise
 from worldplan.files import sha256_file, write_atomic, write_json_atomic
 from worldplan.tracks import TEST, VALIDATION, on_test_set
@@ -301,8 +302,10 @@ def collect_rows(manifest: Manifest, runs: Path, previous: Path | None = None, s
                         raise ConfigError(f"row {row.label!r}: the model {path} drove has no lineage here "
                                           f"(a kept model's lineage.json, or a checkpoint that carries one)")
                     label = f"{lineage_label(lineage)}: {row.label}"
+                planned_in = sorted({effective_precision(t) or "not recorded" for t in run["trials"]})
                 found[key + prefix + row.label] = ({"run": path, "git": run.get("git"), "label": label,
-                                                    "model": row.model or model_of(run, models=models)}
+                                                    "model": row.model or model_of(run, models=models),
+                                                    "planned_in": planned_in}
                                                    | summarise(run["trials"]))
                 if save and not key:
                     save_record(run, save / f"{path}.json")
@@ -313,11 +316,13 @@ def collect_rows(manifest: Manifest, runs: Path, previous: Path | None = None, s
     return found, missing
 
 
-def _cell(summary: dict | None) -> str:
+def _cell(summary: dict | None, precision: bool = False) -> str:
+    """mean +- std, with the tracks where not 100 and, with ``precision``, what it planned in."""
     if not summary:
         return ""
-    return f"{summary['mean']:.0f} +- {summary['std']:.0f}" + ("" if summary["tracks"] == 100
-                                                               else f" ({summary['tracks']} tracks)")
+    notes = ([f"{summary['tracks']} tracks"] if summary["tracks"] != 100 else []) + \
+        (summary["planned_in"] if precision else [])
+    return f"{summary['mean']:.0f} +- {summary['std']:.0f}" + (f" ({'; '.join(notes)})" if notes else "")
 
 
 def table(manifest: Manifest, found: dict[str, dict], previous_label: str | None = None) -> str:
@@ -353,7 +358,8 @@ def readme_table(manifest: Manifest, found: dict[str, dict]) -> str:
         now, test = found.get(row.label), found.get("test/" + row.label)
         if row.readme and now:
             median = f"{test['median']:.0f}" if test else ""
-            lines.append(f"| {now['model']}: {now['label']} | {_cell(test)} | {median} | {_cell(now)} | "
+            apart = bool(test) and test["planned_in"] != now["planned_in"]  # say so where the precisions differ
+            lines.append(f"| {now['model']}: {now['label']} | {_cell(test, apart)} | {median} | {_cell(now, apart)} | "
                          f"{now['median']:.0f} |")
     published = [t for t in manifest.thesis if t.readme]
     if published:
