@@ -84,8 +84,9 @@ def test_headline_builds_its_rows_from_the_committed_records(tmp_path, capsys):
                                                                                                           abs=0.1)
     assert points["model2", "selection"]["trials"] == 20 and (tmp_path / "frames.png").stat().st_size > 0
     test = rows["test/" + SHIPPED_ROW]  # the same agent on the test tracks, beside its figure on 0-99
-    assert test["tracks"] == 100 and test["run"] == "test/shipped"
-    assert rows["test/" + RANDOM_ONLY_ROW]["tracks"] == 100 and rows["test/" + EXPERT_ROW]["tracks"] == 100
+    assert test["tracks"] == 100 and test["run"] == "test/shipped" and rows["test/" + EXPERT_ROW]["tracks"] == 100
+    tested = [r.label for r in load_manifest(ROOT / "benchmarks/manifests/headline.toml").rows if r.test]
+    assert all(rows["test/" + label]["tracks"] == 100 for label in tested)  # every test figure over 100 tracks
 
 
 def test_the_readme_table_is_the_one_the_records_write():
