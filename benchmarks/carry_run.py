@@ -31,6 +31,7 @@ import shutil
 import sys
 from pathlib import Path
 
+from worldplan.data.lineage import model_lineage
 from worldplan.evaluation.records import RecordError, load_run, save_record
 from worldplan.files import (
     LOCK,
@@ -41,6 +42,7 @@ from worldplan.files import (
     sha256_file,
     shown_path,
     write_atomic,
+    write_json_atomic,
 )
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -114,12 +116,15 @@ def save(run: Path, records: Path, models: str, log=print) -> dict:
                     if not (folder / name).is_file() or sha256_file(folder / name) != item["files"][key]["sha256"]:
                         shutil.copyfile(entry[key], folder / name)
                         log(f"{shown_path(folder / name)}: round {r}'s {key}")
+            lineage = model_lineage(entry["mdrnn"]) if "mdrnn" in entry else None
+            if lineage is not None and "models" in item:  # what it learned from stays when its weights leave git
+                write_json_atomic(folder / "lineage.json", lineage)
         carried[str(r)] = item
     manifest = {"run": shown_path(run), "rounds": carried}
-    (records / ROUNDS).write_text("".join(json.dumps(e) + "\n" for e in rounds))
+    write_atomic(records / ROUNDS, "".join(json.dumps(e) + "\n" for e in rounds).encode())
     if (run / "config.toml").is_file():
-        shutil.copyfile(run / "config.toml", records / "config.toml")
-    (records / CARRY).write_text(json.dumps(manifest, indent=1) + "\n")
+        write_atomic(records / "config.toml", (run / "config.toml").read_bytes())
+    write_atomic(records / CARRY, (json.dumps(manifest, indent=1) + "\n").encode())
     log(f"{shown_path(records)}: {len(rounds)} round(s), {sum(e['kept'] for e in rounds)} kept")
     return manifest
 

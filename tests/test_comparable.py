@@ -89,3 +89,14 @@ def test_a_full_disk_names_the_file_and_keeps_the_record_before(tmp_path, capsys
     line = _one_line(["compare", str(a), str(b), "--save", str(saved)], capsys)
     assert "No space left on device" in line and str(saved / "a.json") in line
     assert {p.name: p.read_bytes() for p in saved.iterdir()} == before  # nothing destroyed, nothing half written
+
+
+def test_a_run_that_repeats_compares_when_asked_and_never_passes_the_gate(tmp_path, capsys):
+    a = _record(tmp_path / "a.json", _scores())
+    b = _record(tmp_path / "b.json", _scores())
+    assert main(["compare", str(a), str(b), "--allow-identical", "--save", str(tmp_path / "rec")]) == 0
+    assert json.loads((tmp_path / "rec/a-vs-b.json").read_text())["identical"] is True
+    capsys.readouterr()
+    line = _one_line(["compare", str(a), str(b), "--allow-identical", "--min-tracks", "100", "--min-se", "2"],
+                     capsys, code=1)
+    assert "scored the same on every track: no difference passes the gate" in line

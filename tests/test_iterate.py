@@ -45,6 +45,8 @@ def test_two_rounds_end_to_end_resume_and_carry(tmp_path, capsys):
     kept = [r["round"] for r in rounds if r["kept"]]
     assert sorted(p.name for p in tmp_path.glob("models/*")) == [f"it-round{r}" for r in kept]
     assert manifest["rounds"]["1"]["check"] == "round_01-select.json"
+    learned = json.loads((models.parent / "it-round0/lineage.json").read_text())  # the lineage travels with it
+    assert {e["dir"] for e in learned["data"]} == {str(out / "data/round_00")} and learned["complete"]
     assert (records / "round_01-model_test.json").is_file()
     (models.parent / "it-round0/vae.pt").write_bytes(b"not the VAE")
     with pytest.raises(carry.CarryError, match="not the file the run used"):

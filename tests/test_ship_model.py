@@ -153,6 +153,18 @@ def test_a_baseline_must_be_the_shipped_agent_on_the_benchmarks_env(setup, chang
     assert not (root / "retired").exists()
 
 
+def test_evidence_of_runs_driven_in_other_precisions_ships_nothing(setup):
+    root, shipped, candidate = setup
+    proof = evidence(root, candidate, 100, 50.0)
+    new = json.loads((proof.parent / "new.json").read_text())
+    new["trials"] = [t | {"precision": "float32"} for t in new["trials"]]
+    old = json.loads((proof.parent / "old.json").read_text())
+    old["trials"] = [t | {"precision": "int8"} for t in old["trials"]]
+    save_record(new, proof.parent / "new.json")
+    save_record(old, proof.parent / "old.json")
+    assert "driven differently (precision: int8 against float32)" in ship(root, candidate, proof)
+
+
 def test_identical_runs_ship_nothing(setup):
     root, shipped, candidate = setup
     proof = evidence(root, candidate, 100, 0.0)

@@ -58,9 +58,10 @@ def _episodes(folder, seeds, policy="brownian"):
 
 def test_learning_from_an_episode_of_a_test_track_is_refused(tmp_path, capsys):
     data = _episodes(tmp_path / "data", [7, 9_000_003, 8])
-    line = _refused(["train-vae", "--preset", "tiny", str(data), "--out", str(tmp_path / "vae"), "--no-progress"],
+    out = tmp_path / "vae"
+    line = _refused(["train-vae", "--preset", "tiny", str(data), "--out", str(out), "--no-progress"],
                     capsys)
-    assert "learning from" in line and "seed 9,000,003" in line
+    assert "learning from" in line and "seed 9,000,003" in line and not out.exists()  # nothing written
 
 
 def test_tuning_on_test_tracks_is_refused_before_the_run_directory_exists(tiny_checkpoints, tmp_path, capsys):

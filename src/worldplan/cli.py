@@ -465,6 +465,9 @@ def _compare_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--allow-different", action="store_true",
                    help="compare runs driven with other env settings or in another precision (refused otherwise); "
                         "the comparison records what differs")
+    p.add_argument("--allow-identical", action="store_true",
+                   help="compare runs that scored the same on every track (a check that a run repeats; refused "
+                        "otherwise, as the same agent twice; the gate never passes them)")
 
 
 def _compare(args: argparse.Namespace, cfg: Config) -> int:
@@ -474,7 +477,7 @@ def _compare(args: argparse.Namespace, cfg: Config) -> int:
     if (args.min_tracks is None) != (args.min_se is None):
         raise ConfigError("give both --min-tracks and --min-se for the gate, or neither")
     try:
-        result, text = compare(args.a, args.b, args.save, args.markdown, args.allow_different)
+        result, text = compare(args.a, args.b, args.save, args.markdown, args.allow_different, args.allow_identical)
     except RecordError as err:
         print(f"worldplan compare: error: {err}", file=sys.stderr)
         return 2
@@ -909,13 +912,15 @@ def _flag_overrides(args: argparse.Namespace) -> list[str]:
 
 def check_command(argv: list[str]) -> None:
     """Raise ConfigError (one line) where ``argv`` is no valid ``worldplan`` command line: its
-    command, flags, preset and every ``--set`` key and value, and its ``--config`` file where it
-    exists already (an earlier stage may write it). Runs nothing."""
-    if argv and argv[0] in ("-h", "--help", "--version"):
-        raise ConfigError(f"{argv[0]} is not a stage")
-    args = build_parser(_CheckingParser).parse_args(argv)
-    config = args.config if args.config is not None and Path(args.config).is_file() else None
-    load_config(args.preset, config, [*args.overrides, *_flag_overrides(args)])
+    command, flags, preset and every ``--set`` key and value, and its ``--config`` file and how the
+    keys go together where that file exists already (an earlier stage may write it). Runs nothing."""
+    try:
+        args = build_parser(_CheckingParser).parse_args(argv)
+    except SystemExit:  # --help or --version: argparse prints and exits
+        raise ConfigError("asks for help or the version, which runs nothing") from None
+    written = args.config is None or Path(args.config).is_file()  # else an earlier stage writes it
+    load_config(args.preset, args.config if written else None, [*args.overrides, *_flag_overrides(args)],
+                cross_field=written)
 
 
 def _main(argv: list[str] | None) -> int:

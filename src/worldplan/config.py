@@ -585,10 +585,13 @@ def _apply_config_file(cfg: Config, path: Path, including: tuple[Path, ...]) -> 
 
 
 def load_config(preset: str | None = None, config_file: str | Path | None = None,
-                overrides: list[str] | tuple[str, ...] = (), base_file: str | Path | None = None) -> Config:
+                overrides: list[str] | tuple[str, ...] = (), base_file: str | Path | None = None,
+                cross_field: bool = True) -> Config:
     """Resolve a Config from defaults, a named preset, a TOML file and ``key=value`` overrides.
     ``base_file`` (e.g. the tuned planner parameters of the shipped model) goes between the
-    defaults and the preset. A config file may ``include`` others (:func:`_apply_config_file`)."""
+    defaults and the preset. A config file may ``include`` others (:func:`_apply_config_file`).
+    ``cross_field = False`` checks each key and value alone (a recipe's stage whose config file an
+    earlier stage writes), not how they go together."""
     cfg = Config()
     if base_file is not None:
         apply_table(cfg, _read_toml(read_config_text(Path(base_file)), str(base_file)), str(base_file))
@@ -602,7 +605,8 @@ def load_config(preset: str | None = None, config_file: str | Path | None = None
     for text in overrides:
         key, value = parse_override(text)
         _apply(cfg, key, value)
-    _check_cross_field(cfg)
+    if cross_field:
+        _check_cross_field(cfg)
     return cfg
 
 

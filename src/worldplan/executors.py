@@ -113,6 +113,12 @@ def _announce_and_run(fn: Callable, index: int, args: tuple) -> Any:
     return fn(*args)
 
 
+def _terminate(pool: ProcessPoolExecutor) -> None:
+    """Stop a pool's worker processes now (they ignore Ctrl-C; its tasks are lost, as a cancel asks)."""
+    for process in list((pool._processes or {}).values()):  # noqa: SLF001 - no public way to reach them
+        process.terminate()
+
+
 def _main_thread() -> bool:
     return threading.current_thread() is threading.main_thread()
 
@@ -165,8 +171,7 @@ class LocalPool:
         if cancel:
             previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if _main_thread() else None
             try:
-                for process in list((self._pool._processes or {}).values()):  # noqa: SLF001 - no public way
-                    process.terminate()
+                _terminate(self._pool)
                 self._pool.shutdown(wait=True, cancel_futures=True)
             finally:
                 if previous is not None:
@@ -206,6 +211,9 @@ class LocalPool:
                 pool, started = self._open(1)
                 try:
                     _, lost, _ = yield from self._run(pool, started, fn, tasks, [index], attempts)
+                except (KeyboardInterrupt, GeneratorExit):
+                    _terminate(pool)  # its worker ignores Ctrl-C: stop it rather than wait for its episode
+                    raise
                 finally:
                     pool.shutdown(wait=True, cancel_futures=True)
                 if lost:

@@ -33,7 +33,8 @@ its arguments, in a fresh interpreter), ``select`` (the shipped planner paramete
 ``config``, on the selection tracks: a benchmark into ``out``) or ``compare`` (two benchmark runs
 paired track by track, saved as compact records; ``gate = true`` also checks the gate and fails
 the stage when the comparison does not pass it; ``allow_different = true`` compares runs driven
-with other env settings or in other precisions). ``{work}`` and every var are substituted in all
+with other env settings or in other precisions, ``allow_identical = true`` runs that scored the
+same on every track, as a check that a run repeats). ``{work}`` and every var are substituted in all
 strings; an unknown name is an error before anything runs.
 
 The runner is resumable: a stage whose ``done`` file exists is skipped, every command it runs
@@ -158,7 +159,7 @@ def _strings(value, where: str) -> tuple[str, ...]:
 
 
 SELECT_KEYS = {"vae", "mdrnn", "out", "config", "set"}
-COMPARE_KEYS = {"a", "b", "save", "gate", "allow_different"}
+COMPARE_KEYS = {"a", "b", "save", "gate", "allow_different", "allow_identical"}
 
 
 def _stage(table: dict, index: int, commands: tuple[str, ...] | None) -> Stage:
@@ -194,7 +195,7 @@ def _stage(table: dict, index: int, commands: tuple[str, ...] | None) -> Stage:
         for key, value in spec.items():
             if key == "set":
                 _strings(value, f"{where}.{kind}.set")
-            elif key in ("gate", "allow_different"):
+            elif key in ("gate", "allow_different", "allow_identical"):
                 _typed(value, bool, f"{where}.{kind}.{key}")
             else:
                 _typed(value, str, f"{where}.{kind}.{key}")
@@ -311,7 +312,8 @@ def stage_argv(stage: Stage, recipe: Recipe) -> list[str]:
     spec = stage.compare
     gate = recipe.gate
     gate = ["--min-tracks", str(gate.min_tracks), "--min-se", str(gate.min_se)] if spec.get("gate") else []
-    allow = ["--allow-different"] if spec.get("allow_different") else []
+    allow = [flag for key, flag in (("allow_different", "--allow-different"), ("allow_identical", "--allow-identical"))
+             if spec.get(key)]
     return ["compare", spec["a"], spec["b"], "--save", spec["save"], *gate, *allow]
 
 
@@ -351,10 +353,10 @@ def check_stages(stages: list[Stage], recipe: Recipe, check: Callable[[list[str]
 
 
 def _finished_cleanly(recipe: Recipe) -> dict[str, bool]:
-    """stage name -> whether its last recorded run in ``recipe.jsonl`` ended well (exit 0, or a
-    finding of a stage allowed to fail)."""
+    """stage name -> whether its last recorded run in ``recipe.jsonl`` ended well (exit 0, or the
+    finding, exit 1, of a stage allowed to fail; never an interrupt or a usage error)."""
     allowed = {s.name for s in recipe.stages if s.allow_failure}
-    return {e["stage"]: e.get("exit") == 0 or (e["stage"] in allowed and isinstance(e.get("exit"), int))
+    return {e["stage"]: e.get("exit") == 0 or (e["stage"] in allowed and e.get("exit") == 1)
             for e in read_json_lines(recipe.work / LOG) if isinstance(e, dict) and "stage" in e}
 
 

@@ -55,11 +55,11 @@ from pathlib import Path
 
 from worldplan import pretrained
 from worldplan.pretrained import INCOMING, JOURNAL, finish_interrupted_ship
-from worldplan.config import Config, load_config
-from worldplan.evaluation.compare import IGNORED_ENV, gate_refusal
+from worldplan.config import Config, ConfigError, apply_table, load_config
+from worldplan.evaluation.compare import IGNORED_ENV, differences, gate_refusal
 from worldplan.evaluation.records import RecordError, driving_table, load_run
 from worldplan.files import sha256_file as sha256
-from worldplan.files import write_atomic
+from worldplan.files import hold_run_directory, write_atomic
 from worldplan.models.checkpoint import CheckpointError, load_world_model
 from worldplan.tracks import TEST, on_test_set
 
@@ -85,6 +85,20 @@ class ShipRequest:
 
 class Refused(Exception):
     """A check failed: nothing was written."""
+
+
+def planned_with(run: dict) -> dict | None:
+    """The planner settings a record drove with, keys added since it was made at their defaults
+    (which are the behaviour before them); None where it recorded none or none this version reads."""
+    recorded = run.get("config", {}).get("planner")
+    if not isinstance(recorded, dict):
+        return None
+    cfg = Config()
+    try:
+        apply_table(cfg, {"planner": recorded}, run.get("name", "the record"))
+    except ConfigError:
+        return None
+    return cfg.to_dict()["planner"]
 
 
 def check(args: ShipRequest, folder: Path) -> tuple[dict, dict, bool]:
@@ -124,8 +138,12 @@ def check(args: ShipRequest, folder: Path) -> tuple[dict, dict, bool]:
             if env.get(key, value) != value:
                 raise Refused(f"the {role} run {run['name']} was driven with env.{key} = {env[key]!r}, the "
                               f"benchmark's is {value!r}")
+    allowed = result.get("allowed_differences") or differences(baseline, candidate)
+    if allowed:
+        raise Refused(f"the evidence compares runs driven differently ({'; '.join(allowed)}): the gate needs the "
+                      f"same env and precision")
     shipped_planner_file = folder / "rhea.toml"
-    if shipped_planner_file.is_file() and baseline["config"].get("planner") != \
+    if shipped_planner_file.is_file() and planned_with(baseline) != \
             load_config(base_file=shipped_planner_file).to_dict()["planner"]:
         raise Refused(f"the evidence's run {result['a']} did not plan with the shipped {shipped_planner_file.name}: "
                       f"compare with a benchmark of the shipped agent")
@@ -150,7 +168,7 @@ def check(args: ShipRequest, folder: Path) -> tuple[dict, dict, bool]:
             raise Refused(f"the evidence's run drove {driven}, which is not here to compare with {given}")
     tuned = args.rhea or folder / "rhea.toml"
     shipped_planner = load_config(base_file=tuned) if tuned.is_file() else None
-    if shipped_planner is None or candidate["config"].get("planner") != shipped_planner.to_dict()["planner"]:
+    if shipped_planner is None or planned_with(candidate) != shipped_planner.to_dict()["planner"]:
         raise Refused(f"the evidence's run did not plan with {tuned}: ship the planner it used")
     planner = shipped_planner.planner
     try:
@@ -231,18 +249,19 @@ def install_all(folder: Path, files: dict[str, bytes]) -> None:
     before the journal leaves the old files; after it,
     :func:`~worldplan.pretrained.finish_interrupted_ship` (which ``play``, ``benchmark`` and ``ship``
     run first) moves in the rest."""
-    finish_interrupted_ship(folder)
+    finish_interrupted_ship(folder, clean_staging=True)
     incoming = folder / INCOMING
     incoming.mkdir()
     for name, data in files.items():
         write_atomic(incoming / name, data)
         _step(f"staged {name}")
-    write_atomic(folder / JOURNAL, json.dumps({"files": list(files)}).encode())
+    journal = {"files": {name: hashlib.sha256(data).hexdigest() for name, data in files.items()}}
+    write_atomic(folder / JOURNAL, json.dumps(journal).encode())
     _step("journal")
     for name in files:
         os.replace(incoming / name, folder / name)
         _step(f"moved {name}")
-    finish_interrupted_ship(folder)
+    finish_interrupted_ship(folder, clean_staging=True)
 
 
 def _facts(result: dict) -> dict:
@@ -336,13 +355,15 @@ def ship(args: ShipRequest, folder: Path, result: dict, candidate: dict) -> None
 def ship_command(request: ShipRequest) -> str | None:
     """Check the request and ship what it asks for: None once shipped, else why not (nothing written)."""
     folder = request.folder.resolve()
-    finished = finish_interrupted_ship(folder)
-    if finished:
-        print(f"finished the ship a kill interrupted: {', '.join(finished)} moved into {folder}")
+    if (folder / JOURNAL).is_file():
+        hold_run_directory(folder)  # one ship at a time; play and benchmark only ever finish one
+        finished = finish_interrupted_ship(folder, clean_staging=True)
+        print(f"finished the ship a kill interrupted: its {', '.join(finished)} are in {folder}")
         return None
     try:
         result, candidate, planner_only = check(request, folder)
     except Refused as err:
-        return str(err)
+        return str(err)  # nothing written, not even the lock
+    hold_run_directory(folder)
     (ship_planner if planner_only else ship)(request, folder, result, candidate)
     return None

@@ -24,6 +24,8 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
+from worldplan.tracks import refuse_test_tracks
+
 READS_THE_SIMULATOR = frozenset({"expert", "noisy_expert"})  # collection policies that drive by the simulator's state
 
 
@@ -61,18 +63,21 @@ def dataset_lineage(dataset) -> dict[str, Any]:
 
 def merged(own: dict[str, Any], parents: Iterable[dict[str, Any] | None]) -> dict[str, Any]:
     """``own`` data lineage joined with those of the models it was built on (None: a model that
-    predates lineages, which makes the result incomplete); each directory once, by its hash."""
-    data, seen, complete = [], set(), own.get("complete", True)
+    predates lineages, which makes the result incomplete); each directory once: where two models
+    read it with other contents (a policy prior reads only the agent's episodes of it, the MDRNN
+    all; a directory that grew in between), the entry of more episodes stands for it."""
+    by_dir: dict[str, dict] = {}
+    complete = own.get("complete", True)
     for lineage in (own, *parents):
         if lineage is None:
             complete = False
             continue
         complete = complete and lineage.get("complete", True)
         for entry in lineage["data"]:
-            if entry["sha256"] not in seen:
-                seen.add(entry["sha256"])
-                data.append(entry)
-    return {"data": data, "complete": complete}
+            kept = by_dir.get(entry["dir"])
+            if kept is None or entry["episodes"] > kept["episodes"]:
+                by_dir[entry["dir"]] = entry
+    return {"data": list(by_dir.values()), "complete": complete}
 
 
 def totals(lineage: dict[str, Any]) -> dict[str, Any]:
@@ -124,6 +129,7 @@ def training_lineage(dataset, parents: Iterable[Path | str], random_only: bool =
     :func:`totals` under "totals"; with ``random_only``, NotRandomOnly (one line) first where any of
     them drove by or learned from the simulator's state."""
     parents = [Path(p) for p in parents]
+    refuse_test_tracks((ref.meta.get("seed") for ref in dataset.episodes), "learning from")
     if random_only:
         refuse_privileged_episodes(dataset, what)
         for parent in parents:

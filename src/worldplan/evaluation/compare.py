@@ -91,12 +91,14 @@ def differences(a: dict, b: dict) -> list[str]:
 
 
 def compare(a_path: Path, b_path: Path, save: Path | None = None, table: Path | None = None,
-            allow_differences: bool = False) -> tuple[dict, str]:
+            allow_differences: bool = False, allow_identical: bool = False) -> tuple[dict, str]:
     """(the paired comparison of run b against run a, its Markdown table); with ``save``, both
     compact records and ``A-vs-B.json`` are written there (atomically), with ``table`` the table.
     Raises RecordError for runs that are not comparable: driven with other env settings or in
     another precision (unless ``allow_differences``, and then the comparison records them under
-    "allowed_differences"), or whose scores are the same on every track."""
+    "allowed_differences"), or whose scores are the same on every track (unless
+    ``allow_identical``: a check that a run repeats; the comparison then says "identical" and the
+    gate refuses it)."""
     a, b = load_run(Path(a_path)), load_run(Path(b_path))
     differs = differences(a, b)
     if differs and not allow_differences:
@@ -104,10 +106,11 @@ def compare(a_path: Path, b_path: Path, save: Path | None = None, table: Path | 
                           f"comparable (--allow-different compares them and records it)")
     result = paired(a, b)
     diff = [y["score"] - x["score"] for x, y in paired_trials(a["trials"], b["trials"])]
-    if not any(diff):
+    identical = not any(diff)
+    if identical and not allow_identical:
         raise RecordError(f"{a['name']} and {b['name']} scored the same on all {len(diff)} tracks: the same agent "
-                          f"twice, or a setting the planner never reads")
-    result |= {"identical": False} | ({"allowed_differences": differs} if differs else {})
+                          f"twice, or a setting the planner never reads (--allow-identical checks a run repeats)")
+    result |= {"identical": identical} | ({"allowed_differences": differs} if differs else {})
     if save is not None:
         if a["name"] == b["name"]:
             raise RecordError(f"both runs are named {a['name']}: their records would be one file in {save}")

@@ -298,10 +298,12 @@ def collect_rows(manifest: Manifest, runs: Path, previous: Path | None = None, s
                 label = row.label
                 if row.lineage:
                     lineage = lineage_of(run, models=models)
+                    if lineage is None and key:  # an earlier model's row: its plain label
+                        lineage = {"data": [], "complete": False, "unknown": True}
                     if lineage is None:
                         raise ConfigError(f"row {row.label!r}: the model {path} drove has no lineage here "
                                           f"(a kept model's lineage.json, or a checkpoint that carries one)")
-                    label = f"{lineage_label(lineage)}: {row.label}"
+                    label = row.label if lineage.get("unknown") else f"{lineage_label(lineage)}: {row.label}"
                 planned_in = sorted({effective_precision(t) or "not recorded" for t in run["trials"]})
                 found[key + prefix + row.label] = ({"run": path, "git": run.get("git"), "label": label,
                                                     "model": row.model or model_of(run, models=models),
@@ -446,6 +448,8 @@ def collect_points(manifest: Manifest, runs: Path, partial: bool = False, models
         if hit is not None:
             path, run = hit
             lineage = lineage_of(run, models=models)
+            if lineage is not None and not lineage.get("complete", True):
+                lineage = None  # a model built on one from before lineages: its frames are not all known
             if lineage is not None and totals(lineage)["frames"] != point.frames:
                 raise ConfigError(f"the frames curve's point {point.label!r} says {point.frames:,} real frames, the "
                                   f"lineage of the model {path} drove {totals(lineage)['frames']:,}")

@@ -11,6 +11,7 @@ puts it here only if it drove better than the model shipped before, which it kee
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -23,25 +24,33 @@ JOURNAL = ".ship-journal.json"  # written once a ship's new files are all staged
 INCOMING = ".ship-incoming"  # where a ship stages the new files
 
 
-def finish_interrupted_ship(folder: Path = FOLDER) -> list[str]:
+def finish_interrupted_ship(folder: Path = FOLDER, clean_staging: bool = False) -> list[str]:
     """Complete a ship that a kill interrupted, so the folder holds one model, never half of two:
-    with a journal (every new file was staged), move the staged files still waiting into place;
-    without one, drop what a staging cut short (the old files stand). Returns the names moved
-    in; [] where nothing was interrupted. Idempotent: a kill while finishing is finished by the
-    next call."""
+    with a journal (every new file was staged), move the staged files still waiting into place and
+    check each file against the journal's sha256 (an OSError where one differs: the ship must run
+    again). Without a journal the old files stand; ``clean_staging`` (the ship itself, under its
+    lock) drops what a staging cut short. Returns the names of the ship it completed ([] where none
+    was interrupted). Idempotent, and safe beside a ship that is moving the same files."""
     folder = Path(folder)
     journal, incoming = folder / JOURNAL, folder / INCOMING
     if not journal.is_file():
-        if incoming.exists():
+        if clean_staging and incoming.exists():
             shutil.rmtree(incoming)
         return []
-    names = json.loads(journal.read_text())["files"]
-    for name in names:
-        if (incoming / name).exists():
+    files = json.loads(journal.read_text())["files"]
+    for name in files:
+        try:
             os.replace(incoming / name, folder / name)
+        except FileNotFoundError:  # moved already (by the ship, or by an earlier finish)
+            pass
+    wrong = [name for name, digest in files.items()
+             if not (folder / name).is_file() or hashlib.sha256((folder / name).read_bytes()).hexdigest() != digest]
+    if wrong:
+        raise OSError(f"{folder}: an interrupted ship left {wrong[0]} unlike its journal ({JOURNAL}); run the same "
+                      f"worldplan ship command again")
     journal.unlink()
     shutil.rmtree(incoming, ignore_errors=True)
-    return names
+    return list(files)
 
 
 def available() -> bool:

@@ -49,17 +49,17 @@ def frozen_states(cfg: Config, sections: tuple[str, str], data_dirs: list[Path],
     drove, where given: at least 2; ``drivers`` names them in the refusal) split by the trainer's
     seed and followed by the model; with ``random_only``, episodes or a world model of a policy
     that reads the simulator are refused."""
-    out.mkdir(parents=True, exist_ok=True)
-    train_cfg: TrainConfig = getattr(cfg, sections[1])
-    check_and_write_run_config(out, cfg, sections, growable=(f"{sections[1]}.epochs",),
-                               inputs={"vae": vae_path, "mdrnn": mdrnn_path})
-    vae, frozen = load_world_model(vae_path, mdrnn_path)
-    dataset = Dataset(data_dirs, skip_bad=skip_bad)
+    dataset = Dataset(data_dirs, skip_bad=skip_bad)  # what it learns from is checked before anything is written
     left_out = dataset.only_policies(policies) if policies else 0
     if policies and len(dataset) < 2:
         raise ConfigError(f"{len(dataset)} of the {len(dataset) + left_out} episodes were driven by "
                           f"{drivers or ' or '.join(policies)}; a {sections[0]} needs at least 2 of them")
     lineage = training_lineage(dataset, [vae_path, mdrnn_path], random_only, f"the {sections[0]}'s training", log)
+    out.mkdir(parents=True, exist_ok=True)
+    train_cfg: TrainConfig = getattr(cfg, sections[1])
+    check_and_write_run_config(out, cfg, sections, growable=(f"{sections[1]}.epochs",),
+                               inputs={"vae": vae_path, "mdrnn": mdrnn_path})
+    vae, frozen = load_world_model(vae_path, mdrnn_path)
     train_eps, test_eps = load_split(dataset, train_cfg.test_fraction, train_cfg.seed)
     return FrozenStates(vae, frozen, dataset, states_of(vae, frozen, train_eps), states_of(vae, frozen, test_eps),
                         left_out, lineage)

@@ -238,13 +238,13 @@ def train_mdrnn(cfg: Config, data_dirs: list[Path], vae_path: Path, out: Path, s
         raise ConfigError(f"mdrnn.overshoot is {cfg.mdrnn.overshoot}: 0 (off) or 2 to train_mdrnn.seq_len "
                           f"({cfg.train_mdrnn.seq_len}) open-loop steps (the first is the one-step prediction)")
     out = Path(out)
+    dataset = Dataset(data_dirs, skip_bad=skip_bad)  # what it learns from is checked before anything is written
+    lineage = training_lineage(dataset, [vae_path] + ([init] if init is not None else []), random_only,
+                               "the MDRNN's training", log)
     out.mkdir(parents=True, exist_ok=True)
     check_and_write_run_config(out, cfg, ("mdrnn", "train_mdrnn"), growable=("train_mdrnn.epochs",),
                                inputs={"vae": vae_path} | ({"init": init} if init is not None else {}))
     vae = load_model(vae_path, "vae")
-    dataset = Dataset(data_dirs, skip_bad=skip_bad)
-    lineage = training_lineage(dataset, [vae_path] + ([init] if init is not None else []), random_only,
-                               "the MDRNN's training", log)
     train_eps, test_eps = load_split(dataset, cfg.train_mdrnn.test_fraction, cfg.train_mdrnn.seed)
     train, test, _ = _samplers(vae, train_eps, test_eps, cfg.train_mdrnn.seq_len, log, cfg.train_mdrnn.policy_weights)
     if cfg.train_mdrnn.policy_weights:

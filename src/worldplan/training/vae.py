@@ -101,10 +101,10 @@ def train_vae(cfg: Config, data_dirs: list[Path], out: Path, skip_bad: bool = Fa
         raise ConfigError("train_vae.policy_weights: the VAE's frames are not weighed by policy (the MDRNN's and "
                           "the value's are: train_mdrnn.policy_weights, train_value.policy_weights)")
     out = Path(out)
+    dataset = Dataset(data_dirs, skip_bad=skip_bad)  # what it learns from is checked before anything is written
+    lineage = training_lineage(dataset, [init] if init is not None else [], random_only, "the VAE's training", log)
     out.mkdir(parents=True, exist_ok=True)
     check_and_write_run_config(out, cfg, ("vae", "train_vae"), growable=("train_vae.epochs",))
-    dataset = Dataset(data_dirs, skip_bad=skip_bad)
-    lineage = training_lineage(dataset, [init] if init is not None else [], random_only, "the VAE's training", log)
     train_eps, test_eps = load_split(dataset, cfg.train_vae.test_fraction, cfg.train_vae.seed)
     train, test = stack_frames(train_eps), stack_frames(test_eps)
     log(f"VAE: {len(train)} training frames from {len(train_eps)} episodes, {len(test)} test frames from "
