@@ -100,3 +100,11 @@ def test_a_run_that_repeats_compares_when_asked_and_never_passes_the_gate(tmp_pa
     line = _one_line(["compare", str(a), str(b), "--allow-identical", "--min-tracks", "100", "--min-se", "2"],
                      capsys, code=1)
     assert "scored the same on every track: no difference passes the gate" in line
+
+
+def test_an_allowed_difference_never_passes_the_gate(tmp_path, capsys):
+    a = _record(tmp_path / "a.json", _scores())
+    b = _record(tmp_path / "b.json", _scores(40.0), precision="float32")
+    line = _one_line(["compare", str(a), str(b), "--allow-different", "--min-tracks", "100", "--min-se", "2"],
+                     capsys, code=1)
+    assert "the gate needs the same env and precision" in line
