@@ -110,10 +110,11 @@ def refuse_privileged_episodes(dataset, what: str) -> None:
                                 f"reads the simulator")
 
 
-def refuse_privileged_model(path: Path | str, what: str, log=print) -> None:
-    """NotRandomOnly when the checkpoint at ``path`` learned from a policy that reads the simulator;
-    a checkpoint without a lineage is taken as declared, with a warning."""
-    lineage = model_lineage(path)
+def refuse_privileged_model(path: Path | str, what: str, log=print, lineage: dict[str, Any] | None = None) -> None:
+    """NotRandomOnly when the checkpoint at ``path`` (whose ``lineage``, where already read) learned
+    from a policy that reads the simulator; a checkpoint without a lineage is taken as declared,
+    with a warning."""
+    lineage = model_lineage(path) if lineage is None else lineage
     if lineage is None:
         log(f"warning: {path} predates lineages: {what} takes it as random-only, as declared")
         return
@@ -128,11 +129,11 @@ def training_lineage(dataset, parents: Iterable[Path | str], random_only: bool =
     """What a model trained on ``dataset`` on top of the checkpoints ``parents`` learns from, its
     :func:`totals` under "totals"; with ``random_only``, NotRandomOnly (one line) first where any of
     them drove by or learned from the simulator's state."""
-    parents = [Path(p) for p in parents]
+    parents = {Path(p): model_lineage(p) for p in parents}  # each checkpoint read once
     refuse_test_tracks((ref.meta.get("seed") for ref in dataset.episodes), "learning from")
     if random_only:
         refuse_privileged_episodes(dataset, what)
-        for parent in parents:
-            refuse_privileged_model(parent, what, log)
-    lineage = merged(dataset_lineage(dataset), [model_lineage(p) for p in parents])
+        for parent, known in parents.items():
+            refuse_privileged_model(parent, what, log, known)
+    lineage = merged(dataset_lineage(dataset), parents.values())
     return lineage | {"totals": totals(lineage)}

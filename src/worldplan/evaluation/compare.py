@@ -17,8 +17,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from worldplan.evaluation.records import RecordError, driving_table, load_run, paired, paired_trials, save_record
+from worldplan.evaluation.records import RecordError, driving_table, load_run, paired, save_record
 from worldplan.files import write_atomic
+from worldplan.planning.precision import int8_reduce_range
 from worldplan.tracks import TEST, VALIDATION, on_test_set
 
 
@@ -74,10 +75,12 @@ IGNORED_ENV = ("renderer",)  # env keys that do not change the game: the rendere
 
 def effective_precision(trial: dict) -> str | None:
     """The precision a trial planned in, int8 told apart by its activations: 7-bit on a CPU
-    without AVX-512 VNNI (its recorded flags), where the plans differ from 8-bit's."""
+    without AVX-512 VNNI (the flags its ``cpu_summary`` recorded), where the plans differ from 8-bit's."""
     precision, cpu = trial.get("precision"), trial.get("cpu")
-    if precision == "int8" and cpu and "[" in cpu and "avx512_vnni" not in cpu:
-        return "int8 with 7-bit activations"
+    if precision == "int8" and cpu and "[" in cpu:
+        flags = frozenset(cpu[cpu.rindex("[") + 1:].rstrip("]").split())
+        if int8_reduce_range(flags):
+            return "int8 with 7-bit activations"
     return precision
 
 
@@ -108,12 +111,11 @@ def compare(a_path: Path, b_path: Path, save: Path | None = None, table: Path | 
         raise RecordError(f"{a['name']} and {b['name']} were driven differently ({'; '.join(differs)}): not "
                           f"comparable (--allow-different compares them and records it)")
     result = paired(a, b)
-    diff = [y["score"] - x["score"] for x, y in paired_trials(a["trials"], b["trials"])]
-    identical = not any(diff)
-    if identical and not allow_identical:
-        raise RecordError(f"{a['name']} and {b['name']} scored the same on all {len(diff)} tracks: the same agent "
-                          f"twice, or a setting the planner never reads (--allow-identical checks a run repeats)")
-    result |= {"identical": identical} | ({"allowed_differences": differs} if differs else {})
+    if result["identical"] and not allow_identical:
+        raise RecordError(f"{a['name']} and {b['name']} scored the same on all {result['tracks']} tracks: the same "
+                          f"agent twice, or a setting the planner never reads (--allow-identical checks a run repeats)")
+    if differs:
+        result["allowed_differences"] = differs
     if save is not None:
         if a["name"] == b["name"]:
             raise RecordError(f"both runs are named {a['name']}: their records would be one file in {save}")

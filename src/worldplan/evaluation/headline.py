@@ -216,22 +216,26 @@ def lineage_of(run: dict, shipped: Path = pretrained.FOLDER, models: Path = KEPT
     """The lineage of the MDRNN a run drove (by the sha256 its trials recorded): a kept model's
     ``lineage.json``, else the lineage its checkpoint carries, where its weights are here; None
     where neither is known."""
-    digest = run.get("mdrnn_sha256")
-    if not digest:
-        return None
-    folders = [Path(shipped)] + (sorted(p for p in Path(models).iterdir() if p.is_dir()) if Path(models).is_dir()
-                                 else [])
-    for folder in folders:
-        if _kept_weights(folder).get("mdrnn.pt") != digest and not (
-                folder == Path(shipped) and (folder / "mdrnn.pt").is_file() and sha256_file(folder / "mdrnn.pt") == digest):
-            continue
+    for folder in _mdrnn_folders(Path(shipped), Path(models)).get(run.get("mdrnn_sha256") or "", ()):
         if (folder / "lineage.json").is_file():
             return json.loads((folder / "lineage.json").read_text())
-        if (folder / "mdrnn.pt").is_file():
-            found = model_lineage(folder / "mdrnn.pt")
-            if found is not None:
-                return found
+        found = model_lineage(folder / "mdrnn.pt") if (folder / "mdrnn.pt").is_file() else None
+        if found is not None:
+            return found
     return None
+
+
+@cache
+def _mdrnn_folders(shipped: Path, models: Path) -> dict[str, tuple[Path, ...]]:
+    """{sha256 of an MDRNN: the folders that keep it, the shipped one first}: each file hashed once."""
+    folders: dict[str, tuple[Path, ...]] = {}
+    if (shipped / "mdrnn.pt").is_file():
+        folders[sha256_file(shipped / "mdrnn.pt")] = (shipped,)
+    for folder in sorted(p for p in models.iterdir() if p.is_dir()) if models.is_dir() else []:
+        digest = _kept_weights(folder).get("mdrnn.pt")
+        if digest:
+            folders[digest] = folders.get(digest, ()) + (folder,)
+    return folders
 
 
 def lineage_label(lineage: dict) -> str:

@@ -184,11 +184,7 @@ def repeated_track(trials: list[dict]) -> int | None:
 
 def paired_trials(a: list[dict], b: list[dict]) -> list[tuple[dict, dict]]:
     """The (a, b) trials of the tracks both drove, in b's order; a ValueError where they share none
-    or either lists a track twice (it would count twice)."""
-    for trials in (a, b):
-        twice = repeated_track(trials)
-        if twice is not None:
-            raise ValueError(f"lists track {twice} twice: a pairing takes each track once")
+    (:func:`paired` refuses a run that lists a track twice)."""
     by_seed = {t["seed"]: t for t in a}
     pairs = [(by_seed[t["seed"]], t) for t in b if t["seed"] in by_seed]
     if not pairs:
@@ -198,8 +194,8 @@ def paired_trials(a: list[dict], b: list[dict]) -> list[tuple[dict, dict]]:
 
 def paired(a: dict, b: dict) -> dict:
     """``b`` against ``a`` on the tracks both finished: each side's summary on those tracks, the
-    mean difference per track +- its standard error, the median difference, how often b won, and
-    the seeds of the tracks paired (in b's order)."""
+    mean difference per track +- its standard error, the median difference, how often b won,
+    whether every track scored the same, and the seeds of the tracks paired (in b's order)."""
     for run in (a, b):
         twice = repeated_track(run["trials"])
         if twice is not None:
@@ -212,6 +208,7 @@ def paired(a: dict, b: dict) -> dict:
     first, second = summarise([x for x, _ in pairs]), summarise([y for _, y in pairs])
     gain = spread(diff)
     return {"a": a["name"], "b": b["name"], "tracks": len(pairs), "seeds": [y["seed"] for _, y in pairs],
+            "identical": not bool(diff.any()),
             "a_summary": first, "b_summary": second,
             "difference_mean": gain["mean"], "difference_se": gain["se"], "difference_median": gain["median"],
             "b_higher": int((diff > 0).sum()), "ms_ratio": second["ms_per_decision"] / first["ms_per_decision"]}
