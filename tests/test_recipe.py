@@ -120,7 +120,8 @@ def test_a_stage_whose_last_run_failed_is_run_again_though_its_done_file_exists(
     flaky = TINY + """
 [[stage]]
 name = "flaky"
-script = ["-c", "import pathlib, sys; p = pathlib.Path(sys.argv[1]); first = not p.exists(); p.write_text('x'); sys.exit(4 if first else 0)", "{work}/flaky.txt"]
+script = ["-c", "import pathlib, sys; p = pathlib.Path(sys.argv[1]); first = not p.exists(); p.write_text('x'); \
+sys.exit(4 if first else 0)", "{work}/flaky.txt"]
 done = "{work}/flaky.txt"
 """
     recipe = write_recipe(tmp_path, flaky)

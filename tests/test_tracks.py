@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from worldplan.cli import main
+from worldplan.config import ConfigError
 from worldplan.data.episode import Episode, episode_file, save_episode
 from worldplan.evaluation.records import save_record
 from worldplan.recipe import parse_recipe
-from worldplan.config import ConfigError
 from worldplan.tracks import SELECTION, TEST, VALIDATION, TestTrackError, on_test_set, refuse_test_range
 
 

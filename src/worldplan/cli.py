@@ -29,10 +29,10 @@ from worldplan.config import (
     preset_names,
 )
 from worldplan.data.episode import EpisodeFileError
+from worldplan.data.lineage import NotRandomOnly
 from worldplan.files import RunDirectoryBusy, held_run_directories, release_run_directories, write_json_atomic
 from worldplan.models.checkpoint import CheckpointError
 from worldplan.planning.base import NonFiniteFitness
-from worldplan.data.lineage import NotRandomOnly
 from worldplan.tracks import TestTrackError
 from worldplan.training.loop import TrainingError
 

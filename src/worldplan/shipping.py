@@ -54,13 +54,13 @@ from datetime import date
 from pathlib import Path
 
 from worldplan import pretrained
-from worldplan.pretrained import INCOMING, JOURNAL, finish_interrupted_ship
 from worldplan.config import Config, ConfigError, apply_table, load_config
 from worldplan.evaluation.compare import IGNORED_ENV, differences, gate_refusal
 from worldplan.evaluation.records import RecordError, driving_table, load_run
-from worldplan.files import sha256_file as sha256
 from worldplan.files import hold_run_directory, write_atomic
+from worldplan.files import sha256_file as sha256
 from worldplan.models.checkpoint import CheckpointError, load_world_model
+from worldplan.pretrained import INCOMING, JOURNAL, finish_interrupted_ship
 from worldplan.tracks import TEST, on_test_set
 
 SECTION = "## Benchmark: the tuned RHEA on the random tracks"

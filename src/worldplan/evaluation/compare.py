@@ -56,8 +56,9 @@ def gate_refusal(result: dict, min_tracks: int = 100, min_se: float = 2.0) -> st
     if result.get("identical", diff == 0 and se == 0):
         return f"{result['b']} and {result['a']} scored the same on every track: no difference passes the gate"
     if result.get("allowed_differences"):
-        return f"{result['b']} and {result['a']} were driven differently ({'; '.join(result['allowed_differences'])}): " \
-               f"the gate needs the same env and precision"
+        differs = "; ".join(result["allowed_differences"])
+        return f"{result['b']} and {result['a']} were driven differently ({differs}): the gate needs the same env " \
+               f"and precision"
     tested = on_test_set(result.get("seeds", []))
     if tested:
         return (f"{len(tested)} of the tracks paired (seed {tested[0]:,} first) are {TEST.describe()}, which only "

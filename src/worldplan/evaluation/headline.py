@@ -358,8 +358,9 @@ def table(manifest: Manifest, found: dict[str, dict], previous_label: str | None
 def readme_table(manifest: Manifest, found: dict[str, dict]) -> str:
     """The README's tables: the rows marked ``readme``, the test tracks beside tracks 0-99, then the
     published rows marked ``readme`` with their sources."""
-    lines = [f"| agent | test tracks ({TEST.first:,}-{TEST.last:,}) | median | tracks {VALIDATION.first}-{VALIDATION.last} "
-             "| median |", "| --- | --- | ---: | --- | ---: |"]
+    validation = f"tracks {VALIDATION.first}-{VALIDATION.last}"
+    lines = [f"| agent | test tracks ({TEST.first:,}-{TEST.last:,}) | median | {validation} | median |",
+             "| --- | --- | ---: | --- | ---: |"]
     for row in manifest.rows:
         now, test = found.get(row.label), found.get("test/" + row.label)
         if row.readme and now:

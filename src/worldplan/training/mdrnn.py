@@ -12,8 +12,8 @@ import torch
 
 from worldplan.config import Config, ConfigError, MdrnnConfig, check_and_write_run_config
 from worldplan.data.dataset import Dataset, data_id
-from worldplan.data.lineage import training_lineage
 from worldplan.data.episode import Episode
+from worldplan.data.lineage import training_lineage
 from worldplan.files import sha256_file, write_json_atomic
 from worldplan.models.checkpoint import load_model
 from worldplan.models.mdrnn import MDRNN, MDRNNOutput, mdrnn_loss, open_loop_targets, tile_constants

@@ -35,11 +35,11 @@ from worldplan.evaluation.workers import model_payload, setup_agent_worker
 from worldplan.executors import Task, worker_pool
 from worldplan.files import JsonLinesWriter, read_json_lines, write_atomic
 from worldplan.models.checkpoint import load_model
+from worldplan.tracks import refuse_test_range
 from worldplan.training.figures import save_figure
 from worldplan.tuning.ntbea import NTBEA
 from worldplan.tuning.optuna_tuner import OptunaTuner
 from worldplan.tuning.space import SPACES
-from worldplan.tracks import refuse_test_range
 
 EVALS = "evals.jsonl"
 DRIVES = "drives.jsonl"
