@@ -172,7 +172,7 @@ class LocalPool:
             previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if _main_thread() else None
             try:
                 _terminate(self._pool)
-                self._pool.shutdown(wait=True, cancel_futures=True)
+                self._pool.shutdown(wait=False, cancel_futures=True)  # as before: never wait on a stopped pool
             finally:
                 if previous is not None:
                     signal.signal(signal.SIGINT, previous)
