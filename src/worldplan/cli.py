@@ -424,6 +424,39 @@ def _benchmark(args: argparse.Namespace, cfg: Config) -> int:
     return _report_missing(failures, f"of {run.trials} trials")
 
 
+# ---------------------------------------------------------------------------------------------- fooled
+
+
+def _fooled_arguments(p: argparse.ArgumentParser) -> None:
+    _executor_arguments(p)
+    _agent_arguments(p)
+    p.add_argument("--setting", action="append", default=[], metavar="NAME[:planner.key=value,...]",
+                   help="a planner setting to measure (repeatable), e.g. gas0.5:planner.gas_cap=0.5; a bare name "
+                        "is the planner as configured (default: one setting, 'base')")
+    p.add_argument("--trials", type=_positive, default=10, help="tracks per setting (default 10)")
+    p.add_argument("--first-seed", type=_non_negative, default=8000,
+                   help="the first track's seed (default 8000: the selection tracks)")
+    p.add_argument("--steps", type=_positive, default=950, help="frames of each drive sampled (default 950)")
+    p.add_argument("--every", type=_positive, default=50, help="measure every n-th decision (default 50)")
+    p.add_argument("--workers", type=_positive, default=2, help="tracks driven at once (default 2)")
+    p.add_argument("--out", type=Path, metavar="DIR", default=Path("runs/fooled"),
+                   help="default: runs/fooled; an existing one is gone on with")
+    p.add_argument("--no-progress", action="store_true")
+
+
+def _fooled(args: argparse.Namespace, cfg: Config) -> int:
+    from worldplan.evaluation.fooled import ROWS, SUMMARY, Setting, fooled, table
+
+    settings = [Setting.parse(text) for text in args.setting] or [Setting("base")]
+    print(planning_precision_line(cfg.planner))
+    summary, failures = fooled(cfg, args.vae, args.mdrnn, args.out, settings, args.trials, args.first_seed,
+                               args.steps, args.every, args.workers, progress=not args.no_progress)
+    if summary:
+        print("\n".join(table(summary)))
+        print(f"wrote {args.out}/{ROWS}, {args.out}/{SUMMARY}, {args.out}/fooled.md, {args.out}/fooled.png")
+    return _report_missing(failures, f"of {args.trials * len(settings)} tracks")
+
+
 # ---------------------------------------------------------------------------------------------- losses
 
 
@@ -782,6 +815,9 @@ COMMANDS = [
             _benchmark, {"planner": "planner.name", "trials": "benchmark.trials", "tracks": "benchmark.tracks",
                          "first_seed": "benchmark.first_seed", "workers": "benchmark.workers", **EXECUTOR_FLAGS},
             uses_model=True),
+    Command("fooled", "how far imagination is from the real game: optimism, rank correlation and selection gain of "
+                      "the planner's plans, replayed from real states", _fooled_arguments, _fooled,
+            {"planner": "planner.name", **EXECUTOR_FLAGS}, uses_model=True),
     Command("losses", "split each track's 1000 - score into tiles missed and frames spent, beside the expert",
             _losses_arguments, _losses),
     Command("compare", "two benchmark runs on the same tracks, paired track by track; compact records, the gate",

@@ -10,6 +10,7 @@ names the key. Nothing in the library reads a config file by itself: commands re
 from __future__ import annotations
 
 import codecs
+import copy
 import dataclasses
 import difflib
 import errno
@@ -608,6 +609,16 @@ def load_config(preset: str | None = None, config_file: str | Path | None = None
     if cross_field:
         _check_cross_field(cfg)
     return cfg
+
+
+def with_overrides(cfg: Config, overrides: list[str] | tuple[str, ...]) -> Config:
+    """A copy of ``cfg`` with ``section.key=value`` overrides applied (as ``--set`` applies them) and
+    the keys checked together; ``cfg`` itself is left as it was."""
+    changed = copy.deepcopy(cfg)
+    for text in overrides:
+        _apply(changed, *parse_override(text))
+    _check_cross_field(changed)
+    return changed
 
 
 # what one planning step costs at the shipped model's size (512 LSTM units, N_z 64, 5 Gaussians), for

@@ -203,6 +203,21 @@ class CarRacingEnv(gym.Wrapper):
             truncated = True
         return resize_frame(raw, self.cfg.frame_size), float(reward), bool(terminated), bool(truncated), info
 
+    def step_undrawn(self, action: Any) -> tuple[float, bool]:
+        """Play ``action`` (3,) without drawing a frame: the same game step as :meth:`step` (drawing
+        changes nothing in the game) at a fraction of the cost, for replays that read only the
+        rewards -> (reward, terminated). The frame count and score advance as in :meth:`step`."""
+        game = self.env.unwrapped
+        game.draw_frames = False
+        try:
+            _, reward, terminated, _, _ = self.env.step(np.clip(np.asarray(action, dtype=np.float32),
+                                                                ACTION_LOW, ACTION_HIGH))
+        finally:
+            game.draw_frames = True
+        self.score += float(reward)
+        self.frames += 1
+        return float(reward), bool(terminated)
+
     @property
     def tiles(self) -> tuple[int, int]:
         """(tiles visited, tiles on the track): the progress the score is made of."""

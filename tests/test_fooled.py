@@ -1,0 +1,110 @@
+"""worldplan fooled: imagined against real returns of the planner's plans, replayed from real states."""
+
+import json
+
+import numpy as np
+import pytest
+
+from worldplan.cli import main
+from worldplan.config import ConfigError
+from worldplan.evaluation.fooled import (
+    ReplayMismatch,
+    Setting,
+    rank_correlation,
+    read_rows,
+    real_returns,
+    sampled_frames,
+    summarise,
+)
+from worldplan.env.privileged import PrivilegedView
+
+
+def test_rank_correlation_averages_ties_and_is_nan_without_an_order():
+    assert rank_correlation(np.array([1.0, 2.0, 3.0]), np.array([10.0, 20.0, 30.0])) == pytest.approx(1.0)
+    assert rank_correlation(np.array([1.0, 2.0, 3.0]), np.array([3.0, 2.0, 1.0])) == pytest.approx(-1.0)
+    # real returns often tie (the same tiles, the same frames): the tied plans share their rank, so the
+    # order in which they happen to be listed changes nothing
+    a = rank_correlation(np.array([3.0, 2.0, 1.0, 0.0]), np.array([5.0, 5.0, 1.0, 0.0]))
+    b = rank_correlation(np.array([2.0, 3.0, 1.0, 0.0]), np.array([5.0, 5.0, 1.0, 0.0]))
+    assert a == pytest.approx(b) and 0.9 < a < 1.0
+    assert np.isnan(rank_correlation(np.array([1.0, 2.0]), np.array([4.0, 4.0])))
+
+
+def test_a_plan_replayed_from_a_real_state_pays_what_the_game_paid_there(env):
+    rng = np.random.default_rng(0)
+    played = rng.uniform([-1, 0, 0], [1, 1, 0.2], (40, 3)).astype(np.float32)
+    plan = rng.uniform([-1, 0, 0], [1, 1, 0.2], (6, 3)).astype(np.float32)  # each action held 2 frames
+    full_brake = np.tile(np.array([0.0, 0.0, 1.0], np.float32), (6, 1))  # a second plan of the population
+
+    def drive(then: np.ndarray) -> tuple[np.ndarray, float]:
+        env.reset(seed=3)
+        for action in played:
+            env.step(action)
+        position = PrivilegedView(env).car().position
+        return position, sum(env.step(action)[1] for action in np.repeat(then, 2, axis=0))
+
+    position, paid = drive(plan)
+    _, paid_braking = drive(full_brake)
+    returns, frames = real_returns(env, 3, "default", played, position, np.stack([plan, full_brake]), repeat=2)
+    assert returns.tolist() == pytest.approx([paid, paid_braking], abs=1e-9) and frames.tolist() == [12, 12]
+    with pytest.raises(ReplayMismatch, match="after replaying 40 actions"):
+        real_returns(env, 3, "default", played, position + 0.5, plan[None], repeat=2)
+
+
+def test_the_sampled_frames_are_decisions():
+    assert sampled_frames(950, 50, 1) == list(range(25, 950, 50))
+    assert sampled_frames(100, 25, 2) == [12, 36, 62, 86]  # with held actions, the frame that planned it
+
+
+def test_a_setting_names_planner_overrides_only():
+    assert Setting.parse("gas0.5:planner.gas_cap=0.5, planner.brake_cap=0.3") == \
+        Setting("gas0.5", ("planner.gas_cap=0.5", "planner.brake_cap=0.3"))
+    assert Setting.parse("shipped") == Setting("shipped")
+    for bad in ("", "a b", "x:env.zoom_frames=3", "x:planner.gas_cap"):
+        with pytest.raises(ConfigError):
+            Setting.parse(bad)
+
+
+def test_the_summary_is_the_rows_numbers():
+    decision = {"imagined": [5.0, 4.0, 1.0], "real": [2.0, 3.0, 1.0], "fitness": [5.0, 4.0, 1.0]}
+    rows = [{"setting": "s", "precision": "float32", "decisions": [decision, decision]},
+            {"setting": "s", "precision": "float32",
+             "decisions": [{"imagined": [1.0, 0.0, 0.0], "real": [1.0, 0.0, 0.0], "fitness": [1.0, 0.0, 0.0]}]}]
+    s = summarise(rows)["s"]
+    assert (s["tracks"], s["decisions"]) == (2, 3)
+    assert s["optimism"]["mean"] == pytest.approx((3 + 3 + 0) / 3)
+    assert s["optimism"]["se"] == pytest.approx(np.std([3.0, 0.0], ddof=1) / np.sqrt(2), abs=1e-3)
+    assert s["gain"]["mean"] == pytest.approx((0 + 0 + 2 / 3) / 3, abs=1e-3)
+    assert s["spearman"]["mean"] == pytest.approx((0.5 + 0.5 + rank_correlation(np.array([1.0, 0, 0]),
+                                                                                 np.array([1.0, 0, 0]))) / 3, abs=1e-3)
+
+
+def test_fooled_measures_settings_resumes_and_refuses_a_changed_one(tiny_checkpoints, tmp_path):
+    vae, mdrnn = tiny_checkpoints
+    out = tmp_path / "fooled"
+    argv = ["fooled", "--preset", "tiny", "--vae", str(vae), "--mdrnn", str(mdrnn), "--trials", "2", "--steps",
+            "40", "--every", "20", "--workers", "1", "--no-progress", "--out", str(out),
+            "--set", "planner.precision='float32'", "--setting", "base", "--setting", "gas:planner.gas_cap=0.6"]
+    assert main(argv) == 0
+    rows = read_rows(out / "fooled.jsonl")
+    assert sorted((r["setting"], r["seed"]) for r in rows) == [("base", 8000), ("base", 8001), ("gas", 8000),
+                                                               ("gas", 8001)]
+    for row in rows:
+        assert [d["frame"] for d in row["decisions"]] == [10, 30]
+        for d in row["decisions"]:
+            # no value weighed in (the tiny preset): the fitness the planner chose by is the imagined return
+            assert d["imagined"] == pytest.approx(d["fitness"], abs=2e-3)
+            assert d["imagined"][0] == max(d["fitness"]) or d["fitness"][0] == max(d["fitness"])
+            assert len(d["real"]) == len(d["imagined"]) == 8 and d["real_frames"] == [10] * 8
+    gas = {r["seed"]: r["planner"]["gas_cap"] for r in rows if r["setting"] == "gas"}
+    assert gas == {8000: 0.6, 8001: 0.6}
+    record = json.loads((out / "summary.json").read_text())
+    assert record["summary"] == summarise(rows) and record["settings"] == {"base": [], "gas": ["planner.gas_cap=0.6"]}
+    assert (out / "fooled.png").stat().st_size > 0 and "| gas | 2 | 4 |" in (out / "fooled.md").read_text()
+
+    before = (out / "fooled.jsonl").read_bytes()
+    assert main(argv) == 0  # nothing left to measure
+    assert (out / "fooled.jsonl").read_bytes() == before
+    changed = [a if a != "gas:planner.gas_cap=0.6" else "gas:planner.gas_cap=0.5" for a in argv]
+    assert main(changed) == 2
+    assert (out / "fooled.jsonl").read_bytes() == before
