@@ -1,5 +1,7 @@
 """Smoke tests: every command end to end on the tiny preset."""
 
+import json
+
 import pytest
 
 from worldplan.cli import main
@@ -138,3 +140,28 @@ def test_a_dataset_too_small_to_split_is_a_one_line_error(command, tmp_path, cap
     assert main([command, "--preset", "tiny", str(tmp_path / "data"), *models, "--out", str(tmp_path / "run")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "need at least 2 episodes" in err[0], err
+
+
+def test_a_model_directory_drives_as_its_pair_of_files_with_its_own_planner(tiny_checkpoints, tmp_path, capsys):
+    """--model DIR is the pair --vae/--mdrnn plus the planner file tuned for it (as the shipped model's is)."""
+    import shutil
+
+    from worldplan.models.world_model import write_manifest
+
+    vae, mdrnn = tiny_checkpoints
+    folder = tmp_path / "kid"
+    folder.mkdir()
+    shutil.copy(vae, folder / "vae.pt")
+    shutil.copy(mdrnn, folder / "mdrnn.pt")
+    (folder / "rhea.toml").write_text("[planner]\nbrake_cap = 0.25\n")
+    write_manifest(folder, folder / "vae.pt", folder / "mdrnn.pt")
+    common = ["play", "--preset", "tiny", "--steps", "4", "--seed", "3", "--no-video"]
+    assert main([*common, "--model", str(folder), "--out", str(tmp_path / "a")]) == 0
+    assert "using model kid in" in capsys.readouterr().err
+    assert main([*common, "--vae", str(vae), "--mdrnn", str(mdrnn), "--set", "planner.brake_cap=0.25",
+                 "--out", str(tmp_path / "b")]) == 0
+    a, b = (json.loads((tmp_path / x / "result.json").read_text()) for x in "ab")
+    assert a["config"]["planner"]["brake_cap"] == 0.25
+    assert (a["score"], a["config"]) == (b["score"], b["config"])
+    assert main([*common, "--model", str(folder), "--vae", str(vae), "--out", str(tmp_path / "c")]) == 2
+    assert "give --model DIR, or --vae and --mdrnn, not both" in capsys.readouterr().err

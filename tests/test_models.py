@@ -370,3 +370,72 @@ def test_the_game_draws_new_road_striped_and_touched_road_flat():
     assert len(behind) > 20 and np.mean(behind[:, 0] == round(ROAD_FLAT * 255)) > 0.8
     assert not {102, 105} & set(np.unique(behind[:, 0]))
     env.close()
+
+
+# ---- one world model, one directory: model.json
+
+
+def test_a_model_directory_is_its_manifest_and_refuses_changed_parts(tiny_checkpoints, tmp_path):
+    import shutil
+
+    from worldplan.models.world_model import MANIFEST, model_files, write_manifest
+
+    vae, mdrnn = tiny_checkpoints
+    parent, child = tmp_path / "parent", tmp_path / "child"
+    parent.mkdir()
+    child.mkdir()
+    shutil.copy(vae, parent / "vae.pt")
+    shutil.copy(mdrnn, child / "mdrnn.pt")
+    (child / "rhea.toml").write_text("[planner]\nhorizon = 4\n")
+    manifest = write_manifest(child, parent / "vae.pt", child / "mdrnn.pt", name="kid")
+    assert manifest["parts"]["vae"]["file"] == "../parent/vae.pt"  # a VAE kept from the parent
+    assert manifest["heads"] == ["next_latent", "reward", "terminal"] and manifest["planners"] == {"rhea": "rhea.toml"}
+    assert manifest["arch"]["mdrnn"]["n_z"] == manifest["arch"]["vae"]["n_z"] == 32
+    files = model_files(child)
+    assert (files.name, files.planner_file("rhea"), files.planner_file("rmhc")) == ("kid", child / "rhea.toml", None)
+    world = files.load()
+    assert (world.n_z, world.hidden) == (32, 16)
+
+    (parent / "vae.pt").write_bytes((parent / "vae.pt").read_bytes() + b"x")  # the part is changed under the manifest
+    with pytest.raises(CheckpointError, match="its sha256 is not the one .*model.json names for the vae"):
+        model_files(child).read()
+    (parent / "vae.pt").unlink()
+    with pytest.raises(CheckpointError, match="names the vae ../parent/vae.pt, which is not there"):
+        model_files(child)
+    (child / MANIFEST).write_text("{\"format\": \"other\"}")
+    with pytest.raises(CheckpointError, match="not a worldplan model manifest"):
+        model_files(child)
+    with pytest.raises(CheckpointError, match="holds no model.json and not both"):
+        model_files(parent)
+    shutil.copy(vae, parent / "vae.pt")
+    shutil.copy(mdrnn, parent / "mdrnn.pt")
+    assert model_files(parent).load().n_z == 32  # a directory from before manifests: vae.pt and mdrnn.pt
+
+
+def test_the_shipped_manifest_names_the_shipped_files():
+    from worldplan import pretrained
+    from worldplan.models.world_model import model_files, read_manifest
+
+    files = model_files(pretrained.FOLDER)
+    assert (files.vae, files.mdrnn) == (pretrained.VAE, pretrained.MDRNN)
+    files.read()  # every part's sha256 is the manifest's
+    card = json.loads((pretrained.FOLDER / "card.json").read_text())
+    manifest = read_manifest(pretrained.FOLDER)
+    assert manifest["name"] == card["name"]
+    assert {p: manifest["parts"][p]["sha256"] for p in ("vae", "mdrnn")} == \
+        {p: card["files"][f"{p}.pt"]["sha256"] for p in ("vae", "mdrnn")}
+
+
+def test_every_kept_models_manifest_matches_its_weights_record():
+    """benchmarks/models/<name>/model.json names the sha256 that weights.json restores (or, for a part
+    kept in another model's directory, that directory's)."""
+    from worldplan.models.world_model import read_manifest
+
+    models = Path(__file__).resolve().parents[1] / "benchmarks" / "models"
+    for folder in sorted(models.iterdir()):
+        manifest = read_manifest(folder)
+        assert manifest is not None, folder
+        for part, entry in manifest["parts"].items():
+            home = (folder / entry["file"]).parent
+            recorded = json.loads((home / "weights.json").read_text())["files"][Path(entry["file"]).name]
+            assert recorded["sha256"] == entry["sha256"], (folder.name, part)

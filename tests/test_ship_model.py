@@ -319,8 +319,9 @@ def _pair(folder):
 
 
 KILL_POINTS = ["retired vae.pt", "retired mdrnn.pt", "retired card.json", "retired rhea.toml", "retired CARD.md",
-               "staged vae.pt", "staged mdrnn.pt", "staged CARD.md", "staged card.json", "journal",
-               "moved vae.pt", "moved mdrnn.pt", "moved CARD.md", "moved card.json"]
+               "retired model.json", "staged vae.pt", "staged mdrnn.pt", "staged CARD.md", "staged card.json",
+               "staged model.json", "journal", "moved vae.pt", "moved mdrnn.pt", "moved CARD.md", "moved card.json",
+               "moved model.json"]
 
 
 def _ship_killed_at(root, candidate, proof, point):
@@ -353,3 +354,7 @@ def test_a_ship_killed_at_any_step_leaves_one_whole_model_and_the_same_command_f
     assert _pair(shipped) == new and _pair(root / "retired") == old
     assert not (shipped / ".ship-journal.json").exists() and not (shipped / ".ship-incoming").exists()
     assert json.loads((shipped / "card.json").read_text())["files"]["mdrnn.pt"]["sha256"] == new[1]
+    from worldplan.models.world_model import model_files
+
+    assert model_files(shipped).read()[1].data == (candidate / "mdrnn.pt").read_bytes()  # the manifest names it
+    assert model_files(root / "retired").read()[0].data == (root / "retired" / "vae.pt").read_bytes()

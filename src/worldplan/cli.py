@@ -44,7 +44,7 @@ class Command:
     add_arguments: Callable[[argparse.ArgumentParser], None]
     run: Callable[[argparse.Namespace, Config], int]
     flags: dict[str, str] = field(default_factory=dict)  # argument name -> the config key it sets
-    uses_model: bool = False  # takes --vae/--mdrnn, defaulting to the shipped model
+    uses_model: bool = False  # takes --model DIR (or --vae/--mdrnn), defaulting to the shipped model
 
 
 def _non_negative(text: str) -> int:
@@ -259,8 +259,7 @@ def _probe(args: argparse.Namespace, cfg: Config) -> int:
 
 def _eval_model_arguments(p: argparse.ArgumentParser) -> None:
     _data_arguments(p)
-    p.add_argument("--vae", type=Path, required=True, metavar="PATH", help="VAE checkpoint")
-    p.add_argument("--mdrnn", type=Path, required=True, metavar="PATH", help="MDRNN checkpoint")
+    _model_arguments(p)
     p.add_argument("--out", type=Path, metavar="FILE", help="write the evaluation JSON here")
 
 
@@ -278,8 +277,7 @@ def _eval_model(args: argparse.Namespace, cfg: Config) -> int:
 
 
 def _dream_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--vae", type=Path, required=True, metavar="PATH", help="VAE checkpoint")
-    p.add_argument("--mdrnn", type=Path, required=True, metavar="PATH", help="MDRNN checkpoint")
+    _model_arguments(p)
     p.add_argument("--actions", default="straight",
                    help="straight, left, right, slalom, brake, or a JSON file of [steer, gas, brake] triples")
     p.add_argument("--keyboard", action="store_true",
@@ -333,9 +331,12 @@ EXECUTOR_FLAGS = {"executor": "executor.name", "address": "executor.address"}
 
 
 def _model_arguments(p: argparse.ArgumentParser) -> None:
-    """--vae/--mdrnn, optional: without both, the shipped model (worldplan/pretrained) is used."""
-    p.add_argument("--vae", type=Path, metavar="PATH", help="VAE checkpoint (default: the shipped model)")
-    p.add_argument("--mdrnn", type=Path, metavar="PATH", help="MDRNN checkpoint (default: the shipped model)")
+    """--model DIR (or the pair --vae/--mdrnn), optional: without them, the shipped model is used."""
+    p.add_argument("--model", type=Path, metavar="DIR",
+                   help="a model directory (model.json; default: the shipped model, src/worldplan/pretrained); its "
+                        "tuned planner file, where it has one, goes under --preset, --config and --set")
+    p.add_argument("--vae", type=Path, metavar="PATH", help="with --mdrnn: a VAE checkpoint instead of --model")
+    p.add_argument("--mdrnn", type=Path, metavar="PATH", help="with --vae: an MDRNN checkpoint instead of --model")
 
 
 def _agent_arguments(p: argparse.ArgumentParser) -> None:
@@ -807,8 +808,9 @@ COMMANDS = [
     Command("probe", "what the model knows: probes from z and (z, h) to true speed, grass, angle, offset",
             _probe_arguments, _probe, uses_model=True),
     Command("eval-model", "evaluate a VAE + MDRNN on held-out episodes against two baselines",
-            _eval_model_arguments, _eval_model),
-    Command("dream", "drive inside the learned model only and write a video", _dream_arguments, _dream),
+            _eval_model_arguments, _eval_model, uses_model=True),
+    Command("dream", "drive inside the learned model only and write a video", _dream_arguments, _dream,
+            uses_model=True),
     Command("play", "drive one real track with a planning agent; video and track map", _play_arguments, _play,
             {"planner": "planner.name", "steps": "play.steps"}, uses_model=True),
     Command("benchmark", "drive many real tracks in parallel; JSON lines, plots, mean +- std", _benchmark_arguments,
@@ -873,24 +875,35 @@ def build_parser(parser_class: type[argparse.ArgumentParser] = argparse.Argument
 
 
 def _is_shipped(args: argparse.Namespace) -> bool:
-    return args.vae == pretrained.VAE and args.mdrnn == pretrained.MDRNN
+    return Path(args.mdrnn).resolve() == pretrained.MDRNN and Path(args.vae).resolve() == pretrained.VAE
 
 
 def _choose_model(args: argparse.Namespace, cfg: Config, flags: list[str]) -> Config:
-    """Fill in the shipped model when neither --vae nor --mdrnn is given; the planner then starts
-    from the parameters tuned for that model (rhea.toml / rmhc.toml), under the user's own
-    preset, config file and --set."""
+    """The command's world model: --model DIR, the pair --vae/--mdrnn, or else the shipped model.
+    A model directory's tuned planner file (the shipped model's rhea.toml / rmhc.toml) goes between
+    the defaults and the user's own preset, config file and --set; a pair of files has none."""
+    from worldplan.models.world_model import ModelFiles, model_files
+
+    pair = args.vae is not None or args.mdrnn is not None
+    if pair and args.model is not None:
+        raise ConfigError("give --model DIR, or --vae and --mdrnn, not both")
     if (args.vae is None) != (args.mdrnn is None):
-        raise ConfigError("give both --vae and --mdrnn, or neither to use the shipped model")
-    if args.vae is not None:
+        raise ConfigError("give both --vae and --mdrnn (or --model DIR), or neither to use the shipped model")
+    if pair:
+        args.model = ModelFiles(args.vae, args.mdrnn)
         return cfg
-    if not pretrained.available():
-        raise FileNotFoundError(f"no shipped model in {pretrained.FOLDER} (`worldplan recipe "
-                                f"benchmarks/recipes/world_model.toml` trains one) and no --vae/--mdrnn given")
-    args.vae, args.mdrnn = pretrained.VAE, pretrained.MDRNN
-    tuned = pretrained.tuned_planner(cfg.planner.name)
-    print(f"using the shipped model in {pretrained.FOLDER}"
-          + (f" with its tuned {cfg.planner.name} parameters ({tuned.name})" if tuned else ""), file=sys.stderr)
+    folder = args.model
+    if folder is None or Path(folder).resolve() == pretrained.FOLDER:
+        if not pretrained.available():
+            raise FileNotFoundError(f"no shipped model in {pretrained.FOLDER} (`worldplan recipe "
+                                    f"benchmarks/recipes/world_model.toml` trains one) and no --model given")
+        folder = folder or pretrained.FOLDER
+    args.model = model_files(folder)
+    args.vae, args.mdrnn = args.model.vae, args.model.mdrnn
+    tuned = args.model.planner_file(cfg.planner.name)
+    which = "the shipped model" if _is_shipped(args) else f"model {args.model.name}"
+    print(f"using {which} in {args.model.folder}" + (f" with its tuned {cfg.planner.name} parameters "
+                                                     f"({tuned.name})" if tuned else ""), file=sys.stderr)
     if tuned is None:
         return cfg
     return load_config(args.preset, args.config, [*args.overrides, *flags], base_file=tuned)

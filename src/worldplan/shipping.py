@@ -60,6 +60,7 @@ from worldplan.evaluation.records import RecordError, driving_table, load_run
 from worldplan.files import hold_run_directory, write_atomic
 from worldplan.files import sha256_file as sha256
 from worldplan.models.checkpoint import CheckpointError, load_world_model
+from worldplan.models.world_model import MANIFEST, PARTS, build_manifest, write_manifest
 from worldplan.pretrained import INCOMING, JOURNAL, finish_interrupted_ship
 from worldplan.tracks import TEST, on_test_set
 
@@ -337,6 +338,12 @@ def ship(args: ShipRequest, folder: Path, result: dict, candidate: dict) -> None
             f"Records of this model name its files by their old place, src/worldplan/pretrained/: they are "
             f"here now.\n\n" + (folder / "CARD.md").read_text()).encode())
         _step("retired CARD.md")
+    if (args.retire / "vae.pt").is_file() and (args.retire / "mdrnn.pt").is_file():
+        old_name = json.loads((folder / "card.json").read_text()).get("name") if (folder / "card.json").is_file() \
+            else None
+        write_manifest(args.retire, args.retire / "vae.pt", args.retire / "mdrnn.pt",
+                       name=old_name or args.retire.name)
+        _step("retired model.json")
     new = {"vae.pt": args.vae.read_bytes(), "mdrnn.pt": args.mdrnn.read_bytes()}
     if args.rhea:
         new["rhea.toml"] = args.rhea.read_bytes()
@@ -347,7 +354,11 @@ def ship(args: ShipRequest, folder: Path, result: dict, candidate: dict) -> None
              "trained_as": {"vae": str(args.vae), "mdrnn": str(args.mdrnn)},
              "benchmark": _facts(result),
              "retired_to": str(args.retire)}
-    install_all(folder, new | {"CARD.md": card.encode(), "card.json": (json.dumps(facts, indent=1) + "\n").encode()})
+    extra = {"CARD.md": card.encode(), "card.json": (json.dumps(facts, indent=1) + "\n").encode()}
+    present = set(new) | set(extra) | {p.name for p in folder.iterdir()}
+    manifest = build_manifest(folder, {part: (f"{part}.pt", new[f"{part}.pt"]) for part in PARTS}, facts["name"],
+                              present)
+    install_all(folder, new | extra | {MANIFEST: (json.dumps(manifest, indent=1) + "\n").encode()})
     print(card)
     print(f"shipped {args.vae} and {args.mdrnn} into {folder}; the model before is in {args.retire}")
 
