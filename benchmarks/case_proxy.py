@@ -28,6 +28,7 @@ from worldplan.config import load_config
 from worldplan.evaluation.planner_test import run_planner_tests
 from worldplan.evaluation.records import RecordError, load_run, score_matrix, spearman
 from worldplan.files import shown_path
+from worldplan.models.world_model import ModelFiles
 from worldplan.planning.precision import cpu_summary, resolve
 
 MODEL1 = Path(__file__).resolve().parent / "models" / "model1"  # what the records compared here drove
@@ -71,7 +72,7 @@ def main() -> None:
             if not (vae.is_file() and mdrnn.is_file()):
                 raise SystemExit(f"{run['name']}: {shown_path(vae)} or {shown_path(mdrnn)} is not here: restore "
                                  f"model1's weights (python benchmarks/restore_weights.py model1) or give --model")
-            result = run_planner_tests(cfg, vae, mdrnn, args.steps, args.workers)
+            result = run_planner_tests(cfg, ModelFiles(Path(vae), Path(mdrnn)), args.steps, args.workers)
             if result["failures"]:
                 raise SystemExit(f"{run['name']}: {'; '.join(result['failures'])}")
             rows.append({"run": run["name"], "mean_score": round(float(mean), 2), "cases_total": result["total"],

@@ -32,6 +32,7 @@ from worldplan.evaluation.benchmark import DriveMeter
 from worldplan.evaluation.episode import PolicyAgent, run_episode
 from worldplan.executors import limit_threads
 from worldplan.models.checkpoint import load_world_model
+from worldplan.models.world_model import WorldModel
 from worldplan.planning.agent import seeded_agent
 from worldplan.planning.simulated_env import SimulatedEnv
 from worldplan.policies import make_policy
@@ -93,8 +94,8 @@ def main() -> None:
             vae, mdrnn = load_world_model(args.vae, args.mdrnn)
         for seed in args.seeds:  # a fresh agent per track, as in `worldplan benchmark` and `play`
             agent = (PolicyAgent(make_policy("expert", cfg, env), 0) if driver == "expert" else
-                     seeded_agent(vae, mdrnn, SimulatedEnv(mdrnn, cfg.planner.temperature, cfg.planner.precision),
-                                  cfg.planner))
+                     seeded_agent(WorldModel(vae, mdrnn), SimulatedEnv(mdrnn, cfg.planner.temperature,
+                                                                       cfg.planner.precision), cfg.planner))
             recorder = Recorder(env)
             result = run_episode(env, agent, seed, args.steps, on_step=recorder)
             rows.append({"driver": driver, "seed": seed, "score": result.score, "steps": result.steps,

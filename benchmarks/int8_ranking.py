@@ -31,6 +31,7 @@ from worldplan.env.car_racing import make_env
 from worldplan.evaluation.episode import run_episode
 from worldplan.evaluation.records import spearman
 from worldplan.files import shown_path
+from worldplan.models.world_model import ModelFiles
 from worldplan.planning.agent import load_agent
 from worldplan.planning.factory import make_planner
 from worldplan.planning.operators import random_genomes
@@ -55,7 +56,7 @@ def drive_states(vae: str, mdrnn: str, cfg: PlannerConfig, env_cfg: EnvConfig, t
                  every: int) -> tuple[object, list[tuple[object, np.ndarray]]]:
     """Drive ``track`` in float32 for ``steps`` frames -> (the MDRNN, [(state, genomes the planner
     scored there (N, H, G))] at every ``every``-th decision)."""
-    agent = load_agent(vae, mdrnn, replace(cfg, precision="float32"))
+    agent = load_agent(ModelFiles(Path(vae), Path(mdrnn)), replace(cfg, precision="float32"))
     kept = []
 
     def keep(t: int, frame, action) -> None:

@@ -31,6 +31,7 @@ from worldplan.config import load_config
 from worldplan.env import make_env
 from worldplan.env.privileged import PrivilegedView
 from worldplan.models.checkpoint import load_world_model
+from worldplan.models.world_model import WorldModel
 from worldplan.planning.agent import seeded_agent
 from worldplan.planning.simulated_env import LatentState, SimulatedEnv
 from worldplan.policies import make_policy
@@ -51,7 +52,8 @@ def drive_to_probe(env, cfg, model: SimulatedEnv, vae, args, after: int | None):
     view = PrivilegedView(env)
     frame, _ = env.reset(seed=args.track)
     if args.driver == "rhea":
-        agent = seeded_agent(vae, model.mdrnn, SimulatedEnv(model.mdrnn, 0.0, cfg.planner.precision), cfg.planner)
+        agent = seeded_agent(WorldModel(vae, model.mdrnn), SimulatedEnv(model.mdrnn, 0.0, cfg.planner.precision),
+                             cfg.planner)
         agent.reset()
     else:
         expert = make_policy("expert", cfg, env)

@@ -37,7 +37,8 @@ from worldplan.data.dataset import Dataset
 from worldplan.evaluation.records import spearman
 from worldplan.models.checkpoint import load_world_model
 from worldplan.training.data import load_split
-from worldplan.training.value import states_of, values
+from worldplan.training.states import states_of
+from worldplan.training.value import values
 
 
 def auroc(positive: np.ndarray, negative: np.ndarray) -> float:

@@ -37,6 +37,7 @@ from worldplan.env.privileged import PROBE_LABELS, DriveLabels, PrivilegedView, 
 from worldplan.evaluation.episode import run_episode
 from worldplan.evaluation.records import load_run
 from worldplan.executors import limit_threads
+from worldplan.models.world_model import ModelFiles
 from worldplan.planning.agent import load_agent
 from worldplan.planning.base import PlanEvaluator
 from worldplan.planning.precision import resolve
@@ -72,7 +73,7 @@ def replay(config: Path, overrides: list[str], vae: Path, mdrnn: Path, seed: int
     planner_cfg = replace(cfg.planner, seed=cfg.planner.seed + trial)
     if not planner_cfg.exclusive_gas_brake:
         raise SystemExit("the probe plans are written for planner.exclusive_gas_brake = true")
-    agent = load_agent(vae, mdrnn, planner_cfg)
+    agent = load_agent(ModelFiles(Path(vae), Path(mdrnn)), planner_cfg)
     rewards_only = PlanEvaluator(replace(planner_cfg, value_weight=0.0, reuse_prefixes=False), agent.model,
                                  np.random.default_rng(0))
     with_value = PlanEvaluator(replace(planner_cfg, reuse_prefixes=False), agent.model, np.random.default_rng(0))

@@ -10,6 +10,7 @@ import pytest
 
 from worldplan.config import ExecutorConfig
 from worldplan.executors import Task, init_ray, worker_pool
+from worldplan.models.world_model import ModelFiles
 
 _setup_dir: Path | None = None
 
@@ -168,7 +169,8 @@ def test_ray_and_local_benchmarks_give_the_same_trials(ray_cluster, tiny_checkpo
     runs = {}
     for name in ("local", "ray"):
         cfg = load_config("tiny", overrides=[*settings, f"executor.name='{name}'"])
-        results, failures = benchmark(cfg, *tiny_checkpoints, tmp_path / name, 3, "random", 2, progress=False)
+        results, failures = benchmark(cfg, ModelFiles(*tiny_checkpoints), tmp_path / name, 3, "random", 2,
+                                      progress=False)
         assert not failures
         runs[name] = [{k: r[k] for k in keep} for r in results]
     assert runs["local"] == runs["ray"] and len(runs["local"]) == 3

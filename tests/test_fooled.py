@@ -7,6 +7,7 @@ import pytest
 
 from worldplan.cli import main
 from worldplan.config import ConfigError
+from worldplan.env.privileged import PrivilegedView
 from worldplan.evaluation.fooled import (
     ReplayMismatch,
     Setting,
@@ -16,7 +17,6 @@ from worldplan.evaluation.fooled import (
     sampled_frames,
     summarise,
 )
-from worldplan.env.privileged import PrivilegedView
 
 
 def test_rank_correlation_averages_ties_and_is_nan_without_an_order():

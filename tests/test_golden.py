@@ -27,6 +27,7 @@ from worldplan.env import make_env
 from worldplan.evaluation.episode import run_episode
 from worldplan.models.mdrnn import MDRNN
 from worldplan.models.vae import ConvVAE
+from worldplan.models.world_model import WorldModel, model_files
 from worldplan.planning.agent import load_agent, seeded_agent
 from worldplan.planning.precision import cpu_info, int8_reduce_range, supported
 from worldplan.planning.simulated_env import SimulatedEnv
@@ -69,7 +70,7 @@ def _drive(agent, cfg) -> list[list[float]]:
 
 def shipped_actions() -> list[list[float]]:
     cfg = load_config(base_file=pretrained.tuned_planner("rhea"), overrides=["planner.precision='float32'"])
-    return _drive(load_agent(pretrained.VAE, pretrained.MDRNN, cfg.planner), cfg)
+    return _drive(load_agent(model_files(pretrained.FOLDER), cfg.planner), cfg)
 
 
 def tiny_actions(precision: str) -> list[list[float]]:
@@ -77,8 +78,8 @@ def tiny_actions(precision: str) -> list[list[float]]:
     cfg = load_config("tiny", overrides=[f"planner.precision='{precision.split('-')[0]}'", "planner.name='rhea'"])
     torch.manual_seed(0)
     vae, mdrnn = ConvVAE(32).eval(), MDRNN(32, 16, 3).eval()
-    return _drive(seeded_agent(vae, mdrnn, SimulatedEnv(mdrnn, cfg.planner.temperature, cfg.planner.precision),
-                               cfg.planner), cfg)
+    return _drive(seeded_agent(WorldModel(vae, mdrnn), SimulatedEnv(mdrnn, cfg.planner.temperature,
+                                                                    cfg.planner.precision), cfg.planner), cfg)
 
 
 def _reference(key: str) -> list[list[float]]:

@@ -15,6 +15,7 @@ from worldplan.env import make_env
 from worldplan.evaluation.benchmark import TRIALS, DriveMeter, read_trials
 from worldplan.evaluation.episode import run_episode
 from worldplan.models.checkpoint import load_model, save_model
+from worldplan.models.world_model import ModelFiles
 from worldplan.planning.agent import load_agent
 from worldplan.planning.precision import cpu_summary, resolve
 
@@ -27,19 +28,19 @@ def checkpoints(tiny_checkpoints):
 @pytest.mark.parametrize("planner", ["rhea", "rmhc", "random_shooting", "cem", "mcts", "random", "nothing"])
 def test_a_tiny_model_agent_drives_a_real_track_for_50_steps(checkpoints, planner):
     cfg = PlannerConfig(name=planner, horizon=4, generations=3, population=4, mcts_iterations=8)
-    agent = load_agent(*checkpoints, cfg)
+    agent = load_agent(ModelFiles(*checkpoints), cfg)
     env = make_env(EnvConfig())
     result = run_episode(env, agent, seed=3, max_steps=50)
     assert result.steps == 50 and len(result.decision_ms) == 50
     assert np.isfinite(result.score)
-    again = run_episode(env, load_agent(*checkpoints, cfg), seed=3, max_steps=50)
+    again = run_episode(env, load_agent(ModelFiles(*checkpoints), cfg), seed=3, max_steps=50)
     assert again.score == result.score  # same seeds, same episode
 
 
 def test_a_holding_agent_plans_once_per_action_and_plays_it_for_its_frames(checkpoints):
     cfg = PlannerConfig(name="rhea", horizon=4, generations=2, population=4, action_repeat=3, shift_buffer=True,
                         hold_actions=True)
-    agent = load_agent(*checkpoints, cfg)
+    agent = load_agent(ModelFiles(*checkpoints), cfg)
     played = []
     result = run_episode(make_env(EnvConfig()), agent, seed=3, max_steps=31,
                          on_step=lambda t, frame, action: played.append(action))
@@ -47,8 +48,9 @@ def test_a_holding_agent_plans_once_per_action_and_plays_it_for_its_frames(check
     runs = np.array(played[:30]).reshape(10, 3, 3)
     assert (runs == runs[:, :1]).all()  # each planned action is played for three frames
     assert len({tuple(r[0]) for r in runs}) > 1  # and the plans change from one action to the next
-    every_frame = run_episode(make_env(EnvConfig()), load_agent(*checkpoints, replace(cfg, hold_actions=False)),
-                              seed=3, max_steps=31)
+    every_frame = run_episode(make_env(EnvConfig()),
+                              load_agent(ModelFiles(*checkpoints), replace(cfg, hold_actions=False)), seed=3,
+                              max_steps=31)
     assert len(every_frame.decision_ms) == 31
 
 

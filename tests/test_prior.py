@@ -10,9 +10,10 @@ from test_planning import TARGET, ToyModel, ToyState, toy_cfg
 from worldplan.cli import main
 from worldplan.config import ConfigError, PlannerConfig, TrainConfig
 from worldplan.models.checkpoint import load_model
+from worldplan.models.world_model import ModelFiles
 from worldplan.planning import operators as ops
 from worldplan.planning.factory import make_planner
-from worldplan.training.value import EpisodeStates
+from worldplan.training.states import EpisodeStates
 
 
 class KnowingModel(ToyModel):
@@ -127,6 +128,7 @@ def test_train_prior_distils_the_agents_episodes_only_and_plans_with_them(tmp_pa
     from worldplan.planning.agent import load_agent
 
     cfg = load_config("tiny", overrides=["planner.prior_plans=2", "planner.precision='float32'"]).planner
-    assert load_agent(vae, tmp_path / "prior/model.pt", cfg).act(np.zeros((64, 64, 3), dtype=np.uint8)).shape == (3,)
+    agent = load_agent(ModelFiles(vae, tmp_path / "prior/model.pt"), cfg)
+    assert agent.act(np.zeros((64, 64, 3), dtype=np.uint8)).shape == (3,)
     with pytest.raises(ConfigError, match="no policy head"):
-        load_agent(vae, mdrnn, cfg)
+        load_agent(ModelFiles(vae, mdrnn), cfg)

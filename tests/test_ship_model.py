@@ -356,5 +356,5 @@ def test_a_ship_killed_at_any_step_leaves_one_whole_model_and_the_same_command_f
     assert json.loads((shipped / "card.json").read_text())["files"]["mdrnn.pt"]["sha256"] == new[1]
     from worldplan.models.world_model import model_files
 
-    assert model_files(shipped).read()[1].data == (candidate / "mdrnn.pt").read_bytes()  # the manifest names it
-    assert model_files(root / "retired").read()[0].data == (root / "retired" / "vae.pt").read_bytes()
+    assert model_files(shipped).read().mdrnn.data == (candidate / "mdrnn.pt").read_bytes()  # the manifest names it
+    assert model_files(root / "retired").read().vae.data == (root / "retired" / "vae.pt").read_bytes()

@@ -15,6 +15,7 @@ from worldplan.config import ConfigError, load_config
 from worldplan.data.collector import collect
 from worldplan.data.episode import load_episode, save_episode
 from worldplan.models.checkpoint import load_model
+from worldplan.models.world_model import ModelFiles
 from worldplan.training.data import EncodedEpisode, SequenceSampler, split_episodes
 from worldplan.training.loop import STATE_FILE, TrainingError
 from worldplan.training.mdrnn import train_mdrnn
@@ -329,7 +330,8 @@ def test_training_device_resolution_and_batches_moved_whole():
 
 
 def test_lambda_returns_span_one_step_td_to_monte_carlo():
-    from worldplan.training.value import EpisodeStates, lambda_returns, monte_carlo_returns
+    from worldplan.training.states import EpisodeStates
+    from worldplan.training.value import lambda_returns, monte_carlo_returns
 
     rewards = torch.tensor([[1.0, 2.0, 3.0, 0.0], [1.0, -1.0, 0.5, 2.0]])  # episode 0 has 3 steps
     states = EpisodeStates(torch.zeros(2, 5, 1), torch.zeros(2, 5, 1), torch.zeros(2, 4, 3), rewards,
@@ -370,15 +372,16 @@ def test_train_value_writes_a_planning_model_and_resumes_to_the_same_weights(wor
     from worldplan.planning.agent import load_agent
 
     planner_cfg = load_config("tiny", overrides=["planner.value_weight=1", "planner.precision=float32"]).planner
-    agent = load_agent(vae, tmp_path / "straight/model.pt", planner_cfg)
+    agent = load_agent(ModelFiles(vae, tmp_path / "straight/model.pt"), planner_cfg)
     assert agent.act(np.zeros((64, 64, 3), dtype=np.uint8)).shape == (3,)
     with pytest.raises(ValueError, match="no value head"):
-        load_agent(vae, mdrnn, planner_cfg)
+        load_agent(ModelFiles(vae, mdrnn), planner_cfg)
 
 
 def test_value_policy_weights_draw_each_policy_s_steps_that_many_times():
     from worldplan.config import ValueConfig
-    from worldplan.training.value import EpisodeStates, ValueObjective
+    from worldplan.training.states import EpisodeStates
+    from worldplan.training.value import ValueObjective
 
     n, steps = 6, 10
     policies = ["brownian"] * 4 + ["agent"] * 2

@@ -214,7 +214,7 @@ def _train_value(args: argparse.Namespace, cfg: Config) -> int:
     from worldplan.training.value import EVAL_FILE, FIGURE_FILE, train_value
 
     out = args.out or Path("runs") / f"value-seed{cfg.train_value.seed}"
-    r = train_value(cfg, args.data, args.vae, args.mdrnn, out, skip_bad=args.skip_bad, progress=not args.no_progress,
+    r = train_value(cfg, args.data, args.model, out, skip_bad=args.skip_bad, progress=not args.no_progress,
                     random_only=args.random_only)
     print(f"{out}/model.pt: the MDRNN with its value head (plan with it: --mdrnn {out}/model.pt "
           f"--set planner.value_weight=1 --set planner.gamma={cfg.value.gamma})")
@@ -229,7 +229,7 @@ def _train_prior(args: argparse.Namespace, cfg: Config) -> int:
     from worldplan.training.prior import EVAL_FILE, FIGURE_FILE, train_prior
 
     out = args.out or Path("runs") / f"prior-seed{cfg.train_prior.seed}"
-    r = train_prior(cfg, args.data, args.vae, args.mdrnn, out, skip_bad=args.skip_bad, progress=not args.no_progress,
+    r = train_prior(cfg, args.data, args.model, out, skip_bad=args.skip_bad, progress=not args.no_progress,
                     random_only=args.random_only)
     print(f"{out}/model.pt: the MDRNN with its policy prior (plan with it: --mdrnn {out}/model.pt "
           f"--set planner.prior_plans=4)")
@@ -250,8 +250,8 @@ def _probe_arguments(p: argparse.ArgumentParser) -> None:
 def _probe(args: argparse.Namespace, cfg: Config) -> int:
     from worldplan.evaluation.probe import FIGURE_FILE, RESULT_FILE, run_probe, table
 
-    out = args.out or (Path("runs/probe-pretrained") if _is_shipped(args) else args.mdrnn.parent / "probe")
-    results = run_probe(cfg, args.data, args.vae, args.mdrnn, out, skip_bad=args.skip_bad)
+    out = args.out or (Path("runs/probe-pretrained") if _is_shipped(args) else args.model.mdrnn.parent / "probe")
+    results = run_probe(cfg, args.data, args.model, out, skip_bad=args.skip_bad)
     print(table(results))
     print(f"wrote {out}/{RESULT_FILE}, {out}/{FIGURE_FILE}")
     return 0
@@ -264,10 +264,10 @@ def _eval_model_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _eval_model(args: argparse.Namespace, cfg: Config) -> int:
-    from worldplan.models.checkpoint import load_world_model
     from worldplan.training.mdrnn import evaluate_world_model
 
-    vae, mdrnn = load_world_model(args.vae, args.mdrnn)
+    world = args.model.load()
+    vae, mdrnn = world.vae, world.mdrnn
     result = evaluate_world_model(vae, mdrnn, cfg, args.data, skip_bad=args.skip_bad)
     if args.out:
         write_json_atomic(args.out, result)
@@ -293,9 +293,9 @@ def _dream(args: argparse.Namespace, cfg: Config) -> int:
     from worldplan.env import make_env
     from worldplan.evaluation.dream import KEY_HELP, annotate, dream, has_display, keyboard_dream, scripted_actions
     from worldplan.evaluation.video import write_video
-    from worldplan.models.checkpoint import load_world_model
 
-    vae, mdrnn = load_world_model(args.vae, args.mdrnn)
+    world = args.model.load()
+    vae, mdrnn = world.vae, world.mdrnn
     env = make_env(cfg.env)
     first, _ = env.reset(seed=args.seed)
     env.close()
@@ -380,7 +380,7 @@ def _play(args: argparse.Namespace, cfg: Config) -> int:
     # as many threads as a benchmark worker plans with, so a decision costs what it costs there
     # (torch's default, one per core, slows it down many times when other work shares the cores)
     with threads_limited(cfg.executor.threads):
-        result = play(cfg, args.vae, args.mdrnn, args.seed, out, cfg.play.steps, video=not args.no_video,
+        result = play(cfg, args.model, args.seed, out, cfg.play.steps, video=not args.no_video,
                       live=args.live, progress=not args.no_progress)
     print(f"{cfg.planner.name} on track seed {args.seed}: score {result['score']:.1f} in {result['steps']} steps, "
           f"{result['tiles_visited']}/{result['track_tiles']} tiles, {result['ms_per_decision_p50']:.1f} ms per "
@@ -415,7 +415,7 @@ def _benchmark(args: argparse.Namespace, cfg: Config) -> int:
     run = cfg.benchmark
     out = args.out or Path("runs") / f"benchmark-{cfg.planner.name}-{run.tracks}"
     print(planning_precision_line(cfg.planner))
-    results, failures = benchmark(cfg, args.vae, args.mdrnn, out, run.trials, run.tracks, run.workers,
+    results, failures = benchmark(cfg, args.model, out, run.trials, run.tracks, run.workers,
                                   run.first_seed, progress=not args.no_progress)
     if results:
         print(describe(results))
@@ -450,7 +450,7 @@ def _fooled(args: argparse.Namespace, cfg: Config) -> int:
 
     settings = [Setting.parse(text) for text in args.setting] or [Setting("base")]
     print(planning_precision_line(cfg.planner))
-    summary, failures = fooled(cfg, args.vae, args.mdrnn, args.out, settings, args.trials, args.first_seed,
+    summary, failures = fooled(cfg, args.model, args.out, settings, args.trials, args.first_seed,
                                args.steps, args.every, args.workers, progress=not args.no_progress)
     if summary:
         print("\n".join(table(summary)))
@@ -629,10 +629,11 @@ def _test_model_arguments(p: argparse.ArgumentParser) -> None:
 
 def _test_model(args: argparse.Namespace, cfg: Config) -> int:
     from worldplan.evaluation.model_test import run_model_tests
-    from worldplan.models.checkpoint import load_world_model
 
-    vae, mdrnn = load_world_model(args.vae, args.mdrnn)
-    out = args.out or (Path("runs/model_test-pretrained") if _is_shipped(args) else args.mdrnn.parent / "model_test")
+    world = args.model.load()
+    vae, mdrnn = world.vae, world.mdrnn
+    out = args.out or (Path("runs/model_test-pretrained") if _is_shipped(args)
+                       else args.model.mdrnn.parent / "model_test")
     result = run_model_tests(cfg, vae, mdrnn, out, args.steps)
     print(f"  {'scenario':<18}{'real':>9}{'predicted':>11}")
     for name, r in result["scenarios"].items():
@@ -660,21 +661,22 @@ def _horizon_arguments(p: argparse.ArgumentParser) -> None:
 def _horizon(args: argparse.Namespace, cfg: Config) -> int:
     from worldplan.evaluation.horizon import FIGURE_FILE, RESULT_FILE, horizon_figure, run_horizon, table
     from worldplan.files import sha256_file
-    from worldplan.models.checkpoint import load_world_model
     from worldplan.planning.precision import resolve
 
     horizon = args.horizon or cfg.planner.horizon * cfg.planner.action_repeat
-    vae, mdrnn = load_world_model(args.vae, args.mdrnn)
-    out = args.out or (Path("runs/horizon-pretrained") if _is_shipped(args) else args.mdrnn.parent / "horizon")
+    world = args.model.load()
+    vae, mdrnn = world.vae, world.mdrnn
+    out = args.out or (Path("runs/horizon-pretrained") if _is_shipped(args) else args.model.mdrnn.parent / "horizon")
     report, episodes = run_horizon(vae, mdrnn, args.data, horizon, args.stride, args.context,
                                    cfg.planner.precision, cfg.value.gamma, skip_bad=args.skip_bad)
     out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / RESULT_FILE, {
-        "vae": str(args.vae), "mdrnn": str(args.mdrnn), "mdrnn_sha256": sha256_file(args.mdrnn),
+        **{part: str(path) for part, path in args.model.paths().items()},
+        "mdrnn_sha256": sha256_file(args.model.mdrnn),
         "data": [str(d) for d in args.data], "episodes": episodes, "horizon": horizon, "stride": args.stride,
         "context": args.context, "precision": resolve(cfg.planner.precision), "gamma": cfg.value.gamma,
         "groups": report})
-    name = "the shipped model" if _is_shipped(args) else str(args.mdrnn)
+    name = "the shipped model" if _is_shipped(args) else str(args.model.mdrnn)
     horizon_figure(report, out / FIGURE_FILE, f"{name}: {episodes} episodes, {horizon} steps open-loop from every "
                    f"{args.stride}th step")
     print(table(report))
@@ -694,7 +696,7 @@ def _test_planner(args: argparse.Namespace, cfg: Config) -> int:
     from worldplan.evaluation.planner_test import expert_reference, run_planner_tests
     from worldplan.evaluation.scenarios import find_starts
 
-    result = run_planner_tests(cfg, args.vae, args.mdrnn, args.steps, args.workers)
+    result = run_planner_tests(cfg, args.model, args.steps, args.workers)
     for case in result["cases"]:
         print(f"  {case['case']:<9} reward {case['reward']:8.1f}  tiles {case['tiles']:4d}  "
               f"{case['ms_per_decision_p50']:.1f} ms/decision")
@@ -731,7 +733,7 @@ def _tune(args: argparse.Namespace, cfg: Config) -> int:
         print(f"wrote {path}")
         return 0
     out = args.out or Path("runs") / f"tune-{cfg.tune.tuner}-{cfg.planner.name}"
-    result = tune(cfg, args.vae, args.mdrnn, out, args.workers, progress=not args.no_progress)
+    result = tune(cfg, args.model, out, args.workers, progress=not args.no_progress)
     print(f"{cfg.tune.tuner}: {result['evals']} evaluations, best seen {result['best_fitness_seen']:.1f}")
     print("recommended: " + ", ".join(f"{k}={v}" for k, v in result["best"].items()))
     print(f"wrote {result['best_toml']} (use it with --config), {result['curve']}, {result['marginals']}, "
@@ -875,7 +877,7 @@ def build_parser(parser_class: type[argparse.ArgumentParser] = argparse.Argument
 
 
 def _is_shipped(args: argparse.Namespace) -> bool:
-    return Path(args.mdrnn).resolve() == pretrained.MDRNN and Path(args.vae).resolve() == pretrained.VAE
+    return args.model.mdrnn.resolve() == pretrained.MDRNN and args.model.vae.resolve() == pretrained.VAE
 
 
 def _choose_model(args: argparse.Namespace, cfg: Config, flags: list[str]) -> Config:
@@ -899,7 +901,6 @@ def _choose_model(args: argparse.Namespace, cfg: Config, flags: list[str]) -> Co
                                     f"benchmarks/recipes/world_model.toml` trains one) and no --model given")
         folder = folder or pretrained.FOLDER
     args.model = model_files(folder)
-    args.vae, args.mdrnn = args.model.vae, args.model.mdrnn
     tuned = args.model.planner_file(cfg.planner.name)
     which = "the shipped model" if _is_shipped(args) else f"model {args.model.name}"
     print(f"using {which} in {args.model.folder}" + (f" with its tuned {cfg.planner.name} parameters "
@@ -913,8 +914,11 @@ def _check_partners(args: argparse.Namespace, cfg: Config) -> None:
     """Every VAE and MDRNN a command pairs (--vae with --mdrnn, and the collecting agent's) must be
     the VAE that MDRNN's data was encoded with, unless --accept-vae; one line before any work."""
     from worldplan.models.checkpoint import check_partner
+    from worldplan.models.world_model import ModelFiles
 
-    pairs = [(getattr(args, "vae", None), getattr(args, "mdrnn", None))]
+    model = getattr(args, "model", None)
+    pairs = [(model.vae, model.mdrnn) if isinstance(model, ModelFiles) else
+             (getattr(args, "vae", None), getattr(args, "mdrnn", None))]
     if cfg.collect.agent_vae and cfg.collect.agent_mdrnn and args.command == "collect":
         pairs.append((cfg.collect.agent_vae, cfg.collect.agent_mdrnn))
     for vae, mdrnn in pairs:

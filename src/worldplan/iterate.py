@@ -46,12 +46,13 @@ from worldplan.config import Config, ConfigError, apply_table, check_and_write_r
 from worldplan.data.collector import collect
 from worldplan.data.dataset import Dataset
 from worldplan.data.lineage import model_lineage, refuse_privileged_episodes, refuse_privileged_model, totals
-from worldplan.evaluation.benchmark import TRIALS, benchmark, model_hashes, trial_seeds
+from worldplan.evaluation.benchmark import TRIALS, benchmark, trial_seeds
 from worldplan.evaluation.model_test import run_model_tests
 from worldplan.evaluation.records import RecordError, load_run, paired_trials, read_trials, save_record, spread
 from worldplan.files import JsonLinesWriter, read_json_lines
 from worldplan.models.checkpoint import load_model, load_world_model
 from worldplan.models.mdrnn import MDRNN
+from worldplan.models.world_model import ModelFiles
 from worldplan.planning.precision import resolve
 from worldplan.tracks import refuse_test_range
 from worldplan.training.logging import open_writer
@@ -94,8 +95,8 @@ def model_architecture(mdrnn: MDRNN) -> dict:
 def _check(cfg: Config, vae: Path, mdrnn: Path, out: Path, progress: bool) -> list[dict]:
     """The check tracks driven by (vae, mdrnn) into ``out`` (resumed where it stopped)."""
     it = cfg.iterate
-    trials, failures = benchmark(cfg, vae, mdrnn, out, it.benchmark_trials, "random", it.workers,
-                                 first_seed=it.benchmark_seed, progress=progress)
+    trials, failures = benchmark(cfg, ModelFiles(Path(vae), Path(mdrnn)), out, it.benchmark_trials, "random",
+                                 it.workers, first_seed=it.benchmark_seed, progress=progress)
     if failures:
         raise RuntimeError(f"{out}: benchmark trials failed ({'; '.join(failures)}); run the same command again "
                            f"to retry them")
@@ -132,7 +133,7 @@ def baseline_trials(record: Path, cfg: Config, vae: Path, mdrnn: Path, log=print
     if precisions - {None, here}:
         raise ConfigError(f"--baseline {record} planned in {', '.join(sorted(precisions - {None}))}, this CPU plans "
                           f"in {here}: one rounding changes which corner a car misses")
-    hashes = model_hashes(Path(vae).read_bytes(), Path(mdrnn).read_bytes())
+    hashes = ModelFiles(Path(vae), Path(mdrnn)).read().hashes()
     for key, value in hashes.items():
         if run.get(key) not in (None, value):
             raise ConfigError(f"--baseline {record} drove a {key.split('_')[0]} with sha256 {run[key][:12]}..., "
@@ -159,7 +160,8 @@ def _fit(cfg: Config, run: Path, data: list[Path], vae: Path | None, best: dict 
                           init=start["mdrnn"] if start else None, random_only=only)
     model = run / "mdrnn/model.pt"
     if with_value:
-        train_value(cfg, data, vae, model, run / "value", progress=progress, log=log, random_only=only)
+        train_value(cfg, data, ModelFiles(Path(vae), model), run / "value", progress=progress, log=log,
+                    random_only=only)
         model = run / "value/model.pt"
     return vae, model, metrics["mdrnn"]
 

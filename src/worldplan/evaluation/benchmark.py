@@ -14,7 +14,6 @@ and left out; the rerun tries it again.
 
 from __future__ import annotations
 
-import hashlib
 import subprocess
 import time
 from dataclasses import replace
@@ -30,7 +29,8 @@ from worldplan.evaluation.episode import SIMPLE_TRACK_SEED
 from worldplan.evaluation.records import read_trials
 from worldplan.evaluation.workers import model_payload, setup_agent_worker, take_setup_seconds, worker_agent, worker_env
 from worldplan.executors import Task, check_local_workers, worker_pool
-from worldplan.files import JsonLinesWriter, shown_path, write_json_atomic
+from worldplan.files import JsonLinesWriter, write_json_atomic
+from worldplan.models.world_model import ModelFiles
 from worldplan.planning.precision import cpu_summary
 from worldplan.training.figures import save_figure
 
@@ -44,12 +44,6 @@ def git_revision() -> str:
                               cwd=Path(__file__).parent, timeout=5).stdout.strip() or "unknown"
     except (OSError, subprocess.SubprocessError):
         return "unknown"
-
-
-def model_hashes(vae: bytes, mdrnn: bytes) -> dict[str, str]:
-    """{"vae_sha256", "mdrnn_sha256"} of the checkpoints' bytes: which weights a run drove, whatever
-    their paths are called later."""
-    return {f"{kind}_sha256": hashlib.sha256(data).hexdigest() for kind, data in (("vae", vae), ("mdrnn", mdrnn))}
 
 
 def check_same_models(trials: list[dict], hashes: dict[str, str], out: Path) -> None:
@@ -137,7 +131,7 @@ def drive_trial(cfg: PlannerConfig, index: int, seed: int) -> dict:
     return {"trial": index} | result | meter.stats() | {"precision": agent.model.precision, "cpu": cpu_summary()}
 
 
-def benchmark(cfg: Config, vae: Path, mdrnn: Path, out: Path, trials: int, tracks: str, workers: int,
+def benchmark(cfg: Config, model: ModelFiles, out: Path, trials: int, tracks: str, workers: int,
               first_seed: int = 0, progress: bool = True) -> tuple[list[dict], list[str]]:
     """Run the missing trials; returns (finished trials sorted by index, failure messages of the
     trials that failed after their retries: a rerun tries them again)."""
@@ -148,14 +142,14 @@ def benchmark(cfg: Config, vae: Path, mdrnn: Path, out: Path, trials: int, track
     # the tracks, the agent and the game define the work; both renderers draw the same frames
     check_and_write_run_config(out, cfg, ("env", "planner", "benchmark"),
                                resumable=("env.renderer", "benchmark.workers"), growable=("benchmark.trials",),
-                               inputs={"vae": vae, "mdrnn": mdrnn})
-    payload = model_payload(vae, mdrnn, cfg.planner)  # the bytes the workers get are the bytes hashed
-    hashes = model_hashes(*(model.data for model in payload))
+                               inputs=model.paths())
+    payload = model_payload(model, cfg.planner)  # the bytes the workers get are the bytes hashed
+    hashes = payload.hashes()
     check_same_models(read_trials(out / TRIALS), hashes, out)
     done = {t["trial"] for t in read_trials(out / TRIALS)}
     todo = [(i, s) for i, s in enumerate(trial_seeds(tracks, trials, first_seed)) if i not in done]
     failures: list[str] = []
-    extra = {"tracks": tracks, "planner": cfg.planner.name, "vae": shown_path(vae), "mdrnn": shown_path(mdrnn),
+    extra = {"tracks": tracks, "planner": cfg.planner.name, **model.shown(),
              "git": git_revision(), "config": cfg.to_dict()} | hashes
     if todo:
         started = time.perf_counter()
@@ -163,7 +157,7 @@ def benchmark(cfg: Config, vae: Path, mdrnn: Path, out: Path, trials: int, track
         bar = tqdm(total=len(jobs), unit="trial", disable=not progress, desc=f"benchmark -> {out}")
         with JsonLinesWriter(out / TRIALS) as log, \
                 worker_pool(cfg.executor, min(workers, len(jobs)), setup_agent_worker,
-                            (cfg.env, *payload), log=bar.write, key="benchmark.workers") as pool:
+                            (cfg.env, payload), log=bar.write, key="benchmark.workers") as pool:
             scores = [t["score"] for t in read_trials(out / TRIALS)]
             for outcome in pool.map(drive_trial, jobs):
                 bar.update(1)

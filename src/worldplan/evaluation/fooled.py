@@ -38,22 +38,19 @@ from tqdm import tqdm
 from worldplan.config import Config, ConfigError, PlannerConfig, with_overrides
 from worldplan.env.car_racing import CarRacingEnv
 from worldplan.env.privileged import PrivilegedView
-from worldplan.evaluation.benchmark import check_same_models, git_revision, model_hashes
+from worldplan.evaluation.benchmark import check_same_models, git_revision
 from worldplan.evaluation.workers import model_payload, setup_agent_worker, worker_agent, worker_env
 from worldplan.executors import Task, check_local_workers, worker_pool
 from worldplan.files import (
     JsonLinesWriter,
     hold_run_directory,
     read_json_lines,
-    shown_path,
     write_atomic,
     write_json_atomic,
 )
-from worldplan.models.checkpoint import load_world_model
+from worldplan.models.world_model import ModelFiles
 from worldplan.planning.agent import frames_per_decision
-from worldplan.planning.base import check_model
 from worldplan.planning.precision import cpu_summary
-from worldplan.planning.simulated_env import SimulatedEnv
 from worldplan.training.figures import save_figure
 
 ROWS = "fooled.jsonl"
@@ -293,7 +290,7 @@ def plot(rows: list[dict], summary: dict, path: Path) -> Path:
     return path
 
 
-def fooled(cfg: Config, vae: Path, mdrnn: Path, out: Path, settings: list[Setting], trials: int, first_seed: int,
+def fooled(cfg: Config, model: ModelFiles, out: Path, settings: list[Setting], trials: int, first_seed: int,
            steps: int, every: int, workers: int, progress: bool = True) -> tuple[dict, list[str]]:
     """Measure the missing (setting, track) pairs; returns (summary, failure messages)."""
     out = Path(out)
@@ -303,11 +300,8 @@ def fooled(cfg: Config, vae: Path, mdrnn: Path, out: Path, settings: list[Settin
         raise ConfigError(f"need --every >= 1 and --steps > --every / 2 (got --every {every}, --steps {steps})")
     planners = {s.name: with_overrides(cfg, s.overrides).planner for s in settings}
     check_local_workers(cfg.executor, min(workers, trials * len(settings)), "--workers")
-    payload = model_payload(vae, mdrnn)
-    model = SimulatedEnv(load_world_model(*payload)[1])
-    for planner in planners.values():  # a setting that weighs a value needs a model with one: one line, now
-        check_model(planner, model)
-    hashes = model_hashes(*(model.data for model in payload))
+    payload = model_payload(model, *planners.values())  # a setting that weighs a value needs a model with one
+    hashes = payload.hashes()
     out.mkdir(parents=True, exist_ok=True)
     hold_run_directory(out)
     rows = read_rows(out / ROWS)
@@ -320,7 +314,7 @@ def fooled(cfg: Config, vae: Path, mdrnn: Path, out: Path, settings: list[Settin
     done = {(r["setting"], r["seed"]) for r in rows}
     todo = [(s.name, i, first_seed + i) for s in settings for i in range(trials)
             if (s.name, first_seed + i) not in done]
-    extra = {"vae": shown_path(vae), "mdrnn": shown_path(mdrnn), "git": git_revision(),
+    extra = {**model.shown(), "git": git_revision(),
              "env": dict(cfg.env.__dict__)} | hashes
     failures: list[str] = []
     if todo:
@@ -328,7 +322,7 @@ def fooled(cfg: Config, vae: Path, mdrnn: Path, out: Path, settings: list[Settin
                 for name, i, seed in todo]
         bar = tqdm(total=len(jobs), unit="track", disable=not progress, desc=f"fooled -> {out}")
         with JsonLinesWriter(out / ROWS) as log, \
-                worker_pool(cfg.executor, min(workers, len(jobs)), setup_agent_worker, (cfg.env, *payload),
+                worker_pool(cfg.executor, min(workers, len(jobs)), setup_agent_worker, (cfg.env, payload),
                             log=bar.write, key="--workers") as pool:
             for outcome in pool.map(measure_track, jobs):
                 bar.update(1)

@@ -7,7 +7,6 @@ processes or Ray), on workers that load the models once."""
 from __future__ import annotations
 
 from dataclasses import asdict
-from pathlib import Path
 
 import numpy as np
 
@@ -15,6 +14,7 @@ from worldplan.config import Config, PlannerConfig
 from worldplan.evaluation.scenarios import Start, expert_actions, find_starts, play_actions
 from worldplan.evaluation.workers import model_payload, setup_agent_worker, worker_agent, worker_env
 from worldplan.executors import LocalPool, RayPool, Task, worker_pool
+from worldplan.models.world_model import ModelFiles
 
 CASES = ("straight", "left", "right", "u", "s")
 
@@ -37,14 +37,14 @@ def expert_reference(cfg: Config, starts: dict[str, Start], steps: int) -> float
     return total
 
 
-def run_planner_tests(cfg: Config, vae: Path, mdrnn: Path, steps: int = 100, workers: int = 2,
+def run_planner_tests(cfg: Config, model: ModelFiles, steps: int = 100, workers: int = 2,
                       pool: LocalPool | RayPool | None = None) -> dict:
     """Run the five cases (on ``pool``, workers set up by :func:`planner_test_workers`, if given)
     and sum their rewards. ``failures`` lists the cases that failed after their retries; the
     total is then over the others only."""
     if pool is None:
-        with planner_test_workers(cfg, vae, mdrnn, workers) as own:
-            return run_planner_tests(cfg, vae, mdrnn, steps, workers, own)
+        with planner_test_workers(cfg, model, workers) as own:
+            return run_planner_tests(cfg, model, steps, workers, own)
     starts = find_starts(cfg.env)
     jobs = [Task((cfg.planner, asdict(starts[c]), steps), f"planner case {c}") for c in CASES]
     outcomes = sorted(pool.map(run_case, jobs), key=lambda o: o.index)
@@ -53,7 +53,7 @@ def run_planner_tests(cfg: Config, vae: Path, mdrnn: Path, steps: int = 100, wor
             "failures": [o.error for o in outcomes if not o.ok]}
 
 
-def planner_test_workers(cfg: Config, vae: Path, mdrnn: Path, workers: int = 2):
-    """Workers with the game and the models, for one or many runs of the cases (tuning)."""
+def planner_test_workers(cfg: Config, model: ModelFiles, workers: int = 2):
+    """Workers with the game and the model, for one or many runs of the cases (tuning)."""
     return worker_pool(cfg.executor, min(workers, len(CASES)), setup_agent_worker,
-                       (cfg.env, *model_payload(vae, mdrnn, cfg.planner)), key="--workers")
+                       (cfg.env, model_payload(model, cfg.planner)), key="--workers")

@@ -23,6 +23,7 @@ from worldplan.env.privileged import PrivilegedView
 from worldplan.evaluation.episode import EpisodeResult, run_episode
 from worldplan.evaluation.video import write_video
 from worldplan.files import write_json_atomic
+from worldplan.models.world_model import ModelFiles
 from worldplan.planning.agent import Agent, load_agent
 from worldplan.planning.precision import cpu_summary, resolve
 from worldplan.training.figures import save_figure
@@ -132,14 +133,14 @@ class LiveWindow:
         self.pygame.quit()
 
 
-def play(cfg: Config, vae_path: Path, mdrnn_path: Path, seed: int, out: Path, max_steps: int | None = None,
+def play(cfg: Config, model: ModelFiles, seed: int, out: Path, max_steps: int | None = None,
          video: bool = True, live: bool = False, progress: bool = True) -> dict:
     """Drive the track of ``seed``; write ``play.mp4``, ``trajectory.png`` and ``result.json`` in
     ``out``; with ``live``, also show the video as it is made in a window; with ``progress``, a
     bar with the live score, tiles and ms per decision."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    agent = load_agent(vae_path, mdrnn_path, cfg.planner)
+    agent = load_agent(model, cfg.planner)
     env = make_env(cfg.env)
     view = PrivilegedView(env)
     window = LiveWindow() if live else None

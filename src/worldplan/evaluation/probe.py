@@ -25,10 +25,10 @@ from worldplan.config import Config, ConfigError, ProbeConfig
 from worldplan.data.dataset import Dataset
 from worldplan.env.privileged import all_on_grass
 from worldplan.files import write_json_atomic
-from worldplan.models.checkpoint import load_world_model
+from worldplan.models.world_model import ModelFiles
 from worldplan.training.data import load_split
 from worldplan.training.figures import save_figure
-from worldplan.training.value import states_of
+from worldplan.training.states import states_of
 
 RESULT_FILE = "probe.json"
 FIGURE_FILE = "probe.png"
@@ -209,7 +209,7 @@ def _shown(path: Path) -> str:
     return str(path.relative_to(Path.cwd())) if path.is_relative_to(Path.cwd()) else str(path)
 
 
-def run_probe(cfg: Config, data_dirs: list[Path], vae_path: Path, mdrnn_path: Path, out: Path,
+def run_probe(cfg: Config, data_dirs: list[Path], model: ModelFiles, out: Path,
               skip_bad: bool = False, log=print) -> dict:
     """Fit every probe on the labelled episodes of ``data_dirs``; write ``probe.json`` and
     ``probe.png`` to ``out`` and return the results."""
@@ -228,11 +228,11 @@ def run_probe(cfg: Config, data_dirs: list[Path], vae_path: Path, mdrnn_path: Pa
     if missing:
         raise ConfigError(f"probe: the episodes' labels lack {sorted(set(missing))}")
     log(f"probe: {len(labelled[0])} training and {len(labelled[1])} test episodes"
-        + (f" ({unlabelled} without labels skipped)" if unlabelled else "") + f", world model {mdrnn_path}")
-    vae, mdrnn = load_world_model(vae_path, mdrnn_path)
-    vae.eval(), mdrnn.eval()
+        + (f" ({unlabelled} without labels skipped)" if unlabelled else "") + f", world model {model.mdrnn}")
+    world = model.load()
+    vae, mdrnn = world.vae.eval(), world.mdrnn.eval()
     train, test = probe_data(vae, mdrnn, labelled[0]), probe_data(vae, mdrnn, labelled[1])
-    results = {"vae": _shown(vae_path), "mdrnn": _shown(mdrnn_path), "data": [_shown(d) for d in data_dirs],
+    results = {**{part: _shown(path) for part, path in model.paths().items()}, "data": [_shown(d) for d in data_dirs],
                "train_episodes": len(labelled[0]), "test_episodes": len(labelled[1]),
                "train_frames": len(train.z), "test_frames": len(test.z), "config": asdict(c),
                "targets": {}}

@@ -9,18 +9,16 @@ import time
 from typing import Any
 
 from worldplan.config import EnvConfig, PlannerConfig
-from worldplan.models.checkpoint import ModelBytes, load_world_model
+from worldplan.models.world_model import ModelFiles, ModelPayload
 
 _state: dict[str, Any] = {}
 
 
-def setup_agent_worker(env_cfg: EnvConfig, vae: ModelBytes, mdrnn: ModelBytes) -> None:
+def setup_agent_worker(env_cfg: EnvConfig, model: ModelPayload) -> None:
     start = time.perf_counter()
     from worldplan.env import make_env
 
-    vae_model, mdrnn_model = load_world_model(vae, mdrnn)
-    _state.update(env=make_env(env_cfg), vae=vae_model, mdrnn=mdrnn_model, simulators={},
-                  setup_seconds=time.perf_counter() - start)
+    _state.update(env=make_env(env_cfg), world=model.load(), simulators={}, setup_seconds=time.perf_counter() - start)
 
 
 def take_setup_seconds() -> float:
@@ -39,20 +37,21 @@ def worker_agent(cfg: PlannerConfig) -> Any:
     from worldplan.planning.simulated_env import SimulatedEnv
 
     key = (cfg.temperature, cfg.precision)
+    world = _state["world"]
     if key not in _state["simulators"]:
-        _state["simulators"][key] = SimulatedEnv(_state["mdrnn"], cfg.temperature, cfg.precision)
-    return seeded_agent(_state["vae"], _state["mdrnn"], _state["simulators"][key], cfg)
+        _state["simulators"][key] = SimulatedEnv(world.mdrnn, cfg.temperature, cfg.precision)
+    return seeded_agent(world, _state["simulators"][key], cfg)
 
 
-def model_payload(vae: Any, mdrnn: Any, planner: PlannerConfig | None = None) -> tuple[ModelBytes, ModelBytes]:
-    """Read both checkpoints into memory and check here, in the parent, that they load and fit
-    together (and have the value head ``planner`` needs), so a bad file is one clear error rather
-    than every worker or every task failing."""
+def model_payload(model: ModelFiles, *planners: PlannerConfig) -> ModelPayload:
+    """Read the model's parts into memory and check here, in the parent, that they load and fit
+    together (and have the heads each of ``planners`` needs), so a bad file is one clear error
+    rather than every worker or every task failing."""
     from worldplan.planning.base import check_model
     from worldplan.planning.simulated_env import SimulatedEnv
 
-    payload = ModelBytes.read(vae), ModelBytes.read(mdrnn)
-    _, mdrnn_model = load_world_model(*payload)
-    if planner is not None:
-        check_model(planner, SimulatedEnv(mdrnn_model))
+    payload = model.read()
+    simulator = SimulatedEnv(payload.load().mdrnn)
+    for planner in planners:
+        check_model(planner, simulator)
     return payload

@@ -63,12 +63,20 @@ class ModelFiles:
         path = self.folder / named if named else None
         return path if path is not None and path.is_file() else None
 
-    def read(self) -> tuple[ModelBytes, ModelBytes]:
-        """The parts' bytes (VAE, MDRNN), checked against the manifest's sha256: what workers load."""
-        payload = ModelBytes.read(self.vae), ModelBytes.read(self.mdrnn)
+    def paths(self) -> dict[str, Path]:
+        """{"vae": path, "mdrnn": path}: a run's inputs, checked when it resumes."""
+        return {"vae": self.vae, "mdrnn": self.mdrnn}
+
+    def shown(self) -> dict[str, str]:
+        """{"vae", "mdrnn"}: the parts' paths as records write them (relative where they can be)."""
+        return {part: shown_path(path) for part, path in self.paths().items()}
+
+    def read(self) -> ModelPayload:
+        """The parts' bytes, checked against the manifest's sha256: what workers load."""
+        payload = ModelPayload(ModelBytes.read(self.vae), ModelBytes.read(self.mdrnn))
         if self.folder is not None:
             manifest = read_manifest(self.folder)
-            for part, data in zip(PARTS, payload, strict=True):
+            for part, data in zip(PARTS, (payload.vae, payload.mdrnn), strict=True):
                 wanted = (manifest or {}).get("parts", {}).get(part, {}).get("sha256")
                 if wanted and hashlib.sha256(data.data).hexdigest() != wanted:
                     raise CheckpointError(f"{data.name}: its sha256 is not the one {self.folder / MANIFEST} names "
@@ -76,8 +84,26 @@ class ModelFiles:
         return payload
 
     def load(self) -> WorldModel:
-        vae, mdrnn = load_world_model(*self.read())
-        return WorldModel(vae, mdrnn, self)
+        return self.read().load(self)
+
+
+@dataclass(frozen=True)
+class ModelPayload:
+    """A world model's parts read into memory: what travels to workers that may not share the disk,
+    and the bytes a record's sha256 are taken of."""
+
+    vae: ModelBytes
+    mdrnn: ModelBytes
+
+    def load(self, files: ModelFiles | None = None) -> WorldModel:
+        """The parts loaded and checked to fit together (a CheckpointError in one line where not)."""
+        vae, mdrnn = load_world_model(self.vae, self.mdrnn)
+        return WorldModel(vae, mdrnn, files)
+
+    def hashes(self) -> dict[str, str]:
+        """{"vae_sha256", "mdrnn_sha256"}: which weights a run used, whatever their paths are called later."""
+        return {f"{part}_sha256": hashlib.sha256(data.data).hexdigest()
+                for part, data in (("vae", self.vae), ("mdrnn", self.mdrnn))}
 
 
 @dataclass

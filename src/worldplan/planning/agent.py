@@ -15,8 +15,7 @@ import numpy as np
 import torch
 
 from worldplan.config import PlannerConfig
-from worldplan.models.mdrnn import MDRNN
-from worldplan.models.vae import ConvVAE
+from worldplan.models.world_model import ModelFiles, WorldModel
 from worldplan.planning.base import Planner
 from worldplan.planning.factory import make_planner
 from worldplan.planning.simulated_env import LatentState, SimulatedEnv
@@ -27,8 +26,9 @@ class Agent:
     that planned: every frame, or one in ``action_repeat`` with ``hold_actions``) and ``seconds``
     its parts over the episode (encoding the frame, planning, syncing the model)."""
 
-    def __init__(self, vae: ConvVAE, mdrnn: MDRNN, model: SimulatedEnv, planner: Planner, hold: int = 1):
-        self.vae, self.mdrnn, self.model, self.planner, self.hold = vae, mdrnn, model, planner, hold
+    def __init__(self, world: WorldModel, model: SimulatedEnv, planner: Planner, hold: int = 1):
+        self.world, self.model, self.planner, self.hold = world, model, planner, hold
+        self.vae, self.mdrnn = world.vae, world.mdrnn
         self.reset()
 
     def reset(self, rng: np.random.Generator | None = None) -> None:
@@ -86,16 +86,14 @@ def frames_per_decision(cfg: PlannerConfig) -> int:
     return cfg.action_repeat if cfg.hold_actions else 1
 
 
-def seeded_agent(vae: ConvVAE, mdrnn: MDRNN, model: SimulatedEnv, cfg: PlannerConfig) -> Agent:
-    """An agent whose planner and model sampling are seeded by ``cfg.seed``."""
+def seeded_agent(world: WorldModel, model: SimulatedEnv, cfg: PlannerConfig) -> Agent:
+    """An agent whose planner and model sampling are seeded by ``cfg.seed``; ``model`` plans in ``world``."""
     model.generator = torch.Generator().manual_seed(cfg.seed)
-    return Agent(vae, mdrnn, model, make_planner(cfg, model, np.random.default_rng(cfg.seed)),
-                 hold=frames_per_decision(cfg))
+    return Agent(world, model, make_planner(cfg, model, np.random.default_rng(cfg.seed)), hold=frames_per_decision(cfg))
 
 
-def load_agent(vae_path, mdrnn_path, cfg: PlannerConfig) -> Agent:
-    """An agent from two checkpoints and a planner config (seeded by ``cfg.seed``)."""
-    from worldplan.models.checkpoint import load_world_model
-
-    vae, mdrnn = load_world_model(vae_path, mdrnn_path)
-    return seeded_agent(vae, mdrnn, SimulatedEnv(mdrnn, cfg.temperature, cfg.precision), cfg)
+def load_agent(model: ModelFiles | WorldModel, cfg: PlannerConfig) -> Agent:
+    """An agent planning in ``model`` (a model's files, or a loaded model) with a planner config
+    (seeded by ``cfg.seed``)."""
+    world = model.load() if isinstance(model, ModelFiles) else model
+    return seeded_agent(world, SimulatedEnv(world.mdrnn, cfg.temperature, cfg.precision), cfg)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import torch
 
@@ -26,13 +28,13 @@ class AgentPolicy:
 
     def __init__(self, vae_path: str, mdrnn_path: str, cfg: PlannerConfig, noise: float, excursions: float = 0.0,
                  excursion_steps: int = 15):
-        from worldplan.models.checkpoint import load_world_model
+        from worldplan.models.world_model import ModelFiles
 
         torch.set_num_threads(1)  # collection runs one agent per worker process
         self.cfg, self.noise, self.excursions, self.excursion_steps = cfg, noise, excursions, excursion_steps
-        vae, mdrnn = load_world_model(vae_path, mdrnn_path)
-        self.model = SimulatedEnv(mdrnn, cfg.temperature, cfg.precision)
-        self.agent = Agent(vae, mdrnn, self.model, make_planner(cfg, self.model, np.random.default_rng(0)),
+        world = ModelFiles(Path(vae_path), Path(mdrnn_path)).load()
+        self.model = SimulatedEnv(world.mdrnn, cfg.temperature, cfg.precision)
+        self.agent = Agent(world, self.model, make_planner(cfg, self.model, np.random.default_rng(0)),
                            hold=frames_per_decision(cfg))
         self._rng = np.random.default_rng(0)
         self._begin_episode()

@@ -3,7 +3,7 @@ value and the prior trainers share.
 
 :func:`frozen_states` checks and records the run's config, loads the world model, reads the
 episodes (optionally only those of some collection policies), splits them and runs them through
-the frozen model (:func:`worldplan.training.value.states_of`); :func:`fit_head` trains the head with
+the frozen model (:func:`worldplan.training.states.states_of`); :func:`fit_head` trains the head with
 every other part frozen, resumably, and returns the best epoch's model.
 """
 
@@ -19,12 +19,13 @@ from worldplan.config import Config, ConfigError, TrainConfig, check_and_write_r
 from worldplan.data.dataset import Dataset, data_id
 from worldplan.data.lineage import training_lineage
 from worldplan.files import sha256_file
-from worldplan.models.checkpoint import load_model, load_world_model
+from worldplan.models.checkpoint import load_model
 from worldplan.models.mdrnn import MDRNN
+from worldplan.models.world_model import ModelFiles
 from worldplan.training.data import load_split
 from worldplan.training.logging import open_writer
 from worldplan.training.loop import MODEL_FILE, Trainer
-from worldplan.training.value import EpisodeStates, states_of
+from worldplan.training.states import EpisodeStates, states_of
 
 
 @dataclass
@@ -40,12 +41,12 @@ class FrozenStates:
     lineage: dict  # what the head learns from: these episodes and the world model's lineage
 
 
-def frozen_states(cfg: Config, sections: tuple[str, str], data_dirs: list[Path], vae_path: Path, mdrnn_path: Path,
-                  out: Path, skip_bad: bool = False, policies: tuple[str, ...] | None = None,
-                  drivers: str = "", random_only: bool = False, log: Callable[[str], None] = print) -> FrozenStates:
+def frozen_states(cfg: Config, sections: tuple[str, str], data_dirs: list[Path], model: ModelFiles, out: Path,
+                  skip_bad: bool = False, policies: tuple[str, ...] | None = None, drivers: str = "",
+                  random_only: bool = False, log: Callable[[str], None] = print) -> FrozenStates:
     """The run ``out`` of the head whose config ``sections`` are (head, trainer), e.g. ("value",
     "train_value"): its config checked against an earlier run's and written, then the world model
-    at (``vae_path``, ``mdrnn_path``) and the episodes of ``data_dirs`` (only those ``policies``
+    ``model`` and the episodes of ``data_dirs`` (only those ``policies``
     drove, where given: at least 2; ``drivers`` names them in the refusal) split by the trainer's
     seed and followed by the model; with ``random_only``, episodes or a world model of a policy
     that reads the simulator are refused."""
@@ -54,27 +55,28 @@ def frozen_states(cfg: Config, sections: tuple[str, str], data_dirs: list[Path],
     if policies and len(dataset) < 2:
         raise ConfigError(f"{len(dataset)} of the {len(dataset) + left_out} episodes were driven by "
                           f"{drivers or ' or '.join(policies)}; a {sections[0]} needs at least 2 of them")
-    lineage = training_lineage(dataset, [vae_path, mdrnn_path], random_only, f"the {sections[0]}'s training", log)
+    lineage = training_lineage(dataset, list(model.paths().values()), random_only, f"the {sections[0]}'s training",
+                               log)
     out.mkdir(parents=True, exist_ok=True)
     train_cfg: TrainConfig = getattr(cfg, sections[1])
     check_and_write_run_config(out, cfg, sections, growable=(f"{sections[1]}.epochs",),
-                               inputs={"vae": vae_path, "mdrnn": mdrnn_path})
-    vae, frozen = load_world_model(vae_path, mdrnn_path)
+                               inputs=model.paths())
+    world = model.load()
+    vae, frozen = world.vae, world.mdrnn
     train_eps, test_eps = load_split(dataset, train_cfg.test_fraction, train_cfg.seed)
     return FrozenStates(vae, frozen, dataset, states_of(vae, frozen, train_eps), states_of(vae, frozen, test_eps),
                         left_out, lineage)
 
 
 def fit_head(model: MDRNN, head: torch.nn.Module, task, world: FrozenStates, cfg: Config, train_cfg: TrainConfig,
-             vae_path: Path, mdrnn_path: Path, out: Path, progress: bool,
-             log: Callable[[str], None]) -> tuple[MDRNN, list]:
+             files: ModelFiles, out: Path, progress: bool, log: Callable[[str], None]) -> tuple[MDRNN, list]:
     """Train ``head`` of ``model`` (every other parameter frozen) on ``task``'s batches, resumably
-    in ``out``: (the best epoch's model, the history of epochs)."""
+    in ``out``: (the best epoch's model, the history of epochs). ``files``: the frozen model's."""
     for part in model.children():
         if part is not head:
             part.requires_grad_(False)
-    ident = data_id(world.dataset) + [str(Path(vae_path).resolve()), str(Path(mdrnn_path).resolve())]
+    ident = data_id(world.dataset) + [str(path.resolve()) for path in files.paths().values()]
     with open_writer(out) as writer:
         history = Trainer(model, task, train_cfg, out, cfg.to_dict(), writer=writer, progress=progress, log=log,
-                          data_id=ident, meta={"vae_sha256": sha256_file(vae_path), "lineage": world.lineage}).run()
+                          data_id=ident, meta={"vae_sha256": sha256_file(files.vae), "lineage": world.lineage}).run()
     return load_model(out / MODEL_FILE, "mdrnn", n_z=world.vae.n_z), history

@@ -25,9 +25,10 @@ from matplotlib.figure import Figure
 from worldplan.config import Config, ConfigError
 from worldplan.files import write_json_atomic
 from worldplan.models.mdrnn import MDRNN
+from worldplan.models.world_model import ModelFiles
 from worldplan.training.figures import loss_curves, save_figure
 from worldplan.training.head import fit_head, frozen_states
-from worldplan.training.value import EpisodeStates
+from worldplan.training.states import EpisodeStates
 
 EVAL_FILE = "eval.json"
 FIGURE_FILE = "prior_along_episode.png"
@@ -109,25 +110,25 @@ def prior_figure(mdrnn: MDRNN, states: EpisodeStates, path: Path) -> Path:
     return save_figure(fig, path)
 
 
-def train_prior(cfg: Config, data_dirs: list[Path], vae_path: Path, mdrnn_path: Path, out: Path,
+def train_prior(cfg: Config, data_dirs: list[Path], model: ModelFiles, out: Path,
                 skip_bad: bool = False, progress: bool = True, log=print, random_only: bool = False) -> dict:
-    """Fit a policy head to the frozen world model at (``vae_path``, ``mdrnn_path``) on the
+    """Fit a policy head to the frozen world ``model`` on the
     planning agent's episodes of ``data_dirs``; ``out/model.pt`` is the MDRNN with it (and with
     the value head it had). Resumable."""
     if cfg.train_prior.policy_weights:
         raise ConfigError("train_prior.policy_weights: the prior learns from the planning agent's episodes "
                           "only; nothing to weigh")
     out = Path(out)
-    world = frozen_states(cfg, ("prior", "train_prior"), data_dirs, vae_path, mdrnn_path, out, skip_bad, DISTILLED,
+    world = frozen_states(cfg, ("prior", "train_prior"), data_dirs, model, out, skip_bad, DISTILLED,
                           "a planning agent (collect.policy = 'agent')", random_only, log)
     train, test = world.train, world.test
     log(f"prior: {len(train)} training and {len(test)} test episodes of the agent"
-        + (f" ({world.left_out} of other policies left out)" if world.left_out else "") + f", world model {mdrnn_path}")
+        + (f" ({world.left_out} of other policies left out)" if world.left_out else "")
+        + f", world model {model.mdrnn}")
     torch.manual_seed(cfg.train_prior.seed)
-    model = world.mdrnn.with_policy_head(cfg.prior.hidden)
+    fitted = world.mdrnn.with_policy_head(cfg.prior.hidden)
     task = PriorObjective(train, test, cfg.train_prior.batch_size)
-    best, history = fit_head(model, model.policy_head, task, world, cfg, cfg.train_prior, vae_path, mdrnn_path, out,
-                             progress, log)
+    best, history = fit_head(fitted, fitted.policy_head, task, world, cfg, cfg.train_prior, model, out, progress, log)
     result = task.evaluate(best) | {"test_episodes": len(test), "test_steps": int(test.steps().sum()),
                                     "train_steps": len(task.index), "epochs": len(history)}
     loss_curves(history, out / "loss_curves.png", "policy prior")

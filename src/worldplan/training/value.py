@@ -26,63 +26,17 @@ import torch
 from matplotlib.figure import Figure
 
 from worldplan.config import Config, ValueConfig
-from worldplan.data.episode import Episode
 from worldplan.files import write_json_atomic
 from worldplan.models.mdrnn import MDRNN
-from worldplan.training.data import EncodedEpisode, encode_episodes, policy_weights
+from worldplan.models.world_model import ModelFiles
+from worldplan.training.data import policy_weights
 from worldplan.training.figures import loss_curves, save_figure
+from worldplan.training.head import fit_head, frozen_states
 from worldplan.training.loop import model_device
+from worldplan.training.states import EpisodeStates
 
 EVAL_FILE = "eval.json"
 FIGURE_FILE = "value_along_episodes.png"
-
-
-@dataclass
-class EpisodeStates:
-    """E episodes as the frozen MDRNN sees them, padded to the longest (T steps)."""
-
-    z: torch.Tensor  # (E, T + 1, N_z) posterior means of every frame
-    h: torch.Tensor  # (E, T + 1, hidden) LSTM state before each step (zero at the start; past the end: padding's)
-    actions: torch.Tensor  # (E, T, 3) the real action of each step, 0 past an episode's end
-    rewards: torch.Tensor  # (E, T), 0 past an episode's end
-    continues: torch.Tensor  # (E, T) 1 - terminal
-    lengths: torch.Tensor  # (E,) steps of each episode
-    bootstrap: torch.Tensor  # (E,) 1 where the game did not end the episode (its last state has a value)
-    policies: list[str]  # the policy that drove each episode (for the figure)
-
-    def __len__(self) -> int:
-        return len(self.lengths)
-
-    def steps(self) -> torch.Tensor:
-        """(E, T) true on the real steps."""
-        return torch.arange(self.rewards.shape[1])[None] < self.lengths[:, None]
-
-
-@torch.no_grad()
-def episode_states(mdrnn: MDRNN, encoded: list[EncodedEpisode], policies: list[str], chunk: int = 64) -> EpisodeStates:
-    """Follow each episode with its real latents and actions (``MDRNN.follow``: the states the
-    agent has), ``chunk`` episodes at a time."""
-    longest = max(len(e) for e in encoded)
-    n, hid, n_z = len(encoded), mdrnn.hidden, mdrnn.n_z
-    z, h = torch.zeros(n, longest + 1, n_z), torch.zeros(n, longest + 1, hid)
-    actions = torch.zeros(n, longest, encoded[0].actions.shape[-1])
-    rewards, continues = torch.zeros(n, longest), torch.ones(n, longest)
-    bootstrap = torch.ones(n)
-    for i, e in enumerate(encoded):
-        t = len(e)
-        z[i, : t + 1], actions[i, :t] = e.mu, e.actions
-        rewards[i, :t], continues[i, :t] = e.rewards, 1 - e.terminals
-        bootstrap[i] = float(e.terminals[-1] == 0)
-    for first in range(0, n, chunk):  # past an episode's end its states follow the padding: never read
-        h[first:first + chunk] = mdrnn.follow(z[first:first + chunk], actions[first:first + chunk])[0]
-    lengths = torch.tensor([len(e) for e in encoded])
-    return EpisodeStates(z, h, actions, rewards, continues, lengths, bootstrap, policies)
-
-
-def states_of(vae, mdrnn: MDRNN, episodes: list[Episode]) -> EpisodeStates:
-    """Real episodes as the frozen model sees them: encoded by ``vae`` (posterior means) and
-    followed by ``mdrnn``, each with the policy that drove it."""
-    return episode_states(mdrnn, encode_episodes(vae, episodes), [str(e.meta.get("policy", "?")) for e in episodes])
 
 
 @torch.no_grad()
@@ -228,29 +182,26 @@ def value_figure(mdrnn: MDRNN, states: EpisodeStates, gamma: float, path: Path) 
     return save_figure(fig, path)
 
 
-def train_value(cfg: Config, data_dirs: list[Path], vae_path: Path, mdrnn_path: Path, out: Path,
+def train_value(cfg: Config, data_dirs: list[Path], model: ModelFiles, out: Path,
                 skip_bad: bool = False, progress: bool = True, log=print, random_only: bool = False) -> dict:
-    """Fit a value head to the frozen world model at (``vae_path``, ``mdrnn_path``) on the episodes
+    """Fit a value head to the frozen world ``model`` on the episodes
     of ``data_dirs``; ``out/model.pt`` is the MDRNN with its value head. Resumable."""
-    from worldplan.training.head import fit_head, frozen_states
-
     out = Path(out)
-    world = frozen_states(cfg, ("value", "train_value"), data_dirs, vae_path, mdrnn_path, out, skip_bad,
+    world = frozen_states(cfg, ("value", "train_value"), data_dirs, model, out, skip_bad,
                           random_only=random_only, log=log)
     train, test = world.train, world.test
     log(f"value: {len(train)} training and {len(test)} test episodes, gamma {cfg.value.gamma}, "
-        f"lambda {cfg.value.lam}, world model {mdrnn_path}")
+        f"lambda {cfg.value.lam}, world model {model.mdrnn}")
     torch.manual_seed(cfg.train_value.seed)
-    model = world.mdrnn.with_value_head(cfg.value.hidden)
+    fitted = world.mdrnn.with_value_head(cfg.value.hidden)
     train_returns, train_complete = monte_carlo_returns(train, cfg.value.gamma)
     baseline = float(train_returns[train_complete].mean()) if train_complete.any() else 0.0
-    task = ValueObjective(model, train, test, cfg.value, cfg.train_value.batch_size, baseline,
+    task = ValueObjective(fitted, train, test, cfg.value, cfg.train_value.batch_size, baseline,
                           cfg.train_value.policy_weights)
     if cfg.train_value.policy_weights:
         log("value: steps an epoch by policy, weighted " + ", ".join(
             f"{policy} {n:.0f}" for policy, n in sorted(task.mix().items())))
-    best, history = fit_head(model, model.value_head, task, world, cfg, cfg.train_value, vae_path, mdrnn_path, out,
-                             progress, log)
+    best, history = fit_head(fitted, fitted.value_head, task, world, cfg, cfg.train_value, model, out, progress, log)
     result = task.evaluate(best) | {"gamma": cfg.value.gamma, "lam": cfg.value.lam, "baseline_mean_return": baseline,
                                     "test_episodes": len(test), "test_steps": int(task.test_complete.sum()),
                                     "train_steps": len(task.index), "epochs": len(history)}

@@ -35,6 +35,7 @@ from worldplan.evaluation.workers import model_payload, setup_agent_worker
 from worldplan.executors import Task, worker_pool
 from worldplan.files import JsonLinesWriter, read_json_lines, write_atomic
 from worldplan.models.checkpoint import load_model
+from worldplan.models.world_model import ModelFiles
 from worldplan.tracks import refuse_test_range
 from worldplan.training.figures import save_figure
 from worldplan.tuning.ntbea import NTBEA
@@ -69,12 +70,12 @@ class _OnWorkers:
 class CaseFitness(_OnWorkers):
     """The five planner test cases, summed: ``(index, cfg, values) -> (fitness, what the log keeps)``."""
 
-    def __init__(self, cfg: Config, vae: Path, mdrnn: Path, workers: int, out: Path):
-        self.vae, self.mdrnn, self.steps = vae, mdrnn, cfg.tune.steps
-        self.workers = planner_test_workers(cfg, vae, mdrnn, workers)
+    def __init__(self, cfg: Config, model: ModelFiles, workers: int, out: Path):
+        self.model, self.steps = model, cfg.tune.steps
+        self.workers = planner_test_workers(cfg, model, workers)
 
     def __call__(self, index: int, cfg: Config, values: dict) -> tuple[float, dict]:
-        result = run_planner_tests(cfg, self.vae, self.mdrnn, self.steps, pool=self.pool)
+        result = run_planner_tests(cfg, self.model, self.steps, pool=self.pool)
         if result["failures"]:
             raise EvaluationFailed("; ".join(result["failures"]))
         return result["total"], {"cases": {c["case"]: c["reward"] for c in result["cases"]}}
@@ -84,10 +85,10 @@ class DriveFitness(_OnWorkers):
     """Whole drives on evaluation ``index``'s own random tracks, averaged; each drive is logged
     in ``out/drives.jsonl`` as it finishes, and a resumed evaluation drives only what is missing."""
 
-    def __init__(self, cfg: Config, vae: Path, mdrnn: Path, workers: int, out: Path):
+    def __init__(self, cfg: Config, model: ModelFiles, workers: int, out: Path):
         self.tune, self.path = cfg.tune, Path(out) / DRIVES
         self.workers = worker_pool(cfg.executor, min(workers, cfg.tune.drive_tracks), setup_agent_worker,
-                                   (cfg.env, *model_payload(vae, mdrnn, cfg.planner)), key="--workers")
+                                   (cfg.env, model_payload(model, cfg.planner)), key="--workers")
 
     def seeds(self, index: int) -> list[int]:
         n = self.tune.drive_tracks
@@ -137,14 +138,14 @@ def curve(evals: list[dict], path: Path, title: str, label: str = LABELS["cases"
     return path
 
 
-def tune(cfg: Config, vae: Path, mdrnn: Path, out: Path, workers: int = 2, progress: bool = True, log=print) -> dict:
+def tune(cfg: Config, model: ModelFiles, out: Path, workers: int = 2, progress: bool = True, log=print) -> dict:
     if cfg.tune.fitness == "drives":
         refuse_test_range(cfg.tune.drive_seed, cfg.tune.evals * cfg.tune.drive_tracks, "tuning the planner")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     check_and_write_run_config(out, cfg, ("env", "planner", "tune"), growable=("tune.evals",),
-                               inputs={"vae": vae, "mdrnn": mdrnn})
-    space = SPACES[cfg.tune.space](cfg.planner.name, with_value=load_model(mdrnn, "mdrnn").value_head is not None)
+                               inputs=model.paths())
+    space = SPACES[cfg.tune.space](cfg.planner.name, with_value=load_model(model.mdrnn, "mdrnn").value_head is not None)
     tuner = make_tuner(cfg, space.sizes)
     done = read_evals(out / EVALS)[: cfg.tune.evals]
     for entry in done:  # replay: the same seed proposes the same points
@@ -156,7 +157,7 @@ def tune(cfg: Config, vae: Path, mdrnn: Path, out: Path, workers: int = 2, progr
         bar = tqdm(total=cfg.tune.evals, initial=len(done), unit="eval", disable=not progress)
         try:
             with JsonLinesWriter(out / EVALS) as evals_log, \
-                    FITNESSES[cfg.tune.fitness](cfg, vae, mdrnn, workers, out) as fitness_of:
+                    FITNESSES[cfg.tune.fitness](cfg, model, workers, out) as fitness_of:
                 for index in range(len(done), cfg.tune.evals):
                     point = tuner.ask()
                     start = time.perf_counter()

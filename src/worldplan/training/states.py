@@ -1,0 +1,64 @@
+"""Real episodes as a frozen world model sees them: the states (z, h) a head of the MDRNN learns from.
+
+Every episode is encoded by the VAE (posterior means, as the agent sees its frames) and followed by
+the MDRNN's LSTM with its real actions (``MDRNN.follow``, the agent's own sync). The value and the
+policy prior trainers both read these (:mod:`worldplan.training.head`), and so do the probes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from worldplan.data.episode import Episode
+from worldplan.models.mdrnn import MDRNN
+from worldplan.training.data import EncodedEpisode, encode_episodes
+
+
+@dataclass
+class EpisodeStates:
+    """E episodes as the frozen MDRNN sees them, padded to the longest (T steps)."""
+
+    z: torch.Tensor  # (E, T + 1, N_z) posterior means of every frame
+    h: torch.Tensor  # (E, T + 1, hidden) LSTM state before each step (zero at the start; past the end: padding's)
+    actions: torch.Tensor  # (E, T, 3) the real action of each step, 0 past an episode's end
+    rewards: torch.Tensor  # (E, T), 0 past an episode's end
+    continues: torch.Tensor  # (E, T) 1 - terminal
+    lengths: torch.Tensor  # (E,) steps of each episode
+    bootstrap: torch.Tensor  # (E,) 1 where the game did not end the episode (its last state has a value)
+    policies: list[str]  # the policy that drove each episode (for the figure)
+
+    def __len__(self) -> int:
+        return len(self.lengths)
+
+    def steps(self) -> torch.Tensor:
+        """(E, T) true on the real steps."""
+        return torch.arange(self.rewards.shape[1])[None] < self.lengths[:, None]
+
+
+@torch.no_grad()
+def episode_states(mdrnn: MDRNN, encoded: list[EncodedEpisode], policies: list[str], chunk: int = 64) -> EpisodeStates:
+    """Follow each episode with its real latents and actions (``MDRNN.follow``: the states the
+    agent has), ``chunk`` episodes at a time."""
+    longest = max(len(e) for e in encoded)
+    n, hid, n_z = len(encoded), mdrnn.hidden, mdrnn.n_z
+    z, h = torch.zeros(n, longest + 1, n_z), torch.zeros(n, longest + 1, hid)
+    actions = torch.zeros(n, longest, encoded[0].actions.shape[-1])
+    rewards, continues = torch.zeros(n, longest), torch.ones(n, longest)
+    bootstrap = torch.ones(n)
+    for i, e in enumerate(encoded):
+        t = len(e)
+        z[i, : t + 1], actions[i, :t] = e.mu, e.actions
+        rewards[i, :t], continues[i, :t] = e.rewards, 1 - e.terminals
+        bootstrap[i] = float(e.terminals[-1] == 0)
+    for first in range(0, n, chunk):  # past an episode's end its states follow the padding: never read
+        h[first:first + chunk] = mdrnn.follow(z[first:first + chunk], actions[first:first + chunk])[0]
+    lengths = torch.tensor([len(e) for e in encoded])
+    return EpisodeStates(z, h, actions, rewards, continues, lengths, bootstrap, policies)
+
+
+def states_of(vae, mdrnn: MDRNN, episodes: list[Episode]) -> EpisodeStates:
+    """Real episodes as the frozen model sees them: encoded by ``vae`` (posterior means) and
+    followed by ``mdrnn``, each with the policy that drove it."""
+    return episode_states(mdrnn, encode_episodes(vae, episodes), [str(e.meta.get("policy", "?")) for e in episodes])
