@@ -87,3 +87,55 @@ def test_learning_from_nothing_starts_from_policies_that_never_see_the_simulator
     env.close()
     with pytest.raises(ConfigError, match="is not one of"):
         load_config(overrides=["iterate.initial_policy=expert"])
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(PACKAGE.parent).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def import_graph() -> dict[str, set[str]]:
+    """Each module of the package -> the package's modules it imports, at the top or inside a
+    function alike (an import moved into a function to dodge a circle is still a circle)."""
+    modules = {_module_name(p): p for p in PACKAGE.rglob("*.py")}
+    graph = {}
+    for name, path in modules.items():
+        deps = set()
+        for imported in imported_modules(path):
+            while imported and imported not in modules:
+                imported = imported.rpartition(".")[0]
+            if imported and imported not in (name, "worldplan"):
+                deps.add(imported)
+        graph[name] = deps
+    return graph
+
+
+def test_no_module_imports_back_round_a_circle():
+    graph = import_graph()
+
+    def reaches(start: str, goal: str) -> list[str] | None:
+        seen, todo = set(), [[start]]
+        while todo:
+            path = todo.pop()
+            for nxt in graph[path[-1]]:
+                if nxt == goal:
+                    return path + [nxt]
+                if nxt not in seen:
+                    seen.add(nxt)
+                    todo.append(path + [nxt])
+        return None
+
+    circles = [reaches(m, m) for m in graph]
+    assert not any(circles), " -> ".join(next(c for c in circles if c))
+
+
+def test_the_import_graph_sees_the_imports():
+    assert import_graph()["worldplan.training.value"] >= {"worldplan.training.head", "worldplan.training.states"}
+    assert "worldplan.training.value" not in import_graph()["worldplan.training.head"]
+
+
+def test_only_the_command_line_imports_the_commands():
+    for path in PACKAGE.rglob("*.py"):
+        rel = path.relative_to(PACKAGE).as_posix()
+        if rel != "cli.py" and not rel.startswith("commands/"):
+            assert not any(m.startswith("worldplan.commands") for m in imported_modules(path)), rel
