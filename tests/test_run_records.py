@@ -13,13 +13,14 @@ import pytest
 
 from worldplan import pretrained
 from worldplan.cli import main
-from worldplan.config import ConfigError, PlannerConfig, check_planner_budget, load_config
+from worldplan.config import ConfigError, PlannerConfig, load_config
 from worldplan.data.collector import MANIFEST, reconcile
 from worldplan.evaluation.records import read_trials
 from worldplan.executors import check_local_workers
 from worldplan.files import LOCK, JsonLinesWriter, RunLock, read_json_lines
 from worldplan.models.checkpoint import CheckpointError, check_partner, load_model, partner_vae, save_model
 from worldplan.models.vae import ConvVAE
+from worldplan.planning.budget import ModelSizes, check_planner_budget
 
 TIMING_FIELDS = ("ms_per_decision_p50", "ms_per_decision_p95", "seconds", "git", "config")  # config: its trials
 
@@ -116,7 +117,7 @@ def test_the_benchmark_drives_the_fast_renderer_and_the_stock_game_gives_the_sam
 
 def test_a_resume_with_other_model_files_is_refused_for_every_command_that_reads_them(tiny_checkpoints, tmp_path,
                                                                                      capsys):
-    from worldplan.config import check_run_inputs
+    from worldplan.runs import check_run_inputs
 
     vae, mdrnn = tiny_checkpoints
     check_run_inputs(tmp_path, {"vae": vae, "mdrnn": mdrnn})
@@ -216,6 +217,8 @@ def test_the_planner_budget_estimates_memory_and_time():
     check_planner_budget(load_config(config_file=pretrained.FOLDER / "rhea.toml").planner)  # the shipped planner
     with pytest.raises(ConfigError, match=r"GiB, over half of this machine's 1.0 GiB"):
         check_planner_budget(PlannerConfig(population=2000, horizon=50), memory=2**30)
+    # the same planner fits in a model whose steps keep a sixth of the numbers
+    check_planner_budget(PlannerConfig(population=2000, horizon=50), ModelSizes(32, 64, 3), memory=2**30)
     with pytest.raises(ConfigError, match="minutes each"):
         check_planner_budget(PlannerConfig(name="mcts", mcts_iterations=1_000_000, horizon=500, mc_rollouts=10))
 

@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from worldplan.config import Config, ConfigError, apply_table, check_and_write_run_config, first_difference
+from worldplan.config import Config, ConfigError, apply_table, first_difference
 from worldplan.data.collector import collect
 from worldplan.data.dataset import Dataset
 from worldplan.data.lineage import model_lineage, refuse_privileged_episodes, refuse_privileged_model, totals
@@ -54,6 +54,7 @@ from worldplan.models.checkpoint import load_model, load_world_model
 from worldplan.models.mdrnn import MDRNN
 from worldplan.models.world_model import ModelFiles
 from worldplan.planning.precision import resolve
+from worldplan.runs import check_and_write_run_config
 from worldplan.tracks import refuse_test_range
 from worldplan.training.logging import open_writer
 from worldplan.training.mdrnn import train_mdrnn

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from worldplan.config import Config, check_and_write_run_config
+from worldplan.config import Config
 from worldplan.data.episode import (
     EpisodeFileError,
     check_episode_file,
@@ -36,6 +36,7 @@ from worldplan.data.episode import (
 from worldplan.data.rollout import rollout
 from worldplan.executors import Task, check_local_workers, worker_pool
 from worldplan.files import TMP_PREFIX, JsonLinesWriter, read_json_lines, set_aside_torn_tail, write_atomic
+from worldplan.runs import check_and_write_run_config
 from worldplan.tracks import refuse_test_range
 
 MANIFEST = "manifest.jsonl"

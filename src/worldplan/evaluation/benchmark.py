@@ -23,7 +23,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from tqdm import tqdm
 
-from worldplan.config import Config, ConfigError, PlannerConfig, check_and_write_run_config
+from worldplan.config import Config, ConfigError, PlannerConfig
 from worldplan.env.privileged import PROBE_LABELS, DriveLabels, PrivilegedView, all_on_grass, wrong_way
 from worldplan.evaluation.episode import SIMPLE_TRACK_SEED
 from worldplan.evaluation.records import read_trials
@@ -32,6 +32,7 @@ from worldplan.executors import Task, check_local_workers, worker_pool
 from worldplan.files import JsonLinesWriter, write_json_atomic
 from worldplan.models.world_model import ModelFiles
 from worldplan.planning.precision import cpu_summary
+from worldplan.runs import check_and_write_run_config
 from worldplan.training.figures import save_figure
 
 TRIALS = "trials.jsonl"

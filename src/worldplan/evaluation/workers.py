@@ -48,10 +48,13 @@ def model_payload(model: ModelFiles, *planners: PlannerConfig) -> ModelPayload:
     together (and have the heads each of ``planners`` needs), so a bad file is one clear error
     rather than every worker or every task failing."""
     from worldplan.planning.base import check_model
+    from worldplan.planning.budget import check_model_budget
     from worldplan.planning.simulated_env import SimulatedEnv
 
     payload = model.read()
-    simulator = SimulatedEnv(payload.load().mdrnn)
+    mdrnn = payload.load().mdrnn
+    simulator = SimulatedEnv(mdrnn)
     for planner in planners:
         check_model(planner, simulator)
+        check_model_budget(planner, mdrnn)
     return payload

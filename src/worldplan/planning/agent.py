@@ -17,6 +17,7 @@ import torch
 from worldplan.config import PlannerConfig
 from worldplan.models.world_model import ModelFiles, WorldModel
 from worldplan.planning.base import Planner
+from worldplan.planning.budget import check_model_budget
 from worldplan.planning.factory import make_planner
 from worldplan.planning.simulated_env import LatentState, SimulatedEnv
 
@@ -96,4 +97,5 @@ def load_agent(model: ModelFiles | WorldModel, cfg: PlannerConfig) -> Agent:
     """An agent planning in ``model`` (a model's files, or a loaded model) with a planner config
     (seeded by ``cfg.seed``)."""
     world = model.load() if isinstance(model, ModelFiles) else model
+    check_model_budget(cfg, world.mdrnn)
     return seeded_agent(world, SimulatedEnv(world.mdrnn, cfg.temperature, cfg.precision), cfg)

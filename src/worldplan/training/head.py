@@ -15,13 +15,14 @@ from pathlib import Path
 
 import torch
 
-from worldplan.config import Config, ConfigError, TrainConfig, check_and_write_run_config
+from worldplan.config import Config, ConfigError, TrainConfig
 from worldplan.data.dataset import Dataset, data_id
 from worldplan.data.lineage import training_lineage
 from worldplan.files import sha256_file
 from worldplan.models.checkpoint import load_model
 from worldplan.models.mdrnn import MDRNN
 from worldplan.models.world_model import ModelFiles
+from worldplan.runs import check_and_write_run_config
 from worldplan.training.data import load_split
 from worldplan.training.logging import open_writer
 from worldplan.training.loop import MODEL_FILE, Trainer

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from worldplan.config import Config, ConfigError, MdrnnConfig, check_and_write_run_config
+from worldplan.config import Config, ConfigError, MdrnnConfig
 from worldplan.data.dataset import Dataset, data_id
 from worldplan.data.episode import Episode
 from worldplan.data.lineage import training_lineage
@@ -18,6 +18,7 @@ from worldplan.files import sha256_file, write_json_atomic
 from worldplan.models.checkpoint import load_model
 from worldplan.models.mdrnn import MDRNN, MDRNNOutput, mdrnn_loss, open_loop_targets, tile_constants
 from worldplan.models.vae import ConvVAE, to_input
+from worldplan.runs import check_and_write_run_config
 from worldplan.training.data import (
     EncodedEpisode,
     SequenceBatch,

@@ -9,12 +9,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from worldplan.config import Config, ConfigError, VaeConfig, check_and_write_run_config
+from worldplan.config import Config, ConfigError, VaeConfig
 from worldplan.data.dataset import Dataset, data_id
 from worldplan.data.lineage import training_lineage
 from worldplan.files import write_json_atomic
 from worldplan.models.checkpoint import load_model
 from worldplan.models.vae import ConvVAE, pixel_weights, to_frames, to_input, vae_loss
+from worldplan.runs import check_and_write_run_config
 from worldplan.training.data import load_split, stack_frames
 from worldplan.training.figures import image_rows, loss_curves
 from worldplan.training.logging import open_writer

@@ -27,7 +27,7 @@ import tomli_w
 from matplotlib.figure import Figure
 from tqdm import tqdm
 
-from worldplan.config import Config, check_and_write_run_config
+from worldplan.config import Config
 from worldplan.evaluation.benchmark import drive_trial
 from worldplan.evaluation.planner_test import planner_test_workers, run_planner_tests
 from worldplan.evaluation.records import spread
@@ -36,6 +36,7 @@ from worldplan.executors import Task, worker_pool
 from worldplan.files import JsonLinesWriter, read_json_lines, write_atomic
 from worldplan.models.checkpoint import load_model
 from worldplan.models.world_model import ModelFiles
+from worldplan.runs import check_and_write_run_config
 from worldplan.tracks import refuse_test_range
 from worldplan.training.figures import save_figure
 from worldplan.tuning.ntbea import NTBEA
