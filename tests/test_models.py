@@ -304,6 +304,29 @@ def test_the_tree_carries_only_the_shipped_weights():
     assert len(KEPT_MODELS) >= 6
 
 
+# the last commit that added a candidate's weights (weighted-round3, 2026-12-24); since then only a
+# shipped model's weights may enter history (a candidate is rebuilt by its recipe instead)
+LAST_CANDIDATE_WEIGHTS = "d08b2a9e60060c7a99e98c85f2c269b8be835f0d"
+
+
+def test_no_weights_but_the_shipped_ones_enter_history_any_more():
+    """Each kept candidate's weights once added 7-25 MB to every clone for good."""
+    def git(*words: str) -> subprocess.CompletedProcess:
+        return subprocess.run(["git", "-C", str(ROOT), *words], capture_output=True, text=True, timeout=120)
+
+    try:
+        known = git("cat-file", "-e", f"{LAST_CANDIDATE_WEIGHTS}^{{commit}}")
+    except FileNotFoundError:
+        pytest.skip("no git here")
+    if known.returncode != 0:
+        pytest.skip(f"this clone lacks commit {LAST_CANDIDATE_WEIGHTS[:7]} (a shallow clone, or not a git checkout): "
+                    "the history it checks is not here")
+    added = git("log", "--diff-filter=AM", "--name-only", "--format=", f"{LAST_CANDIDATE_WEIGHTS}..HEAD", "--",
+                "*.pt", "*.pth", "*.ckpt", "*.safetensors", ":(exclude)src/worldplan/pretrained/*")
+    assert added.returncode == 0, added.stderr
+    assert sorted(set(added.stdout.split())) == []
+
+
 def _striped_frame() -> torch.Tensor:
     """(1, 3, 64, 64): grass, a road of the game's three new-tile grays, a flat (visited) strip, a
     white kerb pixel and the black HUD strip."""

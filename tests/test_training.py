@@ -152,6 +152,21 @@ def test_mdrnn_resume_gives_the_same_model_as_a_straight_run(world, tmp_path):
     assert [h["epoch"] for h in history] == [1, 2, 3, 4, 5, 6]
 
 
+def test_a_model_rebuilt_by_its_recipe_is_the_same_file(world, tmp_path):
+    """A kept candidate's weights leave git: what brings one back is its recipe, run again. On one
+    machine the same data, settings and seed give the same bytes (the checkpoint holds no time or
+    path of the run), so the rebuilt file has the sha256 its card names."""
+    import hashlib
+
+    cfg = load_config("tiny", overrides=["train_mdrnn.epochs=3"])
+    vae = world / "vae/model.pt"
+    digests = []
+    for name in ("first", "again"):
+        train_mdrnn(cfg, [world / "data"], vae, tmp_path / name, progress=False, log=lambda m: None)
+        digests.append(hashlib.sha256((tmp_path / name / "model.pt").read_bytes()).hexdigest())
+    assert digests[0] == digests[1]
+
+
 @pytest.mark.slow
 def test_sigkill_during_vae_training_then_rerun_matches_an_uninterrupted_run(world, tmp_path):
     out = tmp_path / "vae"
