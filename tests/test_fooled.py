@@ -108,3 +108,30 @@ def test_fooled_measures_settings_resumes_and_refuses_a_changed_one(tiny_checkpo
     changed = [a if a != "gas:planner.gas_cap=0.6" else "gas:planner.gas_cap=0.5" for a in argv]
     assert main(changed) == 2
     assert (out / "fooled.jsonl").read_bytes() == before
+
+
+def test_with_an_ensemble_each_plan_keeps_its_disagreement_and_the_summary_relates_it_to_the_error(tiny_checkpoints,
+                                                                                                  tmp_path):
+    import shutil
+
+    from worldplan.models.checkpoint import load_model, save_model
+    from worldplan.models.world_model import write_manifest
+
+    vae, mdrnn = tiny_checkpoints
+    folder = tmp_path / "model"
+    folder.mkdir()
+    shutil.copy(vae, folder / "vae.pt")
+    save_model(folder / "mdrnn.pt", load_model(mdrnn, "mdrnn").with_ensemble(3))
+    write_manifest(folder, folder / "vae.pt", folder / "mdrnn.pt")
+    out = tmp_path / "fooled"
+    assert main(["fooled", "--preset", "tiny", "--model", str(folder), "--trials", "1", "--steps", "40", "--every",
+                 "20", "--workers", "1", "--no-progress", "--out", str(out), "--set", "planner.precision='float32'",
+                 "--setting", "pessimistic:planner.pessimism=1.0"]) == 0
+    (row,) = read_rows(out / "fooled.jsonl")
+    for d in row["decisions"]:
+        assert len(d["disagreement"]) == len(d["latent_disagreement"]) == len(d["real"])
+        assert min(d["disagreement"]) > 0
+    agreement = summarise([row])["pessimistic"]["ensemble"]
+    assert agreement["plans"] == 2 * 8
+    assert -1 <= agreement["reward_disagreement_vs_error_size"] <= 1
+    assert "reward disagreement ~ optimism" in (out / "fooled.md").read_text()

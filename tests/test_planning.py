@@ -506,3 +506,55 @@ def test_prefix_reuse_with_a_value_scores_as_without(mdrnn):
                                np.random.default_rng(3))
         runs.append((planner.act(start), planner.last_fitness))
     assert np.array_equal(runs[0][0], runs[1][0]) and np.allclose(runs[0][1], runs[1][1], atol=1e-5)
+
+
+# -- the ensemble: disagreement, and plans that pay for it -------------------------------------------
+
+
+def _with_ensemble(mdrnn, members=4):
+    torch.manual_seed(1)
+    model = mdrnn.with_ensemble(members).eval()
+    with torch.no_grad():
+        model.ensemble_head.weight.mul_(3.0)  # members that disagree visibly
+    return model
+
+
+@pytest.mark.parametrize("precision", ["float32", "int8"])
+def test_the_ensemble_leaves_imagination_as_it_was_and_its_spread_is_the_members(mdrnn, precision):
+    if not supported(precision):
+        pytest.skip(f"{precision} is not supported on this CPU")
+    model = _with_ensemble(mdrnn)
+    root = LatentState(torch.randn(1, 32), torch.randn(1, 64) * 0.3, torch.randn(1, 64) * 0.3)
+    actions = torch.rand(5, 7, 3) * 2 - 1
+    plain, ensembled = SimulatedEnv(mdrnn, 0.0, precision), SimulatedEnv(model, 0.0, precision)
+    a, b = plain.imagine(actions, root), ensembled.imagine(actions, root)
+    tolerance = 1e-6 if precision == "float32" else 0.05  # int8's dynamic scales see the extra rows' outputs
+    assert torch.allclose(a.z, b.z, atol=tolerance) and torch.allclose(a.reward, b.reward, atol=tolerance)
+    assert (a.disagreement == 0).all() and (a.latent_disagreement == 0).all()
+    with torch.no_grad():
+        rewards, latents = model.members(b.h[1:])  # the members after each step, (T, N, M) and (T, N, M, N_z)
+    assert torch.allclose(b.disagreement, rewards.std(-1, unbiased=False), atol=tolerance)
+    assert torch.allclose(b.latent_disagreement, latents.var(-2, unbiased=False).mean(-1).sqrt(), atol=tolerance)
+    assert (b.disagreement > 0).all()
+
+
+def test_a_pessimistic_planner_counts_the_disagreement_against_each_step(mdrnn):
+    """fitness(lambda) = fitness(0) - lambda sum_t spread_t, plan by plan; and a model without an
+    ensemble is refused in one line."""
+    from worldplan.config import ConfigError
+    from worldplan.planning.base import PlanEvaluator
+
+    model = SimulatedEnv(_with_ensemble(mdrnn), 0.0, "float32")
+    cfg = PlannerConfig(horizon=5, action_repeat=2, precision="float32")
+    genomes = ops.random_genomes(np.random.default_rng(0), 6, 5, 2)
+    root = LatentState(torch.randn(1, 32), torch.randn(1, 64) * 0.3, torch.randn(1, 64) * 0.3)
+    plain = PlanEvaluator(cfg, model, np.random.default_rng(0))(genomes, root)
+    imagined = model.imagine(torch.from_numpy(PlanEvaluator(cfg, model, np.random.default_rng(0)).actions(genomes)),
+                             root)
+    for reuse in (True, False):
+        pessimistic = replace(cfg, pessimism=2.0, latent_pessimism=0.5, reuse_prefixes=reuse)
+        fitness = PlanEvaluator(pessimistic, model, np.random.default_rng(0))(genomes, root)
+        penalty = (2.0 * imagined.disagreement + 0.5 * imagined.latent_disagreement).sum(0).double().numpy()
+        assert np.allclose(fitness, plain - penalty, atol=1e-4)
+    with pytest.raises(ConfigError, match="planner.pessimism is 1.0 but the world model has no ensemble"):
+        PlanEvaluator(replace(cfg, pessimism=1.0), SimulatedEnv(mdrnn, 0.0, "float32"), np.random.default_rng(0))

@@ -461,3 +461,29 @@ def test_a_road_gain_vae_trains_on_the_stretched_frames_and_says_so_in_its_check
     mse = float(((recon - stretch_road(x, 8.0)) ** 2).mean())  # the target is the stretched frame
     assert evaluate_vae(vae, frames)["mse"] == pytest.approx(mse, rel=1e-4)
     assert json.loads((tmp_path / "vae/eval.json").read_text())["vae"]["test_mse"] > 0
+
+
+def test_an_ensemble_trains_on_the_frozen_model_and_a_pessimistic_agent_plans_with_it(world, tmp_path, capsys):
+    import json
+
+    from worldplan.models.checkpoint import load_model
+
+    out = tmp_path / "ensemble"
+    assert main(["train-ensemble", "--preset", "tiny", str(world / "data"), "--vae", str(world / "vae/model.pt"),
+                 "--mdrnn", str(world / "mdrnn/model.pt"), "--out", str(out), "--no-progress",
+                 "--set", "ensemble.members=3", "--set", "train_ensemble.epochs=4"]) == 0
+    printed = capsys.readouterr().out
+    assert "an ensemble of 3 heads" in printed and f"--model {out}" in printed
+    result = json.loads((out / "eval.json").read_text())
+    assert result["members"] == 3 and result["reward_disagreement"] > 0 and result["latent_disagreement"] > 0
+    assert -1 <= result["reward_disagreement_vs_error"] <= 1 and result["test_steps"] > 0
+    fitted, frozen = load_model(out / "model.pt", "mdrnn"), load_model(world / "mdrnn/model.pt", "mdrnn")
+    assert fitted.ensemble == 3
+    for name, weight in frozen.state_dict().items():  # only the ensemble learned
+        assert torch.equal(fitted.state_dict()[name], weight), name
+    assert main(["play", "--preset", "tiny", "--model", str(out), "--steps", "3", "--seed", "3", "--no-video",
+                 "--set", "planner.pessimism=1", "--out", str(tmp_path / "play")]) == 0
+    assert main(["play", "--preset", "tiny", "--vae", str(world / "vae/model.pt"), "--mdrnn",
+                 str(world / "mdrnn/model.pt"), "--steps", "3", "--no-video", "--set", "planner.pessimism=1",
+                 "--out", str(tmp_path / "refused")]) == 2
+    assert "has no ensemble" in capsys.readouterr().err

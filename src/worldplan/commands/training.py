@@ -64,7 +64,7 @@ def _train_value(args: argparse.Namespace, cfg: Config) -> int:
     out = args.out or Path("runs") / f"value-seed{cfg.train_value.seed}"
     r = train_value(cfg, args.data, args.model, out, skip_bad=args.skip_bad, progress=not args.no_progress,
                     random_only=args.random_only)
-    print(f"{out}/model.pt: the MDRNN with its value head (plan with it: --mdrnn {out}/model.pt "
+    print(f"{out}/model.pt: the MDRNN with its value head (plan with it: --model {out} "
           f"--set planner.value_weight=1 --set planner.gamma={cfg.value.gamma})")
     print(f"  held-out value MSE {r['value_mse']:.2f} against the discounted returns (the mean-return baseline: "
           f"{r['mean_return_mse']:.2f}), correlation {r['value_corr']:.3f} over {r['test_steps']} steps")
@@ -79,12 +79,29 @@ def _train_prior(args: argparse.Namespace, cfg: Config) -> int:
     out = args.out or Path("runs") / f"prior-seed{cfg.train_prior.seed}"
     r = train_prior(cfg, args.data, args.model, out, skip_bad=args.skip_bad, progress=not args.no_progress,
                     random_only=args.random_only)
-    print(f"{out}/model.pt: the MDRNN with its policy prior (plan with it: --mdrnn {out}/model.pt "
+    print(f"{out}/model.pt: the MDRNN with its policy prior (plan with it: --model {out} "
           f"--set planner.prior_plans=4)")
     print(f"  held-out loss {r['loss']:.3f} (the mean action's: {r['mean_action_loss']:.3f}) over {r['test_steps']} "
           f"steps; correlation with the planner's steer {r['steer_corr']:.3f}, gas {r['gas_corr']:.3f}, "
           f"brake {r['brake_corr']:.3f}")
     print(f"wrote {out}/{EVAL_FILE}, {out}/{FIGURE_FILE}, {out}/loss_curves.png")
+    return 0
+
+
+def _train_ensemble(args: argparse.Namespace, cfg: Config) -> int:
+    from worldplan.training.ensemble import EVAL_FILE, train_ensemble
+
+    out = args.out or Path("runs") / f"ensemble-seed{cfg.train_ensemble.seed}"
+    r = train_ensemble(cfg, args.data, args.model, out, skip_bad=args.skip_bad, progress=not args.no_progress,
+                       random_only=args.random_only)
+    print(f"{out}/model.pt: the MDRNN with an ensemble of {r['members']} heads (plan with it: --model {out} "
+          f"--set planner.pessimism=1)")
+    print(f"  held-out, the members' mean: reward MSE {r['reward_mse']:.3f}, latent MSE {r['latent_mse']:.4f} over "
+          f"{r['test_steps']} steps; disagreement on the reward {r['reward_disagreement']:.3f} (rank correlation "
+          f"with its error {r['reward_disagreement_vs_error']:+.3f}), on the latent {r['latent_disagreement']:.4f} "
+          f"({r['latent_disagreement_vs_error']:+.3f})")
+    print(lineage_line(r))
+    print(f"wrote {out}/{EVAL_FILE}, {out}/loss_curves.png")
     return 0
 
 
@@ -96,4 +113,7 @@ COMMANDS = [
             _head_arguments("value"), _train_value, uses_model=True),
     Command("train-prior", "distil a planning agent's episodes into the MDRNN's policy head pi(z, h), a planning prior",
             _head_arguments("prior"), _train_prior, uses_model=True),
+    Command("train-ensemble", "fit an ensemble of reward and next-latent heads on the frozen model's states: where "
+                              "they disagree the model does not know", _head_arguments("ensemble"), _train_ensemble,
+            uses_model=True),
 ]

@@ -28,6 +28,7 @@ from worldplan.config.schema import (
     CollectConfig,
     Config,
     ConfigError,
+    EnsembleConfig,
     EnvConfig,
     ExecutorConfig,
     ExpertConfig,
@@ -45,7 +46,7 @@ from worldplan.config.schema import (
 )
 
 __all__ = [
-    'BenchmarkConfig', 'BrownianConfig', 'CollectConfig', 'Config', 'ConfigError', 'EnvConfig',
+    'BenchmarkConfig', 'BrownianConfig', 'CollectConfig', 'Config', 'ConfigError', 'EnsembleConfig', 'EnvConfig',
     'ExecutorConfig', 'ExpertConfig', 'IterateConfig', 'MdrnnConfig', 'PLANNERS', 'POLICY_NAMES',
     'PlannerConfig', 'PlayConfig', 'PriorConfig', 'ProbeConfig', 'START_MODES', 'TrainConfig', 'TuneConfig',
     'UNPRIVILEGED_POLICIES', 'VaeConfig', 'ValueConfig', 'apply_table', 'config_from_toml', 'describe',

@@ -188,6 +188,19 @@ class ValueConfig:
 
 
 @dataclass
+class EnsembleConfig:
+    """The MDRNN's ensemble: M heads on the LSTM state, each predicting the step's reward and the
+    next latent, fitted on the frozen model's states along real episodes, each member on its own
+    bootstrap draw of them; where they disagree the model does not know (``planner.pessimism``)."""
+
+    members: int = param(5, "heads in the ensemble", low=2, high=64)
+    latent_weight: float = param(1.0, "weight of the next latent's squared error (mean over its dimensions) beside "
+                                      "the reward's", low=0.0, high=1000.0)
+    bootstrap: bool = param(True, "each member learns from its own draw of the training episodes (Poisson(1) "
+                                  "weights); else every member from every episode, only their first weights differ")
+
+
+@dataclass
 class PriorConfig:
     """The MDRNN's policy head pi(z, h), distilled from the actions a planning agent chose along its
     own episodes (collection policy 'agent', best with collect.agent_noise = 0 so that they are the
@@ -240,6 +253,12 @@ class PlannerConfig:
     value_weight: float = param(0.0, "weight w of the learned value past the horizon: fitness + w gamma^T V(s_T), "
                                      "steps masked by the terminal head (MCTS: the value of its leaves; 0: no "
                                      "value; needs an MDRNN with a value head)", low=0.0, high=1000.0)
+    pessimism: float = param(0.0, "weight lambda of the ensemble's disagreement on the reward: each imagined step "
+                                  "counts r - lambda std_k(r_k), so a plan through what the model has not seen pays "
+                                  "for it (needs an MDRNN with an ensemble)", low=0.0, high=1000.0)
+    latent_pessimism: float = param(0.0, "weight of the ensemble's disagreement on the next latent (the RMS over "
+                                         "its dimensions of the members' spread), counted against each imagined "
+                                         "step's reward like planner.pessimism", low=0.0, high=1000.0)
     mutation: str = param("uniform_subset", "which genes a mutation resamples",
                           choices=("uniform_1", "uniform_all", "uniform_subset"))
     genetic_operator: str = param("both", "how children are made", choices=("crossover", "mutation", "both"))
@@ -395,6 +414,9 @@ class Config:
     value: ValueConfig = field(default_factory=ValueConfig)
     train_value: TrainConfig = field(default_factory=lambda: TrainConfig(epochs=30, batch_size=256, lr=1e-3,
                                                                          early_stop=6))
+    ensemble: EnsembleConfig = field(default_factory=EnsembleConfig)
+    train_ensemble: TrainConfig = field(default_factory=lambda: TrainConfig(epochs=30, batch_size=256, lr=1e-3,
+                                                                            early_stop=6))
     prior: PriorConfig = field(default_factory=PriorConfig)
     train_prior: TrainConfig = field(default_factory=lambda: TrainConfig(epochs=30, batch_size=256, lr=1e-3,
                                                                          early_stop=6))

@@ -129,11 +129,14 @@ def real_returns(env: CarRacingEnv, seed: int, start: str | int, played: np.ndar
 
 
 @torch.no_grad()
-def imagined_returns(model, state, plans: np.ndarray, repeat: int) -> np.ndarray:
+def imagined_returns(model, state, plans: np.ndarray, repeat: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The rewards ``model`` (a SimulatedEnv) predicts along each of ``plans`` (P, H, 3) from one
-    ``state``, each action held ``repeat`` steps, summed -> (P,)."""
+    ``state``, each action held ``repeat`` steps, summed -> (P,), and the ensemble's disagreement on
+    the reward and on the latent summed along each plan (P,) each (zeros without an ensemble)."""
     actions = torch.from_numpy(np.repeat(np.asarray(plans, dtype=np.float32), repeat, axis=1))
-    return model.imagine(actions, state).reward.sum(0).double().numpy()
+    imagined = model.imagine(actions, state)
+    return tuple(x.sum(0).double().numpy() for x in (imagined.reward, imagined.disagreement,
+                                                      imagined.latent_disagreement))
 
 
 def sampled_frames(steps: int, every: int, hold: int) -> list[int]:
@@ -157,11 +160,13 @@ def measure_track(cfg: PlannerConfig, setting: str, index: int, seed: int, steps
         if t in wanted and agent.planner.last_plans is not None:
             car = view.car()
             plans = np.asarray(agent.planner.last_plans, dtype=np.float32)
+            imagined, spread, latent_spread = imagined_returns(agent.model, agent.planned_from, plans,
+                                                               cfg.action_repeat)
             kept.append({"frame": t, "played": np.array(played, dtype=np.float32).reshape(-1, 3),
                          "position": np.array(car.position), "speed": car.speed,
                          "grass": bool(car.wheels_on_grass.all()), "plans": plans,
-                         "fitness": np.asarray(agent.planner.last_fitness, dtype=float),
-                         "imagined": imagined_returns(agent.model, agent.planned_from, plans, cfg.action_repeat)})
+                         "fitness": np.asarray(agent.planner.last_fitness, dtype=float), "imagined": imagined,
+                         "disagreement": spread, "latent_disagreement": latent_spread})
         played.append(np.asarray(action, dtype=np.float32))
 
     episode = run_episode(env, agent, seed, max_steps=frames[-1] + 1, on_step=keep)
@@ -170,7 +175,10 @@ def measure_track(cfg: PlannerConfig, setting: str, index: int, seed: int, steps
         real, lengths = real_returns(env, seed, "default", d["played"], d["position"], d["plans"], cfg.action_repeat)
         decisions.append({"frame": d["frame"], "speed": round(d["speed"], 3), "grass": d["grass"],
                           "imagined": _rounded(d["imagined"]), "fitness": _rounded(d["fitness"]),
-                          "real": _rounded(real), "real_frames": lengths.tolist()})
+                          "real": _rounded(real), "real_frames": lengths.tolist()}
+                         | ({"disagreement": _rounded(d["disagreement"]),
+                             "latent_disagreement": [round(float(v), 5) for v in d["latent_disagreement"]]}
+                            if agent.model.members else {}))
     return {"setting": setting, "trial": index, "seed": seed, "frames_driven": episode.steps,
             "plan_frames": cfg.horizon * cfg.action_repeat, "precision": agent.model.precision,
             "cpu": cpu_summary(), "decisions": decisions}
@@ -229,8 +237,32 @@ def summarise(rows: list[dict]) -> dict:
                            else None,
                            "median": round(float(np.median(values)), 3) if len(values) else None,
                            "n": len(values)}
+        result |= ensemble_agreement(mine)
         out[setting] = result
     return out
+
+
+def ensemble_agreement(rows: list[dict]) -> dict:
+    """Where the model's ensemble disagrees, is imagination wrong? Over every plan of every decision
+    (with an ensemble): the rank correlation of its summed disagreement (on the reward, and on the
+    latent) with the plan's error (imagined minus real) and with the size of that error; {} without
+    an ensemble."""
+    plans = [(spread, latent, imagined - real) for row in rows for d in row["decisions"] if "disagreement" in d
+             for spread, latent, imagined, real in zip(d["disagreement"], d["latent_disagreement"], d["imagined"],
+                                                       d["real"], strict=True)]
+    if len(plans) < 3:
+        return {}
+    spread, latent, error = (np.array(x, dtype=float) for x in zip(*plans, strict=True))
+
+    def corr(a: np.ndarray, b: np.ndarray) -> float | None:
+        value = rank_correlation(a, b)
+        return round(value, 4) if np.isfinite(value) else None
+
+    return {"ensemble": {"plans": len(plans),
+                         "reward_disagreement_vs_optimism": corr(spread, error),
+                         "reward_disagreement_vs_error_size": corr(spread, np.abs(error)),
+                         "latent_disagreement_vs_optimism": corr(latent, error),
+                         "latent_disagreement_vs_error_size": corr(latent, np.abs(error))}}
 
 
 def table(summary: dict) -> list[str]:
@@ -247,6 +279,17 @@ def table(summary: dict) -> list[str]:
         lines.append(f"| {name} | {s['tracks']} | {s['decisions']} | {cell(s['optimism'])} | "
                      f"{s['optimism']['median']:.1f} | {cell(s['population_optimism'])} | {cell(s['spearman'], 3)} | "
                      f"{cell(s['fitness_spearman'], 3)} | {cell(s['gain'])} |")
+    ensembles = {name: s["ensemble"] for name, s in summary.items() if "ensemble" in s}
+    if ensembles:
+        lines += ["", "| setting | plans | reward disagreement ~ optimism | ~ error size | latent disagreement ~ "
+                      "optimism | ~ error size |", "| --- | ---: | ---: | ---: | ---: | ---: |"]
+        def shown(value: float | None) -> str:
+            return "-" if value is None else f"{value:+.3f}"
+
+        keys = ("reward_disagreement_vs_optimism", "reward_disagreement_vs_error_size",
+                "latent_disagreement_vs_optimism", "latent_disagreement_vs_error_size")
+        lines += [f"| {name} | {e['plans']} | " + " | ".join(shown(e[k]) for k in keys) + " |"
+                  for name, e in ensembles.items()]
     return lines
 
 

@@ -22,6 +22,13 @@ state on; it is trained after the rest, on the frozen model's states along real 
 (:mod:`worldplan.training.value`), and lets planners see past their horizon. An optional policy
 head pi(z, h) (``policy_hidden`` > 0), fitted the same way to the actions a planner chose along its
 own episodes (:mod:`worldplan.training.prior`), gives planners a plan to start from (a policy prior).
+
+An optional ensemble (``ensemble`` = M > 0 members) knows where the model is unsure: M heads on
+the LSTM state, one linear layer for all of them, each predicting the step's reward and the next
+latent (a point, its mean), fitted after the rest on the frozen model's states with its own
+bootstrap draw of the episodes (:mod:`worldplan.training.ensemble`). Where the members disagree,
+the model has not seen enough to know; a planner can count that against a plan
+(``planner.pessimism``).
 """
 
 from __future__ import annotations
@@ -55,7 +62,7 @@ REWARD_HEADS = ("expected", "tile_event")
 class MDRNN(nn.Module):
     def __init__(self, n_z: int, hidden: int = 256, gaussians: int = 5, log_sigma_min: float = -6.0,
                  log_sigma_max: float = 2.0, value_hidden: int = 0, reward_head: str = "expected",
-                 tile_reward: float = 0.0, step_reward: float = 0.0, policy_hidden: int = 0):
+                 tile_reward: float = 0.0, step_reward: float = 0.0, policy_hidden: int = 0, ensemble: int = 0):
         super().__init__()
         if reward_head not in REWARD_HEADS:
             raise ValueError(f"reward_head {reward_head!r} is not one of {', '.join(REWARD_HEADS)}")
@@ -70,6 +77,8 @@ class MDRNN(nn.Module):
         self.policy_hidden = policy_hidden
         self.policy_head = (nn.Sequential(nn.Linear(n_z + hidden, policy_hidden), nn.ELU(),
                                           nn.Linear(policy_hidden, ACTION_SIZE)) if policy_hidden else None)
+        self.ensemble = ensemble
+        self.ensemble_head = nn.Linear(hidden, ensemble * (1 + n_z)) if ensemble else None
 
     def arch(self) -> dict:
         arch = {"n_z": self.n_z, "hidden": self.hidden, "gaussians": self.gaussians,
@@ -77,6 +86,7 @@ class MDRNN(nn.Module):
         if self.reward_head != "expected":
             arch |= {"reward_head": self.reward_head, "tile_reward": self.tile_reward, "step_reward": self.step_reward}
         arch |= {"value_hidden": self.value_hidden} if self.value_hidden else {}
+        arch |= {"ensemble": self.ensemble} if self.ensemble else {}
         return arch | ({"policy_hidden": self.policy_hidden} if self.policy_hidden else {})
 
     def expected_reward(self, reward_out: torch.Tensor) -> torch.Tensor:
@@ -193,15 +203,33 @@ class MDRNN(nn.Module):
         """A copy of this model with a fresh value head of ``value_hidden`` units (an existing
         one is replaced); the rest of the weights, a policy head included, are shared with this one."""
         model = MDRNN(**(self.arch() | {"value_hidden": value_hidden}))
-        model.lstm, model.head, model.policy_head = self.lstm, self.head, self.policy_head
+        model.lstm, model.head, model.policy_head, model.ensemble_head = \
+            self.lstm, self.head, self.policy_head, self.ensemble_head
         return model
 
     def with_policy_head(self, policy_hidden: int) -> MDRNN:
         """A copy of this model with a fresh policy head of ``policy_hidden`` units (an existing
         one is replaced); the rest of the weights, a value head included, are shared with this one."""
         model = MDRNN(**(self.arch() | {"policy_hidden": policy_hidden}))
-        model.lstm, model.head, model.value_head = self.lstm, self.head, self.value_head
+        model.lstm, model.head, model.value_head, model.ensemble_head = \
+            self.lstm, self.head, self.value_head, self.ensemble_head
         return model
+
+    def with_ensemble(self, members: int) -> MDRNN:
+        """A copy of this model with a fresh ensemble of ``members`` heads (an existing one is
+        replaced); every other weight, value and policy heads included, is shared with this one."""
+        model = MDRNN(**(self.arch() | {"ensemble": members}))
+        model.lstm, model.head, model.value_head, model.policy_head = \
+            self.lstm, self.head, self.value_head, self.policy_head
+        return model
+
+    def members(self, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The ensemble's predictions from LSTM states h (..., hidden) after a step: each member's
+        reward of the step (..., M) and next latent (..., M, N_z). Raises ValueError without one."""
+        if self.ensemble_head is None:
+            raise ValueError("this MDRNN has no ensemble (train one with worldplan train-ensemble)")
+        out = self.ensemble_head(h).unflatten(-1, (self.ensemble, 1 + self.n_z))
+        return out[..., 0], out[..., 1:]
 
     def value(self, z: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
         """V(z, h): z (..., N_z), h (..., hidden) -> (...,) the discounted return expected from

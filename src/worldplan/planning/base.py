@@ -43,6 +43,10 @@ def check_model(cfg: PlannerConfig, model: ForwardModel) -> None:
     if cfg.value_weight > 0 and not getattr(model, "has_value", False):
         raise ConfigError(f"planner.value_weight is {cfg.value_weight} but the world model has no value head; "
                          "train one with `worldplan train-value`, or set planner.value_weight = 0")
+    for key in ("pessimism", "latent_pessimism"):
+        if getattr(cfg, key) > 0 and not (getattr(model, "has_ensemble", False) and hasattr(model, "imagine")):
+            raise ConfigError(f"planner.{key} is {getattr(cfg, key)} but the world model has no ensemble; train one "
+                              f"with `worldplan train-ensemble`, or set planner.{key} = 0")
     if cfg.prior_plans == 0:
         return
     if cfg.name not in SEEDED:
@@ -111,6 +115,8 @@ class PlanEvaluator:
         self.latent_steps = 0  # trajectories x model steps computed, for the speed figures
         self.scored: list[np.ndarray] = []  # genomes scored since the last clear(), for plots
         self.reuse = cfg.reuse_prefixes and hasattr(model, "imagine")
+        # the ensemble's disagreement comes from whole imagined plans: a pessimistic planner always imagines them
+        self.pessimistic = cfg.pessimism > 0 or cfg.latent_pessimism > 0
         self._clear_memory(None)
 
     def clear(self) -> None:
@@ -138,11 +144,14 @@ class PlanEvaluator:
         """(B, H, G) genomes from one state -> fitness (B,): the predicted rewards (discounted
         with ``fitness = "discounted"``), plus with ``value_weight`` w > 0 the value of the state
         where the plan ends, w gamma^T V(s_T), every step weighed by the chance that the model
-        predicts no terminal before it."""
+        predicts no terminal before it; with ``pessimism`` (and ``latent_pessimism``) lambda > 0,
+        each step's reward less lambda times the ensemble's disagreement there."""
         self.scored.append(genomes)
         actions = torch.from_numpy(self.actions(genomes))
         batch, length = actions.shape[:2]
-        if self.reuse:
+        if self.reuse or self.pessimistic:
+            if not self.reuse:
+                self._clear_memory(None)  # each batch imagined whole, as without prefix reuse
             fitness, log_alive, final = self._imagine(genomes, actions, state)
         else:
             s, rewards, terminals = state.repeat(batch), [], []
@@ -198,7 +207,11 @@ class PlanEvaluator:
         starts, before_return, before_log_alive = self._states_at(first, entry, row, batch)
         imagined = self.model.imagine(actions[order], root, first, starts)
         self.latent_steps += int((length - first).sum())
-        returns, log_alive = self._accumulate(imagined.reward, imagined.terminal_logit, first, before_return,
+        rewards = imagined.reward
+        if self.pessimistic:  # each step pays for what the ensemble does not agree on
+            rewards = rewards - self.cfg.pessimism * imagined.disagreement \
+                - self.cfg.latent_pessimism * imagined.latent_disagreement
+        returns, log_alive = self._accumulate(rewards, imagined.terminal_logit, first, before_return,
                                               before_log_alive)
         self._known = genomes[order] if self._known is None else np.concatenate([self._known, genomes[order]])
         self._entry_ends.append(len(self._known))

@@ -62,6 +62,8 @@ class Imagined:
     reward: torch.Tensor  # (T, N) predicted reward of step t
     terminal_logit: torch.Tensor  # (T, N)
     first: np.ndarray  # (N,) int, ascending
+    disagreement: torch.Tensor  # (T, N) the ensemble members' spread on step t's reward (0 without an ensemble)
+    latent_disagreement: torch.Tensor  # (T, N) their spread on the next latent (RMS over its dimensions)
 
     def final(self) -> LatentState:
         """The N states after the last step."""
@@ -116,12 +118,14 @@ def _imagine_steps(x: torch.Tensor, c: torch.Tensor, heads: torch.Tensor, active
                    shared_gates: Optional[torch.Tensor], c_root: torch.Tensor, action_weight_t: torch.Tensor,
                    gumbel: Optional[torch.Tensor], noise: Optional[torch.Tensor], sigma_weight_t: torch.Tensor,
                    sigma_bias: torch.Tensor, temperature: float, log_sigma_min: float, log_sigma_max: float,
-                   n_z: int, k: int) -> None:
+                   n_z: int, k: int, members: int) -> None:
     """Model steps ``begin`` .. len(active) - 1, in place. At step t the first ``active[t]`` rows
     advance: x[t] = [z, a, h] (T + 1, N, N_z + 3 + hidden) and c[t] (T + 1, N, hidden) give the
     gates (torch's i, f, g, o reordered to i, f, o, g), then c[t + 1], h (into x[t + 1]), the head
     rows [logits (K), reward, terminal, means (K N_z)], the next z into x[t + 1] and (reward,
-    terminal logit) into heads[t] (T, N, 2). At step 0 with ``shared_gates`` (1, 4 hidden), the
+    terminal logit) into heads[t] (T, N, 2; with ``members`` M > 0 ensemble members, whose rows [reward,
+    latent (N_z)] x M follow in the same product, (T, N, 4): their spread on the reward and on the
+    latent (RMS over dimensions) after those two). At step 0 with ``shared_gates`` (1, 4 hidden), the
     product of the one start state, only the action columns are multiplied. With ``gumbel``
     (T, N, K) and ``noise`` (T, N, N_z) the component and z are sampled at ``temperature``
     (Gumbel-max: the same law as sampling softmax(logits / temperature)); else the likeliest
@@ -147,13 +151,17 @@ def _imagine_steps(x: torch.Tensor, c: torch.Tensor, heads: torch.Tensor, active
         if gumbel is not None:
             logits = logits / temperature + gumbel[t, :n]
         index = logits.argmax(1).view(-1, 1, 1).expand(-1, 1, n_z)
-        z = torch.gather(out[:, k + 2:].view(-1, k, n_z), 1, index).squeeze(1)
+        z = torch.gather(out[:, k + 2: k + 2 + k * n_z].reshape(-1, k, n_z), 1, index).squeeze(1)
         if noise is not None:
             log_sigmas = torch.addmm(sigma_bias, h, sigma_weight_t).view(-1, k, n_z)
             log_sigma = torch.gather(log_sigmas, 1, index).squeeze(1).clamp(log_sigma_min, log_sigma_max)
             z = z + noise[t, :n] * log_sigma.exp() * temperature ** 0.5
         x[t + 1, :n, :n_z] = z
-        heads[t, :n] = out[:, k: k + 2]
+        heads[t, :n, :2] = out[:, k: k + 2]
+        if members > 0:
+            guesses = out[:, k + 2 + k * n_z:].reshape(-1, members, 1 + n_z)
+            heads[t, :n, 2] = guesses[:, :, 0].var(1, unbiased=False).sqrt()
+            heads[t, :n, 3] = guesses[:, :, 1:].var(1, unbiased=False).mean(1).sqrt()
 
 
 with warnings.catch_warnings():  # TorchScript is deprecated in favour of torch.compile, which needs a
@@ -176,6 +184,10 @@ class MDRNNHeads:
     def value(self, state: LatentState) -> torch.Tensor:
         """V(z, h) of B states -> (B,), float32: the discounted return the model expects from each."""
         return self.mdrnn.value(state.z, state.h)
+
+    @property
+    def has_ensemble(self) -> bool:
+        return self.mdrnn.ensemble_head is not None
 
     @property
     def has_policy(self) -> bool:
@@ -209,9 +221,15 @@ class SimulatedEnv(MDRNNHeads):
             self._action_weight_t = weight[:, self.n_z: self.n_z + 3].t().contiguous()  # (3, 4 hid), float32
             w, b = head.weight.detach(), head.bias.detach()
             layout = {name: torch.arange(len(w))[part] for name, part in mdrnn.head_rows().items()}
-            # the head rows planning reads, in one matmul: mixture logits (K), reward, terminal, means (K N_z)
+            # the head rows planning reads, in one matmul: mixture logits (K), reward, terminal, means (K N_z),
+            # and the ensemble's members, [reward, latent (N_z)] each
             rows = torch.cat([layout["logits"], layout["reward"], layout["terminal"], layout["mu"]])
-            self._head = _Linear(w[rows], b[rows], "int8" if self.precision == "int8" else "float32")
+            head_w, head_b = w[rows], b[rows]
+            self.members = mdrnn.ensemble
+            if self.members:
+                head_w = torch.cat([head_w, mdrnn.ensemble_head.weight.detach()])
+                head_b = torch.cat([head_b, mdrnn.ensemble_head.bias.detach()])
+            self._head = _Linear(head_w, head_b, "int8" if self.precision == "int8" else "float32")
             self._sigma_weight_t = w[layout["log_sigma"]].t().contiguous()
             self._sigma_bias = b[layout["log_sigma"]].clone()
 
@@ -231,10 +249,10 @@ class SimulatedEnv(MDRNNHeads):
 
     def _buffers(self, batch: int, length: int, actions: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """x (T + 1, B, N_z + 3 + hidden) with the actions (B, T, 3) in place, c (T + 1, B, hidden),
-        heads (T, B, 2) zeros."""
+        heads (T, B, 2) zeros ((T, B, 4) with an ensemble: its spreads on the reward and the latent too)."""
         x = torch.empty(length + 1, batch, self.n_z + 3 + self.hidden)
         x[:length, :, self.n_z: self.n_z + 3] = actions.transpose(0, 1)
-        return x, torch.empty(length + 1, batch, self.hidden), torch.zeros(length, batch, 2)
+        return x, torch.empty(length + 1, batch, self.hidden), torch.zeros(length, batch, 4 if self.members else 2)
 
     def _run(self, x, c, heads, active: list[int], begin: int, shared_gates: torch.Tensor | None,
              c_root: torch.Tensor) -> None:
@@ -247,7 +265,8 @@ class SimulatedEnv(MDRNNHeads):
             noise = torch.randn(length, batch, self.n_z, generator=self.generator)
         _imagine_steps(x, c, heads, active, begin, *self._lstm.args(), *self._head.args(), shared_gates, c_root,
                        self._action_weight_t, gumbel, noise, self._sigma_weight_t, self._sigma_bias,
-                       float(self.temperature), self.mdrnn.log_sigma_min, self.mdrnn.log_sigma_max, self.n_z, self.k)
+                       float(self.temperature), self.mdrnn.log_sigma_min, self.mdrnn.log_sigma_max, self.n_z, self.k,
+                       self.members)
 
     def step(self, actions: torch.Tensor, state: LatentState) -> tuple[LatentState, torch.Tensor, torch.Tensor]:
         """actions (B, 3), state of B rows -> next state, reward (B,), terminal logit (B,).
@@ -290,4 +309,5 @@ class SimulatedEnv(MDRNNHeads):
         if self.mdrnn.reward_head != "expected":  # steps before a row's first stay 0, as the planners expect
             computed = torch.arange(length)[:, None] >= torch.from_numpy(first)[None]
             reward = torch.where(computed, self.mdrnn.expected_reward(reward), 0.0)
-        return Imagined(z, h, c, reward, heads[..., 1], first)
+        spreads = (heads[..., 2], heads[..., 3]) if self.members else (torch.zeros_like(reward),) * 2
+        return Imagined(z, h, c, reward, heads[..., 1], first, *spreads)

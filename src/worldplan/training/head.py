@@ -21,7 +21,7 @@ from worldplan.data.lineage import training_lineage
 from worldplan.files import sha256_file
 from worldplan.models.checkpoint import load_model
 from worldplan.models.mdrnn import MDRNN
-from worldplan.models.world_model import ModelFiles
+from worldplan.models.world_model import ModelFiles, write_manifest
 from worldplan.runs import check_and_write_run_config
 from worldplan.training.data import load_split
 from worldplan.training.logging import open_writer
@@ -72,7 +72,9 @@ def frozen_states(cfg: Config, sections: tuple[str, str], data_dirs: list[Path],
 def fit_head(model: MDRNN, head: torch.nn.Module, task, world: FrozenStates, cfg: Config, train_cfg: TrainConfig,
              files: ModelFiles, out: Path, progress: bool, log: Callable[[str], None]) -> tuple[MDRNN, list]:
     """Train ``head`` of ``model`` (every other parameter frozen) on ``task``'s batches, resumably
-    in ``out``: (the best epoch's model, the history of epochs). ``files``: the frozen model's."""
+    in ``out``: (the best epoch's model, the history of epochs). ``files``: the frozen model's;
+    ``out`` becomes a model directory (``model.json``: its VAE and ``model.pt``), so ``--model out``
+    plans with it."""
     for part in model.children():
         if part is not head:
             part.requires_grad_(False)
@@ -80,4 +82,5 @@ def fit_head(model: MDRNN, head: torch.nn.Module, task, world: FrozenStates, cfg
     with open_writer(out) as writer:
         history = Trainer(model, task, train_cfg, out, cfg.to_dict(), writer=writer, progress=progress, log=log,
                           data_id=ident, meta={"vae_sha256": sha256_file(files.vae), "lineage": world.lineage}).run()
+    write_manifest(out, files.vae, out / MODEL_FILE)
     return load_model(out / MODEL_FILE, "mdrnn", n_z=world.vae.n_z), history
