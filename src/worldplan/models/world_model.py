@@ -152,7 +152,7 @@ def model_files(folder: Path | str) -> ModelFiles:
         if (folder / "vae.pt").is_file() and (folder / "mdrnn.pt").is_file():
             return ModelFiles(folder / "vae.pt", folder / "mdrnn.pt", folder)
         raise CheckpointError(f"{folder}: holds no {MANIFEST} and not both vae.pt and mdrnn.pt")
-    files = {p: (folder / manifest["parts"][p]["file"]) for p in PARTS}
+    files = {p: Path(os.path.normpath(folder / manifest["parts"][p]["file"])) for p in PARTS}
     for part, path in files.items():
         if not path.is_file():
             hint = " (a retired or candidate model: `python benchmarks/restore_weights.py NAME` brings its weights " \

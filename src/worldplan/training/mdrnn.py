@@ -18,6 +18,7 @@ from worldplan.files import sha256_file, write_json_atomic
 from worldplan.models.checkpoint import load_model
 from worldplan.models.mdrnn import MDRNN, MDRNNOutput, mdrnn_loss, open_loop_targets, tile_constants
 from worldplan.models.vae import ConvVAE, to_input
+from worldplan.models.world_model import write_manifest
 from worldplan.runs import check_and_write_run_config
 from worldplan.training.data import (
     EncodedEpisode,
@@ -268,11 +269,11 @@ def train_mdrnn(cfg: Config, data_dirs: list[Path], vae_path: Path, out: Path, s
         if start.reward_head != m.reward_head:
             raise ConfigError(f"{init} has a reward head of kind {start.reward_head!r}, not mdrnn.reward_head = "
                               f"{m.reward_head!r}: fine-tune it with its own kind")
-        for head, fits in (("value", "train-value"), ("policy", "train-prior")):
+        for head, fits in (("value", "train-value"), ("policy", "train-prior"), ("ensemble", "train-ensemble")):
             if getattr(start, f"{head}_head") is not None:
                 log(f"{init}: its {head} head is left behind (fitted to the old dynamics; {fits} fits a new one)")
         model.load_state_dict({k: v for k, v in start.state_dict().items()
-                               if not k.startswith(("value_head.", "policy_head."))})
+                               if not k.startswith(("value_head.", "policy_head.", "ensemble_head."))})
     task = MdrnnObjective(train, test, cfg.train_mdrnn.batch_size, m, cfg.train_mdrnn.batches_per_epoch)
     ident = data_id(dataset) + [str(Path(vae_path).resolve())]
     with open_writer(out) as writer:
@@ -286,4 +287,5 @@ def train_mdrnn(cfg: Config, data_dirs: list[Path], vae_path: Path, out: Path, s
     longest = max(test_eps, key=len)
     imagination_figure(vae, best, longest, out / "imagined.png", m.temperature)
     write_json_atomic(out / "eval.json", result)
+    write_manifest(out, Path(vae_path), out / MODEL_FILE)  # the run is a model directory: --model out
     return result
