@@ -165,3 +165,13 @@ def test_a_model_directory_drives_as_its_pair_of_files_with_its_own_planner(tiny
     assert (a["score"], a["config"]) == (b["score"], b["config"])
     assert main([*common, "--model", str(folder), "--vae", str(vae), "--out", str(tmp_path / "c")]) == 2
     assert "give --model DIR, or --vae and --mdrnn, not both" in capsys.readouterr().err
+
+
+def test_ship_and_iterate_take_their_model_as_a_directory_or_a_pair_not_both(tiny_checkpoints, tmp_path, capsys):
+    vae, mdrnn = tiny_checkpoints
+    both = ["--model", str(vae.parent), "--vae", str(vae)]
+    assert main(["ship", *both, "--evidence", str(tmp_path / "x.json"), "--retire", str(tmp_path / "r")]) == 2
+    assert "give the candidate as --model DIR, or as --vae and --mdrnn, not both" in capsys.readouterr().err
+    assert main(["iterate", "--preset", "tiny", "--vae", str(vae), "--out", str(tmp_path / "it")]) == 2
+    assert "give the model to refine as --model DIR, or as both --vae and --mdrnn" in capsys.readouterr().err
+    assert not (tmp_path / "it").exists() and not (tmp_path / "r").exists()

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from worldplan import pretrained
-from worldplan.config import PLANNERS, Config, PlannerConfig
+from worldplan.config import PLANNERS, Config, ConfigError, PlannerConfig
 
 
 @dataclass(frozen=True)
@@ -120,3 +120,19 @@ class CommandLine:
     main: Callable[[list[str]], int]
     check: Callable[[list[str]], None]
     names: tuple[str, ...]
+
+
+def model_pair(args: argparse.Namespace, what: str) -> tuple[Path, Path]:
+    """(VAE, MDRNN) paths of a command that takes one model as --model DIR or as --vae and --mdrnn
+    (``ship``'s candidate, ``iterate``'s model to refine); ConfigError where neither or both are given."""
+    from worldplan.models.world_model import model_files
+
+    pair = (args.vae, args.mdrnn)
+    if args.model is not None:
+        if any(p is not None for p in pair):
+            raise ConfigError(f"give {what} as --model DIR, or as --vae and --mdrnn, not both")
+        files = model_files(args.model)
+        return files.vae, files.mdrnn
+    if any(p is None for p in pair):
+        raise ConfigError(f"give {what} as --model DIR, or as both --vae and --mdrnn")
+    return pair

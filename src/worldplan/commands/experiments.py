@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from worldplan.commands.common import EXECUTOR_FLAGS, Command, executor_arguments, model_arguments, positive
+from worldplan.commands.common import EXECUTOR_FLAGS, Command, executor_arguments, model_arguments, model_pair, positive
 from worldplan.config import PLANNERS, Config, ConfigError, describe, preset_names
 
 
@@ -45,11 +45,11 @@ def _tune(args: argparse.Namespace, cfg: Config) -> int:
 def _iterate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--iterations", type=int, help="sets iterate.iterations")
     p.add_argument("--out", type=Path, metavar="DIR", help="default: runs/iterate-<preset>; resumed if it exists")
-    p.add_argument("--vae", type=Path, metavar="PATH", help="refine this trained model instead of starting from "
-                   "random data (with --mdrnn and --data): the planner's own driving, a round kept only if it "
-                   "drives better")
-    p.add_argument("--mdrnn", type=Path, metavar="PATH", help="the MDRNN to refine (its value head is fitted again "
-                   "each round)")
+    p.add_argument("--model", type=Path, metavar="DIR", help="refine this trained model instead of starting from "
+                   "random data (with --data): the planner's own driving, a round kept only if it drives better; its "
+                   "value head is fitted again each round")
+    p.add_argument("--vae", type=Path, metavar="PATH", help="with --mdrnn: the model to refine as a pair of files")
+    p.add_argument("--mdrnn", type=Path, metavar="PATH", help="with --vae: the MDRNN to refine")
     p.add_argument("--data", type=Path, nargs="+", metavar="DIR", help="the episodes the model was trained on")
     p.add_argument("--baseline", type=Path, metavar="RECORD", help="with --vae/--mdrnn: round 0's check tracks from "
                    "this benchmark record of the given model (run directory or compact record of the same planner "
@@ -60,6 +60,8 @@ def _iterate_arguments(p: argparse.ArgumentParser) -> None:
 def _iterate(args: argparse.Namespace, cfg: Config) -> int:
     from worldplan.iterate import iterate
 
+    if args.model is not None or args.vae is not None or args.mdrnn is not None:
+        args.vae, args.mdrnn = model_pair(args, "the model to refine")
     given = bool(args.vae or args.mdrnn or args.data)
     out = args.out or Path("runs") / ("refine" if given else f"iterate-{args.preset or 'default'}")
     rounds = iterate(cfg, out, args.vae, args.mdrnn, args.data or (), progress=not args.no_progress,
