@@ -129,14 +129,15 @@ def real_returns(env: CarRacingEnv, seed: int, start: str | int, played: np.ndar
 
 
 @torch.no_grad()
-def imagined_returns(model, state, plans: np.ndarray, repeat: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def imagined_returns(model, state, plans: np.ndarray, repeat: int) -> tuple[np.ndarray, ...]:
     """The rewards ``model`` (a SimulatedEnv) predicts along each of ``plans`` (P, H, 3) from one
-    ``state``, each action held ``repeat`` steps, summed -> (P,), and the ensemble's disagreement on
-    the reward and on the latent summed along each plan (P,) each (zeros without an ensemble)."""
+    ``state``, each action held ``repeat`` steps, summed -> (P,), and along each plan (P,) each: the
+    ensemble's disagreement on the reward and on the latent (zeros without an ensemble), and the
+    members' mean reward (the model's own without an ensemble)."""
     actions = torch.from_numpy(np.repeat(np.asarray(plans, dtype=np.float32), repeat, axis=1))
     imagined = model.imagine(actions, state)
     return tuple(x.sum(0).double().numpy() for x in (imagined.reward, imagined.disagreement,
-                                                      imagined.latent_disagreement))
+                                                      imagined.latent_disagreement, imagined.member_reward))
 
 
 def sampled_frames(steps: int, every: int, hold: int) -> list[int]:
@@ -160,13 +161,13 @@ def measure_track(cfg: PlannerConfig, setting: str, index: int, seed: int, steps
         if t in wanted and agent.planner.last_plans is not None:
             car = view.car()
             plans = np.asarray(agent.planner.last_plans, dtype=np.float32)
-            imagined, spread, latent_spread = imagined_returns(agent.model, agent.planned_from, plans,
-                                                               cfg.action_repeat)
+            imagined, spread, latent_spread, members = imagined_returns(agent.model, agent.planned_from, plans,
+                                                                        cfg.action_repeat)
             kept.append({"frame": t, "played": np.array(played, dtype=np.float32).reshape(-1, 3),
                          "position": np.array(car.position), "speed": car.speed,
                          "grass": bool(car.wheels_on_grass.all()), "plans": plans,
                          "fitness": np.asarray(agent.planner.last_fitness, dtype=float), "imagined": imagined,
-                         "disagreement": spread, "latent_disagreement": latent_spread})
+                         "disagreement": spread, "latent_disagreement": latent_spread, "members": members})
         played.append(np.asarray(action, dtype=np.float32))
 
     episode = run_episode(env, agent, seed, max_steps=frames[-1] + 1, on_step=keep)
@@ -176,7 +177,7 @@ def measure_track(cfg: PlannerConfig, setting: str, index: int, seed: int, steps
         decisions.append({"frame": d["frame"], "speed": round(d["speed"], 3), "grass": d["grass"],
                           "imagined": _rounded(d["imagined"]), "fitness": _rounded(d["fitness"]),
                           "real": _rounded(real), "real_frames": lengths.tolist()}
-                         | ({"disagreement": _rounded(d["disagreement"]),
+                         | ({"disagreement": _rounded(d["disagreement"]), "members_imagined": _rounded(d["members"]),
                              "latent_disagreement": [round(float(v), 5) for v in d["latent_disagreement"]]}
                             if agent.model.members else {}))
     return {"setting": setting, "trial": index, "seed": seed, "frames_driven": episode.steps,
@@ -258,7 +259,13 @@ def ensemble_agreement(rows: list[dict]) -> dict:
         value = rank_correlation(a, b)
         return round(value, 4) if np.isfinite(value) else None
 
+    decisions = [d for row in rows for d in row["decisions"] if "members_imagined" in d]
+    chosen = [d["members_imagined"][0] - d["real"][0] for d in decisions]
+    ranks = [rank_correlation(np.array(d["members_imagined"]), np.array(d["real"])) for d in decisions]
+    ranks = [r for r in ranks if np.isfinite(r)]
     return {"ensemble": {"plans": len(plans),
+                         "members_optimism": round(float(np.mean(chosen)), 3) if chosen else None,
+                         "members_rank_correlation": round(float(np.mean(ranks)), 4) if ranks else None,
                          "reward_disagreement_vs_optimism": corr(spread, error),
                          "reward_disagreement_vs_error_size": corr(spread, np.abs(error)),
                          "latent_disagreement_vs_optimism": corr(latent, error),
@@ -281,13 +288,16 @@ def table(summary: dict) -> list[str]:
                      f"{cell(s['fitness_spearman'], 3)} | {cell(s['gain'])} |")
     ensembles = {name: s["ensemble"] for name, s in summary.items() if "ensemble" in s}
     if ensembles:
-        lines += ["", "| setting | plans | reward disagreement ~ optimism | ~ error size | latent disagreement ~ "
-                      "optimism | ~ error size |", "| --- | ---: | ---: | ---: | ---: | ---: |"]
+        lines += ["", "| setting | plans | members' optimism (chosen) | members' rank correlation | reward "
+                      "disagreement ~ optimism | ~ error size | latent disagreement ~ optimism | ~ error size |",
+                  "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+
         def shown(value: float | None) -> str:
             return "-" if value is None else f"{value:+.3f}"
 
-        keys = ("reward_disagreement_vs_optimism", "reward_disagreement_vs_error_size",
-                "latent_disagreement_vs_optimism", "latent_disagreement_vs_error_size")
+        keys = ("members_optimism", "members_rank_correlation", "reward_disagreement_vs_optimism",
+                "reward_disagreement_vs_error_size", "latent_disagreement_vs_optimism",
+                "latent_disagreement_vs_error_size")
         lines += [f"| {name} | {e['plans']} | " + " | ".join(shown(e[k]) for k in keys) + " |"
                   for name, e in ensembles.items()]
     return lines

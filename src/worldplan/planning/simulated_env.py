@@ -64,6 +64,7 @@ class Imagined:
     first: np.ndarray  # (N,) int, ascending
     disagreement: torch.Tensor  # (T, N) the ensemble members' spread on step t's reward (0 without an ensemble)
     latent_disagreement: torch.Tensor  # (T, N) their spread on the next latent (RMS over its dimensions)
+    member_reward: torch.Tensor  # (T, N) the members' mean reward of step t (the model's own without an ensemble)
 
     def final(self) -> LatentState:
         """The N states after the last step."""
@@ -124,8 +125,9 @@ def _imagine_steps(x: torch.Tensor, c: torch.Tensor, heads: torch.Tensor, active
     gates (torch's i, f, g, o reordered to i, f, o, g), then c[t + 1], h (into x[t + 1]), the head
     rows [logits (K), reward, terminal, means (K N_z)], the next z into x[t + 1] and (reward,
     terminal logit) into heads[t] (T, N, 2; with ``members`` M > 0 ensemble members, whose rows [reward,
-    latent (N_z)] x M follow in the same product, (T, N, 4): their spread on the reward and on the
-    latent (RMS over dimensions) after those two). At step 0 with ``shared_gates`` (1, 4 hidden), the
+    latent (N_z)] x M follow in the same product, (T, N, 5): their spread on the reward and on the
+    latent (RMS over dimensions), and their mean reward, after those two). At step 0 with
+    ``shared_gates`` (1, 4 hidden), the
     product of the one start state, only the action columns are multiplied. With ``gumbel``
     (T, N, K) and ``noise`` (T, N, N_z) the component and z are sampled at ``temperature``
     (Gumbel-max: the same law as sampling softmax(logits / temperature)); else the likeliest
@@ -162,6 +164,7 @@ def _imagine_steps(x: torch.Tensor, c: torch.Tensor, heads: torch.Tensor, active
             guesses = out[:, k + 2 + k * n_z:].reshape(-1, members, 1 + n_z)
             heads[t, :n, 2] = guesses[:, :, 0].var(1, unbiased=False).sqrt()
             heads[t, :n, 3] = guesses[:, :, 1:].var(1, unbiased=False).mean(1).sqrt()
+            heads[t, :n, 4] = guesses[:, :, 0].mean(1)
 
 
 with warnings.catch_warnings():  # TorchScript is deprecated in favour of torch.compile, which needs a
@@ -249,10 +252,11 @@ class SimulatedEnv(MDRNNHeads):
 
     def _buffers(self, batch: int, length: int, actions: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """x (T + 1, B, N_z + 3 + hidden) with the actions (B, T, 3) in place, c (T + 1, B, hidden),
-        heads (T, B, 2) zeros ((T, B, 4) with an ensemble: its spreads on the reward and the latent too)."""
+        heads (T, B, 2) zeros ((T, B, 5) with an ensemble: its spreads on the reward and the latent, and its
+        mean reward, too)."""
         x = torch.empty(length + 1, batch, self.n_z + 3 + self.hidden)
         x[:length, :, self.n_z: self.n_z + 3] = actions.transpose(0, 1)
-        return x, torch.empty(length + 1, batch, self.hidden), torch.zeros(length, batch, 4 if self.members else 2)
+        return x, torch.empty(length + 1, batch, self.hidden), torch.zeros(length, batch, 5 if self.members else 2)
 
     def _run(self, x, c, heads, active: list[int], begin: int, shared_gates: torch.Tensor | None,
              c_root: torch.Tensor) -> None:
@@ -309,5 +313,8 @@ class SimulatedEnv(MDRNNHeads):
         if self.mdrnn.reward_head != "expected":  # steps before a row's first stay 0, as the planners expect
             computed = torch.arange(length)[:, None] >= torch.from_numpy(first)[None]
             reward = torch.where(computed, self.mdrnn.expected_reward(reward), 0.0)
-        spreads = (heads[..., 2], heads[..., 3]) if self.members else (torch.zeros_like(reward),) * 2
+        if self.members:
+            spreads = (heads[..., 2], heads[..., 3], heads[..., 4])  # rows not computed stay 0, as buffered
+        else:
+            spreads = (torch.zeros_like(reward), torch.zeros_like(reward), reward)
         return Imagined(z, h, c, reward, heads[..., 1], first, *spreads)
