@@ -238,8 +238,26 @@ def summarise(rows: list[dict]) -> dict:
                            else None,
                            "median": round(float(np.median(values)), 3) if len(values) else None,
                            "n": len(values)}
+        result["optimism_by_speed"] = optimism_by_speed(mine)
         result |= ensemble_agreement(mine)
         out[setting] = result
+    return out
+
+
+SPEED_BINS = ((0.0, 30.0), (30.0, 50.0), (50.0, float("inf")))  # the car's speed at the decision (measuring only)
+
+
+def optimism_by_speed(rows: list[dict]) -> dict:
+    """The chosen plan's mean optimism and the decisions it is over, by the car's speed at the
+    decision (read from the simulator for the record) and on the grass."""
+    out = {}
+    decisions = [d for row in rows for d in row["decisions"]]
+    for low, high in SPEED_BINS:
+        mine = [d["imagined"][0] - d["real"][0] for d in decisions if low <= d["speed"] < high and not d["grass"]]
+        out[f"road, speed {low:.0f}-{high:.0f}" if np.isfinite(high) else f"road, speed {low:.0f}+"] = \
+            {"decisions": len(mine), "optimism": round(float(np.mean(mine)), 3) if mine else None}
+    grass = [d["imagined"][0] - d["real"][0] for d in decisions if d["grass"]]
+    out["grass"] = {"decisions": len(grass), "optimism": round(float(np.mean(grass)), 3) if grass else None}
     return out
 
 
@@ -286,6 +304,10 @@ def table(summary: dict) -> list[str]:
         lines.append(f"| {name} | {s['tracks']} | {s['decisions']} | {cell(s['optimism'])} | "
                      f"{s['optimism']['median']:.1f} | {cell(s['population_optimism'])} | {cell(s['spearman'], 3)} | "
                      f"{cell(s['fitness_spearman'], 3)} | {cell(s['gain'])} |")
+    lines += ["", "optimism of the chosen plan by the car's state at the decision: " + "; ".join(
+        f"{name}: " + ", ".join(f"{where} {v['optimism']:+.1f} ({v['decisions']})" for where, v in
+                                s["optimism_by_speed"].items() if v["optimism"] is not None)
+        for name, s in summary.items())]
     ensembles = {name: s["ensemble"] for name, s in summary.items() if "ensemble" in s}
     if ensembles:
         lines += ["", "| setting | plans | members' optimism (chosen) | members' rank correlation | reward "
