@@ -29,6 +29,7 @@ TIMEOUT = 300
 SMALL_CALLS = {
     "selection_proxy.py": "test_selection_proxy_ranks_the_committed_runs",
     "planning_speed.py": "test_planning_speed_quick_times_the_shipped_planner_at_every_precision",
+    "ensemble_speed.py": "test_ensemble_speed_times_the_shipped_planner_with_and_without_an_ensemble",
     "int8_ranking.py": "test_int8_ranking_scores_the_plans_of_a_short_drive_at_each_precision",
     "drive_stats.py": "test_drive_stats_drives_a_few_steps_with_each_driver",
     "expert_score.py": "test_expert_score_scores_one_short_track",
@@ -191,6 +192,13 @@ def test_restore_weights_brings_a_kept_model_back_from_git_history(tmp_path):
 
 def rows_by_path(record: dict) -> dict[tuple[str, str], dict]:
     return {(r["path"], r["precision"]): r for r in record["rows"]}
+
+
+def test_ensemble_speed_times_the_shipped_planner_with_and_without_an_ensemble(tmp_path):
+    run_script("ensemble_speed.py", "--members", "3", "--decisions", "5", "--out", tmp_path / "speed.json")
+    rows = json.loads((tmp_path / "speed.json").read_text())["rows"]
+    assert set(rows) == {"shipped", "ensemble of 3, pessimism 1"}
+    assert rows["shipped"]["x_shipped"] == 1.0 and all(r["decisions"] == 5 and r["median_ms"] > 0 for r in rows.values())
 
 
 def test_planning_speed_quick_times_the_shipped_planner_at_every_precision(tmp_path):
