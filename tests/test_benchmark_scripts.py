@@ -198,7 +198,8 @@ def test_ensemble_speed_times_the_shipped_planner_with_and_without_an_ensemble(t
     run_script("ensemble_speed.py", "--members", "3", "--decisions", "5", "--out", tmp_path / "speed.json")
     rows = json.loads((tmp_path / "speed.json").read_text())["rows"]
     assert set(rows) == {"shipped", "ensemble of 3, pessimism 1"}
-    assert rows["shipped"]["x_shipped"] == 1.0 and all(r["decisions"] == 5 and r["median_ms"] > 0 for r in rows.values())
+    assert rows["shipped"]["x_shipped"] == 1.0
+    assert all(r["decisions"] == 5 and r["median_ms"] > 0 for r in rows.values())
 
 
 def test_planning_speed_quick_times_the_shipped_planner_at_every_precision(tmp_path):

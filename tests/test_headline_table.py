@@ -73,8 +73,10 @@ def test_headline_builds_its_rows_from_the_committed_records(tmp_path, capsys):
     assert table in out + "\n" and "World Models (learned controller, real rewards)" in table
     assert f"road8-round1 (shipped): {SHIPPED_ROW} | 772 +- 153 | 100 |" in table
     assert "World Models (learned controller, real rewards) [Ha and Schmidhuber" in table  # with its source
-    random_only = [row for row in rows.values() if row["label"].startswith("from random data only")]  # issue 36's
-    assert len(random_only) == 3 and all(row["tracks"] == 100 for row in random_only)
+    random_only = {key: row for key, row in rows.items() if row["label"].startswith("from random data only")}
+    validation = [row for key, row in random_only.items() if not key.startswith("test/")]  # issue 36's three
+    assert len(validation) == 3 and all(row["tracks"] == 100 for row in random_only.values())
+    assert [key for key in random_only if key.startswith("test/")] == [f"test/{RANDOM_ONLY_ROW}"]  # issue 50's
     assert rows[RANDOM_ONLY_ROW]["label"].startswith("from random data only (497,800 real frames: 224 episodes of "
                                                      "agent, 300 episodes of brownian): ")  # from its lineage
     assert (tmp_path / "headline.png").stat().st_size > 0 and (tmp_path / "horizon.png").stat().st_size > 0

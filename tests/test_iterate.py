@@ -150,7 +150,7 @@ def test_refining_a_trained_model_fine_tunes_from_the_best_round_and_resumes(tra
     assert (out / "rounds.jsonl").read_text() == before
     assert "best: round 0" in capsys.readouterr().out
     assert main(["iterate", "--preset", "tiny", "--vae", str(trained[0]), "--out", str(tmp_path / "x")]) == 2
-    assert "--vae, --mdrnn and --data together" in capsys.readouterr().err
+    assert "give the model to refine as --model DIR, or as both --vae and --mdrnn" in capsys.readouterr().err
 
 
 @pytest.mark.slow

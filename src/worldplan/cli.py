@@ -107,7 +107,13 @@ class Terminated(KeyboardInterrupt):
 
 
 def _terminate(signum, frame) -> None:
+    _ignore_signals()  # at once: a second signal must not interrupt the clean-up this one starts
     raise Terminated()
+
+
+def _interrupt(signum, frame) -> None:
+    _ignore_signals()
+    raise KeyboardInterrupt()
 
 
 def _ignore_signals() -> None:
@@ -122,6 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)} if in_main_thread else {}
     if in_main_thread:
         signal.signal(signal.SIGTERM, _terminate)
+        signal.signal(signal.SIGINT, _interrupt)
     try:
         return _main(argv)
     finally:

@@ -251,7 +251,7 @@ def optimism_by_speed(rows: list[dict]) -> dict:
     """The chosen plan's mean optimism and the decisions it is over, by the car's speed at the
     decision (read from the simulator for the record) and on the grass."""
     out = {}
-    decisions = [d for row in rows for d in row["decisions"]]
+    decisions = [d for row in rows for d in row["decisions"] if "speed" in d]
     for low, high in SPEED_BINS:
         mine = [d["imagined"][0] - d["real"][0] for d in decisions if low <= d["speed"] < high and not d["grass"]]
         out[f"road, speed {low:.0f}-{high:.0f}" if np.isfinite(high) else f"road, speed {low:.0f}+"] = \
