@@ -110,6 +110,7 @@ def test_fooled_measures_settings_resumes_and_refuses_a_changed_one(tiny_checkpo
     assert (out / "fooled.jsonl").read_bytes() == before
 
 
+@pytest.mark.slow
 def test_with_an_ensemble_each_plan_keeps_its_disagreement_and_the_summary_relates_it_to_the_error(tiny_checkpoints,
                                                                                                   tmp_path):
     import shutil

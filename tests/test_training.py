@@ -152,6 +152,7 @@ def test_mdrnn_resume_gives_the_same_model_as_a_straight_run(world, tmp_path):
     assert [h["epoch"] for h in history] == [1, 2, 3, 4, 5, 6]
 
 
+@pytest.mark.slow
 def test_a_model_rebuilt_by_its_recipe_is_the_same_file(world, tmp_path):
     """A kept candidate's weights leave git: what brings one back is its recipe, run again. On one
     machine the same data, settings and seed give the same bytes (the checkpoint holds no time or
