@@ -27,7 +27,7 @@ def pytest_xdist_auto_num_workers(config):
 # last kept a process busy for minutes after the other had finished.
 HEAVY_FIRST = ("test_iterate.py", "test_training.py", "test_collector.py", "test_benchmark_scripts.py",
                "test_ship_model.py", "test_env.py", "test_run_records.py", "test_executors.py", "test_tune.py",
-               "test_signals.py", "test_golden.py")
+               "test_signals.py", "test_golden.py", "test_ppo.py")
 
 
 def pytest_collection_modifyitems(config, items):

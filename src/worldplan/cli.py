@@ -16,6 +16,7 @@ import threading
 from pathlib import Path
 
 from worldplan import __version__, pretrained
+from worldplan.baselines import MissingBaselines
 from worldplan.commands import COMMANDS
 from worldplan.commands.common import CommandLine, is_shipped
 from worldplan.config import Config, ConfigError, load_config, preset_names
@@ -162,7 +163,7 @@ def _main(argv: list[str] | None) -> int:
     flags = _flag_overrides(args)
     try:
         cfg = load_config(args.preset, args.config, [*args.overrides, *flags])
-        if args.uses_model and not getattr(args, "replay", None) and not getattr(args, "compare", None):
+        if args.uses_model and not any(getattr(args, flag, None) for flag in ("replay", "compare", "ppo")):
             cfg = _choose_model(args, cfg, flags)
         _check_partners(args, cfg)
         args.cli = CommandLine(main, check_command, tuple(command.name for command in COMMANDS))
@@ -171,7 +172,7 @@ def _main(argv: list[str] | None) -> int:
         print(f"worldplan {args.command}: config error: {err}", file=sys.stderr)
         return 2
     except (FileNotFoundError, EpisodeFileError, CheckpointError, TrainingError, RunDirectoryBusy,
-            TestTrackError, NotRandomOnly, NonFiniteFitness) as err:
+            TestTrackError, NotRandomOnly, NonFiniteFitness, MissingBaselines) as err:
         print(f"worldplan {args.command}: error: {err}", file=sys.stderr)
         return 2
     except OSError as err:  # --out is a file, a read-only directory, a full disk

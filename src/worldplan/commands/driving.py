@@ -17,7 +17,7 @@ from worldplan.commands.common import (
     positive,
     report_missing,
 )
-from worldplan.config import Config
+from worldplan.config import Config, ConfigError
 
 
 def _play_arguments(p: argparse.ArgumentParser) -> None:
@@ -62,6 +62,8 @@ def _benchmark_arguments(p: argparse.ArgumentParser) -> None:
     executor_arguments(p)
     p.add_argument("--replay", type=Path, metavar="FILE", help="reprint and replot a saved trials.jsonl")
     agent_arguments(p)
+    p.add_argument("--ppo", type=Path, metavar="FILE",
+                   help="drive a PPO checkpoint of worldplan train-ppo instead of a planning agent (no model flags)")
     p.add_argument("--trials", type=int, help="sets benchmark.trials")
     p.add_argument("--tracks", choices=("random", "simple"), help="sets benchmark.tracks")
     p.add_argument("--first-seed", type=int, help="sets benchmark.first_seed")
@@ -82,9 +84,18 @@ def _benchmark(args: argparse.Namespace, cfg: Config) -> int:
         print(f"wrote {plot(results, args.replay.with_name('scores.png'))}")
         return 0
     run = cfg.benchmark
-    out = args.out or Path("runs") / f"benchmark-{cfg.planner.name}-{run.tracks}"
-    print(planning_precision_line(cfg.planner))
-    results, failures = benchmark(cfg, args.model, out, run.trials, run.tracks, run.workers,
+    if args.ppo:
+        from worldplan.baselines.ppo_driver import PPOCheckpoint
+
+        if any(getattr(args, flag) is not None for flag in ("model", "vae", "mdrnn", "planner")):
+            raise ConfigError("--ppo drives a PPO checkpoint: give no --model, --vae, --mdrnn or --planner with it")
+        driver = PPOCheckpoint(args.ppo)
+        out = args.out or Path("runs") / f"benchmark-ppo-{args.ppo.stem}-{run.tracks}"
+    else:
+        driver = args.model
+        out = args.out or Path("runs") / f"benchmark-{cfg.planner.name}-{run.tracks}"
+        print(planning_precision_line(cfg.planner))
+    results, failures = benchmark(cfg, driver, out, run.trials, run.tracks, run.workers,
                                   run.first_seed, progress=not args.no_progress)
     if results:
         print(describe(results))

@@ -105,6 +105,44 @@ def _train_ensemble(args: argparse.Namespace, cfg: Config) -> int:
     return 0
 
 
+def _frames_list(text: str) -> tuple[int, ...]:
+    """An argparse type: comma-separated frame counts, e.g. 250000,500000,1e6."""
+    try:
+        values = tuple(int(float(part)) for part in text.split(",") if part.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"give frame counts separated by commas, got {text!r}") from None
+    if not values or min(values) < 1:
+        raise argparse.ArgumentTypeError(f"give positive frame counts, got {text!r}")
+    return values
+
+
+def _train_ppo_arguments(p: argparse.ArgumentParser) -> None:
+    from worldplan.baselines.ppo import DEFAULT_MILESTONES
+
+    p.add_argument("--frames", type=lambda t: int(float(t)), default=DEFAULT_MILESTONES[-1],
+                   help=f"train until this many real frames, skipped ones included (default {DEFAULT_MILESTONES[-1]:,}"
+                        "; a larger one goes on from the last run)")
+    p.add_argument("--checkpoints", type=_frames_list, default=DEFAULT_MILESTONES, metavar="F,F,...",
+                   help="keep the model at these real frames (default 250000,500000,1000000,2000000; those past "
+                        "--frames are refused)")
+    p.add_argument("--out", type=Path, metavar="DIR", default=Path("runs/ppo"),
+                   help="run directory (default runs/ppo); an existing one is resumed")
+    p.add_argument("--in-process", action="store_true", help="step the games in this process (no worker processes)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _train_ppo(args: argparse.Namespace, cfg: Config) -> int:
+    from worldplan.baselines.ppo import train_ppo
+
+    checkpoints = train_ppo(cfg, args.out, args.frames, tuple(m for m in args.checkpoints if m <= args.frames),
+                            progress=not args.no_progress, processes=not args.in_process)
+    for c in checkpoints:
+        print(f"{args.out}/{c['file']}: {c['frames']:,} real frames ({c['episodes']} episodes) after "
+              f"{c['hours']:.2f} h of training; drive it: worldplan benchmark --ppo {args.out}/{c['file']}")
+    print(f"wrote {args.out}/latest.zip, {args.out}/progress.jsonl, {args.out}/training.png")
+    return 0
+
+
 COMMANDS = [
     Command("train-vae", "train the ConvVAE on collected episodes", _train_vae_arguments, _train_vae),
     Command("train-mdrnn", "train the MDRNN on episodes encoded by a trained VAE", _train_mdrnn_arguments,
@@ -116,4 +154,6 @@ COMMANDS = [
     Command("train-ensemble", "fit an ensemble of reward and next-latent heads on the frozen model's states: where "
                               "they disagree the model does not know", _head_arguments("ensemble"), _train_ensemble,
             uses_model=True),
+    Command("train-ppo", "train the model-free baseline: PPO (stable-baselines3, the zoo's CarRacing-v3 recipe) on "
+                         "the same game, checkpointed by real frames", _train_ppo_arguments, _train_ppo),
 ]

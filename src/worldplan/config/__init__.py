@@ -36,6 +36,7 @@ from worldplan.config.schema import (
     MdrnnConfig,
     PlannerConfig,
     PlayConfig,
+    PPOConfig,
     PriorConfig,
     ProbeConfig,
     TrainConfig,
@@ -48,7 +49,8 @@ from worldplan.config.schema import (
 __all__ = [
     'BenchmarkConfig', 'BrownianConfig', 'CollectConfig', 'Config', 'ConfigError', 'EnsembleConfig', 'EnvConfig',
     'ExecutorConfig', 'ExpertConfig', 'IterateConfig', 'MdrnnConfig', 'PLANNERS', 'POLICY_NAMES',
-    'PlannerConfig', 'PlayConfig', 'PriorConfig', 'ProbeConfig', 'START_MODES', 'TrainConfig', 'TuneConfig',
+    'PPOConfig', 'PlannerConfig', 'PlayConfig', 'PriorConfig', 'ProbeConfig', 'START_MODES', 'TrainConfig',
+    'TuneConfig',
     'UNPRIVILEGED_POLICIES', 'VaeConfig', 'ValueConfig', 'apply_table', 'config_from_toml', 'describe',
     'first_difference', 'load_config', 'param', 'parse_override', 'preset_names', 'read_config_text',
     'with_overrides'

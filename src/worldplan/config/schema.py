@@ -388,6 +388,40 @@ class ProbeConfig:
 
 
 @dataclass
+class PPOConfig:
+    """``worldplan train-ppo``: PPO from stable-baselines3 with rl-baselines3-zoo's CarRacing-v3
+    hyperparameters, on the project's own game layer (zoom frames in reset, the fast renderer),
+    seeing ``frame_stack`` grayscale frames of ``env.frame_size`` and acting every ``frame_skip``
+    game frames (the action held between)."""
+
+    frame_skip: int = param(2, "game frames each action is held for (the zoo's FrameSkip)", low=1, high=8)
+    frame_stack: int = param(2, "grayscale frames the policy sees, the newest last (the zoo's frame_stack)",
+                             low=1, high=8)
+    envs: int = param(8, "games stepped in parallel (each in its own process)", low=1, high=64)
+    n_steps: int = param(512, "steps of each game per rollout", low=8)
+    batch_size: int = param(128, "samples per gradient step", low=8)
+    epochs: int = param(10, "passes over each rollout", low=1, high=100)
+    lr: float = param(1e-4, "learning rate at the start, decayed linearly to 0 at schedule_frames",
+                      low=1e-8, high=1.0)
+    schedule_frames: int = param(8_000_000, "real frames at which the learning rate reaches 0 (the zoo's 4e6 "
+                                             "steps of 2 frames); checkpoints before it lie on the same schedule",
+                                 low=1)
+    gamma: float = param(0.99, "discount per decision", low=0.0, high=1.0)
+    gae_lambda: float = param(0.95, "GAE lambda", low=0.0, high=1.0)
+    clip_range: float = param(0.2, "PPO's clip of the probability ratio", low=0.0, high=1.0)
+    ent_coef: float = param(0.0, "entropy bonus", low=0.0, high=1.0)
+    vf_coef: float = param(0.5, "value loss weight", low=0.0, high=10.0)
+    max_grad_norm: float = param(0.5, "gradient norm clip", low=0.0)
+    sde_sample_freq: int = param(4, "decisions between draws of gSDE's exploration matrix", low=-1)
+    log_std_init: float = param(-2.0, "initial log standard deviation of gSDE's noise", low=-10.0, high=2.0)
+    hidden: int = param(256, "units of the policy's and the value's hidden layer after the CNN", low=1, high=4096)
+    normalize_reward: bool = param(True, "scale rewards by a running estimate of the return's spread (VecNormalize)")
+    seed: int = param(0, "seed of the weights, the sampled actions and the games' first tracks", low=0)
+    first_track: int = param(20_000_000, "game i's first track is seed first_track + i + the decisions done so far "
+                                          "(new ones on a resume); later ones come from its generator", low=0)
+
+
+@dataclass
 class ExecutorConfig:
     """Where the parallel work of collect, benchmark, test-planner and tune runs."""
 
@@ -427,6 +461,7 @@ class Config:
     executor: ExecutorConfig = field(default_factory=ExecutorConfig)
     benchmark: BenchmarkConfig = field(default_factory=BenchmarkConfig)
     play: PlayConfig = field(default_factory=PlayConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
         return dataclasses.asdict(self)

@@ -23,11 +23,19 @@ import numpy as np
 from matplotlib.figure import Figure
 from tqdm import tqdm
 
+from worldplan.baselines.ppo_driver import PPOCheckpoint, check_fits, describe_checkpoint
 from worldplan.config import Config, ConfigError, PlannerConfig
 from worldplan.env.privileged import PROBE_LABELS, DriveLabels, PrivilegedView, all_on_grass, wrong_way
 from worldplan.evaluation.episode import SIMPLE_TRACK_SEED
 from worldplan.evaluation.records import read_trials
-from worldplan.evaluation.workers import model_payload, setup_agent_worker, take_setup_seconds, worker_agent, worker_env
+from worldplan.evaluation.workers import (
+    model_payload,
+    setup_agent_worker,
+    setup_ppo_worker,
+    take_setup_seconds,
+    worker_agent,
+    worker_env,
+)
 from worldplan.executors import Task, check_local_workers, worker_pool
 from worldplan.files import JsonLinesWriter, write_json_atomic
 from worldplan.models.world_model import ModelFiles
@@ -129,35 +137,42 @@ def drive_trial(cfg: PlannerConfig, index: int, seed: int) -> dict:
     meter = DriveMeter(worker_env())
     result = run_episode(worker_env(), agent, seed, on_step=meter).summary()
     result["seconds"]["worker_setup"] = round(take_setup_seconds(), 3)
-    return {"trial": index} | result | meter.stats() | {"precision": agent.model.precision, "cpu": cpu_summary()}
+    return {"trial": index} | result | meter.stats() | {"precision": agent.precision, "cpu": cpu_summary()}
 
 
-def benchmark(cfg: Config, model: ModelFiles, out: Path, trials: int, tracks: str, workers: int,
+def benchmark(cfg: Config, model: ModelFiles | PPOCheckpoint, out: Path, trials: int, tracks: str, workers: int,
               first_seed: int = 0, progress: bool = True) -> tuple[list[dict], list[str]]:
-    """Run the missing trials; returns (finished trials sorted by index, failure messages of the
-    trials that failed after their retries: a rerun tries them again)."""
+    """Run the missing trials of a planning agent on ``model``, or of a PPO checkpoint; returns
+    (finished trials sorted by index, failure messages of the trials that failed after their
+    retries: a rerun tries them again)."""
     out = Path(out)
     cfg = replace(cfg, benchmark=replace(cfg.benchmark, trials=trials, tracks=tracks, first_seed=first_seed,
                                          workers=workers))
     check_local_workers(cfg.executor, min(workers, trials), "benchmark.workers")  # before anything is written
+    ppo = isinstance(model, PPOCheckpoint)
     # the tracks, the agent and the game define the work; both renderers draw the same frames
-    check_and_write_run_config(out, cfg, ("env", "planner", "benchmark"),
+    check_and_write_run_config(out, cfg, ("env", "benchmark") if ppo else ("env", "planner", "benchmark"),
                                resumable=("env.renderer", "benchmark.workers"), growable=("benchmark.trials",),
                                inputs=model.paths())
-    payload = model_payload(model, cfg.planner)  # the bytes the workers get are the bytes hashed
+    if ppo:  # the bytes the workers get are the bytes hashed
+        payload, setup = model.read(), setup_ppo_worker
+        loaded = payload.load()
+        check_fits(loaded, cfg.env, payload.name)
+        driver = {"planner": "ppo"} | describe_checkpoint(loaded)
+    else:
+        payload, setup, driver = model_payload(model, cfg.planner), setup_agent_worker, {"planner": cfg.planner.name}
     hashes = payload.hashes()
     check_same_models(read_trials(out / TRIALS), hashes, out)
     done = {t["trial"] for t in read_trials(out / TRIALS)}
     todo = [(i, s) for i, s in enumerate(trial_seeds(tracks, trials, first_seed)) if i not in done]
     failures: list[str] = []
-    extra = {"tracks": tracks, "planner": cfg.planner.name, **model.shown(),
-             "git": git_revision(), "config": cfg.to_dict()} | hashes
+    extra = {"tracks": tracks, **driver, **model.shown(), "git": git_revision(), "config": cfg.to_dict()} | hashes
     if todo:
         started = time.perf_counter()
         jobs = [Task((cfg.planner, i, s), f"trial {i} (track seed {s})") for i, s in todo]
         bar = tqdm(total=len(jobs), unit="trial", disable=not progress, desc=f"benchmark -> {out}")
         with JsonLinesWriter(out / TRIALS) as log, \
-                worker_pool(cfg.executor, min(workers, len(jobs)), setup_agent_worker,
+                worker_pool(cfg.executor, min(workers, len(jobs)), setup,
                             (cfg.env, payload), log=bar.write, key="benchmark.workers") as pool:
             scores = [t["score"] for t in read_trials(out / TRIALS)]
             for outcome in pool.map(drive_trial, jobs):

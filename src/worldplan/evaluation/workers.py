@@ -6,10 +6,13 @@ worker ran it or what ran there before."""
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from worldplan.config import EnvConfig, PlannerConfig
 from worldplan.models.world_model import ModelFiles, ModelPayload
+
+if TYPE_CHECKING:
+    from worldplan.baselines.ppo_driver import PPOPayload
 
 _state: dict[str, Any] = {}
 
@@ -19,6 +22,14 @@ def setup_agent_worker(env_cfg: EnvConfig, model: ModelPayload) -> None:
     from worldplan.env import make_env
 
     _state.update(env=make_env(env_cfg), world=model.load(), simulators={}, setup_seconds=time.perf_counter() - start)
+
+
+def setup_ppo_worker(env_cfg: EnvConfig, checkpoint: PPOPayload) -> None:
+    """A worker that drives a PPO checkpoint (``benchmark --ppo``) in place of a world model."""
+    start = time.perf_counter()
+    from worldplan.env import make_env
+
+    _state.update(env=make_env(env_cfg), ppo=checkpoint.load(), setup_seconds=time.perf_counter() - start)
 
 
 def take_setup_seconds() -> float:
@@ -32,9 +43,15 @@ def worker_env() -> Any:
 
 def worker_agent(cfg: PlannerConfig) -> Any:
     """A fresh agent seeded by ``cfg.seed`` on this worker's models (the batched simulator is kept
-    per precision and temperature: it holds no state between episodes)."""
+    per precision and temperature: it holds no state between episodes), or on a PPO worker the
+    checkpoint's driver (``cfg`` unused: it acts deterministically)."""
     from worldplan.planning.agent import seeded_agent
     from worldplan.planning.simulated_env import SimulatedEnv
+
+    if "ppo" in _state:
+        from worldplan.baselines.ppo_driver import PPODriver
+
+        return PPODriver(_state["ppo"])
 
     key = (cfg.temperature, cfg.precision)
     world = _state["world"]

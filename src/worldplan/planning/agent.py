@@ -32,6 +32,11 @@ class Agent:
         self.vae, self.mdrnn = world.vae, world.mdrnn
         self.reset()
 
+    @property
+    def precision(self) -> str:
+        """The matmul precision the agent plans in (its simulator's)."""
+        return self.model.precision
+
     def reset(self, rng: np.random.Generator | None = None) -> None:
         """A new episode (``rng`` unused: the planner was seeded when the agent was made)."""
         self.planner.reset()
