@@ -157,3 +157,27 @@ def test_a_bad_manifest_is_one_line_naming_what_is_wrong(tmp_path, change, messa
     path.write_text(change((ROOT / "benchmarks/manifests/headline.toml").read_text()))
     with pytest.raises(ConfigError, match=message):
         load_manifest(path)
+
+
+def test_ppo_checkpoints_are_a_curve_whose_frames_their_records_hold(tmp_path):
+    def record(name: str, frames: int, scores: list[float]) -> None:
+        trials = [{"trial": i, "seed": i, "score": s, "ms_per_decision_p50": 1.0} for i, s in enumerate(scores)]
+        (tmp_path / f"{name}.json").write_text(json.dumps({
+            "name": name, "config": {}, "git": "abc", "ppo": f"runs/ppo/checkpoints/{name}.zip", "ppo_frames": frames,
+            "ppo_sha256": hashlib.sha256(name.encode()).hexdigest(), "trials": trials}))
+
+    record("ppo-250000", 253952, [100.0, 300.0])
+    record("ppo-1000000", 1007616, [500.0, 700.0])
+    manifest = tmp_path / "m.toml"
+    points = "".join(f'[[point]]\nlabel = "{label}"\ndata = "ppo"\nframes = {frames}\ntracks = "benchmark"\n'
+                     f'runs = ["{run}"]\n\n' for label, frames, run in (("PPO 1M", 1007616, "ppo-1000000"),
+                                                                          ("PPO 0.25M", 253952, "ppo-250000")))
+    manifest.write_text(f'[[row]]\nlabel = "PPO 1M"\nruns = ["ppo-1000000"]\n\n{points}')
+    found = headline_table.collect_points(load_manifest(manifest), tmp_path, models=tmp_path / "none")
+    assert [(p["label"], p["mean"], p["trials"]) for p in found] == [("PPO 1M", 600.0, 2), ("PPO 0.25M", 200.0, 2)]
+    assert headline_table.frames_figure(found, tmp_path / "frames.png").stat().st_size > 0
+    run = json.loads((tmp_path / "ppo-1000000.json").read_text())
+    assert headline_table.model_of(run).startswith("PPO (1,007,616 real frames")
+    manifest.write_text(manifest.read_text().replace("frames = 253952", "frames = 250000"))
+    with pytest.raises(ConfigError, match="253,952|253952"):  # the point's frames are the checkpoint's own
+        headline_table.collect_points(load_manifest(manifest), tmp_path, models=tmp_path / "none")

@@ -13,8 +13,8 @@ run holds, median, min, max, how many scored below 0 and at least 900, median ms
 test tracks' mean; with an earlier model's runs, its mean and trials in a last column) beside the
 published numbers, and writes ``headline.md``, ``headline.json``, ``headline.png`` (scores per
 row), ``horizon.png`` (the sweeps) and ``frames.png`` with ``frames.json`` (score against the real
-frames each model learned from, expert data against random data only, on the validation and on
-the selection tracks). With ``--readme``, the rows marked ``readme = true`` go into the README
+frames each model learned from, expert data against random data only and PPO's checkpoints, on
+the validation and on the selection tracks). With ``--readme``, the rows marked ``readme = true`` go into the README
 between :data:`README_BEGIN` and :data:`README_END` (:func:`write_readme`); a test fails when the
 README differs from what the records write.
 """
@@ -79,7 +79,8 @@ class Sweep:
     rows: tuple[str, ...]  # the row label of each point
 
 
-DATA = {"expert": "expert data (a driver that reads the simulator)", "random": "random data only"}
+DATA = {"expert": "expert data (a driver that reads the simulator)", "random": "random data only",
+        "ppo": "PPO (stable-baselines3), model-free"}
 TRACKS = {"benchmark": "the benchmark's random tracks", "selection": "the 20 selection tracks (8000-8019)"}
 
 
@@ -175,6 +176,8 @@ def model_of(run: dict, shipped: Path = pretrained.FOLDER, models: Path = KEPT_M
     names, each model named by its folder under ``models`` (the shipped one by the name in its
     card.json, marked shipped). Records from before the benchmark hashed its models that name the
     shipped folder drove model1, shipped until then."""
+    if run.get("ppo_sha256"):
+        return f"PPO ({run['ppo_frames']:,} real frames, sha256 {run['ppo_sha256'][:12]}...)"
     names = _model_names(Path(shipped), Path(models))
     for key in ("mdrnn_sha256", "vae_sha256"):
         if run.get(key):
@@ -461,6 +464,12 @@ def collect_points(manifest: Manifest, runs: Path, partial: bool = False, models
             if lineage is not None and totals(lineage)["random_only"] is not (point.data == "random"):
                 raise ConfigError(f"the frames curve's point {point.label!r} says {DATA[point.data]}, the lineage of "
                                   f"the model {path} drove says otherwise")
+            if point.data == "ppo" and run.get("ppo_frames") != point.frames:
+                raise ConfigError(f"the frames curve's point {point.label!r} says {point.frames:,} real frames, the "
+                                  f"PPO checkpoint {path} drove learned from {run.get('ppo_frames')!r}")
+            if (point.data == "ppo") != bool(run.get("ppo_sha256")):
+                raise ConfigError(f"the frames curve's point {point.label!r} says {DATA[point.data]}; {path} is "
+                                  f"{'a PPO run' if run.get('ppo_sha256') else 'no PPO run'}")
             scores = spread([t["score"] for t in run["trials"]])
             found.append({"label": point.label, "data": point.data, "frames": point.frames, "tracks": point.tracks,
                           "run": path, "mean": scores["mean"], "se": scores["se"], "trials": len(run["trials"])})
@@ -482,12 +491,12 @@ def frames_figure(points: list[dict], path: Path) -> Path:
     panel per kind of tracks that ``points`` (at least one) use, expert data and random data only apart."""
     panels = [kind for kind in TRACKS if any(p["tracks"] == kind for p in points)]
     fig = Figure(figsize=(5.2 * len(panels), 3.8))
-    style = {"expert": ("tab:blue", "o"), "random": ("tab:orange", "s")}
+    style = {"expert": ("tab:blue", "o"), "random": ("tab:orange", "s"), "ppo": ("tab:green", "^-")}
     for k, kind in enumerate(panels):
         ax = fig.add_subplot(1, len(panels), k + 1)
         for data, (colour, marker) in style.items():
-            mine = [p for p in points if p["tracks"] == kind and p["data"] == data]
-            if mine:
+            mine = sorted((p for p in points if p["tracks"] == kind and p["data"] == data), key=lambda p: p["frames"])
+            if mine:  # PPO's checkpoints of one run are a curve, joined in the order of their frames
                 ax.errorbar([p["frames"] for p in mine], [p["mean"] for p in mine], yerr=[p["se"] for p in mine],
                             fmt=marker, color=colour, capsize=3, label=DATA[data])
         bottom = min(0.0, min(p["mean"] - p["se"] for p in points) - 50)
@@ -504,7 +513,7 @@ def frames_figure(points: list[dict], path: Path) -> Path:
         ax.set_ylim(bottom, 950)
         ax.axhline(900, color="tab:green", linestyle="--", linewidth=1)
         ax.set_title(TRACKS[kind], fontsize=9)
-        ax.set_xlabel("real frames the model learned from")
+        ax.set_xlabel("real frames the model (or PPO) learned from")
         ax.set_ylabel("mean score (+- standard error; tracks in brackets)")
         ax.legend(fontsize=7, loc="lower left")
     return save_figure(fig, path, dpi=110)

@@ -25,6 +25,7 @@ TRIAL_FIELDS = ("trial", "seed", "score", "tiles_visited", "track_tiles", "steps
 PEDALS = ("road_speed", "mean_gas", "brake_pct", "reversals_per_100")  # recorded since 2026-12-17
 REQUIRED = ("trial", "seed", "score", "ms_per_decision_p50")  # what every table reads
 MODEL_HASHES = ("vae_sha256", "mdrnn_sha256")
+PPO_FIELDS = ("ppo", "ppo_frames", "ppo_decisions", "ppo_train_hours")  # a run of a PPO checkpoint (benchmark --ppo)
 TIME_PARTS = ("encode", "plan", "sync", "game", "episode")
 
 
@@ -62,7 +63,8 @@ def _run_hash(lines: list[dict], key: str, path: Path) -> str | None:
 def load_run(path: Path | str, name: str | None = None) -> dict:
     """{"name", "config", "git", "vae", "mdrnn", "vae_sha256", "mdrnn_sha256", "trials": [compact
     trial, ...]} from a run directory (its ``trials.jsonl``) or a compact record file; trials
-    sorted by index; a hash is None where the trials do not all carry it (older runs)."""
+    sorted by index; a hash is None where the trials do not all carry it (older runs). A run of a
+    PPO checkpoint also holds :data:`PPO_FIELDS` and ``ppo_sha256``."""
     path = Path(path)
     if path.is_file():
         try:
@@ -79,9 +81,12 @@ def load_run(path: Path | str, name: str | None = None) -> dict:
         raise RecordError(f"{path}: no finished trials")
     trials = sorted(({k: t[k] for k in TRIAL_FIELDS if k in t} for t in lines), key=lambda t: t["trial"])
     first = lines[0]
+    ppo = {key: first[key] for key in PPO_FIELDS if key in first}
+    if ppo:
+        ppo["ppo_sha256"] = _run_hash(lines, "ppo_sha256", path)
     return {"name": name or path.name, "config": first.get("config", {}), "git": first.get("git"),
             "vae": first.get("vae"), "mdrnn": first.get("mdrnn"),
-            **{key: _run_hash(lines, key, path) for key in MODEL_HASHES}, "trials": trials}
+            **{key: _run_hash(lines, key, path) for key in MODEL_HASHES}, **ppo, "trials": trials}
 
 
 def save_record(run: dict, path: Path) -> Path:
