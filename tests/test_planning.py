@@ -558,3 +558,27 @@ def test_a_pessimistic_planner_counts_the_disagreement_against_each_step(mdrnn):
         assert np.allclose(fitness, plain - penalty, atol=1e-4)
     with pytest.raises(ConfigError, match="planner.pessimism is 1.0 but the world model has no ensemble"):
         PlanEvaluator(replace(cfg, pessimism=1.0), SimulatedEnv(mdrnn, 0.0, "float32"), np.random.default_rng(0))
+
+
+def test_a_planner_may_pay_each_step_the_members_mean_reward(mdrnn):
+    """reward_source = "members": a plan's fitness is the sum of the ensemble members' mean reward
+    along it (pessimism counted against it as before), with and without prefix reuse; a model
+    without an ensemble is refused in one line."""
+    from worldplan.config import ConfigError
+    from worldplan.planning.base import PlanEvaluator
+
+    model = SimulatedEnv(_with_ensemble(mdrnn), 0.0, "float32")
+    cfg = PlannerConfig(horizon=5, action_repeat=2, precision="float32", reward_source="members")
+    genomes = ops.random_genomes(np.random.default_rng(1), 6, 5, 2)
+    root = LatentState(torch.randn(1, 32), torch.randn(1, 64) * 0.3, torch.randn(1, 64) * 0.3)
+    imagined = model.imagine(torch.from_numpy(PlanEvaluator(cfg, model, np.random.default_rng(0)).actions(genomes)),
+                             root)
+    assert not torch.allclose(imagined.member_reward, imagined.reward)  # the two sources differ
+    for reuse in (True, False):
+        for lam in (0.0, 1.5):
+            fitness = PlanEvaluator(replace(cfg, reuse_prefixes=reuse, pessimism=lam), model,
+                                    np.random.default_rng(0))(genomes, root)
+            expected = (imagined.member_reward - lam * imagined.disagreement).sum(0).double().numpy()
+            assert np.allclose(fitness, expected, atol=1e-4)
+    with pytest.raises(ConfigError, match="reward_source is 'members' but the world model has no ensemble"):
+        PlanEvaluator(cfg, SimulatedEnv(mdrnn, 0.0, "float32"), np.random.default_rng(0))

@@ -259,6 +259,10 @@ class PlannerConfig:
     latent_pessimism: float = param(0.0, "weight of the ensemble's disagreement on the next latent (the RMS over "
                                          "its dimensions of the members' spread), counted against each imagined "
                                          "step's reward like planner.pessimism", low=0.0, high=1000.0)
+    reward_source: str = param("model", "what an imagined step pays: the MDRNN's own reward head ('model'), or the "
+                                        "mean of its ensemble's members ('members', fitted on the frozen model's "
+                                        "states along real driving; needs an MDRNN with an ensemble)",
+                               choices=("model", "members"))
     mutation: str = param("uniform_subset", "which genes a mutation resamples",
                           choices=("uniform_1", "uniform_all", "uniform_subset"))
     genetic_operator: str = param("both", "how children are made", choices=("crossover", "mutation", "both"))

@@ -43,10 +43,14 @@ def check_model(cfg: PlannerConfig, model: ForwardModel) -> None:
     if cfg.value_weight > 0 and not getattr(model, "has_value", False):
         raise ConfigError(f"planner.value_weight is {cfg.value_weight} but the world model has no value head; "
                          "train one with `worldplan train-value`, or set planner.value_weight = 0")
+    ensemble = getattr(model, "has_ensemble", False) and hasattr(model, "imagine")
     for key in ("pessimism", "latent_pessimism"):
-        if getattr(cfg, key) > 0 and not (getattr(model, "has_ensemble", False) and hasattr(model, "imagine")):
+        if getattr(cfg, key) > 0 and not ensemble:
             raise ConfigError(f"planner.{key} is {getattr(cfg, key)} but the world model has no ensemble; train one "
                               f"with `worldplan train-ensemble`, or set planner.{key} = 0")
+    if cfg.reward_source == "members" and not ensemble:
+        raise ConfigError("planner.reward_source is 'members' but the world model has no ensemble; train one with "
+                          "`worldplan train-ensemble`, or set planner.reward_source = 'model'")
     if cfg.prior_plans == 0:
         return
     if cfg.name not in SEEDED:
@@ -115,8 +119,10 @@ class PlanEvaluator:
         self.latent_steps = 0  # trajectories x model steps computed, for the speed figures
         self.scored: list[np.ndarray] = []  # genomes scored since the last clear(), for plots
         self.reuse = cfg.reuse_prefixes and hasattr(model, "imagine")
-        # the ensemble's disagreement comes from whole imagined plans: a pessimistic planner always imagines them
+        # the ensemble's rewards and disagreement come from whole imagined plans: a planner that reads them
+        # always imagines them
         self.pessimistic = cfg.pessimism > 0 or cfg.latent_pessimism > 0
+        self.by_members = cfg.reward_source == "members"
         self._clear_memory(None)
 
     def clear(self) -> None:
@@ -145,11 +151,13 @@ class PlanEvaluator:
         with ``fitness = "discounted"``), plus with ``value_weight`` w > 0 the value of the state
         where the plan ends, w gamma^T V(s_T), every step weighed by the chance that the model
         predicts no terminal before it; with ``pessimism`` (and ``latent_pessimism``) lambda > 0,
-        each step's reward less lambda times the ensemble's disagreement there."""
+        each step's reward less lambda times the ensemble's disagreement there; with
+        ``reward_source = "members"`` each step pays the ensemble members' mean reward instead of
+        the reward head's."""
         self.scored.append(genomes)
         actions = torch.from_numpy(self.actions(genomes))
         batch, length = actions.shape[:2]
-        if self.reuse or self.pessimistic:
+        if self.reuse or self.pessimistic or self.by_members:
             if not self.reuse:
                 self._clear_memory(None)  # each batch imagined whole, as without prefix reuse
             fitness, log_alive, final = self._imagine(genomes, actions, state)
@@ -207,7 +215,7 @@ class PlanEvaluator:
         starts, before_return, before_log_alive = self._states_at(first, entry, row, batch)
         imagined = self.model.imagine(actions[order], root, first, starts)
         self.latent_steps += int((length - first).sum())
-        rewards = imagined.reward
+        rewards = imagined.member_reward if self.by_members else imagined.reward
         if self.pessimistic:  # each step pays for what the ensemble does not agree on
             rewards = rewards - self.cfg.pessimism * imagined.disagreement \
                 - self.cfg.latent_pessimism * imagined.latent_disagreement
