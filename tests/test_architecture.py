@@ -139,3 +139,70 @@ def test_only_the_command_line_imports_the_commands():
         rel = path.relative_to(PACKAGE).as_posix()
         if rel != "cli.py" and not rel.startswith("commands/"):
             assert not any(m.startswith("worldplan.commands") for m in imported_modules(path)), rel
+
+
+# What each part of the package may import (its folder's docstring says the same): the layers run
+# from the model up to the commands, and nothing imports back up. A new folder or module must be
+# placed here.
+MAY_IMPORT = {
+    "files": set(), "tracks": set(), "executors": {"config"}, "runs": {"config", "files"},
+    "config": {"planning"},  # planning.budget: the planner's cost, checked where a config is loaded
+    "models": {"files"}, "env": {"config"}, "planning": {"config", "models"},
+    "policies": {"config", "env", "models", "planning"},
+    "data": {"config", "env", "executors", "files", "models", "policies", "runs", "tracks"},
+    "training": {"config", "data", "files", "models", "planning", "runs", "tracks"},
+    "baselines": {"config", "env", "files", "models", "runs", "tracks", "training"},
+    "pretrained": set(), "presets": set(),
+    "evaluation": {"baselines", "config", "data", "env", "executors", "files", "models", "planning", "policies",
+                   "pretrained", "runs", "tracks", "training"},
+    "tuning": {"config", "evaluation", "executors", "files", "models", "runs", "tracks", "training"},
+    "iterate": {"config", "data", "evaluation", "files", "models", "planning", "runs", "tracks", "training"},
+    "shipping": {"config", "evaluation", "files", "models", "pretrained", "tracks"},
+    "recipe": {"config", "files", "tracks"},
+}
+
+
+def part_of(rel: str) -> str:
+    """The package part a module belongs to: its top folder, or the module itself at the top."""
+    return rel.split("/")[0] if "/" in rel else rel.removesuffix(".py")
+
+
+def crossings(package: Path) -> list[str]:
+    """Every import under ``package`` of a part that MAY_IMPORT does not allow its importer."""
+    found = []
+    for path in package.rglob("*.py"):
+        rel = path.relative_to(package).as_posix()
+        part = part_of(rel)
+        if part in ("cli", "__main__", "__init__", "commands"):
+            continue  # the command line and its commands may import anything (but the CLI: above)
+        if part not in MAY_IMPORT:
+            found.append(f"{rel} is a new part of the package: say in MAY_IMPORT what it may import")
+            continue
+        for name in imported_modules(path):
+            target = name.split(".")[1] if name.startswith("worldplan.") else None
+            if target and target not in (part, "__version__") and target not in MAY_IMPORT[part]:
+                found.append(f"{rel} imports {name}")
+    return sorted(set(found))
+
+
+def test_each_part_imports_only_the_layers_below_it():
+    offenders = crossings(PACKAGE)
+    assert not offenders, "imports across the layers: " + "; ".join(offenders)
+
+
+def test_the_layer_check_sees_a_crossing_and_a_new_part(tmp_path):
+    (tmp_path / "models").mkdir()
+    (tmp_path / "models" / "vae.py").write_text("from worldplan.files import write_atomic\n"
+                                                "def f():\n    from worldplan.evaluation import benchmark\n")
+    (tmp_path / "gadgets.py").write_text("import worldplan.config\n")
+    assert crossings(tmp_path) == ["gadgets.py is a new part of the package: say in MAY_IMPORT what it may import",
+                                   "models/vae.py imports worldplan.evaluation",
+                                   "models/vae.py imports worldplan.evaluation.benchmark"]
+
+
+def test_every_folder_says_what_it_may_import():
+    for init in PACKAGE.glob("*/__init__.py"):
+        if init.parent.name in ("pretrained", "commands"):
+            continue
+        doc = ast.get_docstring(ast.parse(init.read_text())) or ""
+        assert "May import" in doc, f"{init.parent.name}/__init__.py does not say what it may import"

@@ -1,8 +1,10 @@
 """Model-free baselines trained and scored in the project's own harness, on the same game layer,
 tracks and records as the planning agent: PPO from stable-baselines3 (the optional extra
-``[baselines]``). May import ``config``, ``env``, ``tracks``, ``files``, ``runs`` and
-``training.figures``; nothing in the world model, planning or data packages imports it, and
-stable-baselines3 is imported only when a baseline is trained or driven."""
+``[baselines]``). stable-baselines3 is imported only when a baseline is trained or driven.
+
+May import: ``config``, ``env``, ``files``, ``models`` (its checkpoint error), ``runs``, ``tracks``,
+``training`` (figures). Only ``evaluation``, the commands and the CLI import it.
+"""
 
 
 class MissingBaselines(ImportError):

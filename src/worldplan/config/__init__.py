@@ -5,6 +5,8 @@ Resolution order (later wins): dataclass defaults < ``--preset NAME`` < ``--conf
 range or a set of choices; anything that does not fit raises :class:`ConfigError` whose message
 names the key. Nothing in the library reads a config file by itself: commands resolve a
 :class:`Config` once and hand the parts to the components they build.
+
+May import: ``planning.budget`` (the planner's cost, checked where a config is loaded).
 """
 
 from worldplan.config.loader import (

@@ -1,4 +1,7 @@
-"""The CarRacing-v3 layer. Privileged state lives in ``worldplan.env.privileged``."""
+"""The CarRacing-v3 layer. Privileged state lives in ``worldplan.env.privileged``.
+
+May import: ``config``.
+"""
 
 from worldplan.env.car_racing import ACTION_HIGH, ACTION_LOW, NO_OP, CarRacingEnv, make_env
 

@@ -1,4 +1,5 @@
 """Planning in the learned model: simulated environment, RHEA / RMHC, baselines.
 
-Nothing here may read the real game's privileged state (``tests/test_architecture.py``).
+May import: ``config``, ``models``. Nothing here may read the real game's privileged state
+(``tests/test_architecture.py``).
 """

@@ -1,4 +1,7 @@
-"""Collection policies behind one interface, :class:`~worldplan.policies.base.Policy`."""
+"""Collection policies behind one interface, :class:`~worldplan.policies.base.Policy`.
+
+May import: ``config``, ``env``, ``models``, ``planning`` (the planning agent as a policy).
+"""
 
 from __future__ import annotations
 

@@ -1,1 +1,5 @@
-"""Tuning planner parameters: our own NTBEA, an Optuna adapter, the thesis's search space."""
+"""Tuning planner parameters: our own NTBEA, an Optuna adapter, the thesis's search space.
+
+May import: ``config``, ``evaluation``, ``executors``, ``files``, ``models``, ``runs``, ``tracks``,
+``training``.
+"""
