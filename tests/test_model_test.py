@@ -14,7 +14,7 @@ from worldplan.models.vae import ConvVAE
 
 
 def test_thirteen_scenarios_and_eight_rank_orders():
-    assert len(SCENARIOS) == 13 and len(RANK_ORDERS) == 8
+    assert len(SCENARIOS) == 14 and len(RANK_ORDERS) == 8
 
 
 def test_rank_checks_on_hand_made_numbers():
@@ -37,6 +37,9 @@ def test_cost_checks_ask_that_standing_and_the_grass_cost_where_slow_driving_pay
                                                      "forward_slow > still: kept", "forward_slow > grass: BROKEN"]
     model1 = {"still": 37.3, "grass": 35.3, "forward_slow": 58.9}  # standing still pays
     assert [c.holds for c in cost_checks(model1)] == [False, False, True, True]
+    spun = game | {"spin": 7.2}  # the game: the tiles driven at speed before the spin, then grass
+    assert [str(c) for c in cost_checks(spun)][-1] == "forward_slow > spin: kept"
+    assert not cost_checks(spun | {"spin": 40.0})[-1].holds  # a model that thinks the spin pays
 
 
 @pytest.mark.slow
@@ -44,8 +47,11 @@ def test_starts_are_fixed_and_the_real_game_keeps_the_forward_orders():
     starts = find_starts(EnvConfig())
     assert starts == find_starts(EnvConfig())
     env = make_env(EnvConfig())
-    real = {k: play_actions(env, starts["straight"], scripted(k, 100))[0] for k in ("still", "slow", "fast", "grass")}
+    real = {k: play_actions(env, starts["straight"], scripted(k, 150))[0]
+            for k in ("still", "slow", "fast", "grass", "spin")}
     assert real["fast"] > real["slow"] > real["still"] and real["slow"] > real["grass"] - 10
+    named = {"forward_slow" if k == "slow" else k: v for k, v in real.items()}
+    assert all(c.holds for c in cost_checks(named))  # the game keeps every cost, the spin's too
 
 
 @pytest.mark.slow
@@ -57,6 +63,26 @@ def test_test_model_command_writes_results_and_gates_by_exit_code(tmp_path):
                  "--steps", "30", "--out", str(tmp_path / "mt")])
     result = json.loads((tmp_path / "mt/model_test.json").read_text())
     assert set(result["scenarios"]) == set(SCENARIOS) and result["of"] == 8
-    assert len(result["costs"]) == 4 and isinstance(result["costs_kept"], bool)
+    assert len(result["costs"]) == 5 and isinstance(result["costs_kept"], bool)
     assert code == (0 if result["passed"] else 1)
     assert (tmp_path / "mt/model_test.png").is_file() and (tmp_path / "mt/scenario_perfect_u.png").is_file()
+
+
+def test_with_an_ensemble_the_members_mean_reward_is_imagined_beside_the_heads():
+    import numpy as np
+
+    from worldplan.evaluation.model_test import imagine_rewards
+    from worldplan.planning.simulated_env import SimulatedEnv
+
+    torch.manual_seed(0)
+    vae, plain = ConvVAE(32), MDRNN(32, 16, 3)
+    ensembled = plain.with_ensemble(3)
+    with torch.no_grad():  # members that differ from the head, as trained ones do
+        ensembled.ensemble_head.weight.normal_(0, 0.5)
+    first = np.random.default_rng(0).integers(0, 256, (64, 64, 3), dtype=np.uint8)
+    actions = scripted("spin", 20)
+    head, members, frames = imagine_rewards(vae, ensembled, first, actions, 5)
+    assert imagine_rewards(vae, plain, first, actions, 5)[1] is None and frames.shape == (4, 64, 64, 3)
+    model = SimulatedEnv(ensembled, 0.0, "float32")
+    imagined = model.imagine(torch.from_numpy(actions)[None], model.initial_state(vae.encode_frame(first)))
+    assert members == pytest.approx(float(imagined.member_reward.sum()), abs=1e-5) and members != pytest.approx(head)

@@ -112,13 +112,17 @@ def _test_model(args: argparse.Namespace, cfg: Config) -> int:
     out = args.out or (Path("runs/model_test-pretrained") if is_shipped(args)
                        else args.model.mdrnn.parent / "model_test")
     result = run_model_tests(cfg, vae, mdrnn, out, args.steps)
-    print(f"  {'scenario':<18}{'real':>9}{'predicted':>11}")
+    members = "members_kept" in result
+    print(f"  {'scenario':<18}{'real':>9}{'predicted':>11}" + (f"{'members':>10}" if members else ""))
     for name, r in result["scenarios"].items():
-        print(f"  {name:<18}{r['real']:>9.1f}{r['predicted']:>11.2f}")
+        print(f"  {name:<18}{r['real']:>9.1f}{r['predicted']:>11.2f}" + (f"{r['members']:>10.2f}" if members else ""))
     for line in result["rank_orders"]:
         print(f"  {line}")
     print(f"kept {result['kept']} of {result['of']} rank orders; wrote {out}/model_test.json, {out}/model_test.png")
     print(f"costs ({'all kept' if result['costs_kept'] else 'not all kept'}): {'; '.join(result['costs'])}")
+    if members:
+        print(f"the ensemble members' mean reward keeps {result['members_kept']} of {result['of']} rank orders; costs: "
+              f"{'; '.join(result['members_costs'])}")
     if not result["real_rank_orders_hold"]:
         print("warning: the real rewards themselves break a rank order; the scenarios need attention", file=sys.stderr)
     return 0 if result["passed"] else 1
@@ -168,7 +172,8 @@ COMMANDS = [
             _eval_model_arguments, _eval_model, uses_model=True),
     Command("dream", "drive inside the learned model only and write a video", _dream_arguments, _dream,
             uses_model=True),
-    Command("test-model", "the 13 scripted scenarios in the real game and in the model; rank-order checks",
+    Command("test-model", "the 13 scripted scenarios and a spin at speed, in the real game and in the model; "
+                          "rank-order checks",
             _test_model_arguments, _test_model, uses_model=True),
     Command("horizon", "the model's error over the planning horizon, open-loop from real held-out driving",
             _horizon_arguments, _horizon, uses_model=True),

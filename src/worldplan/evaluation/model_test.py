@@ -1,9 +1,11 @@
-"""``worldplan test-model``: the 13 scripted scenarios of thesis 5.1 in the real game and in the model.
+"""``worldplan test-model``: the 13 scripted scenarios of thesis 5.1, and a spin at speed, in the real
+game and in the model.
 
 Each scenario plays a fixed action sequence from a fixed start, once in the real game and once in
 the model (encode the first real frame, then step the MDRNN with the same actions, most likely
 next z, no real frames). A good model keeps the real rank order of the total rewards: fast >
-medium > slow > still, road > grass, and perfect > failed for each kind of turn.
+medium > slow > still, road > grass, and perfect > failed for each kind of turn. The costs ask
+where the planner goes when it goes wrong: standing, the grass and a spin at speed.
 """
 
 from __future__ import annotations
@@ -27,7 +29,8 @@ from worldplan.training.figures import image_rows, save_figure
 TURNS = ("left", "right", "u", "s")
 # name -> (start kind, actions: a script name or "expert")
 SCENARIOS = {"forward_slow": ("straight", "slow"), "forward_medium": ("straight", "medium"),
-             "forward_fast": ("straight", "fast"), "grass": ("straight", "grass"), "still": ("straight", "still")}
+             "forward_fast": ("straight", "fast"), "grass": ("straight", "grass"), "still": ("straight", "still"),
+             "spin": ("straight", "spin")}
 SCENARIOS |= {f"perfect_{t}": (t, "expert") for t in TURNS} | {f"failed_{t}": (t, "failed") for t in TURNS}
 RANK_ORDERS = [("forward_fast", "forward_medium"), ("forward_medium", "forward_slow"), ("forward_slow", "still"),
                ("forward_medium", "grass")] + [(f"perfect_{t}", f"failed_{t}") for t in TURNS]
@@ -51,21 +54,28 @@ def rank_checks(totals: dict[str, float]) -> list[Check]:
 
 def cost_checks(totals: dict[str, float]) -> list[Check]:
     """Where the planner lives when it goes wrong: standing still and driving on the grass earn at
-    most 0 and less than driving slowly on the road (the game: -15, -4 and +37 over 150 steps)."""
-    return [Check("0", "still", totals["still"] <= 0, ">="), Check("0", "grass", totals["grass"] <= 0, ">="),
-            Check("forward_slow", "still", totals["forward_slow"] > totals["still"]),
-            Check("forward_slow", "grass", totals["forward_slow"] > totals["grass"])]
+    most 0 and less than driving slowly on the road, and so does a spin at speed (the game over 150
+    steps: -15, -4 and +37, and +7 for the spin: the tiles it drove at speed before it turned
+    round). A table without the spin (older records) is checked without it."""
+    checks = [Check("0", "still", totals["still"] <= 0, ">="), Check("0", "grass", totals["grass"] <= 0, ">="),
+              Check("forward_slow", "still", totals["forward_slow"] > totals["still"]),
+              Check("forward_slow", "grass", totals["forward_slow"] > totals["grass"])]
+    if "spin" in totals:
+        checks.append(Check("forward_slow", "spin", totals["forward_slow"] > totals["spin"]))
+    return checks
 
 
 @torch.no_grad()
 def imagine_rewards(vae: ConvVAE, mdrnn: MDRNN, first: np.ndarray, actions: np.ndarray,
-                    every: int) -> tuple[float, np.ndarray]:
-    """Predicted total reward of ``actions`` (T, 3) from the real frame ``first``, and the decoded
-    imagined frames of every ``every``-th step."""
+                    every: int) -> tuple[float, float | None, np.ndarray]:
+    """Predicted total reward of ``actions`` (T, 3) from the real frame ``first`` (the reward
+    head's, and the ensemble members' mean where the MDRNN has an ensemble, else None), and the
+    decoded imagined frames of every ``every``-th step."""
     model = SimulatedEnv(mdrnn, 0.0, "float32")
     imagined = model.imagine(torch.from_numpy(actions)[None], model.initial_state(vae.encode_frame(first)))
     latents = imagined.z[every::every, 0] if len(actions) >= every else imagined.z[-1:, 0]  # else where it ended
-    return float(imagined.reward.sum()), vae.decode_frames(latents)
+    members = float(imagined.member_reward.sum()) if model.has_ensemble else None
+    return float(imagined.reward.sum()), members, vae.decode_frames(latents)
 
 
 def bar_chart(results: dict[str, dict], path: Path, kept: str) -> Path:
@@ -87,7 +97,7 @@ def bar_chart(results: dict[str, dict], path: Path, kept: str) -> Path:
 def run_model_tests(cfg: Config, vae: ConvVAE, mdrnn: MDRNN, out: Path, steps: int = 150, every: int = 15) -> dict:
     """Run all scenarios; write ``model_test.json``, ``model_test.png`` and one frame strip per
     scenario into ``out``; return the JSON dict (``passed`` is True when every rank order holds
-    in the model's predictions)."""
+    in the model's predictions; with an ensemble, the members' mean reward is checked beside it)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     every = max(1, min(every, steps))
@@ -98,12 +108,12 @@ def run_model_tests(cfg: Config, vae: ConvVAE, mdrnn: MDRNN, out: Path, steps: i
         start = starts[kind]
         actions = expert_actions(cfg, start, steps) if script == "expert" else scripted(script, steps)
         real, first, frames = play_actions(env, start, actions)
-        predicted, imagined = imagine_rewards(vae, mdrnn, first, actions[: len(frames)], every)
+        predicted, members, imagined = imagine_rewards(vae, mdrnn, first, actions[: len(frames)], every)
         image_rows([frames[every - 1::every], imagined], ["real", "imagined"], out / f"scenario_{name}.png",
                    titles=[f"t={t}" for t in range(every, len(frames) + 1, every)],
                    suptitle=f"{name}: real {real:.1f}, predicted {predicted:.1f}")
         results[name] = {"real": real, "predicted": predicted, "seed": start.seed, "start_tile": start.tile,
-                         "steps": len(frames)}
+                         "steps": len(frames)} | ({"members": members} if members is not None else {})
     env.close()
     model_checks = rank_checks({n: r["predicted"] for n, r in results.items()})
     real_checks = rank_checks({n: r["real"] for n, r in results.items()})
@@ -113,6 +123,11 @@ def run_model_tests(cfg: Config, vae: ConvVAE, mdrnn: MDRNN, out: Path, steps: i
                "kept": kept, "of": len(model_checks), "passed": kept == len(model_checks),
                "costs": [str(c) for c in costs], "costs_kept": all(c.holds for c in costs),
                "real_rank_orders_hold": all(c.holds for c in real_checks), "steps": steps}
+    if all("members" in r for r in results.values()):  # what a planner that pays the members' reward sees
+        by_members = {n: r["members"] for n, r in results.items()}
+        summary |= {"members_rank_orders": [str(c) for c in rank_checks(by_members)],
+                    "members_kept": sum(c.holds for c in rank_checks(by_members)),
+                    "members_costs": [str(c) for c in cost_checks(by_members)]}
     bar_chart(results, out / "model_test.png", f"model kept {kept} of {len(model_checks)} rank orders")
     write_json_atomic(out / "model_test.json", summary)
     return summary

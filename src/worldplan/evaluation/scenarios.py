@@ -80,9 +80,15 @@ def find_starts(env_cfg: EnvConfig) -> dict[str, Start]:
 
 
 def scripted(kind: str, steps: int) -> np.ndarray:
-    """Fixed action sequences (steps, 3): forward at three speeds, standing, driving onto grass."""
+    """Fixed action sequences (steps, 3): forward at three speeds, standing, driving onto grass, and
+    a spin at speed (full gas for 30 steps, then full right lock at full gas for 15: the car turns
+    round about twice and leaves the road; then gas 0.15)."""
     actions = np.zeros((steps, 3), np.float32)
-    if kind in ("slow", "medium", "fast", "failed"):
+    if kind == "spin":
+        actions[:45, 1] = 1.0
+        actions[30:45, 0] = 1.0
+        actions[45:, 1] = 0.15
+    elif kind in ("slow", "medium", "fast", "failed"):
         actions[:, 1] = {"slow": 0.05, "medium": 0.15, "fast": 0.5, "failed": 0.3}[kind]
     elif kind == "grass":
         actions[:, 1] = 0.15
