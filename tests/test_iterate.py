@@ -239,3 +239,17 @@ def test_the_weighted_refinement_differs_from_the_noise_free_one_only_in_its_bat
     assert first_difference(noise_free, weighted, ("env", "vae", "mdrnn", "train_mdrnn", "value", "train_value",
                                                    "planner", "collect", "iterate"),
                             ("train_mdrnn.policy_weights", "collect.seed", "iterate.iterations")) is None
+
+
+def test_error_weighting_needs_rounds_that_fine_tune(tmp_path):
+    from dataclasses import replace
+
+    from worldplan.config import ConfigError, load_config
+    from worldplan.iterate import iterate
+
+    cfg = load_config("tiny")
+    cfg = replace(cfg, train_mdrnn=replace(cfg.train_mdrnn, error_weight=0.5),
+                  iterate=replace(cfg.iterate, fine_tune=False))
+    with pytest.raises(ConfigError, match="set iterate.fine_tune = true"):
+        iterate(cfg, tmp_path / "run", progress=False)
+    assert not (tmp_path / "run").exists()

@@ -488,3 +488,47 @@ def test_an_ensemble_trains_on_the_frozen_model_and_a_pessimistic_agent_plans_wi
                  str(world / "mdrnn/model.pt"), "--steps", "3", "--no-video", "--set", "planner.pessimism=1",
                  "--out", str(tmp_path / "refused")]) == 2
     assert "has no ensemble" in capsys.readouterr().err
+
+
+def test_episodes_are_weighed_by_the_starting_models_open_loop_error():
+    """An episode the model imagines exactly gets weight 1 - alpha, one it misses by a whole reward a
+    step gets the rest; the weights' mean is 1, so an epoch stays as long."""
+    import numpy as np
+
+    from worldplan.models.mdrnn import MDRNN
+    from worldplan.training.data import EncodedEpisode, SequenceSampler
+    from worldplan.training.error_weights import error_factors, open_loop_errors
+
+    torch.manual_seed(0)
+    mdrnn = MDRNN(8, 16, 2).eval()
+    steps, horizon = 40, 10
+
+    def episode(rewards):
+        g = torch.Generator().manual_seed(1)
+        return EncodedEpisode(torch.randn(steps + 1, 8, generator=g), torch.zeros(steps + 1, 8),
+                              torch.rand(steps, 3, generator=g), torch.as_tensor(rewards, dtype=torch.float32),
+                              torch.zeros(steps), "agent")
+
+    imagined = open_loop_errors(mdrnn, episode(np.zeros(steps)), horizon)  # the imagined return of each window
+    assert imagined.shape == (4,)
+    exact = np.zeros(steps, np.float32)
+    exact[::horizon] = imagined  # each window's real return is what the model imagines for it
+    wrong = exact - 1.0  # a whole reward a step less than imagined: off by 10 a window
+    np.testing.assert_allclose(open_loop_errors(mdrnn, episode(exact), horizon), 0.0, atol=1e-4)
+    factors, errors = error_factors(mdrnn, [episode(exact), episode(wrong)], horizon, alpha=0.6)
+    np.testing.assert_allclose(errors, [0.0, 10.0], atol=1e-3)
+    np.testing.assert_allclose(factors, [0.4, 1.6], atol=1e-3)
+    sampler = SequenceSampler([episode(exact), episode(wrong)], 8)
+    sampler.scale(factors)
+    drawn = np.bincount([i for i, _ in sampler.windows(np.random.default_rng(0))], minlength=2)
+    assert drawn[1] > 2 * drawn[0]  # 5 windows an episode: about 2 against 8
+
+
+def test_error_weighting_fine_tunes_from_a_model_and_is_refused_without_one(world, tmp_path, capsys):
+    args = ["train-mdrnn", "--preset", "tiny", str(world / "data"), "--vae", str(world / "vae/model.pt"),
+            "--set", "train_mdrnn.epochs=1", "--set", "train_mdrnn.error_weight=0.5", "--no-progress"]
+    assert main(args + ["--out", str(tmp_path / "none")]) == 2
+    assert "train_mdrnn.error_weight weighs the episodes by a starting model's error" in capsys.readouterr().err
+    assert not (tmp_path / "none").exists()  # refused before anything is written
+    assert main(args + ["--init", str(world / "mdrnn/model.pt"), "--out", str(tmp_path / "weighted")]) == 0
+    assert "open-loop reward error over 30 steps (alpha 0.5)" in capsys.readouterr().out

@@ -157,6 +157,9 @@ def _fit(cfg: Config, run: Path, data: list[Path], vae: Path | None, best: dict 
         train_vae(cfg, data, run / "vae", progress=progress, log=log, init=start["vae"] if start else None,
                   random_only=only)
         vae = run / "vae/model.pt"
+    if start is None and cfg.train_mdrnn.error_weight > 0:  # round 0 from nothing: no model yet to weigh by
+        log("MDRNN: no model before this round, so its episodes are not weighted by error")
+        cfg = replace(cfg, train_mdrnn=replace(cfg.train_mdrnn, error_weight=0.0))
     metrics = train_mdrnn(cfg, data, vae, run / "mdrnn", progress=progress, log=log,
                           init=start["mdrnn"] if start else None, random_only=only)
     model = run / "mdrnn/model.pt"
@@ -171,6 +174,9 @@ def iterate(cfg: Config, out: Path, vae: Path | None = None, mdrnn: Path | None 
             progress: bool = True, log=print, baseline: Path | None = None) -> list[dict]:
     """Run the missing rounds (``iterate.iterations`` in all): from nothing, or from the given
     (``vae``, ``mdrnn``) trained on ``data``; returns one entry per round, in order."""
+    if cfg.train_mdrnn.error_weight > 0 and not cfg.iterate.fine_tune:
+        raise ConfigError("train_mdrnn.error_weight weighs a round's episodes by the error of the model it fine-tunes; "
+                          "set iterate.fine_tune = true, or train_mdrnn.error_weight = 0")
     given = vae is not None or mdrnn is not None or bool(data)
     if given and not (vae and mdrnn and data):
         raise ConfigError("refining a trained model takes --vae, --mdrnn and --data together")

@@ -102,7 +102,8 @@ def policy_weights(policies: list[str], weights: dict[str, float] | None, sectio
 class SequenceSampler:
     """Windows of ``seq_len`` steps drawn from episodes, with z re-sampled from the VAE posterior
     ``N(mu, sigma)`` for every batch, never a fixed encoding. ``weights`` (policy -> w, others 1)
-    draw w times an episode's windows from the episodes that policy drove (a fraction by chance)."""
+    draw w times an episode's windows from the episodes that policy drove (a fraction by chance);
+    :meth:`scale` multiplies each episode's weight (the model's error on it)."""
 
     def __init__(self, episodes: list[EncodedEpisode], seq_len: int, weights: dict[str, float] | None = None):
         self.seq_len = seq_len
@@ -112,6 +113,12 @@ class SequenceSampler:
             longest = max((len(e) for e in episodes), default=0)
             raise ConfigError(f"no episode is as long as train_mdrnn.seq_len={seq_len} (longest: {longest} steps)")
         self.weights = policy_weights([e.policy for e in self.episodes], weights, "train_mdrnn").tolist()
+
+    def scale(self, factors: np.ndarray) -> None:
+        """Multiply each episode's weight by ``factors`` (E,), in the order of :attr:`episodes`."""
+        if len(factors) != len(self.episodes):
+            raise ValueError(f"{len(factors)} factors for {len(self.episodes)} episodes")
+        self.weights = [float(w * f) for w, f in zip(self.weights, factors, strict=True)]
 
     def windows(self, rng: np.random.Generator) -> list[tuple[int, int]]:
         """(episode, start) pairs covering each episode about once (times its weight), at random

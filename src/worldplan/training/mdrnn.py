@@ -28,6 +28,7 @@ from worldplan.training.data import (
     load_split,
     stack_frames,
 )
+from worldplan.training.error_weights import error_factors
 from worldplan.training.figures import image_rows, loss_curves
 from worldplan.training.logging import open_writer
 from worldplan.training.loop import MODEL_FILE, Trainer, model_device, to_device
@@ -239,6 +240,9 @@ def train_mdrnn(cfg: Config, data_dirs: list[Path], vae_path: Path, out: Path, s
     if cfg.mdrnn.overshoot == 1 or cfg.mdrnn.overshoot > cfg.train_mdrnn.seq_len:
         raise ConfigError(f"mdrnn.overshoot is {cfg.mdrnn.overshoot}: 0 (off) or 2 to train_mdrnn.seq_len "
                           f"({cfg.train_mdrnn.seq_len}) open-loop steps (the first is the one-step prediction)")
+    if cfg.train_mdrnn.error_weight > 0 and init is None:
+        raise ConfigError("train_mdrnn.error_weight weighs the episodes by a starting model's error: it needs one "
+                          "to fine-tune (iterate's rounds after the first, or --init)")
     out = Path(out)
     dataset = Dataset(data_dirs, skip_bad=skip_bad)  # what it learns from is checked before anything is written
     lineage = training_lineage(dataset, [vae_path] + ([init] if init is not None else []), random_only,
@@ -274,6 +278,13 @@ def train_mdrnn(cfg: Config, data_dirs: list[Path], vae_path: Path, out: Path, s
                 log(f"{init}: its {head} head is left behind (fitted to the old dynamics; {fits} fits a new one)")
         model.load_state_dict({k: v for k, v in start.state_dict().items()
                                if not k.startswith(("value_head.", "policy_head.", "ensemble_head."))})
+    if cfg.train_mdrnn.error_weight > 0:
+        factors, errors = error_factors(start, train.episodes, cfg.train_mdrnn.error_horizon,
+                                        cfg.train_mdrnn.error_weight)
+        train.scale(factors)
+        log(f"MDRNN: episodes weighted by {init}'s open-loop reward error over {cfg.train_mdrnn.error_horizon} steps "
+            f"(alpha {cfg.train_mdrnn.error_weight:g}): error {errors.min():.2f} to {errors.max():.2f}, mean "
+            f"{errors.mean():.2f}; weights {factors.min():.2f} to {factors.max():.2f}")
     task = MdrnnObjective(train, test, cfg.train_mdrnn.batch_size, m, cfg.train_mdrnn.batches_per_epoch)
     ident = data_id(dataset) + [str(Path(vae_path).resolve())]
     with open_writer(out) as writer:
