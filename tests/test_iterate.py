@@ -253,3 +253,22 @@ def test_error_weighting_needs_rounds_that_fine_tune(tmp_path):
     with pytest.raises(ConfigError, match="set iterate.fine_tune = true"):
         iterate(cfg, tmp_path / "run", progress=False)
     assert not (tmp_path / "run").exists()
+
+
+def test_the_agent_may_collect_with_the_settings_that_fail_and_be_judged_by_its_own():
+    from dataclasses import replace
+
+    from worldplan.config import ConfigError, load_config
+    from worldplan.iterate import collecting_planner
+
+    cfg = load_config("tiny")
+    assert collecting_planner(cfg) is cfg  # nothing asked: the same planner
+    harder = collecting_planner(replace(cfg, iterate=replace(cfg.iterate, collect_planner={"gas_cap": 0.5,
+                                                                                            "generations": 4.0})))
+    assert (harder.planner.gas_cap, harder.planner.generations) == (0.5, 4) and isinstance(harder.planner.generations,
+                                                                                          int)
+    assert cfg.planner.gas_cap == 0.3  # the judged planner is left as it was
+    with pytest.raises(ConfigError, match="gas_cap"):
+        collecting_planner(replace(cfg, iterate=replace(cfg.iterate, collect_planner={"gas_cap": 2.0})))
+    with pytest.raises(ConfigError, match="iterate.collect_planner.temperature: unknown name"):
+        load_config("tiny", overrides=["iterate.collect_planner={temperature = 1.0}"])

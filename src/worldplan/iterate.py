@@ -37,12 +37,13 @@ resumes by itself: the same command goes on after any interruption.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from worldplan.config import Config, ConfigError, apply_table, first_difference
+from worldplan.config import Config, ConfigError, PlannerConfig, apply_table, first_difference, with_overrides
 from worldplan.data.collector import collect
 from worldplan.data.dataset import Dataset
 from worldplan.data.lineage import model_lineage, refuse_privileged_episodes, refuse_privileged_model, totals
@@ -63,6 +64,15 @@ from worldplan.training.value import train_value
 
 ROUNDS = "rounds.jsonl"
 LOGGED = ("score_mean", "model_tests_kept", "reward_mse", "nll_per_dim", "frames")  # per-round TensorBoard scalars
+
+
+def collecting_planner(cfg: Config) -> Config:
+    """``cfg`` with ``iterate.collect_planner``'s keys over its planner (checked as ``--set`` checks
+    them): the planner the agent collects a round's episodes with."""
+    fields = {f.name: f.type for f in dataclasses.fields(PlannerConfig)}
+    overrides = [f"planner.{key}={int(value) if fields[key] in (int, 'int') else value}"
+                 for key, value in cfg.iterate.collect_planner.items()]
+    return with_overrides(cfg, overrides) if overrides else cfg
 
 
 def collect_episodes(cfg: Config, out: Path, episodes: int, seed: int, progress: bool, **collect_fields) -> Path:
@@ -249,9 +259,10 @@ def iterate(cfg: Config, out: Path, vae: Path | None = None, mdrnn: Path | None 
             finish(entry | ({"baseline": str(baseline)} if baseline is not None else {}))
         best = {"round": 0, "vae": Path(done[0].get("vae", vae)), "mdrnn": Path(done[0]["mdrnn"])}
         best_trials = load_run(taken)["trials"] if taken.exists() else read_trials(run0 / "benchmark" / TRIALS)
+        collecting = collecting_planner(cfg)  # the agent drives its rounds' episodes with it
         for r in range(1, it.iterations):
             run = out / f"round_{r:02d}"
-            data.append(collect_episodes(cfg, out / f"data/round_{r:02d}", it.episodes_per_iteration,
+            data.append(collect_episodes(collecting, out / f"data/round_{r:02d}", it.episodes_per_iteration,
                                          cfg.collect.seed + 100_000 * r, progress, policy="agent",
                                          agent_vae=str(best["vae"]), agent_mdrnn=str(best["mdrnn"])))  # the best drives
             if r in done:

@@ -12,6 +12,9 @@ import tomli_w
 POLICY_NAMES = ("brownian", "expert", "noisy_expert", "passive", "agent")
 START_MODES = ("default", "random", "corner", "grass")
 UNPRIVILEGED_POLICIES = ("brownian", "passive")  # what learning from nothing may start from
+# the planner's numbers that iterate.collect_planner may change for collection (how hard and how far it drives)
+COLLECT_PLANNER_KEYS = ("gas_cap", "brake_cap", "horizon", "generations", "population", "value_weight",
+                        "pessimism")
 
 
 class ConfigError(ValueError):
@@ -349,6 +352,10 @@ class IterateConfig:
     initial_start: str = param("random", "where those episodes start ('mixed': collect.start_mix)",
                                choices=START_MODES + ("mixed",))
     episodes_per_iteration: int = param(20, "episodes the agent collects after each round", low=1)
+    collect_planner: dict = param({}, "planner keys the agent collects with, over the planner it is judged by (the "
+                                      "settings that fail today, so that the model sees its own spins and grass): "
+                                      "e.g. {gas_cap = 0.5, generations = 10}; empty: the same planner",
+                                  keys=COLLECT_PLANNER_KEYS, proportions=False)
     fine_tune: bool = param(True, "start each round's models from the best round's weights (else from random "
                                   "weights, on all the data)")
     benchmark_trials: int = param(4, "random tracks of the small benchmark after each round", low=1)
