@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from script_loader import load_script
+from script_loader import load_script, script_path
 
 ROOT = Path(__file__).resolve().parents[1]
 BENCHMARKS = ROOT / "benchmarks"
@@ -56,7 +56,7 @@ NO_SMALL_CALL = {
 def run_script(script: str, *args, expect_ok: bool = True) -> subprocess.CompletedProcess:
     """benchmarks/<script> with ``args`` in a fresh interpreter at the repository root; unless told
     otherwise, fails the test with the script's output when it does not exit 0."""
-    command = [sys.executable, str(BENCHMARKS / script), *map(str, args)]
+    command = [sys.executable, str(script_path(script.removesuffix(".py"))), *map(str, args)]
     done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=TIMEOUT)
     if expect_ok:
         assert done.returncode == 0, f"{script} exited {done.returncode}:\n{done.stdout[-3000:]}\n{done.stderr[-3000:]}"

@@ -1,5 +1,5 @@
 """The iterative trainer: two tiny rounds end to end, then a rerun that redoes nothing, and the same
-run carried to a new directory without its data (benchmarks/carry_run.py)."""
+run carried to a new directory without its data (benchmarks/tools/carry_run.py)."""
 
 import json
 
@@ -209,7 +209,7 @@ def test_the_refinement_configs_plan_with_the_planner_shipped_at_their_time(refi
     from worldplan.config import load_config
 
     root = Path(__file__).parents[1]
-    refine = load_config(None, root / "benchmarks" / refinement, [])
+    refine = load_config(None, root / "benchmarks" / "configs" / refinement, [])
     assert refine.planner == load_config(base_file=root / planner).planner
     assert (refine.iterate.benchmark_trials, refine.iterate.benchmark_seed) == (20, 8000)  # the selection tracks
 
@@ -219,7 +219,7 @@ def test_the_excursion_refinement_differs_from_the_run_it_refines_only_in_its_ex
 
     from worldplan.config import first_difference, load_config
 
-    root = Path(__file__).parents[1] / "benchmarks"
+    root = Path(__file__).parents[1] / "benchmarks" / "configs"
     base, excursions = (load_config(None, root / name, []) for name in ("from_nothing.toml", "excursions.toml"))
     assert excursions.collect.agent_excursions > 0 and base.collect.agent_excursions == 0
     assert first_difference(base, excursions, ("env", "vae", "mdrnn", "train_mdrnn", "value", "planner", "collect",
@@ -233,7 +233,7 @@ def test_the_weighted_refinement_differs_from_the_noise_free_one_only_in_its_bat
 
     from worldplan.config import first_difference, load_config
 
-    root = Path(__file__).parents[1] / "benchmarks"
+    root = Path(__file__).parents[1] / "benchmarks" / "configs"
     noise_free, weighted = (load_config(None, root / name, []) for name in ("noise_free.toml", "weighted.toml"))
     assert weighted.train_mdrnn.policy_weights == {"brownian": 0.35} and not noise_free.train_mdrnn.policy_weights
     assert first_difference(noise_free, weighted, ("env", "vae", "mdrnn", "train_mdrnn", "value", "train_value",

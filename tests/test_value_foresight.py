@@ -1,4 +1,4 @@
-"""benchmarks/value_foresight.py: the cases past the horizon and the AUROC that scores the value on them."""
+"""benchmarks/analyses/value_foresight.py: the cases past the horizon and the AUROC that scores the value on them."""
 
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""benchmarks/wrong_way.py: a benchmark trial replayed step by step, and its wrong-way stretches."""
+"""benchmarks/analyses/wrong_way.py: a benchmark trial replayed step by step, and its wrong-way stretches."""
 
 
 import numpy as np

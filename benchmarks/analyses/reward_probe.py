@@ -1,9 +1,9 @@
 """What the world model predicts for a few fixed plans from real states: does it tell gas from
 coasting from braking at planning horizons, and why does the planner stop for good?
 
-    python benchmarks/reward_probe.py                       # the shipped model, expert driving, track 5
-    python benchmarks/reward_probe.py --vae V --mdrnn M --after 5 60 200 --track 5
-    python benchmarks/reward_probe.py --driver rhea --stalled 30 --track 5000 --steps 30 60 120 \
+    python benchmarks/analyses/reward_probe.py                       # the shipped model, expert driving, track 5
+    python benchmarks/analyses/reward_probe.py --vae V --mdrnn M --after 5 60 200 --track 5
+    python benchmarks/analyses/reward_probe.py --driver rhea --stalled 30 --track 5000 --steps 30 60 120 \
         --strip runs/reward_probe/stall5000.png              # where the tuned RHEA stalls
 
 A driver drives the real track while the model's LSTM follows it (real frames, real actions,

@@ -1,7 +1,7 @@
 """Score of the expert driver on random tracks (issue bar: mean >= 800 over 20 tracks).
 
-    python benchmarks/expert_score.py                  # tracks of seeds 0..19, the game's start
-    python benchmarks/expert_score.py --tracks 50 --seed 1000 --policy noisy_expert
+    python benchmarks/analyses/expert_score.py                  # tracks of seeds 0..19, the game's start
+    python benchmarks/analyses/expert_score.py --tracks 50 --seed 1000 --policy noisy_expert
 
 Runs the same code path as ``worldplan collect`` (episodes are written to a temporary
 directory and thrown away), with the game's full 1000-frame limit, and prints one line per

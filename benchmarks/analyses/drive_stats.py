@@ -1,9 +1,9 @@
 """How a driver drives: speed, time on the grass, pedals and steering reversals, per track.
 
-    python benchmarks/drive_stats.py --seeds 5000 5001 5002          # the shipped tuned RHEA and the expert
-    python benchmarks/drive_stats.py --seeds 0 --steps 300 --drivers rhea
-    python benchmarks/drive_stats.py --set expert.gas=0.3            # the expert with the planners' gas cap
-    python benchmarks/drive_stats.py --drivers rhea --mdrnn M --out runs/drive_stats-M   # another MDRNN
+    python benchmarks/analyses/drive_stats.py --seeds 5000 5001 5002          # the shipped tuned RHEA and the expert
+    python benchmarks/analyses/drive_stats.py --seeds 0 --steps 300 --drivers rhea
+    python benchmarks/analyses/drive_stats.py --set expert.gas=0.3            # the expert with the planners' gas cap
+    python benchmarks/analyses/drive_stats.py --drivers rhea --mdrnn M --out runs/drive_stats-M   # another MDRNN
 
 Explains a score rather than repeating it: a low score from crawling (low speed, few tiles) looks
 different from one from leaving the road (many steps with all four wheels on the grass). The

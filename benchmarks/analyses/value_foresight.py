@@ -1,6 +1,6 @@
 """Does the value head know that the road is about to be lost, past the planner's horizon?
 
-    python benchmarks/value_foresight.py data/model2 --mdrnn benchmarks/models/model2/mdrnn.pt \
+    python benchmarks/analyses/value_foresight.py data/model2 --mdrnn benchmarks/models/model2/mdrnn.pt \
         --vae benchmarks/models/model2/vae.pt --out benchmarks/results/model2/value_foresight.json
 
 The planner imagines ``horizon x action_repeat`` frames (30 with the shipped rhea.toml) and adds

@@ -1,8 +1,8 @@
 """Put a retired or candidate model's weights back into benchmarks/models/NAME, from git history.
 
-    python benchmarks/restore_weights.py road8-round1      # benchmarks/models/road8-round1/mdrnn.pt
-    python benchmarks/restore_weights.py --all             # every model's
-    python benchmarks/restore_weights.py --list            # what each folder's weights.json names
+    python benchmarks/tools/restore_weights.py road8-round1      # benchmarks/models/road8-round1/mdrnn.pt
+    python benchmarks/tools/restore_weights.py --all             # every model's
+    python benchmarks/tools/restore_weights.py --list            # what each folder's weights.json names
 
 Only the shipped model's weights live in the tree (``src/worldplan/pretrained/``). Every other
 model keeps its card and planner files in ``benchmarks/models/NAME/`` and, instead of the weights,
@@ -25,7 +25,7 @@ from pathlib import Path
 
 from worldplan.files import sha256_file, shown_path
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 MODELS = ROOT / "benchmarks" / "models"
 WEIGHTS = "weights.json"
 

@@ -1,6 +1,6 @@
 """Why does the planner drive the wrong way round? Replay one benchmark trial and log each step.
 
-    python benchmarks/wrong_way.py --seed 8000 --vae benchmarks/models/road8/vae.pt \
+    python benchmarks/analyses/wrong_way.py --seed 8000 --vae benchmarks/models/road8/vae.pt \
         --mdrnn benchmarks/models/road8/mdrnn.pt --config src/worldplan/pretrained/rhea.toml \
         --out benchmarks/results/road8/wrong_way-8000.json --plot docs/img/wrong_way_8000.png
 

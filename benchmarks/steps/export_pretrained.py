@@ -1,6 +1,6 @@
 """Write model1's folder (benchmarks/models/model1) from a finished benchmarks/recipes/model1.toml run.
 
-    python benchmarks/model1/export_pretrained.py --work runs/pretrained --mdrnn-run mdrnn-speed \
+    python benchmarks/steps/export_pretrained.py --work runs/pretrained --mdrnn-run mdrnn-speed \
         --data data/pretrained data/pretrained-speed
 
 Stores the VAE and MDRNN in half precision, checks on the held-out episodes that the
@@ -109,7 +109,7 @@ def main() -> None:
     card = f"""# World model 1: model1
 
 Trained from nothing by `worldplan recipe benchmarks/recipes/model1.toml` with the project's own
-commands; this folder is written by `benchmarks/model1/export_pretrained.py`. Drive it with
+commands; this folder is written by `benchmarks/steps/export_pretrained.py`. Drive it with
 `--vae/--mdrnn` and `--config` the planner parameters of `rhea.toml` or `rmhc.toml` (tuned with
 the MDRNN run `{tuned_with}`).
 
@@ -125,7 +125,7 @@ tests' 100, 101. The VAE saw the first dataset, the MDRNN all of them.
 
 ConvVAE N_z {vae_arch['n_z']}; MDRNN {mdrnn_arch['hidden']} LSTM units, {mdrnn_arch['gaussians']} Gaussians,
 trained on sequences of {cfg.train_mdrnn.seq_len} steps (thesis model L: 512 units, sequences of 500, N_z 64).
-Configuration: `benchmarks/model1/pretrained.toml` (the fine-tuning stage's overrides are in
+Configuration: `benchmarks/configs/model1-pretrained.toml` (the fine-tuning stage's overrides are in
 `benchmarks/recipes/model1.toml`). Best epochs: VAE {meta['vae']['epoch']}, MDRNN
 {meta['mdrnn']['epoch']} (of the run `{args.mdrnn_run}`); trained on {meta['mdrnn'].get('device', 'cpu')}.
 Machine: {machine}, {torch.get_num_threads()} torch threads, torch {torch.__version__}.

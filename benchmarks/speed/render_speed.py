@@ -1,7 +1,7 @@
 """The game's steps per second with the stock renderer and the fast one, in one process.
 
-    python benchmarks/render_speed.py                 # 4 rounds x 2 tracks x 300 steps per renderer
-    python benchmarks/render_speed.py --rounds 8 --steps 500
+    python benchmarks/speed/render_speed.py                 # 4 rounds x 2 tracks x 300 steps per renderer
+    python benchmarks/speed/render_speed.py --rounds 8 --steps 500
 
 One process, one thread: the two renderers take turns (round by round, so drift in the machine's
 speed hits both alike) on the same tracks with the same Brownian actions, and every frame of the

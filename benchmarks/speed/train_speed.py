@@ -1,8 +1,8 @@
 """Training throughput on this CPU: VAE images/s and MDRNN frames/s, thesis and tiny sizes.
 
-    python benchmarks/train_speed.py
-    python benchmarks/train_speed.py --steps 10 --threads 2
-    python benchmarks/train_speed.py --vae-variants --rounds 3 --steps 10
+    python benchmarks/speed/train_speed.py
+    python benchmarks/speed/train_speed.py --steps 10 --threads 2
+    python benchmarks/speed/train_speed.py --vae-variants --rounds 3 --steps 10
 
 Times full optimisation steps (forward, backward, Adam) on random inputs of the real shapes,
 after warm-up steps, with the trainers' own loss functions.

@@ -1,8 +1,8 @@
 """Collection throughput with 1 and 2 worker processes, and the collector's memory against N.
 
-    python benchmarks/collect_speed.py            # 8 episodes x 400 steps per setting
-    python benchmarks/collect_speed.py --episodes 16 --steps 500
-    python benchmarks/collect_speed.py --executor ray   # the same on a local Ray cluster (2 CPUs)
+    python benchmarks/speed/collect_speed.py            # 8 episodes x 400 steps per setting
+    python benchmarks/speed/collect_speed.py --episodes 16 --steps 500
+    python benchmarks/speed/collect_speed.py --executor ray   # the same on a local Ray cluster (2 CPUs)
 
 Each setting runs ``worldplan collect`` end to end in a fresh process (worker start-up, episode
 files written and fsynced, manifest) into a temporary directory. Prints env steps per second for

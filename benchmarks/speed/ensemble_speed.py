@@ -1,8 +1,8 @@
 """What the ensemble costs a decision: the shipped planner in the shipped model, and in the same
 model with an ensemble whose disagreement it pays for, timed interleaved in one run.
 
-    python benchmarks/ensemble_speed.py --ensemble runs/ensemble/shipped/model/model.pt
-    python benchmarks/ensemble_speed.py --ensemble ... --out benchmarks/results/ensemble/speed-DATE-CPU.json
+    python benchmarks/speed/ensemble_speed.py --ensemble runs/ensemble/shipped/model/model.pt
+    python benchmarks/speed/ensemble_speed.py --ensemble ... --out benchmarks/results/ensemble/speed-DATE-CPU.json
 
 Both plan from the same real-looking state (a frame of track 9300's start encoded by the shipped
 VAE) at the precision ``auto`` picks, one thread, as a benchmark worker does; blocks of 5 decisions

@@ -1,6 +1,6 @@
 """Add a value head to model1 (after ``worldplan recipe benchmarks/recipes/model1_value.toml``).
 
-    python benchmarks/model1/ship_value.py --value runs/value/train --weight 0.1 --gamma 0.99 \
+    python benchmarks/steps/ship_value.py --value runs/value/train --weight 0.1 --gamma 0.99 \
         --evidence benchmarks/results/value/rhea-value0-seed0-vs-rhea-value0.1-seed0.json
 
 Checks that the value run's MDRNN is model1's (every LSTM and head weight equal to the file's

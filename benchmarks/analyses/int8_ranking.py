@@ -1,7 +1,7 @@
 """How faithfully each low precision ranks plans on this CPU, from real states of a real drive.
 
-    python benchmarks/int8_ranking.py                        # the shipped agent, track 9300, 20 states
-    python benchmarks/int8_ranking.py --out benchmarks/results/int8/ranking-DATE-CPU.json
+    python benchmarks/analyses/int8_ranking.py                        # the shipped agent, track 9300, 20 states
+    python benchmarks/analyses/int8_ranking.py --out benchmarks/results/int8/ranking-DATE-CPU.json
 
 The shipped agent drives one track in float32 (``--track``, outside the benchmark's, the selection
 and the tuning tracks); at every ``--every``-th decision its model state is kept with two sets of

@@ -1,7 +1,7 @@
 """Reward MSE against planning score across trained world models (thesis figure 5.19).
 
-    python benchmarks/reward_vs_score.py                      # the models of this repo's runs
-    python benchmarks/reward_vs_score.py --trials 5 --out runs/headline/reward_vs_score.png
+    python benchmarks/analyses/reward_vs_score.py                      # the models of this repo's runs
+    python benchmarks/analyses/reward_vs_score.py --trials 5 --out runs/headline/reward_vs_score.png
 
 For each model (VAE + MDRNN run directory): the reward MSE and NLL on the held-out episodes of
 model1's first dataset (one split, which none of the models trained on; sequences of
@@ -28,7 +28,7 @@ from worldplan.models.checkpoint import load_model
 from worldplan.training.figures import save_figure
 from worldplan.training.mdrnn import held_out_metrics
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 MODELS = [  # label, MDRNN checkpoint, benchmark directory (made if missing)
     ("shipped: + 32 episodes of the planner's own driving", "runs/pretrained/mdrnn-agent1/model.pt",
      "runs/headline/rhea-tuned-random"),
@@ -51,7 +51,7 @@ def main() -> None:
     parser.add_argument("--data", type=Path, default=ROOT / "data/pretrained")
     parser.add_argument("--out", type=Path, default=ROOT / "runs/headline/reward_vs_score.png")
     args = parser.parse_args()
-    cfg = load_config(config_file=ROOT / "benchmarks/model1/pretrained.toml")
+    cfg = load_config(config_file=ROOT / "benchmarks/configs/model1-pretrained.toml")
     vae = load_model(args.vae, "vae")
     rows = []
     for label, mdrnn_path, bench in MODELS:

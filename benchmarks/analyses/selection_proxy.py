@@ -1,6 +1,6 @@
 """How well a few tracks rank models and planners: 100-track runs against subsets of their own tracks.
 
-    python benchmarks/selection_proxy.py benchmarks/results/value/*-seed0.json \\
+    python benchmarks/analyses/selection_proxy.py benchmarks/results/value/*-seed0.json \\
         benchmarks/results/headline/r*-preliminary-random.json \\
         --save benchmarks/results/selection/proxy.json --plot docs/img/selection_proxy.png
 

@@ -1,8 +1,8 @@
 """Planning speed on this CPU: ms per decision of every planning path at every precision it offers, side by side.
 
-    python benchmarks/planning_speed.py                      # the table, one thread, the shipped model
-    python benchmarks/planning_speed.py --decisions 100 --out benchmarks/results/speed/planning-speed-DATE.json
-    python benchmarks/planning_speed.py --quick              # the shipped planner only, 5 decisions: seconds
+    python benchmarks/speed/planning_speed.py                      # the table, one thread, the shipped model
+    python benchmarks/speed/planning_speed.py --decisions 100 --out benchmarks/results/speed/planning-speed-DATE.json
+    python benchmarks/speed/planning_speed.py --quick              # the shipped planner only, 5 decisions: seconds
 
 The shipped MDRNN (N_z 64, 512 LSTM units, 5 Gaussians, with the value head its rhea.toml plans
 with; ``--mdrnn`` another) planning from one state. For each planner setting (``--settings``),
@@ -259,7 +259,8 @@ def record(args: argparse.Namespace, argv: list[str] | None, mdrnn: MDRNN, reaso
     """What ``--out`` keeps: the machine, the model, the settings and every row."""
     chosen = settings()
     return {"date": datetime.date.today().isoformat(),
-            "command": " ".join(["python benchmarks/planning_speed.py", *(sys.argv[1:] if argv is None else argv)]),
+            "command": " ".join(["python benchmarks/speed/planning_speed.py",
+                                 *(sys.argv[1:] if argv is None else argv)]),
             "cpu": cpu_summary(), "machine": platform.machine(), "cores": os.cpu_count(), "torch": torch.__version__,
             "threads": args.threads, "load_average": loads, "decisions": args.decisions // BLOCK * BLOCK,
             "mdrnn": shown_path(args.mdrnn), "arch": mdrnn.arch(), "auto": resolve("auto"),

@@ -1,9 +1,9 @@
 """Carry a ``worldplan iterate`` run to another session or machine without its data.
 
-    python benchmarks/carry_run.py save runs/from_nothing benchmarks/results/from_nothing \\
+    python benchmarks/tools/carry_run.py save runs/from_nothing benchmarks/results/from_nothing \\
         --models benchmarks/models/from-nothing
-    python benchmarks/carry_run.py restore benchmarks/results/from_nothing runs/from_nothing
-    worldplan iterate --config benchmarks/from_nothing.toml --out runs/from_nothing   # goes on
+    python benchmarks/tools/carry_run.py restore benchmarks/results/from_nothing runs/from_nothing
+    worldplan iterate --config benchmarks/configs/from_nothing.toml --out runs/from_nothing   # goes on
 
 A run's episodes (hundreds of MB) need not travel: ``worldplan iterate`` collects a round's episodes
 again wherever they are missing (the same tracks, starts and seeds, driven by the same kept models)
@@ -15,7 +15,7 @@ check tracks per round (``round_NN-select.json``, or ``round_NN-baseline.json``)
 evaluations (``round_NN-{vae,mdrnn,value}_eval.json``, ``round_NN-model_test.json``), and
 ``carry.json``, naming each kept round's model folder ``MODELS-roundN`` (its ``vae.pt`` and
 ``mdrnn.pt``; commit them, then record them in ``weights.json`` for
-``benchmarks/restore_weights.py`` and take them out of the tree). ``restore`` rebuilds the run
+``benchmarks/tools/restore_weights.py`` and take them out of the tree). ``restore`` rebuilds the run
 directory from them: the model files where the rounds name them (restored from git history where
 the folder keeps only ``weights.json``; sha256 checked), the check trials, ``rounds.jsonl`` with its
 paths moved to the new directory. Episodes collected again by a kept model are the same only where
