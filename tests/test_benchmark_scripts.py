@@ -40,8 +40,6 @@ SMALL_CALLS = {
     "collect_speed.py": "test_collect_speed_collects_tiny_runs",
     "value_foresight.py": "test_value_foresight_scores_the_value_on_a_fresh_labelled_dataset",
     "case_proxy.py": "test_case_proxy_drives_the_cases_of_two_committed_records",
-    "restore_weights.py": "test_restore_weights_brings_a_kept_model_back_from_git_history",
-    "carry_run.py": "test_iterate.py::test_two_rounds_end_to_end_resume_and_carry",  # carries a tiny iterate run
 }
 # script -> why it has no small call (its --help is still checked)
 NO_SMALL_CALL = {
@@ -152,39 +150,6 @@ def test_selection_proxy_ranks_the_committed_runs(tmp_path):
     assert fresh["resolved_pairs"] == committed["resolved_pairs"]
     by_size = {r["tracks"]: r for r in fresh["rows"]}
     assert by_size[5]["spearman_mean"] < by_size[50]["spearman_mean"] <= 1.0  # more tracks rank better
-
-
-def git_history() -> bool:
-    try:
-        done = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--is-shallow-repository"], capture_output=True,
-                              text=True, timeout=60)
-    except FileNotFoundError:
-        return False
-    return done.returncode == 0 and done.stdout.strip() == "false"
-
-
-def test_restore_weights_brings_a_kept_model_back_from_git_history(tmp_path):
-    done = run_script("restore_weights.py", "--list")
-    assert "road8-round1/mdrnn.pt: 6.7 MB, sha256 2aec159602c7..." in done.stdout
-    if not git_history():
-        pytest.skip("a clone without its history: nothing to restore from")
-    restore = load_script("restore_weights")
-    folder = tmp_path / "road8-round1"  # not the tree's folder: the test writes nothing there
-    folder.mkdir()
-    recorded = json.loads((BENCHMARKS / "models" / "road8-round1" / "weights.json").read_text())
-    (folder / "weights.json").write_text(json.dumps(recorded))
-    said = []
-    [path] = restore.restore(folder, log=said.append)
-    assert restore.sha256(path.read_bytes()) == recorded["files"]["mdrnn.pt"]["sha256"]
-    assert "restored from 7a8786e" in said[-1] and "sha256 checked" in said[-1]
-    restore.restore(folder, log=said.append)
-    assert said[-1].endswith("already there")
-    path.unlink()
-    recorded["files"]["mdrnn.pt"]["sha256"] = "0" * 64  # a record the commit does not match: refused, nothing written
-    (folder / "weights.json").write_text(json.dumps(recorded))
-    with pytest.raises(restore.RestoreError, match="is not the recorded mdrnn.pt"):
-        restore.restore(folder, log=said.append)
-    assert sorted(p.name for p in folder.iterdir()) == ["weights.json"]
 
 
 # ---- planning speed

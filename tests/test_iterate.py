@@ -1,11 +1,10 @@
 """The iterative trainer: two tiny rounds end to end, then a rerun that redoes nothing, and the same
-run carried to a new directory without its data (benchmarks/tools/carry_run.py)."""
+run carried to a new directory without its data (worldplan carry-run)."""
 
 import json
 
 import numpy as np
 import pytest
-from script_loader import load_script
 
 from worldplan.cli import main
 from worldplan.data.dataset import Dataset
@@ -39,7 +38,8 @@ def test_two_rounds_end_to_end_resume_and_carry(tmp_path, capsys):
     assert "round" in capsys.readouterr().out
 
     # carried without its data: the kept models and check trials travel, the episodes are collected again
-    carry = load_script("carry_run")
+    from worldplan import carry
+
     records, models, moved = tmp_path / "records", tmp_path / "models/it", tmp_path / "moved"
     manifest = carry.save(out, records, str(models), log=lambda _: None)
     kept = [r["round"] for r in rounds if r["kept"]]

@@ -139,26 +139,27 @@ def test_carry_run_restores_only_into_an_empty_directory_or_its_own_run_and_take
     import subprocess
     import sys
 
-    from script_loader import load_script
+    from worldplan import carry
+    from worldplan.cli import main
+    from worldplan.files import RunDirectoryBusy
 
-    carry = load_script("carry_run")
     records = tmp_path / "records"
     records.mkdir()
     (records / "carry.json").write_text(json.dumps({"run": "runs/old", "rounds": {}}))
     (records / "rounds.jsonl").write_text("")
     data = _episodes(tmp_path / "data", ["brownian"])  # a dataset, not a run
     before = sorted(p.name for p in data.iterdir())
-    assert carry.main(["restore", str(records), str(data)]) == 1
+    assert main(["carry-run", "restore", str(records), str(data)]) == 1
     assert sorted(p.name for p in data.iterdir() if p.name != ".worldplan.lock") == before
     holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from worldplan.files import "
                                "hold_run_directory; hold_run_directory(sys.argv[1]); print('held', flush=True); "
                                "time.sleep(60)", str(tmp_path / "busy")], stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout.readline().strip() == "held"
-        with pytest.raises(carry.RunDirectoryBusy):
+        with pytest.raises(RunDirectoryBusy):
             carry.restore_run(records, tmp_path / "busy", log=lambda _: None)
     finally:
         holder.kill()
         holder.wait()
-    assert carry.main(["restore", str(records), str(tmp_path / "new")]) == 0  # an empty (new) directory
-    assert carry.main(["restore", str(records), str(tmp_path / "new")]) == 0  # again: its own run
+    assert main(["carry-run", "restore", str(records), str(tmp_path / "new")]) == 0  # an empty (new) directory
+    assert main(["carry-run", "restore", str(records), str(tmp_path / "new")]) == 0  # again: its own run

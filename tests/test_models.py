@@ -283,7 +283,7 @@ def test_every_kept_model_records_its_weights_and_the_vae_it_learned_with(folder
     vae_folder = folder if "vae.pt" in files else folder.parent / named[1]
     partners = json.loads((ROOT / "src" / "worldplan" / "models" / "partners.json").read_text())
     assert partners[files["mdrnn.pt"]["sha256"]] == _weights(vae_folder)["vae.pt"]["sha256"]
-    if (folder / "mdrnn.pt").is_file() and (vae_folder / "vae.pt").is_file():  # restore_weights.py brought them
+    if (folder / "mdrnn.pt").is_file() and (vae_folder / "vae.pt").is_file():  # worldplan restore-model brought them
         assert hashlib.sha256((folder / "mdrnn.pt").read_bytes()).hexdigest() == files["mdrnn.pt"]["sha256"]
         vae, mdrnn = load_world_model(vae_folder / "vae.pt", folder / "mdrnn.pt")
         assert mdrnn.value_head is not None

@@ -29,7 +29,7 @@ text and gains a section on the new planner's benchmark, and ``card.json`` its n
 
 Otherwise it copies the shipped weights, card and planner files to ``--retire`` (the weights stay
 out of git there, ``.gitignore``; ``weights.json`` records their sha256, size and the commit that
-holds them, for ``benchmarks/tools/restore_weights.py``; a new folder, or one
+holds them, for ``worldplan restore-model``; a new folder, or one
 that keeps the shipped weights already, byte for byte, and no other ``rhea.toml``; the old records
 replay from there; a line
 atop the card says when it was retired), and puts the candidate's files in byte for byte as one
@@ -310,7 +310,7 @@ def committed_at(path: Path) -> tuple[str | None, str | None]:
 
 def write_weights_record(folder: Path, retire: Path) -> None:
     """``retire/weights.json``: the sha256, size and a commit holding each of the shipped weights,
-    which leave the tree when retired (``benchmarks/tools/restore_weights.py`` brings them back)."""
+    which leave the tree when retired (``worldplan restore-model`` brings them back)."""
     files = {}
     for name in ("vae.pt", "mdrnn.pt"):
         if (folder / name).is_file():

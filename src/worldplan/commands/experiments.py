@@ -124,6 +124,32 @@ def _config(args: argparse.Namespace, cfg: Config) -> int:
     return 0
 
 
+def _carry_run_arguments(p: argparse.ArgumentParser) -> None:
+    sub = p.add_subparsers(dest="carry", required=True, metavar="save|restore")
+    s = sub.add_parser("save", help="a run's records and kept models")
+    s.add_argument("run_dir", type=Path, metavar="RUN", help="the iterate run directory")
+    s.add_argument("records", type=Path, help="where its records go")
+    s.add_argument("--models", required=True, help="prefix of the kept rounds' model folders (PREFIX-roundN)")
+    r = sub.add_parser("restore", help="rebuild a run directory from what save wrote")
+    r.add_argument("records", type=Path, help="where save wrote the run's records")
+    r.add_argument("run_dir", type=Path, metavar="RUN", help="the run directory to rebuild")
+
+
+def _carry_run(args: argparse.Namespace, cfg: Config) -> int:
+    from worldplan.carry import CarryError, restore_run, save
+    from worldplan.evaluation.records import RecordError
+
+    try:
+        if args.carry == "save":
+            save(args.run_dir, args.records, args.models)
+        else:
+            restore_run(args.records, args.run_dir)
+    except (CarryError, RecordError) as err:
+        print(f"worldplan carry-run: error: {err}", file=sys.stderr)
+        return 1
+    return 0
+
+
 COMMANDS = [
     Command("tune", "tune RHEA / RMHC with NTBEA (or Optuna) on the planner test cases or on whole drives",
             _tune_arguments, _tune,
@@ -132,6 +158,8 @@ COMMANDS = [
     Command("iterate", "from random data alone (or from a trained model, --vae/--mdrnn/--data): plan with the "
                        "model, collect, retrain, repeat", _iterate_arguments,
             _iterate, {"iterations": "iterate.iterations"}),
+    Command("carry-run", "carry an iterate run to another session without its data (save), and rebuild it there "
+                         "(restore)", _carry_run_arguments, _carry_run),
     Command("recipe", "run an experiment's stages from a recipe file, resumably, with a record of each",
             _recipe_arguments, _recipe),
     Command("config", "print the resolved configuration (or every key with --docs)", _config_arguments, _config),

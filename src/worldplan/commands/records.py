@@ -142,6 +142,33 @@ def _ship(args: argparse.Namespace, cfg: Config) -> int:
     return 0
 
 
+def _restore_model_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("names", nargs="*", metavar="NAME", help="kept models: folders under --models")
+    p.add_argument("--all", action="store_true", help="every kept model")
+    p.add_argument("--list", action="store_true", help="print what each weights.json names, restore nothing")
+    p.add_argument("--models", type=Path, default=Path("benchmarks/models"), metavar="DIR",
+                   help="where the kept models are (default benchmarks/models, run in a clone's root)")
+
+
+def _restore_model(args: argparse.Namespace, cfg: Config) -> int:
+    from worldplan.kept import RestoreError, describe, kept_models, restore
+
+    names = kept_models(args.models) if args.all or args.list else args.names
+    if not names:
+        raise ConfigError(f"name a kept model ({', '.join(kept_models(args.models)) or f'none in {args.models}'}), "
+                          f"or --all")
+    try:
+        for name in names:
+            for line in describe(args.models / name) if args.list else []:
+                print(line)
+            if not args.list:
+                restore(args.models / name)
+    except RestoreError as err:
+        print(f"worldplan restore-model: error: {err}", file=sys.stderr)
+        return 1
+    return 0
+
+
 COMMANDS = [
     Command("losses", "split each track's 1000 - score into tiles missed and frames spent, beside the expert",
             _losses_arguments, _losses),
@@ -151,4 +178,6 @@ COMMANDS = [
             _ship_arguments, _ship),
     Command("headline", "the headline table (thesis table 5.6) and its plots from the runs a manifest names",
             _headline_arguments, _headline),
+    Command("restore-model", "a kept model's weights back into benchmarks/models/NAME from git history, sha256 "
+                             "checked", _restore_model_arguments, _restore_model),
 ]

@@ -155,7 +155,7 @@ def model_files(folder: Path | str) -> ModelFiles:
     files = {p: Path(os.path.normpath(folder / manifest["parts"][p]["file"])) for p in PARTS}
     for part, path in files.items():
         if not path.is_file():
-            hint = " (a retired or candidate model: `python benchmarks/tools/restore_weights.py NAME` brings its " \
+            hint = " (a retired or candidate model: `worldplan restore-model NAME` brings its " \
                    "weights back)" if "benchmarks/models" in path.resolve().as_posix() else ""
             raise CheckpointError(f"{folder / MANIFEST} names the {part} {manifest['parts'][part]['file']}, which is "
                                   f"not there{hint}")

@@ -1,8 +1,9 @@
-"""Carry a ``worldplan iterate`` run to another session or machine without its data.
+"""Carry a ``worldplan iterate`` run to another session or machine without its data
+(``worldplan carry-run``).
 
-    python benchmarks/tools/carry_run.py save runs/from_nothing benchmarks/results/from_nothing \\
+    worldplan carry-run save runs/from_nothing benchmarks/results/from_nothing \\
         --models benchmarks/models/from-nothing
-    python benchmarks/tools/carry_run.py restore benchmarks/results/from_nothing runs/from_nothing
+    worldplan carry-run restore benchmarks/results/from_nothing runs/from_nothing
     worldplan iterate --config benchmarks/configs/from_nothing.toml --out runs/from_nothing   # goes on
 
 A run's episodes (hundreds of MB) need not travel: ``worldplan iterate`` collects a round's episodes
@@ -15,7 +16,7 @@ check tracks per round (``round_NN-select.json``, or ``round_NN-baseline.json``)
 evaluations (``round_NN-{vae,mdrnn,value}_eval.json``, ``round_NN-model_test.json``), and
 ``carry.json``, naming each kept round's model folder ``MODELS-roundN`` (its ``vae.pt`` and
 ``mdrnn.pt``; commit them, then record them in ``weights.json`` for
-``benchmarks/tools/restore_weights.py`` and take them out of the tree). ``restore`` rebuilds the run
+``worldplan restore-model`` and take them out of the tree). ``restore`` rebuilds the run
 directory from them: the model files where the rounds name them (restored from git history where
 the folder keeps only ``weights.json``; sha256 checked), the check trials, ``rounds.jsonl`` with its
 paths moved to the new directory. Episodes collected again by a kept model are the same only where
@@ -24,29 +25,23 @@ the CPU plans the same way (the same precision and instruction set).
 
 from __future__ import annotations
 
-import argparse
 import json
 import re
 import shutil
-import sys
 from pathlib import Path
 
 from worldplan.data.lineage import model_lineage
 from worldplan.evaluation.records import RecordError, load_run, save_record
 from worldplan.files import (
     LOCK,
-    RunDirectoryBusy,
     hold_run_directory,
     read_json_lines,
-    release_run_directories,
     sha256_file,
     shown_path,
     write_atomic,
     write_json_atomic,
 )
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from restore_weights import RestoreError, read_weights, restore  # noqa: E402  (a script beside this one)
+from worldplan.kept import RestoreError, read_weights, restore
 
 CARRY = "carry.json"
 ROUNDS = "rounds.jsonl"
@@ -207,31 +202,3 @@ def restore_run(records: Path, run: Path, log=print) -> list[dict]:
     log(f"{shown_path(run)}: {len(rounds)} finished round(s) restored; `worldplan iterate` with its config and "
         f"--out {shown_path(run)} collects their episodes again and goes on")
     return moved
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True)
-    s = sub.add_parser("save", help="a run's records and kept models")
-    s.add_argument("run", type=Path, help="the iterate run directory")
-    s.add_argument("records", type=Path, help="where its records go")
-    s.add_argument("--models", required=True, help="prefix of the kept rounds' model folders (PREFIX-roundN)")
-    r = sub.add_parser("restore", help="rebuild a run directory from what save wrote")
-    r.add_argument("records", type=Path)
-    r.add_argument("run", type=Path, help="the run directory to rebuild")
-    args = parser.parse_args(argv)
-    try:
-        if args.command == "save":
-            save(args.run, args.records, args.models)
-        else:
-            restore_run(args.records, args.run)
-    except (CarryError, RecordError, RunDirectoryBusy) as err:
-        print(f"carry_run: {err}", file=sys.stderr)
-        return 1
-    finally:
-        release_run_directories()
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
