@@ -181,3 +181,23 @@ def test_ppo_checkpoints_are_a_curve_whose_frames_their_records_hold(tmp_path):
     manifest.write_text(manifest.read_text().replace("frames = 253952", "frames = 250000"))
     with pytest.raises(ConfigError, match="253,952|253952"):  # the point's frames are the checkpoint's own
         headline_table.collect_points(load_manifest(manifest), tmp_path, models=tmp_path / "none")
+
+
+def test_a_row_may_hold_only_test_tracks_and_a_row_holds_some_tracks(tmp_path):
+    def record(name: str, first: int, scores: list[float]) -> None:
+        trials = [{"trial": i, "seed": first + i, "score": s, "ms_per_decision_p50": 1.0} for i, s in enumerate(scores)]
+        (tmp_path / f"{name}.json").write_text(json.dumps({"name": name, "config": {}, "git": "abc", "trials": trials}))
+
+    record("only-test", 9_000_000, [500.0, 700.0])
+    manifest = tmp_path / "m.toml"
+    manifest.write_text('[[row]]\nlabel = "a planner no expert-trained model chose"\ntest = ["only-test"]\n'
+                        'readme = true\nmodel = "a model"\n')
+    loaded = load_manifest(manifest)
+    found, missing = headline_table.collect_rows(loaded, tmp_path, models=tmp_path / "none")
+    assert not missing and found["test/a planner no expert-trained model chose"]["mean"] == 600.0
+    line = headline_table.readme_table(loaded, found).splitlines()[2]
+    assert line.startswith("| a model: a planner no expert-trained model chose | 600 +- 100 (2 tracks) | 600 |")
+    assert "a model: a planner no expert-trained model chose" in headline_table.table(loaded, found)
+    manifest.write_text('[[row]]\nlabel = "nothing"\n')
+    with pytest.raises(ConfigError, match="give runs"):
+        load_manifest(manifest)

@@ -119,14 +119,18 @@ def load_manifest(path: Path = MANIFEST) -> Manifest:
     rows = []
     for i, table in enumerate(data["row"]):
         where = f"{path} row {i + 1}"
-        _check_keys(table, {"label", "runs", "value", "test", "readme", "model", "lineage"}, {"label", "runs"}, where)
-        _check_runs(table["runs"], where)
+        _check_keys(table, {"label", "runs", "value", "test", "readme", "model", "lineage"}, {"label"}, where)
+        if "runs" not in table and "test" not in table:
+            raise ConfigError(f"{where}: give runs (tracks 0-99), test (the test tracks) or both")
+        if "runs" in table:
+            _check_runs(table["runs"], where)
         if "test" in table:
             _check_runs(table["test"], where + " test")
         for key in ("value", "readme", "lineage"):
             if key in table and not isinstance(table[key], bool):
                 raise ConfigError(f"{where}: {key} must be true or false")
-        rows.append(Row(str(table["label"]), tuple(table["runs"]), table.get("value"), tuple(table.get("test", ())),
+        rows.append(Row(str(table["label"]), tuple(table.get("runs", ())), table.get("value"),
+                        tuple(table.get("test", ())),
                         table.get("readme", False), table.get("model"), table.get("lineage", False)))
     labels = [r.label for r in rows]
     twice = sorted({label for label in labels if labels.count(label) > 1})
@@ -342,17 +346,17 @@ def table(manifest: Manifest, found: dict[str, dict], previous_label: str | None
              + " |", "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---" + (" | ---" if extra else "")
              + " |"]
     for row in manifest.rows:
-        now, before = found.get(row.label), found.get("previous/" + row.label)
-        if not now and not before:
+        now, before, test = found.get(row.label), found.get("previous/" + row.label), found.get("test/" + row.label)
+        if not now and not before and not test:
             continue
         cells = ([f"{now['mean']:.0f} +- {now['std']:.0f}", now["tracks"], f"{now['median']:.0f}", f"{now['min']:.0f}",
                   f"{now['max']:.0f}", now["below_0"], now["solved"], f"{now['ms_per_decision']:.1f}"]
                  if now else ["not run"] + [""] * 7)
-        cells.append(_cell(found.get("test/" + row.label)))
+        cells.append(_cell(test))
         if previous_label:
             cells.append(f"{before['mean']:.0f} +- {before['std']:.0f} ({before['tracks']})" if before else "")
-        lines.append(f"| {(now or before)['model']}: {(now or before)['label']} | " + " | ".join(str(c) for c in cells)
-                     + " |")
+        named = now or before or test
+        lines.append(f"| {named['model']}: {named['label']} | " + " | ".join(str(c) for c in cells) + " |")
     empty = " |" * (8 + bool(previous_label))  # the cells after the published score
     lines += [f"| {t.label} [{t.source}] | {t.score} |" + empty for t in manifest.thesis]
     return "\n".join(lines)
@@ -366,11 +370,13 @@ def readme_table(manifest: Manifest, found: dict[str, dict]) -> str:
              "| --- | --- | ---: | --- | ---: |"]
     for row in manifest.rows:
         now, test = found.get(row.label), found.get("test/" + row.label)
-        if row.readme and now:
+        if row.readme and (now or test):
             median = f"{test['median']:.0f}" if test else ""
-            apart = bool(test) and test["planned_in"] != now["planned_in"]  # say so where the precisions differ
-            lines.append(f"| {now['model']}: {now['label']} | {_cell(test, apart)} | {median} | {_cell(now, apart)} | "
-                         f"{now['median']:.0f} |")
+            apart = bool(test and now) and test["planned_in"] != now["planned_in"]  # say so where they differ
+            named = now or test
+            lines.append(f"| {named['model']}: {named['label']} | {_cell(test, apart)} | {median} | "
+                         f"{_cell(now, apart)} | {now['median']:.0f} |" if now else
+                         f"| {named['model']}: {named['label']} | {_cell(test, apart)} | {median} |  |  |")
     published = [t for t in manifest.thesis if t.readme]
     if published:
         lines += ["", "| published, on its own tracks and protocol | score | source |", "| --- | --- | --- |"]
