@@ -582,3 +582,20 @@ def test_a_planner_may_pay_each_step_the_members_mean_reward(mdrnn):
             assert np.allclose(fitness, expected, atol=1e-4)
     with pytest.raises(ConfigError, match="reward_source is 'members' but the world model has no ensemble"):
         PlanEvaluator(cfg, SimulatedEnv(mdrnn, 0.0, "float32"), np.random.default_rng(0))
+
+
+def test_without_the_members_latents_their_rewards_are_the_same_and_cost_fewer_rows(mdrnn):
+    """A planner that counts no latent spread plans in a simulator that multiplies only the members'
+    reward rows: the same rewards and reward spread, no latent spread; one that counts it gets them."""
+    from worldplan.planning.agent import planning_model
+
+    model = _with_ensemble(mdrnn)
+    root = LatentState(torch.randn(1, 32), torch.randn(1, 64) * 0.3, torch.randn(1, 64) * 0.3)
+    actions = torch.rand(5, 7, 3) * 2 - 1
+    full = SimulatedEnv(model, 0.0, "float32").imagine(actions, root)
+    lean_model = planning_model(model, PlannerConfig(precision="float32", pessimism=1.0))
+    lean = lean_model.imagine(actions, root)
+    assert lean_model.member_width == 1 and planning_model(model, PlannerConfig(latent_pessimism=0.5)).member_width > 1
+    for name in ("reward", "disagreement", "member_reward", "z"):
+        assert torch.allclose(getattr(lean, name), getattr(full, name), atol=1e-6), name
+    assert (lean.latent_disagreement == 0).all() and (full.latent_disagreement > 0).all()

@@ -28,9 +28,9 @@ from worldplan.config import load_config
 from worldplan.env import make_env
 from worldplan.files import shown_path
 from worldplan.models.checkpoint import load_model
+from worldplan.planning.agent import planning_model
 from worldplan.planning.factory import make_planner
 from worldplan.planning.precision import cpu_summary, describe_choice
-from worldplan.planning.simulated_env import SimulatedEnv
 
 
 def decision_ms(planner, state, decisions: int) -> list[float]:
@@ -62,7 +62,7 @@ def main() -> None:
                 (ensembled, replace(cfg.planner, pessimism=args.pessimism))}
     models, times = {}, {name: [] for name in runs}
     for name, (mdrnn, planner_cfg) in runs.items():
-        model = SimulatedEnv(mdrnn, 0.0, planner_cfg.precision)
+        model = planning_model(mdrnn, planner_cfg)
         state = model.observe(model.initial_state(z), torch.zeros(1, 3))
         models[name] = (make_planner(planner_cfg, model, np.random.default_rng(0)), state)
         decision_ms(*models[name], 3)  # warm-up: the TorchScript kernel, the packed weights

@@ -152,7 +152,7 @@ def measure_track(cfg: PlannerConfig, setting: str, index: int, seed: int, steps
     last sampled frame, keep each sampled decision's population, then replay each of its plans."""
     from worldplan.evaluation.episode import run_episode
 
-    env, agent = worker_env(), worker_agent(replace(cfg, seed=cfg.seed + index))
+    env, agent = worker_env(), worker_agent(replace(cfg, seed=cfg.seed + index), member_latents=True)  # recorded
     view, hold = PrivilegedView(env), frames_per_decision(cfg)
     frames = sampled_frames(steps, every, hold)
     wanted, played, kept = set(frames), [], []

@@ -41,22 +41,22 @@ def worker_env() -> Any:
     return _state["env"]
 
 
-def worker_agent(cfg: PlannerConfig) -> Any:
+def worker_agent(cfg: PlannerConfig, member_latents: bool | None = None) -> Any:
     """A fresh agent seeded by ``cfg.seed`` on this worker's models (the batched simulator is kept
     per precision and temperature: it holds no state between episodes), or on a PPO worker the
     checkpoint's driver (``cfg`` unused: it acts deterministically)."""
-    from worldplan.planning.agent import seeded_agent
-    from worldplan.planning.simulated_env import SimulatedEnv
+    from worldplan.planning.agent import planning_model, seeded_agent
 
     if "ppo" in _state:
         from worldplan.baselines.ppo_driver import PPODriver
 
         return PPODriver(_state["ppo"])
 
-    key = (cfg.temperature, cfg.precision)
+    latents = cfg.latent_pessimism > 0 if member_latents is None else member_latents
+    key = (cfg.temperature, cfg.precision, latents)
     world = _state["world"]
     if key not in _state["simulators"]:
-        _state["simulators"][key] = SimulatedEnv(world.mdrnn, cfg.temperature, cfg.precision)
+        _state["simulators"][key] = planning_model(world.mdrnn, cfg, latents)
     return seeded_agent(world, _state["simulators"][key], cfg)
 
 

@@ -92,6 +92,14 @@ def frames_per_decision(cfg: PlannerConfig) -> int:
     return cfg.action_repeat if cfg.hold_actions else 1
 
 
+def planning_model(mdrnn, cfg: PlannerConfig, member_latents: bool | None = None) -> SimulatedEnv:
+    """The simulator a planner of ``cfg`` plans in (its temperature and precision): an ensemble's
+    members' latents are computed only where ``cfg`` counts their spread (``latent_pessimism``), or
+    where ``member_latents`` asks for them (a measurement that records it)."""
+    latents = cfg.latent_pessimism > 0 if member_latents is None else member_latents
+    return SimulatedEnv(mdrnn, cfg.temperature, cfg.precision, member_latents=latents)
+
+
 def seeded_agent(world: WorldModel, model: SimulatedEnv, cfg: PlannerConfig) -> Agent:
     """An agent whose planner and model sampling are seeded by ``cfg.seed``; ``model`` plans in ``world``."""
     model.generator = torch.Generator().manual_seed(cfg.seed)
@@ -103,4 +111,4 @@ def load_agent(model: ModelFiles | WorldModel, cfg: PlannerConfig) -> Agent:
     (seeded by ``cfg.seed``)."""
     world = model.load() if isinstance(model, ModelFiles) else model
     check_model_budget(cfg, world.mdrnn)
-    return seeded_agent(world, SimulatedEnv(world.mdrnn, cfg.temperature, cfg.precision), cfg)
+    return seeded_agent(world, planning_model(world.mdrnn, cfg), cfg)

@@ -119,14 +119,15 @@ def _imagine_steps(x: torch.Tensor, c: torch.Tensor, heads: torch.Tensor, active
                    shared_gates: Optional[torch.Tensor], c_root: torch.Tensor, action_weight_t: torch.Tensor,
                    gumbel: Optional[torch.Tensor], noise: Optional[torch.Tensor], sigma_weight_t: torch.Tensor,
                    sigma_bias: torch.Tensor, temperature: float, log_sigma_min: float, log_sigma_max: float,
-                   n_z: int, k: int, members: int) -> None:
+                   n_z: int, k: int, members: int, member_width: int) -> None:
     """Model steps ``begin`` .. len(active) - 1, in place. At step t the first ``active[t]`` rows
     advance: x[t] = [z, a, h] (T + 1, N, N_z + 3 + hidden) and c[t] (T + 1, N, hidden) give the
     gates (torch's i, f, g, o reordered to i, f, o, g), then c[t + 1], h (into x[t + 1]), the head
     rows [logits (K), reward, terminal, means (K N_z)], the next z into x[t + 1] and (reward,
     terminal logit) into heads[t] (T, N, 2; with ``members`` M > 0 ensemble members, whose rows [reward,
     latent (N_z)] x M follow in the same product, (T, N, 5): their spread on the reward and on the
-    latent (RMS over dimensions), and their mean reward, after those two). At step 0 with
+    latent (RMS over dimensions), and their mean reward, after those two; with ``member_width`` 1 the
+    members' rows are their rewards alone and the latent's spread stays 0). At step 0 with
     ``shared_gates`` (1, 4 hidden), the
     product of the one start state, only the action columns are multiplied. With ``gumbel``
     (T, N, K) and ``noise`` (T, N, N_z) the component and z are sampled at ``temperature``
@@ -161,9 +162,10 @@ def _imagine_steps(x: torch.Tensor, c: torch.Tensor, heads: torch.Tensor, active
         x[t + 1, :n, :n_z] = z
         heads[t, :n, :2] = out[:, k: k + 2]
         if members > 0:
-            guesses = out[:, k + 2 + k * n_z:].reshape(-1, members, 1 + n_z)
+            guesses = out[:, k + 2 + k * n_z:].reshape(-1, members, member_width)
             heads[t, :n, 2] = guesses[:, :, 0].var(1, unbiased=False).sqrt()
-            heads[t, :n, 3] = guesses[:, :, 1:].var(1, unbiased=False).mean(1).sqrt()
+            if member_width > 1:
+                heads[t, :n, 3] = guesses[:, :, 1:].var(1, unbiased=False).mean(1).sqrt()
             heads[t, :n, 4] = guesses[:, :, 0].mean(1)
 
 
@@ -206,10 +208,11 @@ class SimulatedEnv(MDRNNHeads):
     """The learned model as an environment for planners; holds no episode state of its own.
 
     ``precision`` is that of the matmuls, the bulk of the cost (the LSTM's, and the head's at
-    int8); gates and cell state stay float32."""
+    int8); gates and cell state stay float32. With an ensemble and ``member_latents`` False, the
+    members' latents are not computed (``Imagined.latent_disagreement`` stays 0)."""
 
     def __init__(self, mdrnn: MDRNN, temperature: float = 0.0, precision: str = "float32",
-                 generator: torch.Generator | None = None):
+                 generator: torch.Generator | None = None, member_latents: bool = True):
         self.precision = resolve(precision)
         self.mdrnn, self.temperature, self.generator = mdrnn, temperature, generator
         self.n_z, self.k, self.hidden = mdrnn.n_z, mdrnn.gaussians, mdrnn.hidden
@@ -229,9 +232,16 @@ class SimulatedEnv(MDRNNHeads):
             rows = torch.cat([layout["logits"], layout["reward"], layout["terminal"], layout["mu"]])
             head_w, head_b = w[rows], b[rows]
             self.members = mdrnn.ensemble
+            # each member's rows [reward, latent (N_z)]; without member_latents only the rewards: a planner that
+            # counts no latent spread pays for M rows, not M (1 + N_z)
+            self.member_width = 1 + self.n_z if member_latents else 1
             if self.members:
-                head_w = torch.cat([head_w, mdrnn.ensemble_head.weight.detach()])
-                head_b = torch.cat([head_b, mdrnn.ensemble_head.bias.detach()])
+                ensemble_w, ensemble_b = mdrnn.ensemble_head.weight.detach(), mdrnn.ensemble_head.bias.detach()
+                if not member_latents:
+                    kept = torch.arange(self.members) * (1 + self.n_z)
+                    ensemble_w, ensemble_b = ensemble_w[kept], ensemble_b[kept]
+                head_w = torch.cat([head_w, ensemble_w])
+                head_b = torch.cat([head_b, ensemble_b])
             self._head = _Linear(head_w, head_b, "int8" if self.precision == "int8" else "float32")
             self._sigma_weight_t = w[layout["log_sigma"]].t().contiguous()
             self._sigma_bias = b[layout["log_sigma"]].clone()
@@ -270,7 +280,7 @@ class SimulatedEnv(MDRNNHeads):
         _imagine_steps(x, c, heads, active, begin, *self._lstm.args(), *self._head.args(), shared_gates, c_root,
                        self._action_weight_t, gumbel, noise, self._sigma_weight_t, self._sigma_bias,
                        float(self.temperature), self.mdrnn.log_sigma_min, self.mdrnn.log_sigma_max, self.n_z, self.k,
-                       self.members)
+                       self.members, self.member_width)
 
     def step(self, actions: torch.Tensor, state: LatentState) -> tuple[LatentState, torch.Tensor, torch.Tensor]:
         """actions (B, 3), state of B rows -> next state, reward (B,), terminal logit (B,).

@@ -8,9 +8,8 @@ import numpy as np
 import torch
 
 from worldplan.config import PlannerConfig
-from worldplan.planning.agent import Agent, frames_per_decision
+from worldplan.planning.agent import Agent, frames_per_decision, planning_model
 from worldplan.planning.factory import make_planner
-from worldplan.planning.simulated_env import SimulatedEnv
 
 
 class AgentPolicy:
@@ -33,7 +32,7 @@ class AgentPolicy:
         torch.set_num_threads(1)  # collection runs one agent per worker process
         self.cfg, self.noise, self.excursions, self.excursion_steps = cfg, noise, excursions, excursion_steps
         world = ModelFiles(Path(vae_path), Path(mdrnn_path)).load()
-        self.model = SimulatedEnv(world.mdrnn, cfg.temperature, cfg.precision)
+        self.model = planning_model(world.mdrnn, cfg)
         self.agent = Agent(world, self.model, make_planner(cfg, self.model, np.random.default_rng(0)),
                            hold=frames_per_decision(cfg))
         self._rng = np.random.default_rng(0)
