@@ -133,3 +133,16 @@ def test_a_config_file_with_a_byte_order_mark_is_read_with_one_warning(tmp_path,
     assert load_config(config_file=path).collect.seed == 7
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "begins with a UTF-8 byte-order mark" in err[0]
+
+
+def test_the_agents_two_files_are_one_model_directory_and_the_old_keys_say_so():
+    from worldplan.config import ConfigError, load_config
+
+    cfg = load_config(None, overrides=["collect.policy=agent", "collect.agent_model=src/worldplan/pretrained"])
+    assert cfg.collect.agent_model == "src/worldplan/pretrained"
+    with pytest.raises(ConfigError, match="collect.agent_model must name a model directory"):
+        load_config(None, overrides=["collect.policy=agent"])
+    # an older file's empty pair reads as nothing; a pair that is set is refused with its successor's name
+    assert load_config(None, overrides=["collect.agent_vae=''", "collect.agent_mdrnn=''"]).collect.agent_model == ""
+    with pytest.raises(ConfigError, match="collect.agent_vae is gone: give collect.agent_model"):
+        load_config(None, overrides=["collect.agent_vae=src/worldplan/pretrained/vae.pt"])

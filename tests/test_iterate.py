@@ -2,6 +2,7 @@
 run carried to a new directory without its data (worldplan carry-run)."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -143,7 +144,7 @@ def test_refining_a_trained_model_fine_tunes_from_the_best_round_and_resumes(tra
     assert [r["best_before"] for r in rounds[1:]] == [0, 0] and rounds[2]["paired_tracks"] == 1
     refined_model = load_model(out / "round_02/value/model.pt")
     assert refined_model.value_head is not None and (refined_model.hidden, refined_model.value_hidden) == (24, 8)
-    assert str(trained[1]) in (out / "data/round_02/config.toml").read_text()  # the best drove
+    assert _agent_of(out / "data/round_02").mdrnn.resolve() == Path(trained[1]).resolve()  # the best drove
     assert {e.meta["policy"] for e in Dataset([out / "data/round_01"])} == {"agent"}
     before = (out / "rounds.jsonl").read_text()
     assert main(args) == 0
@@ -162,7 +163,7 @@ def test_a_kept_round_is_the_best_the_next_round_starts_from_even_after_a_restar
     rounds = [json.loads(line) for line in (out / "rounds.jsonl").read_text().splitlines()]
     assert [(r["round"], r["kept"]) for r in rounds] == [(0, True), (1, True), (2, True)]
     assert rounds[2]["best_before"] == 1
-    assert str(out / "round_01/value/model.pt") in (out / "data/round_02/config.toml").read_text()
+    assert _agent_of(out / "data/round_02").mdrnn.resolve() == (out / "round_01/value/model.pt").resolve()
 
 
 @pytest.mark.slow
@@ -272,3 +273,12 @@ def test_the_agent_may_collect_with_the_settings_that_fail_and_be_judged_by_its_
         collecting_planner(replace(cfg, iterate=replace(cfg.iterate, collect_planner={"gas_cap": 2.0})))
     with pytest.raises(ConfigError, match="iterate.collect_planner.temperature: unknown name"):
         load_config("tiny", overrides=["iterate.collect_planner={temperature = 1.0}"])
+
+
+def _agent_of(collected: Path):
+    """The model directory that drove a collection (its config's collect.agent_model), as files."""
+    import tomllib
+
+    from worldplan.models.world_model import model_files
+
+    return model_files(tomllib.loads((collected / "config.toml").read_text())["collect"]["agent_model"])

@@ -207,11 +207,12 @@ def test_without_turns_the_expert_never_turns_round():
 
 
 def _agent_policy(tiny_checkpoints, excursions: float, noise: float = 0.1):
+    from worldplan.models.world_model import ModelFiles
     from worldplan.policies.agent import AgentPolicy
 
     vae, mdrnn = tiny_checkpoints
     cfg = load_config(preset="tiny", overrides=["planner.population=4", "planner.generations=1"])
-    return AgentPolicy(str(vae), str(mdrnn), cfg.planner, noise, excursions, excursion_steps=6)
+    return AgentPolicy(ModelFiles(vae, mdrnn), cfg.planner, noise, excursions, excursion_steps=6)
 
 
 def test_agent_excursions_hold_a_random_action_sync_the_model_with_it_and_are_recorded(tiny_checkpoints):

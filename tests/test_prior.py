@@ -105,7 +105,7 @@ def test_distillation_learns_the_planners_action_as_a_function_of_the_state(tmp_
 @pytest.mark.slow
 def test_train_prior_distils_the_agents_episodes_only_and_plans_with_them(tmp_path, tiny_checkpoints, capsys):
     vae, mdrnn = tiny_checkpoints
-    agent = ["--set", f"collect.agent_vae='{vae}'", "--set", f"collect.agent_mdrnn='{mdrnn}'",
+    agent = ["--set", f"collect.agent_model='{vae.parent}'",
              "--set", "collect.agent_noise=0", "--set", "collect.start='default'", "--set", "collect.max_steps=40",
              "--set", "planner.generations=2", "--set", "planner.horizon=4"]
     assert main(["collect", "--preset", "tiny", "--policy", "agent", "--episodes", "3", "--out", str(tmp_path / "a"),

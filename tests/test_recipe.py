@@ -244,6 +244,12 @@ compare = {a = "base.json", b = "{work}/select", save = "{work}/records", gate =
                                           "--min-tracks", "20", "--min-se", "2.5"]
     with pytest.raises(ConfigError, match="select needs mdrnn, out"):
         parse_recipe('[recipe]\nname = "a"\nwork = "w"\n[[stage]]\nname = "s"\nselect = {vae = "v"}\n')
+    by_directory = parse_recipe('[recipe]\nname = "a"\nwork = "w"\n[[stage]]\nname = "s"\n'
+                                'select = {model = "runs/x/value", out = "o"}\n')
+    assert stage_argv(by_directory.stages[0], by_directory)[9:11] == ["--model", "runs/x/value"]
+    for spec in ('{model = "d", vae = "v", mdrnn = "m", out = "o"}', '{out = "o"}'):
+        with pytest.raises(ConfigError, match="give the model as model = DIR, or as vae and mdrnn"):
+            parse_recipe(f'[recipe]\nname = "a"\nwork = "w"\n[[stage]]\nname = "s"\nselect = {spec}\n')
 
 
 def test_compare_pairs_two_records_and_the_gate_decides_the_exit_code(tmp_path, capsys):

@@ -88,13 +88,14 @@ def _check_partners(args: argparse.Namespace, cfg: Config) -> None:
     """Every VAE and MDRNN a command pairs (--vae with --mdrnn, and the collecting agent's) must be
     the VAE that MDRNN's data was encoded with, unless --accept-vae; one line before any work."""
     from worldplan.models.checkpoint import check_partner
-    from worldplan.models.world_model import ModelFiles
+    from worldplan.models.world_model import ModelFiles, model_files
 
     model = getattr(args, "model", None)
     pairs = [(model.vae, model.mdrnn) if isinstance(model, ModelFiles) else
              (getattr(args, "vae", None), getattr(args, "mdrnn", None))]
-    if cfg.collect.agent_vae and cfg.collect.agent_mdrnn and args.command == "collect":
-        pairs.append((cfg.collect.agent_vae, cfg.collect.agent_mdrnn))
+    if cfg.collect.agent_model and args.command == "collect":
+        agent = model_files(Path(cfg.collect.agent_model))
+        pairs.append((agent.vae, agent.mdrnn))
     for vae, mdrnn in pairs:
         if vae is None or mdrnn is None or args.accept_vae:
             continue

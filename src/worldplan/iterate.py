@@ -53,7 +53,7 @@ from worldplan.evaluation.records import RecordError, load_run, paired_trials, r
 from worldplan.files import JsonLinesWriter, read_json_lines
 from worldplan.models.checkpoint import load_model, load_world_model
 from worldplan.models.mdrnn import MDRNN
-from worldplan.models.world_model import ModelFiles
+from worldplan.models.world_model import ModelFiles, read_manifest, write_manifest
 from worldplan.planning.precision import resolve
 from worldplan.runs import check_and_write_run_config
 from worldplan.tracks import refuse_test_range
@@ -83,6 +83,16 @@ def collect_episodes(cfg: Config, out: Path, episodes: int, seed: int, progress:
     if not report.complete:
         raise RuntimeError(f"collection into {out} is incomplete: {report.failures}")
     return out
+
+
+def agent_directory(out: Path, best: dict) -> Path:
+    """``out/round_NN/agent``: a model directory naming the best round's VAE and planning MDRNN
+    (written once; the agent that collects the next round's episodes)."""
+    folder = out / f"round_{best['round']:02d}" / "agent"
+    if read_manifest(folder) is None:
+        folder.mkdir(parents=True, exist_ok=True)
+        write_manifest(folder, Path(best["vae"]), Path(best["mdrnn"]), name=f"{out.name}-round{best['round']}")
+    return folder
 
 
 def frames_in(directory: Path) -> int:
@@ -264,7 +274,7 @@ def iterate(cfg: Config, out: Path, vae: Path | None = None, mdrnn: Path | None 
             run = out / f"round_{r:02d}"
             data.append(collect_episodes(collecting, out / f"data/round_{r:02d}", it.episodes_per_iteration,
                                          cfg.collect.seed + 100_000 * r, progress, policy="agent",
-                                         agent_vae=str(best["vae"]), agent_mdrnn=str(best["mdrnn"])))  # the best drives
+                                         agent_model=str(agent_directory(out, best))))  # the best drives
             if r in done:
                 if done[r]["kept"]:
                     best = {"round": r, "vae": Path(done[r].get("vae", vae)), "mdrnn": Path(done[r]["mdrnn"])}

@@ -78,7 +78,17 @@ def _check_value(key: str, f: dataclasses.Field, kind: Any, value: Any) -> Any:
     return value
 
 
+# keys that are gone -> the key that replaced them: an older file's empty value reads as nothing, a set one is
+# refused in one line that names its successor
+RETIRED = {"collect.agent_vae": "collect.agent_model", "collect.agent_mdrnn": "collect.agent_model"}
+
+
 def _apply(cfg: Config, key: str, value: Any) -> None:
+    if key in RETIRED:
+        if value in ("", None):
+            return
+        raise ConfigError(f"{key} is gone: give {RETIRED[key]}, the agent's model directory (model.json; a trainer's "
+                          f"run directory is one), instead of its VAE and MDRNN files")
     section, _, name = key.partition(".")
     sections = _sections()
     if section not in sections:
@@ -212,8 +222,8 @@ def _check_cross_field(cfg: Config) -> None:
     check_planner_budget(cfg.planner, ModelSizes.configured(cfg))
     c = cfg.collect
     uses_agent = c.policy == "agent" or (c.policy == "mixed" and c.mix.get("agent", 0) > 0)
-    if uses_agent and not (c.agent_vae and c.agent_mdrnn):
-        raise ConfigError("collect.agent_vae and collect.agent_mdrnn must name checkpoints for the 'agent' policy")
+    if uses_agent and not c.agent_model:
+        raise ConfigError("collect.agent_model must name a model directory for the 'agent' policy")
 
 
 def config_from_toml(text: str, source: str) -> Config:

@@ -123,8 +123,8 @@ class CollectConfig:
                       "policy proportions for policy='mixed'", keys=POLICY_NAMES, high=1e6)
     start_mix: dict = param({"default": 0.3, "random": 0.4, "corner": 0.3},
                             "start proportions for start='mixed'", keys=START_MODES, high=1e6)
-    agent_vae: str = param("", "policy 'agent': the VAE checkpoint of the planning agent that drives")
-    agent_mdrnn: str = param("", "policy 'agent': the MDRNN checkpoint of the planning agent that drives")
+    agent_model: str = param("", "policy 'agent': the model directory (model.json; a trainer's run directory is "
+                                 "one) of the planning agent that drives")
     agent_noise: float = param(0.1, "policy 'agent': std of the Gaussian exploration noise added to its actions",
                                low=0.0)
     agent_excursions: float = param(0.0, "policy 'agent': the chance at each step (outside one) that an excursion "

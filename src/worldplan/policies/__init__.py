@@ -24,10 +24,11 @@ def make_policy(name: str, cfg: Config, env: CarRacingEnv) -> Policy:
 
         return ExpertDriver(PrivilegedView(env), cfg.expert, noisy=name == "noisy_expert")
     if name == "agent":
+        from worldplan.models.world_model import model_files
         from worldplan.policies.agent import AgentPolicy
 
         c = cfg.collect
-        return AgentPolicy(c.agent_vae, c.agent_mdrnn, cfg.planner, c.agent_noise, c.agent_excursions,
+        return AgentPolicy(model_files(c.agent_model), cfg.planner, c.agent_noise, c.agent_excursions,
                            c.agent_excursion_steps)
     raise ValueError(f"unknown policy {name!r}")
 

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import torch
 
 from worldplan.config import PlannerConfig
+from worldplan.models.world_model import ModelFiles
 from worldplan.planning.agent import Agent, frames_per_decision, planning_model
 from worldplan.planning.factory import make_planner
 
@@ -25,13 +24,11 @@ class AgentPolicy:
 
     name = "agent"
 
-    def __init__(self, vae_path: str, mdrnn_path: str, cfg: PlannerConfig, noise: float, excursions: float = 0.0,
+    def __init__(self, model: ModelFiles, cfg: PlannerConfig, noise: float, excursions: float = 0.0,
                  excursion_steps: int = 15):
-        from worldplan.models.world_model import ModelFiles
-
         torch.set_num_threads(1)  # collection runs one agent per worker process
         self.cfg, self.noise, self.excursions, self.excursion_steps = cfg, noise, excursions, excursion_steps
-        world = ModelFiles(Path(vae_path), Path(mdrnn_path)).load()
+        world = model.load()
         self.model = planning_model(world.mdrnn, cfg)
         self.agent = Agent(world, self.model, make_planner(cfg, self.model, np.random.default_rng(0)),
                            hold=frames_per_decision(cfg))
