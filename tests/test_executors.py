@@ -113,6 +113,7 @@ def ray_cluster():
     ray.shutdown()
 
 
+@pytest.mark.slow
 def test_ray_sets_actors_up_once_retries_failures_and_reports_what_is_missing(ray_cluster, tmp_path):
     """One pool for every case (actors take seconds to start): setup once per actor, a flaky task
     retried, one that keeps raising reported with its seed, one that kills its actor retried on a

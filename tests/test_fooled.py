@@ -79,6 +79,7 @@ def test_the_summary_is_the_rows_numbers():
                                                                                  np.array([1.0, 0, 0]))) / 3, abs=1e-3)
 
 
+@pytest.mark.slow
 def test_fooled_measures_settings_resumes_and_refuses_a_changed_one(tiny_checkpoints, tmp_path):
     vae, mdrnn = tiny_checkpoints
     out = tmp_path / "fooled"

@@ -69,6 +69,7 @@ def test_the_same_process_may_hold_its_directory_again_and_the_lock_is_released_
     RunLock(tmp_path).acquire().release()  # released on exit
 
 
+@pytest.mark.slow
 def test_a_torn_last_line_is_set_aside_and_the_resume_equals_an_uninterrupted_run(tiny_checkpoints, tmp_path,
                                                                                 capsys):
     whole, torn = tmp_path / "whole", tmp_path / "torn"
@@ -106,6 +107,7 @@ def test_a_resume_with_other_tracks_or_fewer_trials_is_refused_and_the_record_st
     assert (out / "config.toml").read_bytes() == config  # nothing that defines the work changed
 
 
+@pytest.mark.slow
 def test_the_benchmark_drives_the_fast_renderer_and_the_stock_game_gives_the_same_trials(tiny_checkpoints, tmp_path):
     fast, stock = tmp_path / "fast", tmp_path / "stock"
     assert main(bench_args(*tiny_checkpoints, fast, 2, "--set", "env.time_limit=90")) == 0

@@ -71,6 +71,7 @@ def test_training_reduces_the_loss(world):
         assert min(h["test"]["loss"] for h in history) < history[0]["test"]["loss"]
 
 
+@pytest.mark.slow
 def test_fine_tuning_with_init_starts_from_the_given_mdrnn(world, tmp_path):
     args = ["train-mdrnn", "--preset", "tiny", str(world / "data"), "--vae", str(world / "vae/model.pt"),
             "--set", "train_mdrnn.epochs=1", "--no-progress"]
@@ -85,6 +86,7 @@ def test_fine_tuning_with_init_starts_from_the_given_mdrnn(world, tmp_path):
     assert first_test_loss("tuned") < trained[0]["test"]["loss"]  # it goes on from 30 epochs, not from 0
 
 
+@pytest.mark.slow
 def test_an_open_loop_loss_trains_the_model_on_its_own_predictions_and_is_refused_when_it_cannot(world, tmp_path,
                                                                                                   capsys):
     args = ["train-mdrnn", "--preset", "tiny", str(world / "data"), "--vae", str(world / "vae/model.pt"),
@@ -101,6 +103,7 @@ def test_an_open_loop_loss_trains_the_model_on_its_own_predictions_and_is_refuse
         assert not (tmp_path / steps).exists()
 
 
+@pytest.mark.slow
 def test_a_tile_event_reward_head_trains_from_the_data_and_fine_tunes_only_as_its_own_kind(world, tmp_path, capsys):
     args = ["train-mdrnn", "--preset", "tiny", str(world / "data"), "--vae", str(world / "vae/model.pt"),
             "--set", "train_mdrnn.epochs=1", "--no-progress"]
@@ -524,6 +527,7 @@ def test_episodes_are_weighed_by_the_starting_models_open_loop_error():
     assert drawn[1] > 2 * drawn[0]  # 5 windows an episode: about 2 against 8
 
 
+@pytest.mark.slow
 def test_error_weighting_fine_tunes_from_a_model_and_is_refused_without_one(world, tmp_path, capsys):
     args = ["train-mdrnn", "--preset", "tiny", str(world / "data"), "--vae", str(world / "vae/model.pt"),
             "--set", "train_mdrnn.epochs=1", "--set", "train_mdrnn.error_weight=0.5", "--no-progress"]
