@@ -203,6 +203,7 @@ def test_round_zero_is_taken_from_a_record_of_the_same_model_and_planner_and_ref
     ("excursions.toml", "src/worldplan/pretrained/rhea.toml"),
     ("noise_free.toml", "src/worldplan/pretrained/rhea.toml"),
     ("weighted.toml", "src/worldplan/pretrained/rhea.toml"),
+    ("refine_where_wrong.toml", "src/worldplan/pretrained/rhea.toml"),  # judged by it; it collects harder
 ])
 def test_the_refinement_configs_plan_with_the_planner_shipped_at_their_time(refinement, planner):
     from pathlib import Path
