@@ -76,6 +76,7 @@ def test_a_refinement_round_is_kept_only_by_its_paired_gain():
 def test_a_run_directory_resumes_only_the_way_it_began_and_a_prior_is_refused(tmp_path, tiny_checkpoints):
     from worldplan.config import ConfigError, load_config
     from worldplan.iterate import iterate
+    from worldplan.models.world_model import ModelFiles
 
     vae, mdrnn = tiny_checkpoints
     cfg = load_config("tiny")
@@ -84,13 +85,14 @@ def test_a_run_directory_resumes_only_the_way_it_began_and_a_prior_is_refused(tm
     (tmp_path / "nothing").mkdir()
     (tmp_path / "nothing/rounds.jsonl").write_text(json.dumps({"round": 0, "kept": True, "from": "nothing"}) + "\n")
     with pytest.raises(ConfigError, match="started from nothing; resume it the same way"):
-        iterate(cfg, tmp_path / "nothing", vae, mdrnn, [tmp_path])
+        iterate(cfg, tmp_path / "nothing", ModelFiles(vae, mdrnn), [tmp_path])
     (tmp_path / "old").mkdir()
     (tmp_path / "old/rounds.jsonl").write_text(json.dumps({"round": 0, "score_mean": 1.0}) + "\n")
     with pytest.raises(ConfigError, match="an earlier version of the trainer"):
         iterate(cfg, tmp_path / "old")
     with pytest.raises(ConfigError, match="has no value head"):
-        iterate(load_config("tiny", overrides=["planner.value_weight=0.1"]), tmp_path / "v", vae, mdrnn, [tmp_path])
+        iterate(load_config("tiny", overrides=["planner.value_weight=0.1"]), tmp_path / "v", ModelFiles(vae, mdrnn),
+                [tmp_path])
 
 
 @pytest.fixture(scope="module")

@@ -51,7 +51,7 @@ from worldplan.evaluation.benchmark import TRIALS, benchmark, trial_seeds
 from worldplan.evaluation.model_test import run_model_tests
 from worldplan.evaluation.records import RecordError, load_run, paired_trials, read_trials, save_record, spread
 from worldplan.files import JsonLinesWriter, read_json_lines
-from worldplan.models.checkpoint import load_model, load_world_model
+from worldplan.models.checkpoint import load_model
 from worldplan.models.mdrnn import MDRNN
 from worldplan.models.world_model import ModelFiles, read_manifest, write_manifest
 from worldplan.planning.precision import resolve
@@ -91,7 +91,8 @@ def agent_directory(out: Path, best: dict) -> Path:
     folder = out / f"round_{best['round']:02d}" / "agent"
     if read_manifest(folder) is None:
         folder.mkdir(parents=True, exist_ok=True)
-        write_manifest(folder, Path(best["vae"]), Path(best["mdrnn"]), name=f"{out.name}-round{best['round']}")
+        model = best["model"]
+        write_manifest(folder, model.vae, model.mdrnn, name=f"{out.name}-round{best['round']}")
     return folder
 
 
@@ -113,10 +114,10 @@ def model_architecture(mdrnn: MDRNN) -> dict:
             "log_sigma_max": mdrnn.log_sigma_max, "reward_head": mdrnn.reward_head}
 
 
-def _check(cfg: Config, vae: Path, mdrnn: Path, out: Path, progress: bool) -> list[dict]:
-    """The check tracks driven by (vae, mdrnn) into ``out`` (resumed where it stopped)."""
+def _check(cfg: Config, model: ModelFiles, out: Path, progress: bool) -> list[dict]:
+    """The check tracks driven by ``model`` into ``out`` (resumed where it stopped)."""
     it = cfg.iterate
-    trials, failures = benchmark(cfg, ModelFiles(Path(vae), Path(mdrnn)), out, it.benchmark_trials, "random",
+    trials, failures = benchmark(cfg, model, out, it.benchmark_trials, "random",
                                  it.workers, first_seed=it.benchmark_seed, progress=progress)
     if failures:
         raise RuntimeError(f"{out}: benchmark trials failed ({'; '.join(failures)}); run the same command again "
@@ -124,8 +125,8 @@ def _check(cfg: Config, vae: Path, mdrnn: Path, out: Path, progress: bool) -> li
     return trials
 
 
-def baseline_trials(record: Path, cfg: Config, vae: Path, mdrnn: Path, log=print) -> list[dict]:
-    """The check tracks' trials (sorted by track) of a benchmark record of (vae, mdrnn) on them, a
+def baseline_trials(record: Path, cfg: Config, model: ModelFiles, log=print) -> list[dict]:
+    """The check tracks' trials (sorted by track) of a benchmark record of ``model`` on them, a
     run directory or a compact record; ConfigError where the record is of other tracks, planner or
     game settings, another planning precision, or (where it recorded them) other model files."""
     try:
@@ -154,11 +155,12 @@ def baseline_trials(record: Path, cfg: Config, vae: Path, mdrnn: Path, log=print
     if precisions - {None, here}:
         raise ConfigError(f"--baseline {record} planned in {', '.join(sorted(precisions - {None}))}, this CPU plans "
                           f"in {here}: one rounding changes which corner a car misses")
-    hashes = ModelFiles(Path(vae), Path(mdrnn)).read().hashes()
+    hashes = model.read().hashes()
     for key, value in hashes.items():
+        part = key.split("_")[0]
         if run.get(key) not in (None, value):
-            raise ConfigError(f"--baseline {record} drove a {key.split('_')[0]} with sha256 {run[key][:12]}..., "
-                              f"not {value[:12]}... ({vae if key == 'vae_sha256' else mdrnn})")
+            raise ConfigError(f"--baseline {record} drove a {part} with sha256 {run[key][:12]}..., "
+                              f"not {value[:12]}... ({model.paths()[part]})")
     unchecked = [what for what, missing in (("the model files' sha256", any(run.get(k) is None for k in hashes)),
                                             ("the precision", None in precisions)) if missing]
     if unchecked:
@@ -167,57 +169,58 @@ def baseline_trials(record: Path, cfg: Config, vae: Path, mdrnn: Path, log=print
 
 
 def _fit(cfg: Config, run: Path, data: list[Path], vae: Path | None, best: dict | None, with_value: bool,
-         progress: bool, log) -> tuple[Path, Path, dict]:
+         progress: bool, log) -> tuple[ModelFiles, dict]:
     """One round's models on ``data`` into ``run``: a VAE unless one is given (``vae``), the MDRNN,
     and the value head with ``with_value``; from the ``best`` round's weights with
-    ``iterate.fine_tune``. Returns (the VAE, the planning MDRNN, the MDRNN's held-out metrics)."""
-    start = best if best is not None and cfg.iterate.fine_tune else None
+    ``iterate.fine_tune``. Returns (the round's model: its VAE and planning MDRNN, the MDRNN's
+    held-out metrics)."""
+    start = best["model"] if best is not None and cfg.iterate.fine_tune else None
     only = cfg.iterate.random_only
     if vae is None:
-        train_vae(cfg, data, run / "vae", progress=progress, log=log, init=start["vae"] if start else None,
+        train_vae(cfg, data, run / "vae", progress=progress, log=log, init=start.vae if start else None,
                   random_only=only)
         vae = run / "vae/model.pt"
     if start is None and cfg.train_mdrnn.error_weight > 0:  # round 0 from nothing: no model yet to weigh by
         log("MDRNN: no model before this round, so its episodes are not weighted by error")
         cfg = replace(cfg, train_mdrnn=replace(cfg.train_mdrnn, error_weight=0.0))
     metrics = train_mdrnn(cfg, data, vae, run / "mdrnn", progress=progress, log=log,
-                          init=start["mdrnn"] if start else None, random_only=only)
-    model = run / "mdrnn/model.pt"
+                          init=start.mdrnn if start else None, random_only=only)
+    model = ModelFiles(Path(vae), run / "mdrnn" / "model.pt")
     if with_value:
-        train_value(cfg, data, ModelFiles(Path(vae), model), run / "value", progress=progress, log=log,
-                    random_only=only)
-        model = run / "value/model.pt"
-    return vae, model, metrics["mdrnn"]
+        train_value(cfg, data, model, run / "value", progress=progress, log=log, random_only=only)
+        model = model.with_mdrnn(run / "value/model.pt")
+    return model, metrics["mdrnn"]
 
 
-def iterate(cfg: Config, out: Path, vae: Path | None = None, mdrnn: Path | None = None, data: list[Path] = (),
+def iterate(cfg: Config, out: Path, model: ModelFiles | None = None, data: list[Path] = (),
             progress: bool = True, log=print, baseline: Path | None = None) -> list[dict]:
     """Run the missing rounds (``iterate.iterations`` in all): from nothing, or from the given
-    (``vae``, ``mdrnn``) trained on ``data``; returns one entry per round, in order."""
+    ``model`` trained on ``data``; returns one entry per round, in order."""
     if cfg.train_mdrnn.error_weight > 0 and not cfg.iterate.fine_tune:
         raise ConfigError("train_mdrnn.error_weight weighs a round's episodes by the error of the model it fine-tunes; "
                           "set iterate.fine_tune = true, or train_mdrnn.error_weight = 0")
-    given = vae is not None or mdrnn is not None or bool(data)
-    if given and not (vae and mdrnn and data):
-        raise ConfigError("refining a trained model takes --vae, --mdrnn and --data together")
+    given = model is not None or bool(data)
+    if given and not (model and data):
+        raise ConfigError("refining a trained model takes the model (--model DIR, or --vae and --mdrnn) and --data "
+                          "together")
     if baseline is not None and not given:
-        raise ConfigError("--baseline is round 0 of refining a trained model (--vae, --mdrnn and --data)")
+        raise ConfigError("--baseline is round 0 of refining a trained model (--model and --data)")
     refuse_test_range(cfg.iterate.benchmark_seed, cfg.iterate.benchmark_trials, "choosing the rounds to keep")
     if cfg.planner.prior_plans:
         raise ConfigError("planner.prior_plans: the trainer fits no policy prior (each round's MDRNN leaves it "
                           "behind); set planner.prior_plans = 0")
     if given and cfg.iterate.random_only:  # before anything is written
         refuse_privileged_episodes(Dataset(data), "this iterate run")
-        for model in (vae, mdrnn):
-            refuse_privileged_model(model, "this iterate run", log)
+        for part in model.paths().values():
+            refuse_privileged_model(part, "this iterate run", log)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if given:
-        start_model = load_model(mdrnn, "mdrnn")
+        start_model = load_model(model.mdrnn, "mdrnn")
         with_value = start_model.value_head is not None
         if cfg.planner.value_weight > 0 and not with_value:
-            raise ConfigError(f"planner.value_weight is {cfg.planner.value_weight} but {mdrnn} has no value head; "
-                              f"train one with `worldplan train-value`, or set planner.value_weight = 0")
+            raise ConfigError(f"planner.value_weight is {cfg.planner.value_weight} but {model.mdrnn} has no value "
+                              f"head; train one with `worldplan train-value`, or set planner.value_weight = 0")
         cfg = replace(cfg, mdrnn=replace(cfg.mdrnn, **model_architecture(start_model)),
                       value=replace(cfg.value, hidden=start_model.value_hidden) if with_value else cfg.value)
     else:
@@ -225,16 +228,16 @@ def iterate(cfg: Config, out: Path, vae: Path | None = None, mdrnn: Path | None 
     mode = "given" if given else "nothing"
     done = {e["round"]: e for e in read_json_lines(out / ROUNDS) if "round" in e}
     if 0 in done and done[0].get("from") != mode:
-        was = {"given": "a given model (--vae --mdrnn --data)", "nothing": "nothing"}.get(done[0].get("from"))
+        was = {"given": "a given model (--model --data)", "nothing": "nothing"}.get(done[0].get("from"))
         raise ConfigError(f"{out} holds the rounds of a trainer that started from {was}; resume it the same way"
                           if was else f"{out} holds rounds of an earlier version of the trainer; use another --out")
     taken = out / "round_00/baseline.json"
     # a record that cannot stand for round 0 is refused before anything is written
-    round0 = baseline_trials(Path(baseline), cfg, vae, mdrnn, log) if baseline is not None and 0 not in done else None
+    round0 = baseline_trials(Path(baseline), cfg, model, log) if baseline is not None and 0 not in done else None
     sections = ("env", "mdrnn", "train_mdrnn", "value", "train_value", "planner", "iterate", "collect")
     check_and_write_run_config(out, cfg, sections + (() if given else ("brownian", "vae", "train_vae")),
                                growable=("iterate.iterations",), resumable=("iterate.random_only",),
-                               inputs={"vae": Path(vae), "mdrnn": Path(mdrnn)} if given else None)
+                               inputs=model.paths() if given else None)
     it = cfg.iterate
     if given:
         data = list(data)
@@ -254,20 +257,21 @@ def iterate(cfg: Config, out: Path, vae: Path | None = None, mdrnn: Path | None 
         if 0 not in done:
             entry = {"round": 0, "kept": True, "from": mode}
             if given:
-                best_vae, best_model = Path(vae), Path(mdrnn)
+                first = model
             else:
                 log(f"round 0: training from nothing on {frames_in(data[0])} frames of {it.initial_policy} driving")
-                best_vae, best_model, metrics = _fit(cfg, run0, data, None, None, with_value, progress, log)
-                entry |= _judged(cfg, run0, best_vae, best_model) | _model_metrics(metrics)
+                first, metrics = _fit(cfg, run0, data, None, None, with_value, progress, log)
+                entry |= _judged(cfg, run0, first) | _model_metrics(metrics)
             if round0 is not None:
                 trials = round0
                 save_record({"name": "round_00", "baseline": str(baseline), "trials": trials}, taken)
             else:
-                trials = _check(cfg, best_vae, best_model, run0 / "benchmark", progress)
-            entry |= _scores(trials) | {"vae": str(best_vae), "mdrnn": str(best_model),
-                                        "frames": sum(frames_in(d) for d in data), "lineage": _learned(best_model)}
+                trials = _check(cfg, first, run0 / "benchmark", progress)
+            entry |= _scores(trials) | first.recorded() | {"frames": sum(frames_in(d) for d in data),
+                                                            "lineage": _learned(first.mdrnn)}
             finish(entry | ({"baseline": str(baseline)} if baseline is not None else {}))
-        best = {"round": 0, "vae": Path(done[0].get("vae", vae)), "mdrnn": Path(done[0]["mdrnn"])}
+        given_vae = model.vae if given else None
+        best = {"round": 0, "model": ModelFiles.of_record(done[0], given_vae)}
         best_trials = load_run(taken)["trials"] if taken.exists() else read_trials(run0 / "benchmark" / TRIALS)
         collecting = collecting_planner(cfg)  # the agent drives its rounds' episodes with it
         for r in range(1, it.iterations):
@@ -277,31 +281,30 @@ def iterate(cfg: Config, out: Path, vae: Path | None = None, mdrnn: Path | None 
                                          agent_model=str(agent_directory(out, best))))  # the best drives
             if r in done:
                 if done[r]["kept"]:
-                    best = {"round": r, "vae": Path(done[r].get("vae", vae)), "mdrnn": Path(done[r]["mdrnn"])}
+                    best = {"round": r, "model": ModelFiles.of_record(done[r], given_vae)}
                     best_trials = read_trials(run / "benchmark" / TRIALS)
                 continue
             log(f"round {r}: fitting again from round {best['round']} on {len(data)} dataset(s)")
-            round_vae, model, metrics = _fit(cfg, run, data, Path(vae) if given else None, best, with_value,
-                                             progress, log)
-            tests = _judged(cfg, run, round_vae, model)
-            trials = _check(cfg, round_vae, model, run / "benchmark", progress)
+            fitted, metrics = _fit(cfg, run, data, given_vae, best, with_value, progress, log)
+            tests = _judged(cfg, run, fitted)
+            trials = _check(cfg, fitted, run / "benchmark", progress)
             gain, tracks = paired_gain(best_trials, trials)
             kept = gain > it.keep_margin
             finish({"round": r} | _scores(trials) | {"kept": kept, "gain_over_best": gain, "paired_tracks": tracks,
                                                      "best_before": best["round"]}
                    | tests | _model_metrics(metrics)
-                   | {"vae": str(round_vae), "mdrnn": str(model), "frames": sum(frames_in(d) for d in data),
-                      "lineage": _learned(model)})
+                   | fitted.recorded() | {"frames": sum(frames_in(d) for d in data), "lineage": _learned(fitted.mdrnn)})
             log(f"round {r}: {done[r]['score_mean']:.1f} on {tracks} tracks, {gain:+.1f} against round "
                 f"{best['round']}: {'kept' if kept else 'dropped'}")
             if kept:
-                best, best_trials = {"round": r, "vae": round_vae, "mdrnn": model}, trials
+                best, best_trials = {"round": r, "model": fitted}, trials
     return [done[r] for r in sorted(done)]
 
 
-def _judged(cfg: Config, run: Path, vae: Path, model: Path) -> dict:
+def _judged(cfg: Config, run: Path, model: ModelFiles) -> dict:
     """The model tests of a round's models: the rank orders and the costs they kept."""
-    tests = run_model_tests(cfg, *load_world_model(vae, model), run / "model_test", cfg.iterate.model_test_steps)
+    world = model.load()
+    tests = run_model_tests(cfg, world.vae, world.mdrnn, run / "model_test", cfg.iterate.model_test_steps)
     return {"model_tests_kept": tests["kept"], "model_tests_of": tests["of"], "costs_kept": tests["costs_kept"]}
 
 

@@ -60,7 +60,7 @@ from worldplan.evaluation.records import RecordError, driving_table, load_run
 from worldplan.files import hold_run_directory, write_atomic
 from worldplan.files import sha256_file as sha256
 from worldplan.models.checkpoint import CheckpointError, load_world_model
-from worldplan.models.world_model import MANIFEST, PARTS, build_manifest, write_manifest
+from worldplan.models.world_model import MANIFEST, PARTS, ModelFiles, build_manifest, write_manifest
 from worldplan.pretrained import INCOMING, JOURNAL, finish_interrupted_ship
 from worldplan.tracks import TEST, on_test_set
 
@@ -71,8 +71,7 @@ SECTION = "## Benchmark: the tuned RHEA on the random tracks"
 class ShipRequest:
     """What ``worldplan ship`` is asked: the candidate's files, the evidence, where things go."""
 
-    vae: Path
-    mdrnn: Path  # with its value head
+    candidate: ModelFiles  # its MDRNN with its value head
     evidence: Path  # worldplan compare --save's A-vs-B.json, the records beside it
     retire: Path  # where the model shipped before goes
     card: Path | None = None  # the recipe's card (not read where only the planner changes)
@@ -115,7 +114,7 @@ def check(args: ShipRequest, folder: Path) -> tuple[dict, dict, bool]:
         raise Refused(f"{args.evidence}: not worldplan compare --save's comparison with its records beside it "
                       f"({err})") \
             from None
-    missing = [str(p) for p in (args.vae, args.mdrnn) if not p.is_file()]
+    missing = [str(p) for p in args.candidate.paths().values() if not p.is_file()]
     if missing:
         raise Refused(f"no such file: {', '.join(missing)}")
     refusal = gate_refusal(result, args.min_tracks, args.min_se)
@@ -148,7 +147,7 @@ def check(args: ShipRequest, folder: Path) -> tuple[dict, dict, bool]:
             load_config(base_file=shipped_planner_file).to_dict()["planner"]:
         raise Refused(f"the evidence's run {result['a']} did not plan with the shipped {shipped_planner_file.name}: "
                       f"compare with a benchmark of the shipped agent")
-    for kind, given in (("vae", args.vae), ("mdrnn", args.mdrnn)):
+    for kind, given in args.candidate.paths().items():
         drove_shipped = baseline.get(f"{kind}_sha256")
         if not drove_shipped and (folder / f"{kind}.pt").is_file():
             raise Refused(f"the evidence's run {result['a']} does not record the {kind}.pt it drove: compare with a "
@@ -173,12 +172,13 @@ def check(args: ShipRequest, folder: Path) -> tuple[dict, dict, bool]:
         raise Refused(f"the evidence's run did not plan with {tuned}: ship the planner it used")
     planner = shipped_planner.planner
     try:
-        _, mdrnn = load_world_model(args.vae, args.mdrnn)
+        _, mdrnn = load_world_model(*args.candidate.paths().values())
     except CheckpointError as err:
         raise Refused(str(err)) from None
     if planner.value_weight > 0 and mdrnn.value_head is None:
-        raise Refused(f"rhea.toml plans with value_weight {planner.value_weight}, and {args.mdrnn} has no value head")
-    size = (args.vae.stat().st_size + args.mdrnn.stat().st_size) / 1e6
+        raise Refused(f"rhea.toml plans with value_weight {planner.value_weight}, and {args.candidate.mdrnn} has no "
+                      f"value head")
+    size = sum(path.stat().st_size for path in args.candidate.paths().values()) / 1e6
     if size > args.max_mb:
         raise Refused(f"the weights are {size:.1f} MB, over the {args.max_mb} MB limit")
     planner_only = same_weights(args, folder)
@@ -206,7 +206,7 @@ def check(args: ShipRequest, folder: Path) -> tuple[dict, dict, bool]:
 def same_weights(args: ShipRequest, folder: Path) -> bool:
     """The candidate's VAE and MDRNN are the shipped files byte for byte (only the planner changes)."""
     return all((folder / name).is_file() and sha256(folder / name) == sha256(given)
-               for name, given in (("vae.pt", args.vae), ("mdrnn.pt", args.mdrnn)))
+               for name, given in ((f"{part}.pt", path) for part, path in args.candidate.paths().items()))
 
 
 def benchmark_section(result: dict, candidate: dict, title: str = SECTION, before: str = "the model shipped before",
@@ -334,8 +334,8 @@ def ship(args: ShipRequest, folder: Path, result: dict, candidate: dict) -> None
     write_weights_record(folder, args.retire)
     if (folder / "CARD.md").is_file():
         write_atomic(args.retire / "CARD.md", (
-            f"> Shipped until {date.today().isoformat()}, when the model trained as {args.mdrnn} replaced it. "
-            f"Records of this model name its files by their old place, src/worldplan/pretrained/: they are "
+            f"> Shipped until {date.today().isoformat()}, when the model trained as {args.candidate.mdrnn} replaced "
+            f"it. Records of this model name its files by their old place, src/worldplan/pretrained/: they are "
             f"here now.\n\n" + (folder / "CARD.md").read_text()).encode())
         _step("retired CARD.md")
     if (args.retire / "vae.pt").is_file() and (args.retire / "mdrnn.pt").is_file():
@@ -344,14 +344,14 @@ def ship(args: ShipRequest, folder: Path, result: dict, candidate: dict) -> None
         write_manifest(args.retire, args.retire / "vae.pt", args.retire / "mdrnn.pt",
                        name=old_name or args.retire.name)
         _step("retired model.json")
-    new = {"vae.pt": args.vae.read_bytes(), "mdrnn.pt": args.mdrnn.read_bytes()}
+    new = {f"{part}.pt": path.read_bytes() for part, path in args.candidate.paths().items()}
     if args.rhea:
         new["rhea.toml"] = args.rhea.read_bytes()
     card = args.card.read_text().rstrip("\n") + "\n\n" + benchmark_section(result, candidate)
     files = {name: {"sha256": hashlib.sha256(data).hexdigest(), "bytes": len(data)}
              for name, data in new.items() if name.endswith(".pt")}
     facts = {"name": args.name or args.card.parent.name, "files": files,
-             "trained_as": {"vae": str(args.vae), "mdrnn": str(args.mdrnn)},
+             "trained_as": args.candidate.recorded(),
              "benchmark": _facts(result),
              "retired_to": str(args.retire)}
     extra = {"CARD.md": card.encode(), "card.json": (json.dumps(facts, indent=1) + "\n").encode()}
@@ -360,7 +360,8 @@ def ship(args: ShipRequest, folder: Path, result: dict, candidate: dict) -> None
                               present)
     install_all(folder, new | extra | {MANIFEST: (json.dumps(manifest, indent=1) + "\n").encode()})
     print(card)
-    print(f"shipped {args.vae} and {args.mdrnn} into {folder}; the model before is in {args.retire}")
+    print(f"shipped {' and '.join(map(str, args.candidate.paths().values()))} into {folder}; the model before is "
+          f"in {args.retire}")
 
 
 def ship_command(request: ShipRequest) -> str | None:

@@ -7,9 +7,13 @@ import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from worldplan import pretrained
 from worldplan.config import PLANNERS, Config, ConfigError, PlannerConfig
+
+if TYPE_CHECKING:
+    from worldplan.models.world_model import ModelFiles
 
 
 @dataclass(frozen=True)
@@ -122,17 +126,16 @@ class CommandLine:
     names: tuple[str, ...]
 
 
-def model_pair(args: argparse.Namespace, what: str) -> tuple[Path, Path]:
-    """(VAE, MDRNN) paths of a command that takes one model as --model DIR or as --vae and --mdrnn
-    (``ship``'s candidate, ``iterate``'s model to refine); ConfigError where neither or both are given."""
-    from worldplan.models.world_model import model_files
+def given_model(args: argparse.Namespace, what: str) -> ModelFiles:
+    """The one model of a command that takes it as --model DIR or as --vae and --mdrnn (``ship``'s
+    candidate, ``iterate``'s model to refine); ConfigError where neither or both are given."""
+    from worldplan.models.world_model import ModelFiles, model_files
 
     pair = (args.vae, args.mdrnn)
     if args.model is not None:
         if any(p is not None for p in pair):
             raise ConfigError(f"give {what} as --model DIR, or as --vae and --mdrnn, not both")
-        files = model_files(args.model)
-        return files.vae, files.mdrnn
+        return model_files(args.model)
     if any(p is None for p in pair):
         raise ConfigError(f"give {what} as --model DIR, or as both --vae and --mdrnn")
-    return pair
+    return ModelFiles(*pair)

@@ -6,7 +6,14 @@ import argparse
 import sys
 from pathlib import Path
 
-from worldplan.commands.common import EXECUTOR_FLAGS, Command, executor_arguments, model_arguments, model_pair, positive
+from worldplan.commands.common import (
+    EXECUTOR_FLAGS,
+    Command,
+    executor_arguments,
+    given_model,
+    model_arguments,
+    positive,
+)
 from worldplan.config import PLANNERS, Config, ConfigError, describe, preset_names
 
 
@@ -59,13 +66,14 @@ def _iterate_arguments(p: argparse.ArgumentParser) -> None:
 
 def _iterate(args: argparse.Namespace, cfg: Config) -> int:
     from worldplan.iterate import iterate
+    from worldplan.models.world_model import ModelFiles
 
+    model = None
     if args.model is not None or args.vae is not None or args.mdrnn is not None:
-        args.vae, args.mdrnn = model_pair(args, "the model to refine")
-    given = bool(args.vae or args.mdrnn or args.data)
+        model = given_model(args, "the model to refine")
+    given = bool(model or args.data)
     out = args.out or Path("runs") / ("refine" if given else f"iterate-{args.preset or 'default'}")
-    rounds = iterate(cfg, out, args.vae, args.mdrnn, args.data or (), progress=not args.no_progress,
-                     baseline=args.baseline)
+    rounds = iterate(cfg, out, model, args.data or (), progress=not args.no_progress, baseline=args.baseline)
     print(f"  {'round':<7}{'frames':>9}{'score':>17}{'against best':>15}  kept{'model tests':>13}")
     for r in rounds:
         gain = f"{r['gain_over_best']:+.1f} ({r['best_before']})" if "gain_over_best" in r else ""
@@ -74,8 +82,9 @@ def _iterate(args: argparse.Namespace, cfg: Config) -> int:
         print(f"  {r['round']:<7}{r.get('frames', 0):>9}{spread:>17}{gain:>15}  {'yes' if r['kept'] else 'no ':<4}"
               f"{tests:>13}")
     best = [r for r in rounds if r["kept"]][-1]
-    print(f"best: round {best['round']}, {best.get('vae', args.vae)} with {best['mdrnn']}; wrote {out}/rounds.jsonl "
-          f"and TensorBoard scalars in {out}/tb")
+    kept = ModelFiles.of_record(best, model.vae if model else None)
+    print(f"best: round {best['round']}, {kept.vae} with {kept.mdrnn}; wrote {out}/rounds.jsonl and TensorBoard "
+          f"scalars in {out}/tb")
     return 0
 
 

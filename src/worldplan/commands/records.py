@@ -9,7 +9,7 @@ from dataclasses import fields
 from pathlib import Path
 
 from worldplan import pretrained
-from worldplan.commands.common import Command, model_pair, positive
+from worldplan.commands.common import Command, given_model, positive
 from worldplan.config import Config, ConfigError
 
 
@@ -134,7 +134,7 @@ def _ship_arguments(p: argparse.ArgumentParser) -> None:
 def _ship(args: argparse.Namespace, cfg: Config) -> int:
     from worldplan.shipping import ShipRequest, ship_command
 
-    args.vae, args.mdrnn = model_pair(args, "the candidate")
+    args.candidate = given_model(args, "the candidate")
     refusal = ship_command(ShipRequest(**{f.name: getattr(args, f.name) for f in fields(ShipRequest)}))
     if refusal:
         print(f"worldplan ship: not shipped: {refusal}", file=sys.stderr)

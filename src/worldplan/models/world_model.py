@@ -67,6 +67,20 @@ class ModelFiles:
         """{"vae": path, "mdrnn": path}: a run's inputs, checked when it resumes."""
         return {"vae": self.vae, "mdrnn": self.mdrnn}
 
+    def recorded(self) -> dict[str, str]:
+        """{"vae", "mdrnn"}: the parts as a record (an iterate round's entry) keeps them."""
+        return {part: str(path) for part, path in self.paths().items()}
+
+    @staticmethod
+    def of_record(entry: dict, vae: Path | None = None) -> ModelFiles:
+        """The parts a record names (:meth:`recorded`); ``vae`` where it names no VAE (a round that
+        kept the given one, in records from before rounds named it)."""
+        return ModelFiles(Path(entry.get("vae", vae)), Path(entry["mdrnn"]))
+
+    def with_mdrnn(self, mdrnn: Path) -> ModelFiles:
+        """The same VAE with another MDRNN (a head fitted on it, a round fine-tuned from it)."""
+        return ModelFiles(self.vae, Path(mdrnn))
+
     def shown(self) -> dict[str, str]:
         """{"vae", "mdrnn"}: the parts' paths as records write them (relative where they can be)."""
         return {part: shown_path(path) for part, path in self.paths().items()}
