@@ -244,6 +244,12 @@ class TrainConfig:
                         choices=("auto", "cpu", "cuda"))
 
 
+def head_training() -> TrainConfig:
+    """The defaults of every head fitted on a frozen world model's states (value, prior, ensemble):
+    their batches are single steps, so larger and more of them than the MDRNN's windows."""
+    return TrainConfig(epochs=30, batch_size=256, lr=1e-3, early_stop=6)
+
+
 PLANNERS = ("rhea", "rmhc", "random_shooting", "cem", "mcts", "random", "nothing")
 
 
@@ -464,14 +470,11 @@ class Config:
     train_vae: TrainConfig = field(default_factory=TrainConfig)
     train_mdrnn: TrainConfig = field(default_factory=lambda: TrainConfig(batch_size=16, lr=1e-3))
     value: ValueConfig = field(default_factory=ValueConfig)
-    train_value: TrainConfig = field(default_factory=lambda: TrainConfig(epochs=30, batch_size=256, lr=1e-3,
-                                                                         early_stop=6))
+    train_value: TrainConfig = field(default_factory=head_training)
     ensemble: EnsembleConfig = field(default_factory=EnsembleConfig)
-    train_ensemble: TrainConfig = field(default_factory=lambda: TrainConfig(epochs=30, batch_size=256, lr=1e-3,
-                                                                            early_stop=6))
+    train_ensemble: TrainConfig = field(default_factory=head_training)
     prior: PriorConfig = field(default_factory=PriorConfig)
-    train_prior: TrainConfig = field(default_factory=lambda: TrainConfig(epochs=30, batch_size=256, lr=1e-3,
-                                                                         early_stop=6))
+    train_prior: TrainConfig = field(default_factory=head_training)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     tune: TuneConfig = field(default_factory=TuneConfig)
     iterate: IterateConfig = field(default_factory=IterateConfig)
