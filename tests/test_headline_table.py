@@ -19,6 +19,8 @@ NO_VALUE_ROW = "RHEA, tuned, without the value (w 0)"
 EXPERT_ROW = "drives by the track's geometry, read from the simulator (the ceiling; not a learner)"
 RANDOM_ONLY_ROW = next(r.label for r in load_manifest(ROOT / "benchmarks/manifests/headline.toml").rows
                        if "weighted.toml" in r.label)
+RANDOM_ONLY_PRELIMINARY_ROW = next(r.label for r in load_manifest(ROOT / "benchmarks/manifests/headline.toml").rows
+                                   if "a planner no expert-trained model chose" in r.label)
 
 
 def test_a_record_names_its_model_by_hash_else_by_the_folder_of_its_vae(tmp_path):
@@ -76,7 +78,9 @@ def test_headline_builds_its_rows_from_the_committed_records(tmp_path, capsys):
     random_only = {key: row for key, row in rows.items() if row["label"].startswith("from random data only")}
     validation = [row for key, row in random_only.items() if not key.startswith("test/")]  # issue 36's three
     assert len(validation) == 3 and all(row["tracks"] == 100 for row in random_only.values())
-    assert [key for key in random_only if key.startswith("test/")] == [f"test/{RANDOM_ONLY_ROW}"]  # issue 50's
+    assert [key for key in random_only if key.startswith("test/")] == [f"test/{RANDOM_ONLY_ROW}",  # issue 50's
+                                                                        f"test/{RANDOM_ONLY_PRELIMINARY_ROW}"]
+    assert rows[f"test/{RANDOM_ONLY_PRELIMINARY_ROW}"]["mean"] < rows[f"test/{RANDOM_ONLY_ROW}"]["mean"]
     assert rows[RANDOM_ONLY_ROW]["label"].startswith("from random data only (497,800 real frames: 224 episodes of "
                                                      "agent, 300 episodes of brownian): ")  # from its lineage
     assert (tmp_path / "headline.png").stat().st_size > 0 and (tmp_path / "horizon.png").stat().st_size > 0
