@@ -203,6 +203,7 @@ def test_leftovers_are_cleaned_and_damaged_files_set_aside(tmp_path, reference):
     load_episode(damaged)
 
 
+@pytest.mark.slow
 def test_resuming_with_other_settings_is_refused(tmp_path):
     collect(tiny("collect.episodes=1"), tmp_path, progress=False)
     with pytest.raises(ConfigError, match="collect.max_steps"):

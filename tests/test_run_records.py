@@ -89,6 +89,7 @@ def test_a_torn_last_line_is_set_aside_and_the_resume_equals_an_uninterrupted_ru
     assert all(line for line in (torn / "trials.jsonl").read_bytes().split(b"\n")[:-1])
 
 
+@pytest.mark.slow
 def test_a_resume_with_other_tracks_or_fewer_trials_is_refused_and_the_record_stays_as_it_was(
         tiny_checkpoints, tmp_path, capsys):
     out = tmp_path / "run"
@@ -117,6 +118,7 @@ def test_the_benchmark_drives_the_fast_renderer_and_the_stock_game_gives_the_sam
     assert what_drove(read_trials(fast / "trials.jsonl")) == what_drove(read_trials(stock / "trials.jsonl"))
 
 
+@pytest.mark.slow
 def test_a_resume_with_other_model_files_is_refused_for_every_command_that_reads_them(tiny_checkpoints, tmp_path,
                                                                                      capsys):
     from worldplan.runs import check_run_inputs

@@ -447,6 +447,7 @@ def test_value_training_stops_on_inf_returns(world, tmp_path, capsys):
     assert not (tmp_path / "run/model.pt").exists()  # no model from bad numbers
 
 
+@pytest.mark.slow
 def test_a_road_gain_vae_trains_on_the_stretched_frames_and_says_so_in_its_checkpoint(world, tmp_path):
     from worldplan.data.dataset import Dataset
     from worldplan.models.vae import stretch_road, to_input
