@@ -108,3 +108,31 @@ def test_a_file_that_is_not_a_checkpoint_is_one_line(tmp_path, capsys):
                  str(tmp_path / "b"), "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert "is not a PPO checkpoint" in err and len(err.strip().splitlines()) == 1
+
+
+def test_an_interrupt_in_the_middle_of_a_step_ends_the_games_at_once_and_keeps_the_last_rollout(short, tmp_path,
+                                                                                               monkeypatch):
+    """A step cut short between its request and its replies (Ctrl-C, SIGTERM) used to leave the
+    close waiting for a reply that never came; the games end at once, and the run resumes from the
+    rollout saved before."""
+    import multiprocessing
+    import time
+
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    real, calls = SubprocVecEnv.step_wait, {"n": 0}
+
+    def cut_short(self):
+        calls["n"] += 1
+        if calls["n"] == 40:  # in the second rollout: one game's reply read, the other's left in its pipe
+            self.remotes[0].recv()
+            raise KeyboardInterrupt
+        return real(self)
+
+    monkeypatch.setattr(SubprocVecEnv, "step_wait", cut_short)
+    began = time.perf_counter()
+    with pytest.raises(KeyboardInterrupt):
+        train_ppo(short, tmp_path / "ppo", 256, (256,), progress=False, processes=True)
+    assert time.perf_counter() - began < 120 and not multiprocessing.active_children()
+    lines = [json.loads(line) for line in (tmp_path / "ppo" / "progress.jsonl").read_text().splitlines()]
+    assert [line["frames"] for line in lines] == [128]  # the first rollout, saved whole

@@ -122,6 +122,18 @@ def new_model(cfg: Config, games):
     return model
 
 
+def stop_games(games) -> None:
+    """End the games' worker processes at once. After an interrupt a step may be cut short between
+    its request and its replies, and a polite close would wait for replies that never come."""
+    inner = games.unwrapped
+    processes = getattr(inner, "processes", [])
+    for process in processes:
+        process.terminate()
+    for process in processes:
+        process.join(10)
+    inner.closed = True
+
+
 def check_milestones(frames: int, milestones: tuple[int, ...]) -> tuple[int, ...]:
     if frames < 1:
         raise ConfigError(f"--frames must be 1 or more, got {frames}")
@@ -206,8 +218,10 @@ def train_ppo(cfg: Config, out: Path, frames: int, milestones: tuple[int, ...] =
                 bar.update(min(frames, model.game_frames) - min(frames, before))
                 bar.set_postfix_str(f"mean return {np.mean(returns):.0f}" if returns else "")
         bar.close()
-    finally:
-        games.close()
+    except BaseException:  # Ctrl-C, SIGTERM or an error: the last whole rollout is saved, the games end now
+        stop_games(games)
+        raise
+    games.close()
     plot_progress(read_json_lines(out / PROGRESS), out / "training.png")
     return read_json_lines(out / CHECKPOINTS)
 
