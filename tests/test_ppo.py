@@ -110,6 +110,7 @@ def test_a_file_that_is_not_a_checkpoint_is_one_line(tmp_path, capsys):
     assert "is not a PPO checkpoint" in err and len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_an_interrupt_in_the_middle_of_a_step_ends_the_games_at_once_and_keeps_the_last_rollout(short, tmp_path,
                                                                                                monkeypatch):
     """A step cut short between its request and its replies (Ctrl-C, SIGTERM) used to leave the
