@@ -143,8 +143,9 @@ def check_milestones(frames: int, milestones: tuple[int, ...]) -> tuple[int, ...
     return tuple(sorted(set(milestones)))
 
 
-def _save(model, games, out: Path) -> None:
-    """The reward scale, then the model (each written whole under a temporary name first)."""
+def _save(model, games, out: Path) -> bytes:
+    """The reward scale, then the model (each written whole under a temporary name first); returns
+    the model's bytes (what a checkpoint copies)."""
     import io
     import pickle
 
@@ -152,23 +153,17 @@ def _save(model, games, out: Path) -> None:
     buffer = io.BytesIO()
     model.save(buffer)
     write_atomic(out / LATEST, buffer.getvalue())
+    return buffer.getvalue()
 
 
-def _resume(out: Path, games):
-    """The saved model on ``games``, with its reward scale."""
+def _resume(saved, out: Path, games):
+    """The saved model (loaded without games) on ``games``, with its reward scale."""
     import pickle
 
-    model = zoo_ppo_class().load(out / LATEST, device="auto")
-    model.set_env(games)
+    saved.set_env(games)
     if (out / REWARD_NORM).exists():
         games.ret_rms = pickle.loads((out / REWARD_NORM).read_bytes())
-    return model
-
-
-def _saved_decisions(out: Path) -> int:
-    if not (out / LATEST).exists():
-        return 0
-    return int(zoo_ppo_class().load(out / LATEST, device="cpu").num_timesteps)
+    return saved
 
 
 def train_ppo(cfg: Config, out: Path, frames: int, milestones: tuple[int, ...] = DEFAULT_MILESTONES,
@@ -187,9 +182,10 @@ def train_ppo(cfg: Config, out: Path, frames: int, milestones: tuple[int, ...] =
     milestones = check_milestones(frames, milestones)
     check_and_write_run_config(out, cfg, ("env", "ppo"), resumable=("env.renderer",))
     (out / "checkpoints").mkdir(exist_ok=True)
-    games = training_games(cfg, _saved_decisions(out), processes)
+    saved = zoo_ppo_class().load(out / LATEST, device="auto") if (out / LATEST).exists() else None
+    games = training_games(cfg, int(saved.num_timesteps) if saved is not None else 0, processes)
     try:
-        model = _resume(out, games) if (out / LATEST).exists() else new_model(cfg, games)
+        model = _resume(saved, out, games) if saved is not None else new_model(cfg, games)
         done = {c["milestone"] for c in read_json_lines(out / CHECKPOINTS)}
         rollout = cfg.ppo.n_steps * cfg.ppo.envs
         bar = tqdm(total=frames, initial=min(frames, model.game_frames), unit="frame", unit_scale=True,
@@ -199,7 +195,7 @@ def train_ppo(cfg: Config, out: Path, frames: int, milestones: tuple[int, ...] =
                 before, began = model.game_frames, time.perf_counter()
                 model.learn(rollout, callback=CountFrames(), reset_num_timesteps=False)
                 model.train_seconds += time.perf_counter() - began
-                _save(model, games, out)
+                latest = _save(model, games, out)
                 returns = [e["r"] for e in model.ep_info_buffer]
                 log.add({"frames": model.game_frames, "decisions": model.num_timesteps,
                          "episodes": model.game_episodes, "seconds": round(model.train_seconds, 1),
@@ -209,7 +205,7 @@ def train_ppo(cfg: Config, out: Path, frames: int, milestones: tuple[int, ...] =
                     if milestone in done or model.game_frames < milestone:
                         continue
                     path = out / "checkpoints" / f"ppo-{milestone}.zip"
-                    write_atomic(path, (out / LATEST).read_bytes())
+                    write_atomic(path, latest)
                     listed.add({"milestone": milestone, "frames": model.game_frames,
                                 "decisions": model.num_timesteps, "episodes": model.game_episodes,
                                 "hours": round(model.train_seconds / 3600, 3), "file": str(path.relative_to(out)),

@@ -21,6 +21,7 @@ import numpy as np
 
 from worldplan.baselines.observation import FrameStack, to_gray
 from worldplan.config import ConfigError, EnvConfig
+from worldplan.files import shown_path
 from worldplan.models.checkpoint import CheckpointError
 
 
@@ -56,7 +57,8 @@ class PPOCheckpoint:
         return {"ppo": Path(self.path)}
 
     def shown(self) -> dict[str, str]:
-        return {"ppo": str(self.path)}
+        """{"ppo": path} as records write it (relative where it can be), as a model's parts are."""
+        return {"ppo": shown_path(Path(self.path))}
 
     def read(self) -> PPOPayload:
         path = Path(self.path)
