@@ -159,7 +159,7 @@ MAY_IMPORT = {
     "iterate": {"config", "data", "evaluation", "files", "models", "planning", "runs", "tracks", "training"},
     "shipping": {"config", "evaluation", "files", "models", "pretrained", "tracks"},
     "recipe": {"config", "files", "tracks"},
-    "kept": {"files"}, "carry": {"data", "evaluation", "files", "kept"},
+    "kept": {"files"}, "carry": {"data", "evaluation", "files", "kept", "models"},
 }
 
 

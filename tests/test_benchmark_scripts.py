@@ -40,6 +40,7 @@ SMALL_CALLS = {
     "collect_speed.py": "test_collect_speed_collects_tiny_runs",
     "value_foresight.py": "test_value_foresight_scores_the_value_on_a_fresh_labelled_dataset",
     "case_proxy.py": "test_case_proxy_drives_the_cases_of_two_committed_records",
+    "model_directory.py": "test_model_directory_binds_a_vae_and_an_mdrnn_that_lie_apart",
 }
 # script -> why it has no small call (its --help is still checked)
 NO_SMALL_CALL = {
@@ -167,6 +168,20 @@ def test_ensemble_speed_times_the_shipped_planner_with_and_without_an_ensemble(t
     assert all(r["decisions"] == 5 and r["median_ms"] > 0 for r in rows.values())
 
 
+def test_ensemble_speed_takes_the_ensemble_as_a_model_directory(tmp_path):
+    from worldplan.models.checkpoint import load_model, save_model
+    from worldplan.models.world_model import write_manifest
+
+    model = tmp_path / "ensemble"
+    model.mkdir()
+    save_model(model / "model.pt", load_model(SHIPPED / "mdrnn.pt", "mdrnn").with_ensemble(2))
+    write_manifest(model, SHIPPED / "vae.pt", model / "model.pt")  # as train-ensemble --out writes it
+    run_script("ensemble_speed.py", "--ensemble", model, "--decisions", "5", "--out", tmp_path / "speed.json")
+    record = json.loads((tmp_path / "speed.json").read_text())
+    assert set(record["rows"]) == {"shipped", "ensemble of 2, pessimism 1"}
+    assert record["ensemble"].endswith("ensemble")
+
+
 def test_planning_speed_quick_times_the_shipped_planner_at_every_precision(tmp_path):
     from worldplan.planning.precision import NEEDS, PRECISIONS, supported
 
@@ -219,11 +234,11 @@ def test_int8_ranking_agrees_with_float32_exactly_on_float32():
 
 
 def test_planning_speed_skips_a_valued_planner_on_a_model_without_a_value(tmp_path, tiny_checkpoints):
-    _, mdrnn = tiny_checkpoints  # no value head
-    run_script("planning_speed.py", "--mdrnn", mdrnn, "--settings", "rhea", "thesis", "--precision", "float32",
+    _, mdrnn = tiny_checkpoints  # no value head; their folder holds vae.pt and mdrnn.pt: a model
+    run_script("planning_speed.py", "--model", mdrnn.parent, "--settings", "rhea", "thesis", "--precision", "float32",
                "--decisions", "5", "--out", tmp_path / "speed.json")
     record = json.loads((tmp_path / "speed.json").read_text())
-    assert record["precisions"] == {"float32": "float32"}
+    assert record["precisions"] == {"float32": "float32"} and record["model"] == str(mdrnn.parent)
     rhea = [r for r in record["rows"] if r["key"] == "rhea"]
     assert len(rhea) == 1 and rhea[0]["skipped"].endswith("but the model has no value head")
     thesis = {(r["path"], r["precision"]) for r in record["rows"] if r["key"] == "thesis" and "ms_p50" in r}
@@ -272,9 +287,8 @@ def test_reward_probe_imagines_the_fixed_plans():
 
 def test_wrong_way_replays_a_few_steps(tmp_path):
     record = RESULTS / "road8-round1/select-road8-round1.json"  # the shipped model's drives of tracks 8000..
-    done = run_script("wrong_way.py", "--seed", "8000", "--steps", "3", "--vae", SHIPPED / "vae.pt", "--mdrnn",
-                      SHIPPED / "mdrnn.pt", "--config", SHIPPED / "rhea.toml", "--record", record,
-                      "--out", tmp_path / "replay.json")
+    done = run_script("wrong_way.py", "--seed", "8000", "--steps", "3", "--model", SHIPPED, "--config",
+                      SHIPPED / "rhea.toml", "--record", record, "--out", tmp_path / "replay.json")
     replay = json.loads((tmp_path / "replay.json").read_text())
     assert replay["steps"] == 3 and replay["trial"] == 0
     recorded = next(t["score"] for t in json.loads(record.read_text())["trials"] if t["seed"] == 8000)
@@ -308,8 +322,8 @@ def test_value_foresight_scores_the_value_on_a_fresh_labelled_dataset(tmp_path):
     subprocess.run([sys.executable, "-m", "worldplan", "collect", "--episodes", "2", "--workers", "1", "--policy",
                     "expert", "--start", "default", "--set", "collect.max_steps=80", "--out", str(data),
                     "--no-progress"], cwd=ROOT, check=True, capture_output=True, timeout=TIMEOUT)
-    done = run_script("value_foresight.py", data, "--vae", SHIPPED / "vae.pt", "--mdrnn", SHIPPED / "mdrnn.pt",
-                      "--split", "all", "--horizon", "5", "--beyond", "5", "--out", tmp_path / "foresight.json")
+    done = run_script("value_foresight.py", data, "--model", SHIPPED, "--split", "all", "--horizon", "5", "--beyond",
+                      "5", "--out", tmp_path / "foresight.json")
     result = json.loads((tmp_path / "foresight.json").read_text())
     assert result["episodes"] == 2 and result["horizon"] == 5
     assert result["all"]["doomed"]["cases"] + result["all"]["safe"]["cases"] > 0
@@ -319,10 +333,23 @@ def test_value_foresight_scores_the_value_on_a_fresh_labelled_dataset(tmp_path):
 @pytest.mark.slow
 def test_case_proxy_drives_the_cases_of_two_committed_records(tmp_path):
     value = RESULTS / "value"
-    shipped = f"{SHIPPED / 'vae.pt'}:{SHIPPED / 'mdrnn.pt'}"  # model1's weights are out of the tree
+    shipped = SHIPPED  # model1's weights are out of the tree
     run_script("case_proxy.py", value / "rhea-value0-seed0.json", value / "rhea-value0.1-seed0.json", "--steps", "2",
                "--model", f"rhea-value0-seed0={shipped}", "--model", f"rhea-value0.1-seed0={shipped}",
                "--save", tmp_path / "cases.json")
     result = json.loads((tmp_path / "cases.json").read_text())
     assert [r["run"] for r in result["rows"]] == ["rhea-value0-seed0", "rhea-value0.1-seed0"]
     assert result["steps"] == 2 and all(len(r["cases"]) == 5 for r in result["rows"])
+
+
+def test_model_directory_binds_a_vae_and_an_mdrnn_that_lie_apart(tmp_path, tiny_checkpoints):
+    from worldplan.models.world_model import model_files
+
+    vae, mdrnn = tiny_checkpoints
+    run_script("model_directory.py", tmp_path / "pair", vae, mdrnn)
+    files = model_files(tmp_path / "pair")
+    assert (files.vae, files.mdrnn) == (vae.resolve(), mdrnn.resolve())
+    assert files.load().n_z == 32  # what the manifest names loads and fits together
+    missing = run_script("model_directory.py", tmp_path / "none", vae, tmp_path / "nope.pt", expect_ok=False)
+    assert missing.returncode != 0 and "nope.pt: no such file" in missing.stderr
+    assert not (tmp_path / "none").exists()

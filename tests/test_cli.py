@@ -69,9 +69,11 @@ def test_an_out_that_is_a_file_is_one_line_error(tmp_path, capsys):
 def test_a_checkpoint_of_random_bytes_gives_no_unsafe_advice(tmp_path, capsys):
     import os
 
-    bad = tmp_path / "vae.pt"
-    bad.write_bytes(os.urandom(4096))
-    assert main(["play", "--vae", str(bad), "--mdrnn", str(bad), "--seed", "1", "--out", str(tmp_path / "p")]) == 2
+    folder = tmp_path / "model"
+    folder.mkdir()
+    for part in ("vae.pt", "mdrnn.pt"):
+        (folder / part).write_bytes(os.urandom(4096))
+    assert main(["play", "--model", str(folder), "--seed", "1", "--out", str(tmp_path / "p")]) == 2
     err = capsys.readouterr().err
     assert "not a readable worldplan checkpoint" in err and "weights_only" not in err
 
@@ -96,6 +98,8 @@ def test_a_save_that_fails_leaves_no_temporary_file(tmp_path, monkeypatch):
 
 
 def test_garbage_side_files_are_clear_errors_or_skipped(tmp_path, capsys, tiny_checkpoints):
+    import shutil
+
     import torch
 
     from worldplan.models.checkpoint import FORMAT
@@ -108,19 +112,21 @@ def test_garbage_side_files_are_clear_errors_or_skipped(tmp_path, capsys, tiny_c
     run.mkdir()
     (run / "config.toml").write_bytes(b"\x00\xff\xfe binary")
     vae, mdrnn = tiny_checkpoints
-    assert main(["benchmark", "--preset", "tiny", "--vae", str(vae), "--mdrnn", str(mdrnn), "--trials", "1",
+    assert main(["benchmark", "--preset", "tiny", "--model", str(vae.parent), "--trials", "1",
                  "--out", str(run), "--no-progress"]) == 2
     assert "config.toml is not a text file" in capsys.readouterr().err
-    damaged = tmp_path / "mdrnn.pt"
-    torch.save({"format": FORMAT, "kind": "mdrnn", "arch": [1, 2], "state_dict": {}}, damaged)
-    assert main(["play", "--vae", str(vae), "--mdrnn", str(damaged), "--seed", "1", "--out", str(tmp_path / "p")]) == 2
+    damaged = tmp_path / "damaged"  # no manifest: writing one would load the damaged MDRNN
+    damaged.mkdir()
+    shutil.copy(vae, damaged / "vae.pt")
+    torch.save({"format": FORMAT, "kind": "mdrnn", "arch": [1, 2], "state_dict": {}}, damaged / "mdrnn.pt")
+    assert main(["play", "--model", str(damaged), "--seed", "1", "--out", str(tmp_path / "p")]) == 2
     assert "damaged worldplan checkpoint" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("command", ["play", "benchmark"])
 def test_a_value_weight_without_a_value_head_is_one_line_error(command, tmp_path, capsys, tiny_checkpoints):
     vae, mdrnn = tiny_checkpoints
-    argv = [command, "--preset", "tiny", "--vae", str(vae), "--mdrnn", str(mdrnn), "--set", "planner.value_weight=0.5",
+    argv = [command, "--preset", "tiny", "--model", str(vae.parent), "--set", "planner.value_weight=0.5",
             "--out", str(tmp_path / "run")] + (["--seed", "1"] if command == "play" else ["--trials", "1"])
     assert main(argv) == 2
     err = [line for line in capsys.readouterr().err.splitlines() if "error" in line]
@@ -135,15 +141,16 @@ def test_a_dataset_too_small_to_split_is_a_one_line_error(command, tmp_path, cap
 
     (tmp_path / "data").mkdir()
     save_episode(make_episode(), tmp_path / "data" / "ep_000000.npz")
-    vae, mdrnn = tiny_checkpoints
-    models = ["--vae", str(vae), "--mdrnn", str(mdrnn)] if command == "probe" else []
+    vae, _ = tiny_checkpoints
+    models = ["--model", str(vae.parent)] if command == "probe" else []
     assert main([command, "--preset", "tiny", str(tmp_path / "data"), *models, "--out", str(tmp_path / "run")]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
+    err = [line for line in capsys.readouterr().err.strip().splitlines() if not line.startswith("using model ")]
     assert len(err) == 1 and "need at least 2 episodes" in err[0], err
 
 
-def test_a_model_directory_drives_as_its_pair_of_files_with_its_own_planner(tiny_checkpoints, tmp_path, capsys):
-    """--model DIR is the pair --vae/--mdrnn plus the planner file tuned for it (as the shipped model's is)."""
+def test_a_model_directory_drives_with_its_own_planner(tiny_checkpoints, tmp_path, capsys):
+    """--model DIR with a manifest and a tuned planner file drives as a folder of the same parts without
+    one, given that planner's parameters by --set (as the shipped model's rhea.toml goes under them)."""
     import shutil
 
     from worldplan.models.world_model import write_manifest
@@ -158,20 +165,37 @@ def test_a_model_directory_drives_as_its_pair_of_files_with_its_own_planner(tiny
     common = ["play", "--preset", "tiny", "--steps", "4", "--seed", "3", "--no-video"]
     assert main([*common, "--model", str(folder), "--out", str(tmp_path / "a")]) == 0
     assert "using model kid in" in capsys.readouterr().err
-    assert main([*common, "--vae", str(vae), "--mdrnn", str(mdrnn), "--set", "planner.brake_cap=0.25",
+    assert main([*common, "--model", str(vae.parent), "--set", "planner.brake_cap=0.25",
                  "--out", str(tmp_path / "b")]) == 0
     a, b = (json.loads((tmp_path / x / "result.json").read_text()) for x in "ab")
     assert a["config"]["planner"]["brake_cap"] == 0.25
     assert (a["score"], a["config"]) == (b["score"], b["config"])
-    assert main([*common, "--model", str(folder), "--vae", str(vae), "--out", str(tmp_path / "c")]) == 2
-    assert "give --model DIR, or --vae and --mdrnn, not both" in capsys.readouterr().err
 
 
-def test_ship_and_iterate_take_their_model_as_a_directory_or_a_pair_not_both(tiny_checkpoints, tmp_path, capsys):
+MODEL_COMMANDS = ["play", "benchmark", "fooled", "test-planner", "tune", "probe", "eval-model", "dream", "test-model",
+                  "horizon", "train-value", "train-prior", "train-ensemble", "iterate", "ship"]
+
+
+@pytest.mark.parametrize("command", MODEL_COMMANDS)
+def test_the_retired_pair_of_flags_is_refused_in_one_line_naming_model(command, tiny_checkpoints, tmp_path, capsys):
+    """A world model is one directory: --vae/--mdrnn on a command that takes a model exit 2 in one
+    line that names --model DIR, before any work (alone, together, or beside --model)."""
     vae, mdrnn = tiny_checkpoints
-    both = ["--model", str(vae.parent), "--vae", str(vae)]
-    assert main(["ship", *both, "--evidence", str(tmp_path / "x.json"), "--retire", str(tmp_path / "r")]) == 2
-    assert "give the candidate as --model DIR, or as --vae and --mdrnn, not both" in capsys.readouterr().err
-    assert main(["iterate", "--preset", "tiny", "--vae", str(vae), "--out", str(tmp_path / "it")]) == 2
-    assert "give the model to refine as --model DIR, or as both --vae and --mdrnn" in capsys.readouterr().err
-    assert not (tmp_path / "it").exists() and not (tmp_path / "r").exists()
+    out = tmp_path / "out"
+    for flags in (["--vae", str(vae)], ["--mdrnn", str(mdrnn)], ["--vae", str(vae), "--mdrnn", str(mdrnn)],
+                  ["--model", str(vae.parent), "--vae", str(vae)]):
+        with pytest.raises(SystemExit) as exit_info:
+            main([command, "--preset", "tiny", *flags, "--out", str(out)])
+        errors = [line for line in capsys.readouterr().err.splitlines() if "error" in line]
+        assert exit_info.value.code == 2 and len(errors) == 1, errors
+        first = next(flag for flag in flags if flag in ("--vae", "--mdrnn"))
+        assert f"worldplan {command}: error: {first} is retired: a world model is one directory: give --model DIR" \
+            in errors[0], errors
+    assert not out.exists()
+
+
+def test_ship_takes_its_candidate_as_a_model_directory(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["ship", "--evidence", str(tmp_path / "x.json"), "--retire", str(tmp_path / "r")])
+    assert exit_info.value.code == 2 and "--model" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()

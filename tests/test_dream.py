@@ -6,22 +6,22 @@ from worldplan.evaluation.dream import dream, keyboard_dream, scripted_actions
 from worldplan.evaluation.video import write_video
 from worldplan.models.mdrnn import MDRNN
 from worldplan.models.vae import ConvVAE
+from worldplan.models.world_model import WorldModel
 
 
 @pytest.fixture
 def model():
     torch.manual_seed(0)
-    return ConvVAE(32).eval(), MDRNN(32, 16, 3).eval()
+    return WorldModel(ConvVAE(32).eval(), MDRNN(32, 16, 3).eval())
 
 
 FRAME = np.random.default_rng(0).integers(0, 256, (64, 64, 3), dtype=np.uint8)
 
 
 def test_scripted_dream_is_seeded_and_decodes_frames(model, tmp_path):
-    vae, mdrnn = model
     actions = scripted_actions("slalom", 15)
-    frames, rewards = dream(vae, mdrnn, FRAME, actions, 1.0, torch.Generator().manual_seed(3))
-    again, _ = dream(vae, mdrnn, FRAME, actions, 1.0, torch.Generator().manual_seed(3))
+    frames, rewards = dream(model, FRAME, actions, 1.0, torch.Generator().manual_seed(3))
+    again, _ = dream(model, FRAME, actions, 1.0, torch.Generator().manual_seed(3))
     assert frames.shape == (15, 64, 64, 3) and frames.dtype == np.uint8 and rewards.shape == (15,)
     assert np.array_equal(frames, again)
     path = write_video(list(frames), tmp_path / "d.gif")
@@ -44,12 +44,11 @@ def test_action_scripts_and_files(tmp_path):
 def test_keyboard_dream_follows_the_keys(model):
     import pygame
 
-    vae, mdrnn = model
     pygame.init()
     pygame.display.set_mode((8, 8))
     pygame.event.post(pygame.event.Event(pygame.KEYDOWN, key=pygame.K_UP))
     pygame.event.post(pygame.event.Event(pygame.KEYDOWN, key=pygame.K_LEFT))
-    frames, rewards, actions = keyboard_dream(vae, mdrnn, FRAME, 1.0, torch.Generator().manual_seed(0),
-                                              max_steps=3, fps=1000)
+    frames, rewards, actions = keyboard_dream(model, FRAME, 1.0, torch.Generator().manual_seed(0), max_steps=3,
+                                              fps=1000)
     assert frames.shape == (3, 64, 64, 3)
     assert np.allclose(actions, [[-1.0, 0.5, 0.0]] * 3)

@@ -81,9 +81,9 @@ def test_the_summary_is_the_rows_numbers():
 
 @pytest.mark.slow
 def test_fooled_measures_settings_resumes_and_refuses_a_changed_one(tiny_checkpoints, tmp_path):
-    vae, mdrnn = tiny_checkpoints
+    vae, _ = tiny_checkpoints
     out = tmp_path / "fooled"
-    argv = ["fooled", "--preset", "tiny", "--vae", str(vae), "--mdrnn", str(mdrnn), "--trials", "2", "--steps",
+    argv = ["fooled", "--preset", "tiny", "--model", str(vae.parent), "--trials", "2", "--steps",
             "40", "--every", "20", "--workers", "1", "--no-progress", "--out", str(out),
             "--set", "planner.precision='float32'", "--setting", "base", "--setting", "gas:planner.gas_cap=0.6"]
     assert main(argv) == 0

@@ -17,6 +17,8 @@ from worldplan.evaluation.horizon import (
     summarize,
 )
 from worldplan.models.mdrnn import MDRNN
+from worldplan.models.vae import ConvVAE
+from worldplan.models.world_model import WorldModel
 from worldplan.planning.simulated_env import SimulatedEnv
 
 
@@ -88,8 +90,8 @@ def test_horizon_command_writes_the_report_and_refuses_episodes_too_short(tmp_pa
     cfg = load_config("tiny")
     cfg.collect.episodes, cfg.collect.max_steps = 2, 30
     assert collect(cfg, tmp_path / "data", progress=False).complete
-    vae, mdrnn = tiny_checkpoints
-    args = ["horizon", "--preset", "tiny", str(tmp_path / "data"), "--vae", str(vae), "--mdrnn", str(mdrnn),
+    vae, _ = tiny_checkpoints
+    args = ["horizon", "--preset", "tiny", str(tmp_path / "data"), "--model", str(vae.parent),
             "--context", "5", "--stride", "2", "--out", str(tmp_path / "h")]
     assert main([*args, "--horizon", "6"]) == 0
     record = json.loads((tmp_path / "h" / "horizon.json").read_text())
@@ -104,4 +106,4 @@ def test_horizon_command_writes_the_report_and_refuses_episodes_too_short(tmp_pa
     assert main([*args, "--horizon", "40"]) == 2
     assert "no episode is longer than context + horizon = 45 steps" in capsys.readouterr().err
     with pytest.raises(ConfigError):
-        horizon_samples(None, MDRNN(4, 8, 2), [], stride=0)
+        horizon_samples(WorldModel(ConvVAE(4), MDRNN(4, 8, 2)), [], stride=0)

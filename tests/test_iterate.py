@@ -97,7 +97,8 @@ def test_a_run_directory_resumes_only_the_way_it_began_and_a_prior_is_refused(tm
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
-    """A tiny dataset and a model with a value head to refine: (vae, mdrnn, data)."""
+    """A tiny dataset and a model with a value head to refine: (vae, mdrnn, data), the model the
+    directory of its vae.pt and mdrnn.pt."""
     import torch
 
     from worldplan.config import load_config
@@ -116,8 +117,8 @@ def trained(tmp_path_factory):
 
 
 def refine_args(trained, out, margin):
-    vae, mdrnn, data = trained
-    return ["iterate", "--preset", "tiny", "--vae", str(vae), "--mdrnn", str(mdrnn), "--data", str(data),
+    vae, _, data = trained
+    return ["iterate", "--preset", "tiny", "--model", str(vae.parent), "--data", str(data),
             "--out", str(out), "--no-progress", *FAST, "--set", "train_value.epochs=1",
             "--set", "iterate.episodes_per_iteration=1", "--set", f"iterate.keep_margin={margin}",
             "--set", "planner.value_weight=0.1", "--set", "planner.population=4", "--set", "planner.generations=2",
@@ -134,7 +135,7 @@ def refined(trained, tmp_path_factory):
 
 
 @pytest.mark.slow
-def test_refining_a_trained_model_fine_tunes_from_the_best_round_and_resumes(trained, refined, tmp_path, capsys):
+def test_refining_a_trained_model_fine_tunes_from_the_best_round_and_resumes(trained, refined, capsys):
     """Rounds from a given model with a value head: each collects with the best model so far,
     fine-tunes its MDRNN, fits the value again and drives the check track; with a margin no round
     can beat, every round starts again from the given model; a rerun redoes nothing."""
@@ -152,8 +153,6 @@ def test_refining_a_trained_model_fine_tunes_from_the_best_round_and_resumes(tra
     assert main(args) == 0
     assert (out / "rounds.jsonl").read_text() == before
     assert "best: round 0" in capsys.readouterr().out
-    assert main(["iterate", "--preset", "tiny", "--vae", str(trained[0]), "--out", str(tmp_path / "x")]) == 2
-    assert "give the model to refine as --model DIR, or as both --vae and --mdrnn" in capsys.readouterr().err
 
 
 @pytest.mark.slow
@@ -174,6 +173,8 @@ def test_round_zero_is_taken_from_a_record_of_the_same_model_and_planner_and_ref
     """--baseline: round 0's check tracks from a benchmark of the given model instead of driving
     them again, the next round paired with them; a record of other settings, tracks or files is
     refused before anything runs."""
+    from worldplan.models.world_model import write_manifest
+
     driven = refined[0]  # its round 0 drove the given model on the check track
     record = driven / "round_00/benchmark"
     out = tmp_path / "taken"
@@ -185,12 +186,14 @@ def test_round_zero_is_taken_from_a_record_of_the_same_model_and_planner_and_ref
     assert not (out / "round_00/benchmark").exists() and (out / "round_00/baseline.json").is_file()
     assert rounds[1]["paired_tracks"] == 1 and (out / "round_01/benchmark/trials.jsonl").is_file()
     capsys.readouterr()
-    other_mdrnn = str(out / "round_01/value/model.pt")
+    other = tmp_path / "other"  # the given VAE with round 1's MDRNN: another model than the record's
+    other.mkdir()
+    write_manifest(other, trained[0], out / "round_01/value/model.pt")
     garbage = tmp_path / "garbage.json"
     garbage.write_text("{}")
     refusals = [("planner.population", record, ["--set", "planner.population=5"]),
                 ("holds no trial 0 on track 5", record, ["--set", "iterate.benchmark_seed=5"]),
-                ("sha256", record, ["--mdrnn", other_mdrnn]),  # the last --mdrnn counts
+                ("sha256", record, ["--model", str(other)]),  # the last --model counts
                 ("not a benchmark record", garbage, [])]
     for i, (reason, where, extra) in enumerate(refusals):
         fresh = tmp_path / f"refused-{i}"

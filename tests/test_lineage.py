@@ -95,7 +95,7 @@ def test_a_random_only_iterate_refuses_expert_data_and_models_that_learned_from_
     save_model(vae, ConvVAE(32))
     save_model(mdrnn, MDRNN(32, 16, 3))
     expert_data = _episodes(tmp_path / "expert", ["brownian", "expert"])
-    args = ["iterate", "--preset", "tiny", "--vae", str(vae), "--mdrnn", str(mdrnn), "--no-progress", "--accept-vae",
+    args = ["iterate", "--preset", "tiny", "--model", str(tmp_path), "--no-progress", "--accept-vae",
             "--set", "iterate.random_only=true", "--set", "planner.value_weight=0"]
     out = tmp_path / "run"
     line = _refused([*args, "--data", str(expert_data), "--out", str(out)], capsys)

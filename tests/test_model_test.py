@@ -59,8 +59,7 @@ def test_test_model_command_writes_results_and_gates_by_exit_code(tmp_path):
     torch.manual_seed(0)
     save_model(tmp_path / "vae.pt", ConvVAE(32))
     save_model(tmp_path / "mdrnn.pt", MDRNN(32, 16, 3))
-    code = main(["test-model", "--vae", str(tmp_path / "vae.pt"), "--mdrnn", str(tmp_path / "mdrnn.pt"),
-                 "--steps", "30", "--out", str(tmp_path / "mt")])
+    code = main(["test-model", "--model", str(tmp_path), "--steps", "30", "--out", str(tmp_path / "mt")])
     result = json.loads((tmp_path / "mt/model_test.json").read_text())
     assert set(result["scenarios"]) == set(SCENARIOS) and result["of"] == 8
     assert len(result["costs"]) == 5 and isinstance(result["costs_kept"], bool)
@@ -72,6 +71,7 @@ def test_with_an_ensemble_the_members_mean_reward_is_imagined_beside_the_heads()
     import numpy as np
 
     from worldplan.evaluation.model_test import imagine_rewards
+    from worldplan.models.world_model import WorldModel
     from worldplan.planning.simulated_env import SimulatedEnv
 
     torch.manual_seed(0)
@@ -81,8 +81,8 @@ def test_with_an_ensemble_the_members_mean_reward_is_imagined_beside_the_heads()
         ensembled.ensemble_head.weight.normal_(0, 0.5)
     first = np.random.default_rng(0).integers(0, 256, (64, 64, 3), dtype=np.uint8)
     actions = scripted("spin", 20)
-    head, members, frames = imagine_rewards(vae, ensembled, first, actions, 5)
-    assert imagine_rewards(vae, plain, first, actions, 5)[1] is None and frames.shape == (4, 64, 64, 3)
+    head, members, frames = imagine_rewards(WorldModel(vae, ensembled), first, actions, 5)
+    assert imagine_rewards(WorldModel(vae, plain), first, actions, 5)[1] is None and frames.shape == (4, 64, 64, 3)
     model = SimulatedEnv(ensembled, 0.0, "float32")
     imagined = model.imagine(torch.from_numpy(actions)[None], model.initial_state(vae.encode_frame(first)))
     assert members == pytest.approx(float(imagined.member_reward.sum()), abs=1e-5) and members != pytest.approx(head)

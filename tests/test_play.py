@@ -55,9 +55,9 @@ def test_a_holding_agent_plans_once_per_action_and_plays_it_for_its_frames(check
 
 
 def test_play_writes_video_map_and_result(checkpoints, tmp_path, capsys):
-    vae, mdrnn = checkpoints
+    vae, _ = checkpoints
     threads = torch.get_num_threads()
-    assert main(["play", "--vae", str(vae), "--mdrnn", str(mdrnn), "--steps", "30", "--seed", "2", "--live",
+    assert main(["play", "--model", str(vae.parent), "--steps", "30", "--seed", "2", "--live",
                  "--out", str(tmp_path), "--set", "planner.generations=2", "--set", "planner.population=4",
                  "--set", f"executor.threads={threads + 1}"]) == 0
     assert torch.get_num_threads() == threads  # given back when play is done
@@ -105,8 +105,10 @@ def test_the_meter_sees_a_car_turned_against_the_track_and_counts_it_only_on_the
 
 @pytest.mark.slow
 def test_benchmark_is_resumable_and_replays(checkpoints, tmp_path, capsys):
+    import shutil
+
     vae, mdrnn = checkpoints
-    args = ["benchmark", "--vae", str(vae), "--mdrnn", str(mdrnn), "--trials", "2", "--out", str(tmp_path),
+    args = ["benchmark", "--model", str(vae.parent), "--trials", "2", "--out", str(tmp_path),
             "--no-progress", "--set", "env.time_limit=70", "--set", "planner.generations=2",
             "--set", "planner.population=4", "--planner", "random_shooting"]
     assert main(args) == 0
@@ -116,14 +118,15 @@ def test_benchmark_is_resumable_and_replays(checkpoints, tmp_path, capsys):
             "road_speed", "mean_gas", "brake_pct", "reversals_per_100"} <= set(first[0])
     assert first[0]["precision"] == resolve("auto") and first[0]["cpu"] == cpu_summary()  # what changes the plans
     assert first[0]["mdrnn_sha256"] == hashlib.sha256(mdrnn.read_bytes()).hexdigest()  # which weights drove
-    assert main([*args[:6], "3", *args[7:]]) == 0  # one more trial: only that one runs
+    assert main([*args[:4], "3", *args[5:]]) == 0  # one more trial: only that one runs
     trials = sorted(read_trials(tmp_path / TRIALS), key=lambda t: t["trial"])
     assert len(trials) == 3 and trials[:2] == first
     assert (tmp_path / "scores.png").is_file()
-    other = tmp_path / "retrained" / mdrnn.name  # the same name, other bytes: not the same run
-    other.parent.mkdir()
-    save_model(other, load_model(mdrnn), meta={"retrained": True})
-    assert main([*args[:4], str(other), *args[5:]]) == 2
+    other = tmp_path / "retrained"  # the same VAE, and an MDRNN of the same name with other bytes: not the same run
+    other.mkdir()
+    shutil.copy(vae, other / vae.name)
+    save_model(other / mdrnn.name, load_model(mdrnn), meta={"retrained": True})
+    assert main([*args[:2], str(other), *args[3:]]) == 2
     assert "holds work made from a mdrnn with sha256" in capsys.readouterr().err
     assert len(read_trials(tmp_path / TRIALS)) == 3
     assert main(["benchmark", "--replay", str(tmp_path / TRIALS)]) == 0
@@ -158,9 +161,14 @@ def test_play_without_a_model_uses_the_shipped_one_and_its_tuned_planner(shipped
     assert planner["horizon"] == 6  # the user's --set wins over it
 
 
-def test_a_model_needs_both_checkpoints_or_neither(shipped, checkpoints, tmp_path, capsys):
-    assert main(["play", "--vae", str(checkpoints[0]), "--steps", "5", "--no-video", "--out", str(tmp_path)]) == 2
-    assert "both --vae and --mdrnn" in capsys.readouterr().err
+def test_a_checkpoint_given_alone_is_refused_not_paired_with_the_shipped_one(shipped, checkpoints, tmp_path, capsys):
+    """The retired --vae (or --mdrnn) is no half of a model the shipped one completes: refused, nothing driven."""
+    out = tmp_path / "play"
+    for flag, path in (("--vae", checkpoints[0]), ("--mdrnn", checkpoints[1])):
+        with pytest.raises(SystemExit) as exit_info:
+            main(["play", flag, str(path), "--steps", "5", "--no-video", "--out", str(out)])
+        assert exit_info.value.code == 2 and f"{flag} is retired" in capsys.readouterr().err
+    assert not out.exists()
 
 
 def test_no_shipped_model_is_a_clear_error(tmp_path, monkeypatch, capsys):

@@ -112,7 +112,7 @@ def test_train_prior_distils_the_agents_episodes_only_and_plans_with_them(tmp_pa
                  "--no-progress", *agent]) == 0
     assert main(["collect", "--preset", "tiny", "--policy", "brownian", "--episodes", "2", "--out",
                  str(tmp_path / "b"), "--no-progress", "--set", "collect.max_steps=40"]) == 0
-    args = ["train-prior", "--preset", "tiny", "--vae", str(vae), "--mdrnn", str(mdrnn), "--no-progress",
+    args = ["train-prior", "--preset", "tiny", "--model", str(vae.parent), "--no-progress",
             "--set", "train_prior.epochs=3"]
     assert main([*args, str(tmp_path / "b"), "--out", str(tmp_path / "none")]) == 2
     assert "0 of the 2 episodes were driven by a planning agent" in capsys.readouterr().err

@@ -59,8 +59,8 @@ def test_probe_command_writes_scores_and_figure(tmp_path, tiny_checkpoints, caps
     assert collect(cfg, tmp_path / "data", progress=False).complete
     episodes = list(Dataset([tmp_path / "data"]))  # collected episodes carry their labels
     assert all(e.labels.shape == (len(e) + 1, 4) and e.meta["version"] == 2 for e in episodes)
-    vae, mdrnn = tiny_checkpoints
-    assert main(["probe", "--preset", "tiny", str(tmp_path / "data"), "--vae", str(vae), "--mdrnn", str(mdrnn),
+    vae, _ = tiny_checkpoints
+    assert main(["probe", "--preset", "tiny", str(tmp_path / "data"), "--model", str(vae.parent),
                  "--set", "probe.epochs=2", "--out", str(tmp_path / "probe")]) == 0
     results = json.loads((tmp_path / "probe/probe.json").read_text())
     assert set(results["targets"]) == {t.name for t in TARGETS}
@@ -77,7 +77,7 @@ def test_probe_without_labels_is_a_one_line_error(tmp_path, tiny_checkpoints, ca
 
     for i in range(3):
         save_episode(make_episode(seed=i), tmp_path / f"ep_{i:06d}.npz")
-    vae, mdrnn = tiny_checkpoints
-    assert main(["probe", str(tmp_path), "--vae", str(vae), "--mdrnn", str(mdrnn), "--out", str(tmp_path / "p")]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
+    vae, _ = tiny_checkpoints
+    assert main(["probe", str(tmp_path), "--model", str(vae.parent), "--out", str(tmp_path / "p")]) == 2
+    err = [line for line in capsys.readouterr().err.strip().splitlines() if not line.startswith("using model ")]
     assert len(err) == 1 and "probe labels" in err[0] and "collect" in err[0], err

@@ -153,6 +153,10 @@ def test_a_missing_input_is_named_before_its_stage_runs(tmp_path, capsys):
     (lambda t: t.replace('SEED = "3"', "SEED = 3"), "every var is a string"),
     (lambda t: t.replace("[recipe]", "[recipes]"), "unknown key 'recipes'"),
     (lambda t: t + "\n[[stage]]\nname = \"c\"\ncompare = {a = \"x\"}\n", "stage 'c'.compare needs b, save"),
+    (lambda t: t + "\n[[stage]]\nname = \"s\"\nselect = {vae = \"v\", mdrnn = \"m\", out = \"o\"}\n",
+     "the keys vae and mdrnn are retired: a world model is one directory, give it as model = DIR"),
+    (lambda t: t.replace('run = ["collect",', 'run = ["play", "--vae", "v.pt",'),
+     "--no-progress): --vae is retired: a world model is one directory: give --model DIR"),
 ])
 def test_a_bad_recipe_is_one_line_naming_what_is_wrong(tmp_path, capsys, change, message):
     recipe = tmp_path / "bad.toml"
@@ -220,7 +224,7 @@ def test_select_and_compare_stages_drive_the_selection_tracks_and_pair_under_the
 name = "candidate"
 work = "runs/x"
 [vars]
-M = "runs/x/value/model.pt"
+M = "runs/x/value"
 [selection]
 first_seed = 9000
 trials = 10
@@ -230,26 +234,30 @@ min_tracks = 20
 min_se = 2.5
 [[stage]]
 name = "select"
-select = {vae = "v.pt", mdrnn = "{M}", out = "{work}/select", set = ["planner.gas_cap=0.4"]}
+select = {model = "{M}", out = "{work}/select", set = ["planner.gas_cap=0.4"]}
 [[stage]]
 name = "compare"
 compare = {a = "base.json", b = "{work}/select", save = "{work}/records", gate = true}
 """)
     select, paired = recipe.stages
     assert stage_argv(select, recipe) == [
-        "benchmark", "--trials", "10", "--first-seed", "9000", "--workers", "1", "--planner", "rhea", "--vae", "v.pt",
-        "--mdrnn", "runs/x/value/model.pt", "--config", "src/worldplan/pretrained/rhea.toml", "--set",
-        "planner.gas_cap=0.4", "--out", "runs/x/select", "--no-progress"]
+        "benchmark", "--trials", "10", "--first-seed", "9000", "--workers", "1", "--planner", "rhea", "--model",
+        "runs/x/value", "--config", "src/worldplan/pretrained/rhea.toml", "--set", "planner.gas_cap=0.4", "--out",
+        "runs/x/select", "--no-progress"]
     assert stage_argv(paired, recipe) == ["compare", "base.json", "runs/x/select", "--save", "runs/x/records",
                                           "--min-tracks", "20", "--min-se", "2.5"]
-    with pytest.raises(ConfigError, match="select needs mdrnn, out"):
-        parse_recipe('[recipe]\nname = "a"\nwork = "w"\n[[stage]]\nname = "s"\nselect = {vae = "v"}\n')
-    by_directory = parse_recipe('[recipe]\nname = "a"\nwork = "w"\n[[stage]]\nname = "s"\n'
-                                'select = {model = "runs/x/value", out = "o"}\n')
-    assert stage_argv(by_directory.stages[0], by_directory)[9:11] == ["--model", "runs/x/value"]
-    for spec in ('{model = "d", vae = "v", mdrnn = "m", out = "o"}', '{out = "o"}'):
-        with pytest.raises(ConfigError, match="give the model as model = DIR, or as vae and mdrnn"):
-            parse_recipe(f'[recipe]\nname = "a"\nwork = "w"\n[[stage]]\nname = "s"\nselect = {spec}\n')
+    with pytest.raises(ConfigError, match="select needs model, out"):
+        parse_recipe('[recipe]\nname = "a"\nwork = "w"\n[[stage]]\nname = "s"\nselect = {set = []}\n')
+
+
+@pytest.mark.parametrize("spec", ['{vae = "v", mdrnn = "m", out = "o"}', '{vae = "v", out = "o"}',
+                                  '{model = "d", mdrnn = "m", out = "o"}'])
+def test_a_select_stage_naming_the_model_as_vae_and_mdrnn_is_refused(spec):
+    """A world model is one directory: a select stage's retired keys vae and mdrnn are refused in
+    one line that names model = DIR, with --model or without."""
+    with pytest.raises(ConfigError, match="stage 's'.select: the keys vae and mdrnn are retired: a world model is "
+                                          "one directory, give it as model = DIR"):
+        parse_recipe(f'[recipe]\nname = "a"\nwork = "w"\n[[stage]]\nname = "s"\nselect = {spec}\n')
 
 
 def test_compare_pairs_two_records_and_the_gate_decides_the_exit_code(tmp_path, capsys):

@@ -25,10 +25,15 @@ from worldplan.planning.budget import ModelSizes, check_planner_budget
 TIMING_FIELDS = ("ms_per_decision_p50", "ms_per_decision_p95", "seconds", "git", "config")  # config: its trials
 
 
-def bench_args(vae, mdrnn, out, trials=2, *extra):
-    return ["benchmark", "--vae", str(vae), "--mdrnn", str(mdrnn), "--trials", str(trials), "--out", str(out),
+def bench_args(model, out, trials=2, *extra):
+    return ["benchmark", "--model", str(model), "--trials", str(trials), "--out", str(out),
             "--workers", "1", "--no-progress", "--planner", "random_shooting", "--set", "env.time_limit=70",
             "--set", "planner.generations=2", "--set", "planner.population=4", *extra]
+
+
+def refusal_lines(capsys):
+    """What a command printed on stderr but the line naming the --model it was given."""
+    return [line for line in capsys.readouterr().err.strip().splitlines() if not line.startswith("using model ")]
 
 
 def what_drove(trials):
@@ -51,14 +56,14 @@ def test_a_second_writer_is_refused_in_one_line_naming_the_first_and_a_dead_hold
     out = tmp_path / "run"
     holder = hold_in_another_process(out)
     try:
-        assert main(bench_args(*tiny_checkpoints, out)) == 2
-        err = capsys.readouterr().err.strip().splitlines()
+        assert main(bench_args(tiny_checkpoints[0].parent, out)) == 2
+        err = refusal_lines(capsys)
         assert len(err) == 1 and f"{out} is in use by pid {holder.pid}" in err[0] and "another --out" in err[0]
         assert not (out / "trials.jsonl").exists()  # nothing was written
     finally:
         holder.send_signal(signal.SIGKILL)  # a kill -9: the OS drops the lock with the process
         holder.wait()
-    assert (out / LOCK).exists() and main(bench_args(*tiny_checkpoints, out)) == 0
+    assert (out / LOCK).exists() and main(bench_args(tiny_checkpoints[0].parent, out)) == 0
     assert len(read_trials(out / "trials.jsonl")) == 2
 
 
@@ -73,15 +78,15 @@ def test_the_same_process_may_hold_its_directory_again_and_the_lock_is_released_
 def test_a_torn_last_line_is_set_aside_and_the_resume_equals_an_uninterrupted_run(tiny_checkpoints, tmp_path,
                                                                                 capsys):
     whole, torn = tmp_path / "whole", tmp_path / "torn"
-    assert main(bench_args(*tiny_checkpoints, whole, 3)) == 0
-    assert main(bench_args(*tiny_checkpoints, torn, 2)) == 0
+    assert main(bench_args(tiny_checkpoints[0].parent, whole, 3)) == 0
+    assert main(bench_args(tiny_checkpoints[0].parent, torn, 2)) == 0
     lines = (torn / "trials.jsonl").read_bytes()
     second = lines.index(b"\n") + 1
     fragment = lines[: second + (len(lines) - second) // 2]  # the second trial cut short, as a kill -9 leaves it
     (torn / "trials.jsonl").write_bytes(fragment)
     assert len(read_trials(torn / "trials.jsonl")) == 1  # the torn line is not a trial
     capsys.readouterr()
-    assert main(bench_args(*tiny_checkpoints, torn, 3)) == 0
+    assert main(bench_args(tiny_checkpoints[0].parent, torn, 3)) == 0
     assert "cut short" in capsys.readouterr().err
     assert what_drove(read_trials(torn / "trials.jsonl")) == what_drove(read_trials(whole / "trials.jsonl"))
     kept = (torn / "trials.jsonl.torn").read_bytes()
@@ -93,26 +98,26 @@ def test_a_torn_last_line_is_set_aside_and_the_resume_equals_an_uninterrupted_ru
 def test_a_resume_with_other_tracks_or_fewer_trials_is_refused_and_the_record_stays_as_it_was(
         tiny_checkpoints, tmp_path, capsys):
     out = tmp_path / "run"
-    assert main(bench_args(*tiny_checkpoints, out)) == 0
+    assert main(bench_args(tiny_checkpoints[0].parent, out)) == 0
     config = (out / "config.toml").read_bytes()
     for extra, key in ((["--first-seed", "5"], "benchmark.first_seed"), (["--tracks", "simple"], "benchmark.tracks"),
                        (["--set", "planner.population=5"], "planner.population")):
         capsys.readouterr()
-        assert main(bench_args(*tiny_checkpoints, out, 2, *extra)) == 2
-        err = capsys.readouterr().err.strip()
-        assert len(err.splitlines()) == 1 and key in err
-    assert main(bench_args(*tiny_checkpoints, out, 1)) == 2
+        assert main(bench_args(tiny_checkpoints[0].parent, out, 2, *extra)) == 2
+        err = refusal_lines(capsys)
+        assert len(err) == 1 and key in err[0], err
+    assert main(bench_args(tiny_checkpoints[0].parent, out, 1)) == 2
     assert "benchmark.trials = 2, not 1; ask for 2 or more" in capsys.readouterr().err
     assert (out / "config.toml").read_bytes() == config and len(read_trials(out / "trials.jsonl")) == 2
-    assert main(bench_args(*tiny_checkpoints, out, 2, "--set", "env.renderer='stock'")) == 0  # the same frames
+    assert main(bench_args(tiny_checkpoints[0].parent, out, 2, "--set", "env.renderer='stock'")) == 0  # the same frames
     assert (out / "config.toml").read_bytes() == config  # nothing that defines the work changed
 
 
 @pytest.mark.slow
 def test_the_benchmark_drives_the_fast_renderer_and_the_stock_game_gives_the_same_trials(tiny_checkpoints, tmp_path):
     fast, stock = tmp_path / "fast", tmp_path / "stock"
-    assert main(bench_args(*tiny_checkpoints, fast, 2, "--set", "env.time_limit=90")) == 0
-    assert main(bench_args(*tiny_checkpoints, stock, 2, "--set", "env.time_limit=90",
+    assert main(bench_args(tiny_checkpoints[0].parent, fast, 2, "--set", "env.time_limit=90")) == 0
+    assert main(bench_args(tiny_checkpoints[0].parent, stock, 2, "--set", "env.time_limit=90",
                            "--set", "env.renderer='stock'")) == 0
     assert read_trials(fast / "trials.jsonl")[0]["config"]["env"]["renderer"] == "fast"
     assert what_drove(read_trials(fast / "trials.jsonl")) == what_drove(read_trials(stock / "trials.jsonl"))
@@ -121,6 +126,7 @@ def test_the_benchmark_drives_the_fast_renderer_and_the_stock_game_gives_the_sam
 @pytest.mark.slow
 def test_a_resume_with_other_model_files_is_refused_for_every_command_that_reads_them(tiny_checkpoints, tmp_path,
                                                                                      capsys):
+    from worldplan.models.world_model import write_manifest
     from worldplan.runs import check_run_inputs
 
     vae, mdrnn = tiny_checkpoints
@@ -131,13 +137,15 @@ def test_a_resume_with_other_model_files_is_refused_for_every_command_that_reads
     with pytest.raises(ConfigError, match=r"holds work made from a vae with sha256 .*; use another --out"):
         check_run_inputs(tmp_path, {"vae": other, "mdrnn": mdrnn})
     def tune(model, evals):
-        return main(["tune", "--preset", "tiny", "--vae", str(vae), "--mdrnn", str(model), "--out",
+        return main(["tune", "--preset", "tiny", "--model", str(model), "--out",
                      str(tmp_path / "tune"), "--evals", str(evals), "--no-progress", "--set", "tune.steps=4"])
 
-    assert tune(mdrnn, 1) == 0
-    retrained = tmp_path / "retrained.pt"
-    save_model(retrained, load_model(mdrnn), meta={"vae_sha256": hashlib.sha256(vae.read_bytes()).hexdigest(),
-                                                   "retrained": True})
+    assert tune(vae.parent, 1) == 0
+    retrained = tmp_path / "retrained"  # the same VAE with a retrained MDRNN
+    retrained.mkdir()
+    save_model(retrained / "mdrnn.pt", load_model(mdrnn),
+               meta={"vae_sha256": hashlib.sha256(vae.read_bytes()).hexdigest(), "retrained": True})
+    write_manifest(retrained, vae, retrained / "mdrnn.pt")
     capsys.readouterr()
     assert tune(retrained, 2) == 2
     assert "holds work made from a mdrnn" in capsys.readouterr().err
@@ -174,31 +182,37 @@ def test_a_manifest_that_lists_an_episode_twice_or_ends_torn_is_rewritten(tmp_pa
 
 @pytest.fixture
 def partnered(tiny_checkpoints, tmp_path):
-    """An MDRNN that records the tiny VAE as its partner, and another VAE of the same size."""
+    """An MDRNN that records the tiny VAE as its partner, another VAE of the same size, and a model
+    directory that pairs that other VAE with the MDRNN (its manifest naming both where they lie)."""
+    from worldplan.models.world_model import write_manifest
+
     vae, mdrnn = tiny_checkpoints
     partner = tmp_path / "mdrnn.pt"
     save_model(partner, load_model(mdrnn), meta={"vae_sha256": hashlib.sha256(vae.read_bytes()).hexdigest()})
     other = tmp_path / "other-vae.pt"
     save_model(other, ConvVAE(32))
-    return vae, partner, other
+    mixed = tmp_path / "mixed"
+    mixed.mkdir()
+    write_manifest(mixed, other, partner)
+    return vae, partner, other, mixed
 
 
 def test_an_mdrnn_refuses_another_vae_in_one_line_unless_told_to_accept_it(partnered, tmp_path, capsys):
-    vae, mdrnn, other = partnered
+    vae, mdrnn, other, mixed = partnered
     assert check_partner(vae, mdrnn) is None
     with pytest.raises(CheckpointError, match="learned from the latents of a VAE"):
         check_partner(other, mdrnn)
     play = ["play", "--seed", "3", "--no-video", "--no-progress", "--set", "play.steps=2"]
     bench = ["benchmark", "--trials", "1", "--workers", "1", "--no-progress", "--planner", "random_shooting"]
     for command in (play, bench):
-        args = [*command, "--vae", str(other), "--mdrnn", str(mdrnn), "--out", str(tmp_path / command[0])]
+        args = [*command, "--model", str(mixed), "--out", str(tmp_path / command[0])]
         capsys.readouterr()
         assert main(args) == 2
-        err = capsys.readouterr().err.strip()
-        assert len(err.splitlines()) == 1 and "--accept-vae" in err
+        err = refusal_lines(capsys)
+        assert len(err) == 1 and "--accept-vae" in err[0], err
         assert not (tmp_path / command[0]).exists()  # refused before any work
-    assert main(["play", "--seed", "3", "--no-video", "--no-progress", "--set", "play.steps=2", "--vae", str(other),
-                 "--mdrnn", str(mdrnn), "--out", str(tmp_path / "accepted"), "--accept-vae"]) == 0
+    assert main(["play", "--seed", "3", "--no-video", "--no-progress", "--set", "play.steps=2", "--model",
+                 str(mixed), "--out", str(tmp_path / "accepted"), "--accept-vae"]) == 0
 
 
 def test_the_shipped_and_committed_models_know_their_vae():
@@ -233,7 +247,7 @@ def test_more_local_workers_than_cores_are_refused_naming_the_key(tiny_checkpoin
     with pytest.raises(ConfigError, match="benchmark.workers = 64 with executor.threads = 1 asks for 64 cores"):
         check_local_workers(cfg, 64, "benchmark.workers", cores=2)
     too_many = max(2, os.cpu_count() or 1) + 1
-    args = bench_args(*tiny_checkpoints, tmp_path / "run", too_many)
+    args = bench_args(tiny_checkpoints[0].parent, tmp_path / "run", too_many)
     args[args.index("--workers") + 1] = str(too_many)
     assert main(args) == 2
     assert "benchmark.workers" in capsys.readouterr().err and not (tmp_path / "run/trials.jsonl").exists()
@@ -254,9 +268,17 @@ def test_an_unreadable_config_file_is_one_line_in_the_right_words(make, words, t
     assert len(err.splitlines()) == 1 and words in err and "Traceback" not in err
 
 
-def test_a_directory_given_as_a_checkpoint_says_so(tmp_path, capsys):
-    assert main(["play", "--vae", str(tmp_path), "--mdrnn", str(tmp_path), "--no-video"]) == 2
-    assert "is a directory" in capsys.readouterr().err
+def test_a_checkpoint_or_an_empty_directory_given_as_a_model_says_so(tmp_path, capsys):
+    checkpoint = tmp_path / "vae.pt"
+    checkpoint.write_bytes(b"weights")
+    assert main(["play", "--model", str(checkpoint), "--no-video"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "is a file; --model takes a model directory" in err, err
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main(["play", "--model", str(empty), "--no-video"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "holds no model.json and not both vae.pt and mdrnn.pt" in err, err
 
 
 def test_the_lock_file_names_its_holder(tmp_path):

@@ -78,9 +78,8 @@ def ship(root, candidate, proof, *extra):
     it shipped (exit 0)."""
     capture = io.StringIO()
     with contextlib.redirect_stderr(capture):
-        code = main(["ship", "--vae", str(candidate / "vae.pt"), "--mdrnn", str(candidate / "mdrnn.pt"),
-                     "--evidence", str(proof), "--card", str(root / "card.md"), "--retire", str(root / "retired"),
-                     "--folder", str(root / "pretrained"), *extra])
+        code = main(["ship", "--model", str(candidate), "--evidence", str(proof), "--card", str(root / "card.md"),
+                     "--retire", str(root / "retired"), "--folder", str(root / "pretrained"), *extra])
     if code == 0:
         return None
     assert code in (1, 2), capture.getvalue()
@@ -240,10 +239,17 @@ def test_the_model_hashes_in_the_records_must_be_the_shipped_and_the_candidate_f
 
 
 def test_a_missing_candidate_file_is_refused_not_a_traceback(setup):
+    from worldplan.models.world_model import write_manifest
+
     root, shipped, candidate = setup
     proof = evidence(root, candidate, 100, 50.0)
+    named = root / "named"  # a model directory whose manifest names the candidate's files where they lie
+    named.mkdir()
+    write_manifest(named, candidate / "vae.pt", candidate / "mdrnn.pt")
     (candidate / "mdrnn.pt").unlink()
-    assert "mdrnn.pt: checkpoint does not exist" in ship(root, candidate, proof) and not (root / "retired").exists()
+    assert "holds no model.json and not both vae.pt and mdrnn.pt" in ship(root, candidate, proof)
+    assert "names the mdrnn ../candidate/mdrnn.pt, which is not there" in ship(root, named, proof)
+    assert not (root / "retired").exists()
 
 
 def test_a_missing_card_is_refused_before_anything_moves(setup):
@@ -306,7 +312,7 @@ def test_the_committed_value_evidence_is_refused_under_two_standard_errors(tmp_p
     results = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
     shipped = Path(shipping.pretrained.FOLDER)
     folder = tmp_path / "shipped"  # were the check to pass, it would ship here, not into the package
-    assert main(["ship", "--vae", str(shipped / "vae.pt"), "--mdrnn", str(shipped / "mdrnn.pt"), "--evidence",
+    assert main(["ship", "--model", str(shipped), "--evidence",
                  str(results / "value" / "rhea-value0-seed0-vs-rhea-value0.1-seed0.json"), "--retire",
                  str(tmp_path / "retired"), "--folder", str(folder)]) == 1
     err = capsys.readouterr().err
@@ -326,9 +332,8 @@ KILL_POINTS = ["retired vae.pt", "retired mdrnn.pt", "retired card.json", "retir
 
 def _ship_killed_at(root, candidate, proof, point):
     """The ship command in a process of its own, SIGKILLed at ``point`` (None: not killed)."""
-    argv = [sys.executable, "-m", "worldplan", "ship", "--vae", str(candidate / "vae.pt"), "--mdrnn",
-            str(candidate / "mdrnn.pt"), "--evidence", str(proof), "--card", str(root / "card.md"), "--retire",
-            str(root / "retired"), "--folder", str(root / "pretrained")]
+    argv = [sys.executable, "-m", "worldplan", "ship", "--model", str(candidate), "--evidence", str(proof), "--card",
+            str(root / "card.md"), "--retire", str(root / "retired"), "--folder", str(root / "pretrained")]
     env = os.environ | ({shipping.KILL_AT: point} if point else {})
     return subprocess.run(argv, env=env, capture_output=True, text=True)
 

@@ -25,7 +25,7 @@ def test_plans_that_score_nan_stop_the_agent_in_one_line(tmp_path, capsys):
     with torch.no_grad():
         broken.head.bias[-2:] = float("nan")  # the reward and terminal outputs: every plan scores NaN
     save_model(mdrnn, broken, meta={"vae_sha256": sha256_file(vae)})
-    code = main(["play", "--preset", "tiny", "--vae", str(vae), "--mdrnn", str(mdrnn), "--seed", "3", "--steps", "3",
+    code = main(["play", "--preset", "tiny", "--model", str(tmp_path), "--seed", "3", "--steps", "3",
                  "--no-video", "--out", str(tmp_path / "play"), "--set", "planner.precision='float32'"])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and "have a fitness that is not finite" in err[-1], err
@@ -34,9 +34,9 @@ def test_plans_that_score_nan_stop_the_agent_in_one_line(tmp_path, capsys):
 @pytest.mark.slow
 @pytest.mark.parametrize("how", ["ctrl-c twice", "sigterm"])
 def test_a_benchmark_stopped_by_a_signal_ends_in_one_line_and_leaves_no_worker(tiny_checkpoints, tmp_path, how):
-    vae, mdrnn = map(str, tiny_checkpoints)
+    model = str(tiny_checkpoints[0].parent)
     out = tmp_path / "run"
-    command = [sys.executable, "-m", "worldplan", "benchmark", "--preset", "tiny", "--vae", vae, "--mdrnn", mdrnn,
+    command = [sys.executable, "-m", "worldplan", "benchmark", "--preset", "tiny", "--model", model,
                "--trials", "4", "--workers", "2", "--out", str(out), "--no-progress", "--set", "env.time_limit=400"]
     process = subprocess.Popen(command, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                text=True, env=os.environ | {"SDL_VIDEODRIVER": "dummy"})

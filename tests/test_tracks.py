@@ -30,9 +30,9 @@ def test_the_three_sets_are_apart_and_the_rule_names_the_first_test_track():
 
 
 def _refused(argv, capsys) -> str:
-    """The one line a refused command prints (exit 2)."""
+    """The one line a refused command prints (exit 2), after the line naming the --model it was given."""
     assert main(argv) == 2
-    lines = capsys.readouterr().err.strip().splitlines()
+    lines = [line for line in capsys.readouterr().err.strip().splitlines() if not line.startswith("using model ")]
     assert len(lines) == 1, lines
     assert "test tracks (9,000,000-9,000,099), which only report" in lines[0]
     return lines[0]
@@ -65,11 +65,10 @@ def test_learning_from_an_episode_of_a_test_track_is_refused(tmp_path, capsys):
 
 
 def test_tuning_on_test_tracks_is_refused_before_the_run_directory_exists(tiny_checkpoints, tmp_path, capsys):
-    vae, mdrnn = map(str, tiny_checkpoints)
     out = tmp_path / "tune"
-    line = _refused(["tune", "--preset", "tiny", "--vae", vae, "--mdrnn", mdrnn, "--out", str(out), "--no-progress",
-                     "--set", "tune.fitness='drives'", "--set", "tune.drive_seed=8999990", "--evals", "3",
-                     "--set", "tune.drive_tracks=4"], capsys)
+    line = _refused(["tune", "--preset", "tiny", "--model", str(tiny_checkpoints[0].parent), "--out", str(out),
+                     "--no-progress", "--set", "tune.fitness='drives'", "--set", "tune.drive_seed=8999990",
+                     "--evals", "3", "--set", "tune.drive_tracks=4"], capsys)
     assert "tuning the planner" in line and not out.exists()
 
 
@@ -82,7 +81,7 @@ def test_iterate_chooses_no_round_on_test_tracks(tmp_path, capsys):
 
 def test_a_recipe_selects_on_no_test_track():
     text = ('[recipe]\nname = "r"\nwork = "runs/r"\n[selection]\nfirst_seed = 9000000\n'
-            '[[stage]]\nname = "s"\nselect = {vae = "v.pt", mdrnn = "m.pt", out = "{work}/s"}\n')
+            '[[stage]]\nname = "s"\nselect = {model = "m", out = "{work}/s"}\n')
     with pytest.raises(ConfigError, match=r"\[selection\].*test tracks"):
         parse_recipe(text)
 

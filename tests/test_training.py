@@ -15,7 +15,7 @@ from worldplan.config import ConfigError, load_config
 from worldplan.data.collector import collect
 from worldplan.data.episode import load_episode, save_episode
 from worldplan.models.checkpoint import load_model
-from worldplan.models.world_model import ModelFiles
+from worldplan.models.world_model import ModelFiles, model_files
 from worldplan.training.data import EncodedEpisode, SequenceSampler, split_episodes
 from worldplan.training.loop import STATE_FILE, TrainingError
 from worldplan.training.mdrnn import train_mdrnn
@@ -23,7 +23,8 @@ from worldplan.training.mdrnn import train_mdrnn
 
 @pytest.fixture(scope="module")
 def world(tmp_path_factory):
-    """A tiny dataset and a VAE + MDRNN trained on it with the CLI, as a user would."""
+    """A tiny dataset and a VAE + MDRNN trained on it with the CLI, as a user would (the MDRNN's run,
+    ``mdrnn/``, is the model directory)."""
     root = tmp_path_factory.mktemp("world")
     data = root / "data"
     assert collect(load_config("tiny"), data, progress=False).complete
@@ -122,18 +123,23 @@ def test_a_tile_event_reward_head_trains_from_the_data_and_fine_tunes_only_as_it
 
 
 def test_eval_model_and_dream_commands(world, tmp_path, capsys):
+    import shutil
+
     out = tmp_path / "eval.json"
-    assert main(["eval-model", "--preset", "tiny", str(world / "data"), "--vae", str(world / "vae/model.pt"),
-                 "--mdrnn", str(world / "mdrnn/model.pt"), "--out", str(out)]) == 0
+    assert main(["eval-model", "--preset", "tiny", str(world / "data"), "--model", str(world / "mdrnn"),
+                 "--out", str(out)]) == 0
     assert json.loads(out.read_text())["mdrnn"] == json.loads((world / "mdrnn/eval.json").read_text())["mdrnn"]
     assert "next z = current z" in capsys.readouterr().out
     for name, actions in (("dream.gif", "slalom"), ("dream.mp4", "left")):
-        assert main(["dream", "--preset", "tiny", "--vae", str(world / "vae/model.pt"), "--mdrnn",
-                     str(world / "mdrnn/model.pt"), "--steps", "12", "--actions", actions,
-                     "--out", str(tmp_path / name)]) == 0
+        assert main(["dream", "--preset", "tiny", "--model", str(world / "mdrnn"), "--steps", "12", "--actions",
+                     actions, "--out", str(tmp_path / name)]) == 0
         assert (tmp_path / name).stat().st_size > 1000
-    assert main(["eval-model", str(world / "data"), "--vae", str(world / "vae/model.pt"),
-                 "--mdrnn", str(world / "vae/model.pt")]) == 2  # a VAE is no MDRNN: refused clearly
+    swapped = tmp_path / "swapped"  # no manifest: writing one would load the parts, and refuse them
+    swapped.mkdir()
+    for part in ("vae.pt", "mdrnn.pt"):
+        shutil.copy(world / "vae/model.pt", swapped / part)
+    assert main(["eval-model", str(world / "data"), "--model", str(swapped)]) == 2  # a VAE is no MDRNN
+    assert "mdrnn" in capsys.readouterr().err  # refused clearly
 
 
 def _weights(path):
@@ -371,8 +377,7 @@ def test_lambda_returns_span_one_step_td_to_monte_carlo():
 @pytest.mark.slow
 def test_train_value_writes_a_planning_model_and_resumes_to_the_same_weights(world, tmp_path):
     vae, mdrnn = world / "vae/model.pt", world / "mdrnn/model.pt"
-    args = ["train-value", "--preset", "tiny", str(world / "data"), "--vae", str(vae), "--mdrnn", str(mdrnn),
-            "--no-progress"]
+    args = ["train-value", "--preset", "tiny", str(world / "data"), "--model", str(world / "mdrnn"), "--no-progress"]
     assert main([*args, "--out", str(tmp_path / "straight")]) == 0
     for name in ("model.pt", "eval.json", "value_along_episodes.png", "loss_curves.png", "config.toml"):
         assert (tmp_path / "straight" / name).is_file(), name
@@ -391,7 +396,9 @@ def test_train_value_writes_a_planning_model_and_resumes_to_the_same_weights(wor
     from worldplan.planning.agent import load_agent
 
     planner_cfg = load_config("tiny", overrides=["planner.value_weight=1", "planner.precision=float32"]).planner
-    agent = load_agent(ModelFiles(vae, tmp_path / "straight/model.pt"), planner_cfg)
+    planning = model_files(tmp_path / "straight")  # the run is a model directory: the same VAE, the valued MDRNN
+    assert planning.same_parts(ModelFiles(vae, tmp_path / "straight/model.pt"))
+    agent = load_agent(planning, planner_cfg)
     assert agent.act(np.zeros((64, 64, 3), dtype=np.uint8)).shape == (3,)
     with pytest.raises(ValueError, match="no value head"):
         load_agent(ModelFiles(vae, mdrnn), planner_cfg)
@@ -426,8 +433,8 @@ def test_value_trains_on_policy_weighted_steps_and_the_vae_refuses_weights(world
     policies = sorted({json.loads(line)["policy"] for line in (world / "data/manifest.jsonl").read_text().splitlines()})
     kept, *others = policies
     weights = "{" + ", ".join([f"{kept} = 2"] + [f"{p} = 0" for p in others]) + "}"
-    assert main(["train-value", "--preset", "tiny", str(world / "data"), "--vae", str(world / "vae/model.pt"),
-                 "--mdrnn", str(world / "mdrnn/model.pt"), "--set", "train_value.epochs=1", "--set",
+    assert main(["train-value", "--preset", "tiny", str(world / "data"), "--model", str(world / "mdrnn"),
+                 "--set", "train_value.epochs=1", "--set",
                  f"train_value.policy_weights={weights}", "--no-progress", "--out", str(tmp_path / "value")]) == 0
     logged = [line for line in capsys.readouterr().out.splitlines() if "steps an epoch by policy" in line]
     assert len(logged) == 1 and all(f"{p} 0" in logged[0] for p in others) and f"{kept} 0" not in logged[0]
@@ -440,8 +447,8 @@ def test_value_trains_on_policy_weighted_steps_and_the_vae_refuses_weights(world
 @pytest.mark.slow
 def test_value_training_stops_on_inf_returns(world, tmp_path, capsys):
     _with_huge_rewards(world / "data", tmp_path / "nan", which=set(range(100)))
-    args = ["train-value", "--preset", "tiny", str(tmp_path / "nan"), "--vae", str(world / "vae/model.pt"),
-            "--mdrnn", str(world / "mdrnn/model.pt"), "--set", "train_value.max_bad_steps=2", "--no-progress"]
+    args = ["train-value", "--preset", "tiny", str(tmp_path / "nan"), "--model", str(world / "mdrnn"),
+            "--set", "train_value.max_bad_steps=2", "--no-progress"]
     assert main([*args, "--out", str(tmp_path / "run")]) != 0
     assert "2 NaN/inf losses or gradients in a row" in capsys.readouterr().err
     assert not (tmp_path / "run/model.pt").exists()  # no model from bad numbers
@@ -474,8 +481,8 @@ def test_an_ensemble_trains_on_the_frozen_model_and_a_pessimistic_agent_plans_wi
     from worldplan.models.checkpoint import load_model
 
     out = tmp_path / "ensemble"
-    assert main(["train-ensemble", "--preset", "tiny", str(world / "data"), "--vae", str(world / "vae/model.pt"),
-                 "--mdrnn", str(world / "mdrnn/model.pt"), "--out", str(out), "--no-progress",
+    assert main(["train-ensemble", "--preset", "tiny", str(world / "data"), "--model", str(world / "mdrnn"),
+                 "--out", str(out), "--no-progress",
                  "--set", "ensemble.members=3", "--set", "train_ensemble.epochs=4"]) == 0
     printed = capsys.readouterr().out
     assert "an ensemble of 3 heads" in printed and f"--model {out}" in printed
@@ -488,9 +495,8 @@ def test_an_ensemble_trains_on_the_frozen_model_and_a_pessimistic_agent_plans_wi
         assert torch.equal(fitted.state_dict()[name], weight), name
     assert main(["play", "--preset", "tiny", "--model", str(out), "--steps", "3", "--seed", "3", "--no-video",
                  "--set", "planner.pessimism=1", "--out", str(tmp_path / "play")]) == 0
-    assert main(["play", "--preset", "tiny", "--vae", str(world / "vae/model.pt"), "--mdrnn",
-                 str(world / "mdrnn/model.pt"), "--steps", "3", "--no-video", "--set", "planner.pessimism=1",
-                 "--out", str(tmp_path / "refused")]) == 2
+    assert main(["play", "--preset", "tiny", "--model", str(world / "mdrnn"), "--steps", "3", "--no-video",
+                 "--set", "planner.pessimism=1", "--out", str(tmp_path / "refused")]) == 2
     assert "has no ensemble" in capsys.readouterr().err
 
 

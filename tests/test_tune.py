@@ -11,15 +11,15 @@ from worldplan.tuning.tune import EVALS, read_evals
 
 
 @pytest.fixture
-def checkpoints(tiny_checkpoints):
-    return tuple(map(str, tiny_checkpoints))
+def model(tiny_checkpoints):
+    """The tiny model's directory (its vae.pt and mdrnn.pt), as --model takes it."""
+    return str(tiny_checkpoints[0].parent)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("tuner", ["ntbea", "optuna"])
-def test_tune_logs_each_evaluation_resumes_and_writes_a_usable_best_config(checkpoints, tmp_path, tuner, capsys):
-    vae, mdrnn = checkpoints
-    args = ["tune", "--preset", "tiny", "--vae", vae, "--mdrnn", mdrnn, "--planner", "rhea", "--tuner", tuner,
+def test_tune_logs_each_evaluation_resumes_and_writes_a_usable_best_config(model, tmp_path, tuner, capsys):
+    args = ["tune", "--preset", "tiny", "--model", model, "--planner", "rhea", "--tuner", tuner,
             "--out", str(tmp_path), "--no-progress", "--set", "tune.steps=8", "--evals", "2"]
     assert main(args) == 0
     first = read_evals(tmp_path / EVALS)
@@ -35,22 +35,20 @@ def test_tune_logs_each_evaluation_resumes_and_writes_a_usable_best_config(check
     assert f"{tuner} (" in capsys.readouterr().out and (tmp_path / "cmp.png").is_file()
 
 
-def test_test_planner_sums_five_cases(checkpoints, capsys):
-    vae, mdrnn = checkpoints
-    assert main(["test-planner", "--vae", vae, "--mdrnn", mdrnn, "--planner", "random_shooting", "--steps", "8",
+def test_test_planner_sums_five_cases(model, capsys):
+    assert main(["test-planner", "--model", model, "--planner", "random_shooting", "--steps", "8",
                  "--set", "planner.generations=1", "--set", "planner.population=4"]) == 0
     out = capsys.readouterr().out
     assert out.count("reward") >= 5 and "summed reward" in out
 
 
 @pytest.mark.slow
-def test_tuning_on_whole_drives_drives_new_tracks_each_evaluation_and_keeps_an_interrupted_ones(checkpoints,
+def test_tuning_on_whole_drives_drives_new_tracks_each_evaluation_and_keeps_an_interrupted_ones(model,
                                                                                                  tmp_path):
     from worldplan.files import read_json_lines
     from worldplan.tuning.tune import DRIVES
 
-    vae, mdrnn = checkpoints
-    args = ["tune", "--preset", "tiny", "--vae", vae, "--mdrnn", mdrnn, "--planner", "rhea", "--out", str(tmp_path),
+    args = ["tune", "--preset", "tiny", "--model", model, "--planner", "rhea", "--out", str(tmp_path),
             "--no-progress", "--set", "tune.fitness='drives'", "--set", "tune.space='drive'", "--set",
             "tune.drive_tracks=2", "--set", "tune.drive_seed=50000", "--set", "env.time_limit=30"]
     assert main([*args, "--evals", "2"]) == 0

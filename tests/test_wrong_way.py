@@ -55,8 +55,8 @@ def test_a_spin_off_the_road_then_driving_back_is_one_stretch_with_its_lead_in()
 def test_a_replay_logs_every_step_and_repeats_itself(tmp_path, tiny_checkpoints):
     config = tmp_path / "planner.toml"
     config.write_text(TINY_PLANNER)
-    vae, mdrnn = tiny_checkpoints
-    runs = [wrong_way.replay(config, [], vae, mdrnn, seed=3, trial=1, steps=6) for _ in range(2)]
+    vae, _ = tiny_checkpoints  # their folder holds vae.pt and mdrnn.pt: a model directory
+    runs = [wrong_way.replay(config, [], vae.parent, seed=3, trial=1, steps=6) for _ in range(2)]
     log = runs[0]["log"]
     assert runs[0]["steps"] == 6 and all(len(v) == 6 for v in log.values())
     assert np.array(log["probe_rewards"]).shape == (6, 3)

@@ -1,14 +1,14 @@
 """Does the tuning fitness rank planners as the 100 random tracks do?
 
     python benchmarks/analyses/case_proxy.py benchmarks/results/value/rhea-value0-seed0.json ... \\
-        --model rhea-preliminary-random=/tmp/m1/vae.pt:/tmp/m1/mdrnn.pt --save benchmarks/results/selection/cases.json
+        --model rhea-preliminary-random=/tmp/m1 --save benchmarks/results/selection/cases.json
 
 For each benchmark record (a ``worldplan benchmark`` directory or a compact record), the planner
 test cases that NTBEA tunes with (``worldplan test-planner``: the forward, left, right, U- and
 S-turn starts, ``--steps`` real steps each) are driven with the record's own planner parameters
 and world model, here; then the Spearman correlation between the cases' summed reward and the
-records' mean scores says whether the cheap fitness ranks them. ``--model NAME=VAE:MDRNN`` gives
-the model a record drove when it is not model1 (``benchmarks/models/model1``, which the committed
+records' mean scores says whether the cheap fitness ranks them. ``--model NAME=DIR`` gives
+the model directory a record drove when it is not model1 (``benchmarks/models/model1``, which the committed
 records of these runs drove, whose weights ``worldplan restore-model model1`` brings
 back from git history). Planning runs at the
 precision ``auto`` picks on this CPU, whatever the record's machine used.
@@ -28,7 +28,8 @@ from worldplan.config import load_config
 from worldplan.evaluation.planner_test import run_planner_tests
 from worldplan.evaluation.records import RecordError, load_run, score_matrix, spearman
 from worldplan.files import shown_path
-from worldplan.models.world_model import ModelFiles
+from worldplan.models.checkpoint import CheckpointError
+from worldplan.models.world_model import model_files
 from worldplan.planning.precision import cpu_summary, resolve
 
 MODEL1 = Path(__file__).resolve().parents[1] / "models" / "model1"  # what the records compared here drove
@@ -45,8 +46,8 @@ def planner_config(record: dict, folder: Path):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", type=Path, help="benchmark records on the same tracks")
-    parser.add_argument("--model", action="append", default=[], metavar="NAME=VAE:MDRNN",
-                        help="the model the record NAME drove (default: model1's, benchmarks/models/model1, "
+    parser.add_argument("--model", action="append", default=[], metavar="NAME=DIR",
+                        help="the model directory the record NAME drove (default: model1's, benchmarks/models/model1, "
                              "restored by worldplan restore-model model1)")
     parser.add_argument("--steps", type=int, default=100, help="real steps per case (tune.steps)")
     parser.add_argument("--workers", type=int, default=1)
@@ -59,26 +60,24 @@ def main() -> None:
         raise SystemExit(str(err)) from None
     models = {}
     for item in args.model:
-        name, _, paths = item.partition("=")
-        vae, _, mdrnn = paths.partition(":")
-        if not (name and vae and mdrnn):
-            parser.error(f"--model {item!r}: expected NAME=VAE:MDRNN")
-        models[name] = (Path(vae), Path(mdrnn))
+        name, _, folder = item.partition("=")
+        if not (name and folder):
+            parser.error(f"--model {item!r}: expected NAME=DIR")
+        models[name] = Path(folder)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for run, mean in zip(runs, scores.mean(1), strict=True):
             cfg = planner_config(run, Path(tmp))
-            vae, mdrnn = models.get(run["name"], (MODEL1 / "vae.pt", MODEL1 / "mdrnn.pt"))
-            if not (vae.is_file() and mdrnn.is_file()):
-                raise SystemExit(f"{run['name']}: {shown_path(vae)} or {shown_path(mdrnn)} is not here: restore "
-                                 f"model1's weights (worldplan restore-model model1) or give "
-                                 f"--model")
-            result = run_planner_tests(cfg, ModelFiles(Path(vae), Path(mdrnn)), args.steps, args.workers)
+            try:
+                model = model_files(models.get(run["name"], MODEL1))
+            except CheckpointError as err:
+                raise SystemExit(f"{run['name']}: {err}; or give --model {run['name']}=DIR") from None
+            result = run_planner_tests(cfg, model, args.steps, args.workers)
             if result["failures"]:
                 raise SystemExit(f"{run['name']}: {'; '.join(result['failures'])}")
             rows.append({"run": run["name"], "mean_score": round(float(mean), 2), "cases_total": result["total"],
                          "cases": {c["case"]: round(c["reward"], 1) for c in result["cases"]},
-                         "vae": shown_path(vae), "mdrnn": shown_path(mdrnn)})
+                         "model": shown_path(model.folder)})
             print(f"{run['name']:<28} 100-track mean {mean:7.1f}  cases {result['total']:7.1f}  {rows[-1]['cases']}",
                   flush=True)
     rho = float(spearman(np.array([r["cases_total"] for r in rows]), np.array([r["mean_score"] for r in rows])))

@@ -3,7 +3,7 @@
     python benchmarks/analyses/drive_stats.py --seeds 5000 5001 5002          # the shipped tuned RHEA and the expert
     python benchmarks/analyses/drive_stats.py --seeds 0 --steps 300 --drivers rhea
     python benchmarks/analyses/drive_stats.py --set expert.gas=0.3            # the expert with the planners' gas cap
-    python benchmarks/analyses/drive_stats.py --drivers rhea --mdrnn M --out runs/drive_stats-M   # another MDRNN
+    python benchmarks/analyses/drive_stats.py --drivers rhea --model DIR --out runs/drive_stats-DIR   # another model
 
 Explains a score rather than repeating it: a low score from crawling (low speed, few tiles) looks
 different from one from leaving the road (many steps with all four wheels on the grass). The
@@ -31,8 +31,7 @@ from worldplan.env.car_racing import make_env
 from worldplan.evaluation.benchmark import DriveMeter
 from worldplan.evaluation.episode import PolicyAgent, run_episode
 from worldplan.executors import limit_threads
-from worldplan.models.checkpoint import load_world_model
-from worldplan.models.world_model import WorldModel
+from worldplan.models.world_model import model_files
 from worldplan.planning.agent import seeded_agent
 from worldplan.planning.simulated_env import SimulatedEnv
 from worldplan.policies import make_policy
@@ -78,8 +77,8 @@ def main() -> None:
     parser.add_argument("--drivers", nargs="+", default=["rhea", "expert"], choices=("rhea", "rmhc", "expert"))
     parser.add_argument("--steps", type=int, default=None, help="default: until the game ends")
     parser.add_argument("--set", action="append", default=[], dest="overrides", metavar="KEY=VALUE")
-    parser.add_argument("--vae", default=pretrained.VAE, help="the planners' VAE (default: the shipped one)")
-    parser.add_argument("--mdrnn", default=pretrained.MDRNN, help="the planners' MDRNN (default: the shipped one)")
+    parser.add_argument("--model", type=Path, default=pretrained.FOLDER, metavar="DIR",
+                        help="the planners' model directory (default: the shipped model)")
     parser.add_argument("--out", type=Path, default=Path("runs/drive_stats"))
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
@@ -91,11 +90,11 @@ def main() -> None:
                                                                          if driver != "expert" else []))
         env = make_env(cfg.env)
         if driver != "expert":
-            vae, mdrnn = load_world_model(args.vae, args.mdrnn)
+            world = model_files(args.model).load()
         for seed in args.seeds:  # a fresh agent per track, as in `worldplan benchmark` and `play`
             agent = (PolicyAgent(make_policy("expert", cfg, env), 0) if driver == "expert" else
-                     seeded_agent(WorldModel(vae, mdrnn), SimulatedEnv(mdrnn, cfg.planner.temperature,
-                                                                       cfg.planner.precision), cfg.planner))
+                     seeded_agent(world, SimulatedEnv(world.mdrnn, cfg.planner.temperature, cfg.planner.precision),
+                                  cfg.planner))
             recorder = Recorder(env)
             result = run_episode(env, agent, seed, args.steps, on_step=recorder)
             rows.append({"driver": driver, "seed": seed, "score": result.score, "steps": result.steps,

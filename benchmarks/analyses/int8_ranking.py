@@ -3,10 +3,11 @@
     python benchmarks/analyses/int8_ranking.py                        # the shipped agent, track 9300, 20 states
     python benchmarks/analyses/int8_ranking.py --out benchmarks/results/int8/ranking-DATE-CPU.json
 
-The shipped agent drives one track in float32 (``--track``, outside the benchmark's, the selection
-and the tuning tracks); at every ``--every``-th decision its model state is kept with two sets of
-plans from it: the plans its planner scored for that decision (an evolved population, close in
-fitness: the hard case) and ``--plans`` random plans. Each set is scored again from that state at
+The shipped agent (``--model`` and ``--config``: another) drives one track in float32
+(``--track``, outside the benchmark's, the selection and the tuning tracks); at every
+``--every``-th decision its model state is kept with two sets of plans from it: the plans its
+planner scored for that decision (an evolved population, close in fitness: the hard case) and
+``--plans`` random plans. Each set is scored again from that state at
 float32 and at int8 with 8-bit and with 7-bit activations (fbgemm's ``reduce_range``), whatever
 this CPU would choose (on a CPU without AVX-512 VNNI the 8-bit path is the saturating one that
 ``planner.precision`` never takes there; bfloat16 too where the CPU has AVX-512 BF16). Per
@@ -31,7 +32,7 @@ from worldplan.env.car_racing import make_env
 from worldplan.evaluation.episode import run_episode
 from worldplan.evaluation.records import spearman
 from worldplan.files import shown_path
-from worldplan.models.world_model import ModelFiles
+from worldplan.models.world_model import model_files
 from worldplan.planning.agent import load_agent
 from worldplan.planning.factory import make_planner
 from worldplan.planning.operators import random_genomes
@@ -52,11 +53,11 @@ def model_in(mdrnn, precision: str, seven_bit: bool) -> SimulatedEnv:
     return model
 
 
-def drive_states(vae: str, mdrnn: str, cfg: PlannerConfig, env_cfg: EnvConfig, track: int, steps: int,
+def drive_states(model: Path, cfg: PlannerConfig, env_cfg: EnvConfig, track: int, steps: int,
                  every: int) -> tuple[object, list[tuple[object, np.ndarray]]]:
-    """Drive ``track`` in float32 for ``steps`` frames -> (the MDRNN, [(state, genomes the planner
-    scored there (N, H, G))] at every ``every``-th decision)."""
-    agent = load_agent(ModelFiles(Path(vae), Path(mdrnn)), replace(cfg, precision="float32"))
+    """Drive ``track`` in float32 for ``steps`` frames with the model in the directory ``model`` ->
+    (its MDRNN, [(state, genomes the planner scored there (N, H, G))] at every ``every``-th decision)."""
+    agent = load_agent(model_files(model), replace(cfg, precision="float32"))
     kept = []
 
     def keep(t: int, frame, action) -> None:
@@ -111,8 +112,8 @@ def table(result: dict) -> list[str]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--vae", default=str(pretrained.VAE))
-    parser.add_argument("--mdrnn", default=str(pretrained.MDRNN))
+    parser.add_argument("--model", type=Path, default=pretrained.FOLDER, metavar="DIR",
+                        help="the model directory (default: the shipped model)")
     parser.add_argument("--config", default=str(pretrained.tuned_planner("rhea")), help="the planner")
     parser.add_argument("--track", type=int, default=9300, help="the track driven (its seed)")
     parser.add_argument("--steps", type=int, default=400, help="frames driven")
@@ -126,10 +127,10 @@ def main() -> None:
     torch.set_num_threads(1)
     cfg = load_config(config_file=args.config)
     variants = {n: v for n, v in VARIANTS.items() if v[0] != "bfloat16" or supported("bfloat16")}
-    mdrnn, kept = drive_states(args.vae, args.mdrnn, cfg.planner, cfg.env, args.track, args.steps, args.every)
+    mdrnn, kept = drive_states(args.model, cfg.planner, cfg.env, args.track, args.steps, args.every)
     result = measure(mdrnn, cfg.planner, kept, args.plans, args.seed, variants)
     head = [f"cpu: {cpu_summary()}; torch {torch.__version__}, 1 thread",
-            f"model: {shown_path(args.mdrnn)}; planner: {shown_path(args.config)}; track {args.track}, "
+            f"model: {shown_path(args.model)}; planner: {shown_path(args.config)}; track {args.track}, "
             f"{len(kept)} states (every {args.every}th of {args.steps} frames, driven in float32)"]
     lines = [*head, "", *table(result)]
     print("\n".join(lines))

@@ -2,7 +2,7 @@
 coasting from braking at planning horizons, and why does the planner stop for good?
 
     python benchmarks/analyses/reward_probe.py                       # the shipped model, expert driving, track 5
-    python benchmarks/analyses/reward_probe.py --vae V --mdrnn M --after 5 60 200 --track 5
+    python benchmarks/analyses/reward_probe.py --model DIR --after 5 60 200 --track 5
     python benchmarks/analyses/reward_probe.py --driver rhea --stalled 30 --track 5000 --steps 30 60 120 \
         --strip runs/reward_probe/stall5000.png              # where the tuned RHEA stalls
 
@@ -30,8 +30,7 @@ from worldplan import pretrained
 from worldplan.config import load_config
 from worldplan.env import make_env
 from worldplan.env.privileged import PrivilegedView
-from worldplan.models.checkpoint import load_world_model
-from worldplan.models.world_model import WorldModel
+from worldplan.models.world_model import WorldModel, model_files
 from worldplan.planning.agent import seeded_agent
 from worldplan.planning.simulated_env import LatentState, SimulatedEnv
 from worldplan.policies import make_policy
@@ -46,14 +45,13 @@ def imagine(model: SimulatedEnv, start: LatentState, action: tuple, steps: int) 
     return float(imagined.reward.sum()), imagined.z[1:, 0]
 
 
-def drive_to_probe(env, cfg, model: SimulatedEnv, vae, args, after: int | None):
+def drive_to_probe(env, cfg, model: SimulatedEnv, world: WorldModel, args, after: int | None):
     """Drive the track of ``args.track`` with ``args.driver`` (``expert`` or ``rhea``) until ``after``
     steps, or until ``args.stalled`` steps in a row below speed 1: (frame, model state, step)."""
     view = PrivilegedView(env)
     frame, _ = env.reset(seed=args.track)
     if args.driver == "rhea":
-        agent = seeded_agent(WorldModel(vae, model.mdrnn), SimulatedEnv(model.mdrnn, 0.0, cfg.planner.precision),
-                             cfg.planner)
+        agent = seeded_agent(world, SimulatedEnv(world.mdrnn, 0.0, cfg.planner.precision), cfg.planner)
         agent.reset()
     else:
         expert = make_policy("expert", cfg, env)
@@ -65,7 +63,7 @@ def drive_to_probe(env, cfg, model: SimulatedEnv, vae, args, after: int | None):
             action = agent.act(frame)
             state = agent.state
         else:
-            state = LatentState(vae.encode_frame(frame), h, c)
+            state = LatentState(world.vae.encode_frame(frame), h, c)
             action = expert.act(frame)
             synced = model.observe(state, torch.tensor(action, dtype=torch.float32)[None])
             h, c = synced.h, synced.c
@@ -80,8 +78,8 @@ def drive_to_probe(env, cfg, model: SimulatedEnv, vae, args, after: int | None):
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--vae", default=pretrained.VAE)
-    parser.add_argument("--mdrnn", default=pretrained.MDRNN)
+    parser.add_argument("--model", type=Path, default=pretrained.FOLDER, metavar="DIR",
+                        help="the model directory (default: the shipped model)")
     parser.add_argument("--track", type=int, default=5)
     parser.add_argument("--driver", choices=("expert", "rhea"), default="expert")
     parser.add_argument("--after", type=int, nargs="+", default=[5, 60, 200], help="probe after these many steps")
@@ -93,12 +91,12 @@ def main() -> None:
     if args.stalled is not None and args.stalled < 1:
         parser.error("--stalled must be at least 1")
     torch.set_num_threads(1)
-    vae, mdrnn = load_world_model(args.vae, args.mdrnn)
-    model = SimulatedEnv(mdrnn, 0.0, "float32")
+    world = model_files(args.model).load()
+    vae, model = world.vae, SimulatedEnv(world.mdrnn, 0.0, "float32")
     cfg = load_config(base_file=pretrained.tuned_planner("rhea"))  # the RHEA's; env and expert are the defaults
     env = make_env(cfg.env)
     for after in [None] if args.stalled is not None else args.after:
-        frame, start, t = drive_to_probe(env, cfg, model, vae, args, after)
+        frame, start, t = drive_to_probe(env, cfg, model, world, args, after)
         speed = PrivilegedView(env).car().speed
         print(f"track {args.track}, {args.driver}, step {t} (speed {speed:.1f}, score so far {env.score:.1f}):")
         seen = vae.decode_frames(start.z)[0]

@@ -3,9 +3,9 @@
     python benchmarks/analyses/reward_vs_score.py                      # the models of this repo's runs
     python benchmarks/analyses/reward_vs_score.py --trials 5 --out runs/headline/reward_vs_score.png
 
-For each model (VAE + MDRNN run directory): the reward MSE and NLL on the held-out episodes of
-model1's first dataset (one split, which none of the models trained on; sequences of
-500 steps, so the numbers compare), and the
+For each model (a ``train-mdrnn`` run directory, whose model.json names its VAE): the reward MSE
+and NLL on the held-out episodes of model1's first dataset (one split, which none of the models
+trained on; sequences of 500 steps, so the numbers compare), and the
 mean score of the same planner (the tuned RHEA of model1) on the same first
 ``--trials`` random tracks, from a ``worldplan benchmark`` run it makes (resumable) or reuses.
 """
@@ -24,48 +24,46 @@ from matplotlib.figure import Figure
 
 from worldplan.config import load_config
 from worldplan.files import read_json_lines
-from worldplan.models.checkpoint import load_model
+from worldplan.models.world_model import model_files
 from worldplan.training.figures import save_figure
 from worldplan.training.mdrnn import held_out_metrics
 
 ROOT = Path(__file__).resolve().parents[2]
-MODELS = [  # label, MDRNN checkpoint, benchmark directory (made if missing)
-    ("shipped: + 32 episodes of the planner's own driving", "runs/pretrained/mdrnn-agent1/model.pt",
+MODELS = [  # label, model directory, benchmark directory (made if missing)
+    ("shipped: + 32 episodes of the planner's own driving", "runs/pretrained/mdrnn-agent1",
      "runs/headline/rhea-tuned-random"),
-    ("+ a second round of 32 planner episodes", "runs/pretrained/mdrnn-agent2/model.pt",
+    ("+ a second round of 32 planner episodes", "runs/pretrained/mdrnn-agent2",
      "runs/agent-eval/agent2-rhea-tuned-random"),
-    ("model L fine-tuned on both datasets (shipped before)", "runs/pretrained/mdrnn-speed/model.pt",
+    ("model L fine-tuned on both datasets (shipped before)", "runs/pretrained/mdrnn-speed",
      "runs/headline-speed/rhea-tuned-random"),
-    ("fine-tuned on 72 of the 168 varied-speed episodes", "runs/pretrained/mdrnn-speed72/model.pt",
+    ("fine-tuned on 72 of the 168 varied-speed episodes", "runs/pretrained/mdrnn-speed72",
      "runs/models/speed72"),
-    ("model L, first dataset only", "runs/pretrained/mdrnn/model.pt", "runs/models/stage1"),
-    ("512 units, seq 64, first dataset", "runs/variants/seq64/model.pt", "runs/models/seq64"),
-    ("512 units, seq 64, reward weight 10", "runs/variants/seq64-rw10/model.pt", "runs/models/seq64-rw10"),
+    ("model L, first dataset only", "runs/pretrained/mdrnn", "runs/models/stage1"),
+    ("512 units, seq 64, first dataset", "runs/variants/seq64", "runs/models/seq64"),
+    ("512 units, seq 64, reward weight 10", "runs/variants/seq64-rw10", "runs/models/seq64-rw10"),
 ]
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trials", type=int, default=5)
-    parser.add_argument("--vae", type=Path, default=ROOT / "runs/pretrained/vae/model.pt")
     parser.add_argument("--data", type=Path, default=ROOT / "data/pretrained")
     parser.add_argument("--out", type=Path, default=ROOT / "runs/headline/reward_vs_score.png")
     args = parser.parse_args()
     cfg = load_config(config_file=ROOT / "benchmarks/configs/model1-pretrained.toml")
-    vae = load_model(args.vae, "vae")
     rows = []
-    for label, mdrnn_path, bench in MODELS:
+    for label, model, bench in MODELS:
         bench = ROOT / bench
         trials_file = bench / "trials.jsonl"
         have = read_json_lines(trials_file) if trials_file.is_file() else []
         if len(have) < args.trials:
-            subprocess.run([sys.executable, "-m", "worldplan", "benchmark", "--vae", str(args.vae), "--mdrnn",
-                            str(ROOT / mdrnn_path), "--config", str(ROOT / "benchmarks/models/model1/rhea.toml"),
+            subprocess.run([sys.executable, "-m", "worldplan", "benchmark", "--model", str(ROOT / model),
+                            "--config", str(ROOT / "benchmarks/models/model1/rhea.toml"),
                             "--trials", str(args.trials), "--out", str(bench), "--no-progress"], check=True)
             have = read_json_lines(trials_file)
         scores = np.array([t["score"] for t in sorted(have, key=lambda t: t["trial"])[: args.trials]])
         with torch.no_grad():
-            metrics = held_out_metrics(vae, load_model(ROOT / mdrnn_path, "mdrnn"), cfg, [args.data])
+            metrics = held_out_metrics(model_files(ROOT / model).load(), cfg, [args.data])
         rows.append({"model": label, "reward_mse": float(metrics["reward_mse"]), "nll_per_dim": float(metrics["gmm"]),
                      "score_mean": float(scores.mean()), "score_std": float(scores.std()), "trials": len(scores)})
         print(json.dumps(rows[-1]))

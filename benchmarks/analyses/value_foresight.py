@@ -1,7 +1,7 @@
 """Does the value head know that the road is about to be lost, past the planner's horizon?
 
-    python benchmarks/analyses/value_foresight.py data/model2 --mdrnn benchmarks/models/model2/mdrnn.pt \
-        --vae benchmarks/models/model2/vae.pt --out benchmarks/results/model2/value_foresight.json
+    python benchmarks/analyses/value_foresight.py data/model2 --model benchmarks/models/model2 \
+        --out benchmarks/results/model2/value_foresight.json
 
 The planner imagines ``horizon x action_repeat`` frames (30 with the shipped rhea.toml) and adds
 the value V(z, h) of the last imagined state; a corner that a too-fast car cannot take is lost
@@ -33,9 +33,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from worldplan import pretrained
 from worldplan.data.dataset import Dataset
 from worldplan.evaluation.records import spearman
-from worldplan.models.checkpoint import load_world_model
+from worldplan.models.world_model import model_files
 from worldplan.training.data import load_split
 from worldplan.training.states import states_of
 from worldplan.training.value import values
@@ -74,8 +75,8 @@ def group(v: np.ndarray, speed: np.ndarray) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("data", type=Path, nargs="+", help="labelled dataset directories (episode format 2)")
-    parser.add_argument("--vae", type=Path, required=True)
-    parser.add_argument("--mdrnn", type=Path, required=True, help="an MDRNN with a value head")
+    parser.add_argument("--model", type=Path, default=pretrained.FOLDER, metavar="DIR",
+                        help="a model directory whose MDRNN has a value head (default: the shipped model)")
     parser.add_argument("--horizon", type=int, default=30, help="frames the planner imagines (default 30)")
     parser.add_argument("--beyond", type=int, default=60, help="frames past the horizon that a departure counts")
     parser.add_argument("--wheels", type=int, default=4, choices=range(1, 5),
@@ -93,11 +94,10 @@ def main() -> None:
             and (not args.policies or e.meta.get("policy") in args.policies)]
     if not test:
         raise SystemExit("no chosen episode has probe labels: collect with episode format 2")
-    vae, mdrnn = load_world_model(args.vae, args.mdrnn)
-    vae.eval(), mdrnn.eval()
+    world = model_files(args.model).load()
+    world.vae.eval(), world.mdrnn.eval()
     with torch.no_grad():
-        states = states_of(vae, mdrnn, test)
-        v = values(mdrnn, states).numpy()
+        v = values(world.mdrnn, states_of(world, test)).numpy()
     doomed_v, safe_v, doomed_s, safe_s, doomed_p, safe_p = [], [], [], [], [], []
     for i, e in enumerate(test):
         names = e.meta["label_names"]
@@ -123,7 +123,7 @@ def main() -> None:
         in_s = (safe_s >= low) & ((safe_s < high) | (k == 2))
         bands.append({"speed": [float(low), float(high)]} | compare(in_d, in_s))
     policies = {policy: compare(doomed_p == policy, safe_p == policy) for policy in sorted(set(doomed_p) | set(safe_p))}
-    result = {"data": [str(d) for d in args.data], "vae": str(args.vae), "mdrnn": str(args.mdrnn),
+    result = {"data": [str(d) for d in args.data], "model": str(args.model),
               "split": args.split, "policies": args.policies, "episodes": len(test),
               "horizon": args.horizon, "beyond": args.beyond, "wheels": args.wheels,
               "all": compare(slice(None), slice(None)),

@@ -1,8 +1,8 @@
 """Why does the planner drive the wrong way round? Replay one benchmark trial and log each step.
 
-    python benchmarks/analyses/wrong_way.py --seed 8000 --vae benchmarks/models/road8/vae.pt \
-        --mdrnn benchmarks/models/road8/mdrnn.pt --config src/worldplan/pretrained/rhea.toml \
-        --out benchmarks/results/road8/wrong_way-8000.json --plot docs/img/wrong_way_8000.png
+    python benchmarks/analyses/wrong_way.py --seed 8000 --model benchmarks/models/road8 \
+        --config src/worldplan/pretrained/rhea.toml --out benchmarks/results/road8/wrong_way-8000.json \
+        --plot docs/img/wrong_way_8000.png
 
 A benchmark trial of track ``first_seed + i`` plans with ``planner.seed + i``; ``--trial i``
 gives that index (default: ``seed - 8000``, the selection tracks), so the replay drives the
@@ -31,13 +31,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from worldplan import pretrained
 from worldplan.config import load_config
 from worldplan.env import make_env
 from worldplan.env.privileged import PROBE_LABELS, DriveLabels, PrivilegedView, wrong_way
 from worldplan.evaluation.episode import run_episode
 from worldplan.evaluation.records import load_run
 from worldplan.executors import limit_threads
-from worldplan.models.world_model import ModelFiles
+from worldplan.models.world_model import model_files
 from worldplan.planning.agent import load_agent
 from worldplan.planning.base import PlanEvaluator
 from worldplan.planning.precision import resolve
@@ -66,14 +67,14 @@ def stretches(mask: np.ndarray, min_steps: int) -> list[tuple[int, int]]:
     return runs
 
 
-def replay(config: Path, overrides: list[str], vae: Path, mdrnn: Path, seed: int, trial: int,
-           steps: int | None = None) -> dict:
-    """Drive track ``seed`` as benchmark trial ``trial`` did, logging every step (see the module doc)."""
+def replay(config: Path, overrides: list[str], model: Path, seed: int, trial: int, steps: int | None = None) -> dict:
+    """Drive track ``seed`` as benchmark trial ``trial`` did with the model in the directory ``model``,
+    logging every step (see the module doc)."""
     cfg = load_config(config_file=config, overrides=overrides)
     planner_cfg = replace(cfg.planner, seed=cfg.planner.seed + trial)
     if not planner_cfg.exclusive_gas_brake:
         raise SystemExit("the probe plans are written for planner.exclusive_gas_brake = true")
-    agent = load_agent(ModelFiles(Path(vae), Path(mdrnn)), planner_cfg)
+    agent = load_agent(model_files(model), planner_cfg)
     rewards_only = PlanEvaluator(replace(planner_cfg, value_weight=0.0, reuse_prefixes=False), agent.model,
                                  np.random.default_rng(0))
     with_value = PlanEvaluator(replace(planner_cfg, reuse_prefixes=False), agent.model, np.random.default_rng(0))
@@ -103,7 +104,7 @@ def replay(config: Path, overrides: list[str], vae: Path, mdrnn: Path, seed: int
     env.close()
     return {"seed": seed, "trial": trial, "score": round(result.score, 3), "steps": result.steps,
             "tiles_visited": result.tiles_visited, "track_tiles": result.track_tiles,
-            "precision": resolve(planner_cfg.precision), "vae": str(vae), "mdrnn": str(mdrnn),
+            "precision": resolve(planner_cfg.precision), "model": str(model),
             "config": str(config), "set": list(overrides), "probes": list(PROBES), "log": log}
 
 
@@ -181,8 +182,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seed", type=int, required=True, help="track seed")
     parser.add_argument("--trial", type=int, default=None, help="the trial's index (default: seed - 8000)")
-    parser.add_argument("--vae", type=Path, required=True)
-    parser.add_argument("--mdrnn", type=Path, required=True)
+    parser.add_argument("--model", type=Path, default=pretrained.FOLDER, metavar="DIR",
+                        help="the model directory (default: the shipped model)")
     parser.add_argument("--config", type=Path, required=True)
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--record", type=Path, help="a benchmark run (its directory) or compact record whose score "
@@ -198,7 +199,7 @@ def main() -> None:
         parser.error("--trial is needed for a track below 8000")
     # as a benchmark worker plans (executor.threads, default 1): on a busy small CPU more threads only contend
     limit_threads(load_config(config_file=args.config, overrides=args.set).executor.threads)
-    run = replay(args.config, args.set, args.vae, args.mdrnn, args.seed, args.trial, args.steps)
+    run = replay(args.config, args.set, args.model, args.seed, args.trial, args.steps)
     run["summary"] = summarise(run, args.min_steps, args.before)
     if args.record:
         recorded = [t["score"] for t in load_run(args.record)["trials"] if t["seed"] == args.seed]

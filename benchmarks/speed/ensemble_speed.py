@@ -1,7 +1,7 @@
 """What the ensemble costs a decision: the shipped planner in the shipped model, and in the same
 model with an ensemble whose disagreement it pays for, timed interleaved in one run.
 
-    python benchmarks/speed/ensemble_speed.py --ensemble runs/ensemble/shipped/model/model.pt
+    python benchmarks/speed/ensemble_speed.py --ensemble runs/ensemble/shipped/model
     python benchmarks/speed/ensemble_speed.py --ensemble ... --out benchmarks/results/ensemble/speed-DATE-CPU.json
 
 Both plan from the same real-looking state (a frame of track 9300's start encoded by the shipped
@@ -27,7 +27,7 @@ from worldplan import pretrained
 from worldplan.config import load_config
 from worldplan.env import make_env
 from worldplan.files import shown_path
-from worldplan.models.checkpoint import load_model
+from worldplan.models.world_model import model_files
 from worldplan.planning.agent import planning_model
 from worldplan.planning.factory import make_planner
 from worldplan.planning.precision import cpu_summary, describe_choice
@@ -44,7 +44,8 @@ def decision_ms(planner, state, decisions: int) -> list[float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--ensemble", type=Path, help="an MDRNN with an ensemble (train-ensemble's model.pt)")
+    parser.add_argument("--ensemble", type=Path, metavar="DIR",
+                        help="a model whose MDRNN has an ensemble (train-ensemble's --out)")
     parser.add_argument("--members", type=int, default=5, help="without --ensemble: a fresh one of this many")
     parser.add_argument("--pessimism", type=float, default=1.0, help="planner.pessimism of the ensemble's planner")
     parser.add_argument("--decisions", type=int, default=60, help="decisions timed of each")
@@ -52,9 +53,9 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     cfg = load_config(config_file=pretrained.tuned_planner("rhea"))
-    shipped = load_model(pretrained.MDRNN, "mdrnn")
-    ensembled = load_model(args.ensemble, "mdrnn") if args.ensemble else shipped.with_ensemble(args.members)
-    vae = load_model(pretrained.VAE, "vae")
+    world = model_files(pretrained.FOLDER).load()
+    shipped, vae = world.mdrnn, world.vae
+    ensembled = model_files(args.ensemble).load().mdrnn if args.ensemble else shipped.with_ensemble(args.members)
     frame, _ = make_env(cfg.env).reset(seed=9300)
     z = vae.encode_frame(frame)
     runs = {"shipped": (shipped, cfg.planner),

@@ -5,7 +5,7 @@
     python benchmarks/speed/planning_speed.py --quick              # the shipped planner only, 5 decisions: seconds
 
 The shipped MDRNN (N_z 64, 512 LSTM units, 5 Gaussians, with the value head its rhea.toml plans
-with; ``--mdrnn`` another) planning from one state. For each planner setting (``--settings``),
+with; ``--model`` another model's) planning from one state. For each planner setting (``--settings``),
 every path is timed in the same run, interleaved in blocks of 5 decisions, as the median over
 decisions:
 
@@ -46,8 +46,8 @@ import torch
 from worldplan import pretrained
 from worldplan.config import PlannerConfig
 from worldplan.files import shown_path
-from worldplan.models.checkpoint import load_model
 from worldplan.models.mdrnn import MDRNN
+from worldplan.models.world_model import model_files
 from worldplan.planning.factory import make_planner
 from worldplan.planning.precision import CHOICES, NEEDS, PRECISIONS, cpu_summary, describe_choice, resolve, supported
 from worldplan.planning.simulated_env import LatentState, MDRNNHeads, SimulatedEnv
@@ -212,7 +212,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--precision", nargs="+", default=list(PRECISIONS), choices=CHOICES,
                         help="precisions of the stepwise and imagine paths (default: all; auto: what play uses here)")
     parser.add_argument("--settings", nargs="+", default=keys, choices=keys, help="planner settings (default: all)")
-    parser.add_argument("--mdrnn", type=Path, default=pretrained.MDRNN, help="the MDRNN (default: the shipped one)")
+    parser.add_argument("--model", type=Path, default=pretrained.FOLDER, metavar="DIR",
+                        help="the model directory whose MDRNN plans (default: the shipped model)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (benchmark workers use 1)")
     parser.add_argument("--out", "--json", dest="out", type=Path, default=None,
                         help="also write the rows here as JSON, and the table beside it (.md)")
@@ -249,7 +250,7 @@ def header(args: argparse.Namespace, mdrnn: MDRNN, reasons: dict[str, str | None
     shown = [text if reasons[p] is None else f"{p} {text}" for p, text in described(reasons).items()]
     return [f"cpu: {cpu_summary()}; {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, "
             f"{args.threads} thread(s); load average {load:.1f} at the start",
-            f"model: {shown_path(args.mdrnn)} {mdrnn.arch()}",
+            f"model: {shown_path(args.model)} {mdrnn.arch()}",
             f"precisions: {', '.join(shown)}; auto picks {describe_choice('auto')} here",
             f"{args.decisions // BLOCK * BLOCK} decisions a path, interleaved in blocks of {BLOCK}", "", *HEADER]
 
@@ -263,7 +264,7 @@ def record(args: argparse.Namespace, argv: list[str] | None, mdrnn: MDRNN, reaso
                                  *(sys.argv[1:] if argv is None else argv)]),
             "cpu": cpu_summary(), "machine": platform.machine(), "cores": os.cpu_count(), "torch": torch.__version__,
             "threads": args.threads, "load_average": loads, "decisions": args.decisions // BLOCK * BLOCK,
-            "mdrnn": shown_path(args.mdrnn), "arch": mdrnn.arch(), "auto": resolve("auto"),
+            "model": shown_path(args.model), "arch": mdrnn.arch(), "auto": resolve("auto"),
             "precisions": described(reasons),
             "settings": {key: {"label": chosen[key][0], "planner": dataclasses.asdict(chosen[key][1])}
                          for key in args.settings},
@@ -275,7 +276,7 @@ def main(argv: list[str] | None = None) -> None:
     warnings.filterwarnings("ignore", message=".*quantiz.*")
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
-    mdrnn = load_model(args.mdrnn, "mdrnn")
+    mdrnn = model_files(args.model).load().mdrnn
     reasons = precisions(args.precision)
     all_paths = paths(mdrnn, [p for p, reason in reasons.items() if reason is None])
     state, chosen, loads = start_state(mdrnn), settings(), [os.getloadavg()[0]]

@@ -1,11 +1,12 @@
 """Write model1's folder (benchmarks/models/model1) from a finished benchmarks/recipes/model1.toml run.
 
-    python benchmarks/steps/export_pretrained.py --work runs/pretrained --mdrnn-run mdrnn-speed \
+    python benchmarks/steps/export_pretrained.py --work runs/pretrained --model runs/pretrained/mdrnn-speed \
         --data data/pretrained data/pretrained-speed
 
-Stores the VAE and MDRNN in half precision, checks on the held-out episodes that the
-half-precision weights give the same test metrics as float32, copies the tuned planner
-parameters and writes CARD.md: data, configuration, training time, test metrics, model tests.
+Stores the VAE and MDRNN of ``--model`` (the MDRNN's train-mdrnn run, whose model.json names the
+VAE run's) in half precision, checks on the held-out episodes that the half-precision weights give
+the same test metrics as float32, copies the tuned planner parameters, writes CARD.md (data,
+configuration, training time, test metrics, model tests) and the folder's model.json.
 """
 
 from __future__ import annotations
@@ -22,17 +23,17 @@ import torch
 from worldplan.config import load_config
 from worldplan.files import read_json_lines
 from worldplan.models.checkpoint import load_model, read_checkpoint, save_model
+from worldplan.models.world_model import ModelFiles, model_files, write_manifest
 from worldplan.training.mdrnn import held_out_metrics
 
 ROOT = Path(__file__).resolve().parents[2]
 OUT = ROOT / "benchmarks" / "models" / "model1"
-CONFIG = ROOT / "benchmarks" / "model1" / "pretrained.toml"
+CONFIG = ROOT / "benchmarks" / "configs" / "model1-pretrained.toml"
 
 
-def held_out(vae_path: Path, mdrnn_path: Path, data: list[Path], cfg) -> dict:
-    vae, mdrnn = load_model(vae_path, "vae"), load_model(mdrnn_path, "mdrnn")
+def held_out(model: ModelFiles, data: list[Path], cfg) -> dict:
     with torch.no_grad():
-        return {k: round(float(v), 5) for k, v in held_out_metrics(vae, mdrnn, cfg, data).items()}
+        return {k: round(float(v), 5) for k, v in held_out_metrics(model.load(), cfg, data).items()}
 
 
 def data_summary(data: Path) -> dict:
@@ -71,31 +72,33 @@ def tuned_section(work: Path, planner: str, out: Path, tuned_with: str) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--work", type=Path, default=ROOT / "runs" / "pretrained")
-    parser.add_argument("--mdrnn-run", default="mdrnn", help="the MDRNN run directory under --work to ship")
+    parser.add_argument("--model", type=Path, metavar="DIR",
+                        help="the MDRNN's run directory to ship, its model.json naming the VAE (default: --work/mdrnn)")
     parser.add_argument("--model-test", default="model_test",
                         help="the model-test run directory under --work of the shipped MDRNN")
     parser.add_argument("--tuned-with", help="the MDRNN run under --work the planners were tuned with "
-                                             "(default: --mdrnn-run)")
+                                             "(default: --model's)")
     parser.add_argument("--data", type=Path, nargs="+", default=[ROOT / "data" / "pretrained"],
                         help="every dataset the MDRNN was trained on (the VAE: the first)")
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args()
     cfg = load_config(config_file=CONFIG)
-    out = args.out
+    out, run = args.out, args.model or args.work / "mdrnn"
     out.mkdir(parents=True, exist_ok=True)
-    sources = {"vae": args.work / "vae" / "model.pt", "mdrnn": args.work / args.mdrnn_run / "model.pt"}
+    model = model_files(run)
+    sources = model.paths()
     meta = {}
     for kind, source in sources.items():
         raw = read_checkpoint(source)
         meta[kind] = raw["meta"]
         save_model(out / f"{kind}.pt", load_model(source, kind), raw["config"], raw["meta"] | {"stored": "float16"},
                    dtype=torch.float16)
-    full = held_out(sources["vae"], sources["mdrnn"], args.data, cfg)
-    half = held_out(out / "vae.pt", out / "mdrnn.pt", args.data, cfg)
-    tuned_with = args.tuned_with or args.mdrnn_run
+    full = held_out(model, args.data, cfg)
+    half = held_out(ModelFiles(out / "vae.pt", out / "mdrnn.pt"), args.data, cfg)
+    tuned_with = args.tuned_with or run.name
     tuned = [tuned_section(args.work, planner, out, tuned_with) for planner in ("rhea", "rmhc")]
     timings = [line.split("\t") for line in (args.work / "timings.tsv").read_text().splitlines() if line]
-    evaluation = json.loads((args.work / args.mdrnn_run / "eval.json").read_text())
+    evaluation = json.loads((run / "eval.json").read_text())
     datasets = [data_summary(d) for d in args.data]
     frames, episodes = sum(d["frames"] for d in datasets), sum(d["episodes"] for d in datasets)
     data_lines = "\n".join(f"- `{d['dataset']}`: {d['episodes']} episodes, {d['frames']:,} frames; policies "
@@ -110,8 +113,8 @@ def main() -> None:
 
 Trained from nothing by `worldplan recipe benchmarks/recipes/model1.toml` with the project's own
 commands; this folder is written by `benchmarks/steps/export_pretrained.py`. Drive it with
-`--vae/--mdrnn` and `--config` the planner parameters of `rhea.toml` or `rmhc.toml` (tuned with
-the MDRNN run `{tuned_with}`).
+`--model` naming this folder; it plans with the parameters of its `rhea.toml` or `rmhc.toml` (tuned
+with the MDRNN run `{tuned_with}`).
 
 ## Data
 
@@ -127,7 +130,7 @@ ConvVAE N_z {vae_arch['n_z']}; MDRNN {mdrnn_arch['hidden']} LSTM units, {mdrnn_a
 trained on sequences of {cfg.train_mdrnn.seq_len} steps (thesis model L: 512 units, sequences of 500, N_z 64).
 Configuration: `benchmarks/configs/model1-pretrained.toml` (the fine-tuning stage's overrides are in
 `benchmarks/recipes/model1.toml`). Best epochs: VAE {meta['vae']['epoch']}, MDRNN
-{meta['mdrnn']['epoch']} (of the run `{args.mdrnn_run}`); trained on {meta['mdrnn'].get('device', 'cpu')}.
+{meta['mdrnn']['epoch']} (of the run `{run.name}`); trained on {meta['mdrnn'].get('device', 'cpu')}.
 Machine: {machine}, {torch.get_num_threads()} torch threads, torch {torch.__version__}.
 
 | stage | wall seconds | finished |
@@ -161,6 +164,7 @@ Float32 (training run) against the float16 weights shipped here, same held-out w
     (out / "card.json").write_text(json.dumps({"name": "model1", "data": datasets, "timings": timings,
                                                "eval": evaluation, "held_out_float32": full,
                                                "held_out_float16": half, "sizes": sizes}, indent=2))
+    write_manifest(out, out / "vae.pt", out / "mdrnn.pt")
     print(card)
     assert np.isfinite(list(half.values())).all()
 

@@ -42,12 +42,13 @@ from worldplan.files import (
     write_json_atomic,
 )
 from worldplan.kept import RestoreError, read_weights, restore
+from worldplan.models.world_model import PART_FILES
 
 CARRY = "carry.json"
 ROUNDS = "rounds.jsonl"
 EVALS = {"vae/eval.json": "vae_eval", "mdrnn/eval.json": "mdrnn_eval", "value/eval.json": "value_eval",
          "model_test/model_test.json": "model_test"}
-MODEL_FILES = {"vae": "vae.pt", "mdrnn": "mdrnn.pt"}  # a round entry's key -> the file name in its model folder
+MODEL_FILES = PART_FILES  # a round entry's key -> the file name in its model folder
 
 
 class CarryError(Exception):

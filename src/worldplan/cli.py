@@ -4,7 +4,7 @@ To add a subcommand, write ``_name_arguments(parser)`` and ``_name(args, cfg) ->
 module of :mod:`worldplan.commands` that drives the same part and append a
 :class:`~worldplan.commands.common.Command` to its ``COMMANDS``. Every subcommand gets
 ``--preset``, ``--config`` and ``--set`` and receives the resolved :class:`~worldplan.config.Config`;
-one that takes a model gets it chosen here (``--model``, the pair, or the shipped one).
+one that takes a model gets it chosen here (``--model``, or the shipped one).
 """
 
 from __future__ import annotations
@@ -55,19 +55,11 @@ def build_parser(parser_class: type[argparse.ArgumentParser] = argparse.Argument
 
 
 def _choose_model(args: argparse.Namespace, cfg: Config, flags: list[str]) -> Config:
-    """The command's world model: --model DIR, the pair --vae/--mdrnn, or else the shipped model.
-    A model directory's tuned planner file (the shipped model's rhea.toml / rmhc.toml) goes between
-    the defaults and the user's own preset, config file and --set; a pair of files has none."""
-    from worldplan.models.world_model import ModelFiles, model_files
+    """The command's world model: --model DIR, or else the shipped model. A model directory's tuned
+    planner file (the shipped model's rhea.toml / rmhc.toml) goes between the defaults and the
+    user's own preset, config file and --set."""
+    from worldplan.models.world_model import model_files
 
-    pair = args.vae is not None or args.mdrnn is not None
-    if pair and args.model is not None:
-        raise ConfigError("give --model DIR, or --vae and --mdrnn, not both")
-    if (args.vae is None) != (args.mdrnn is None):
-        raise ConfigError("give both --vae and --mdrnn (or --model DIR), or neither to use the shipped model")
-    if pair:
-        args.model = ModelFiles(args.vae, args.mdrnn)
-        return cfg
     folder = args.model
     if folder is None or Path(folder).resolve() == pretrained.FOLDER:
         if not pretrained.available():
@@ -85,21 +77,15 @@ def _choose_model(args: argparse.Namespace, cfg: Config, flags: list[str]) -> Co
 
 
 def _check_partners(args: argparse.Namespace, cfg: Config) -> None:
-    """Every VAE and MDRNN a command pairs (--vae with --mdrnn, and the collecting agent's) must be
-    the VAE that MDRNN's data was encoded with, unless --accept-vae; one line before any work."""
-    from worldplan.models.checkpoint import check_partner
+    """Every model a command uses (its --model, and the collecting agent's) must hold the VAE its
+    MDRNN's data was encoded with, unless --accept-vae: a warning line before any work."""
     from worldplan.models.world_model import ModelFiles, model_files
 
-    model = getattr(args, "model", None)
-    pairs = [(model.vae, model.mdrnn) if isinstance(model, ModelFiles) else
-             (getattr(args, "vae", None), getattr(args, "mdrnn", None))]
+    models = [args.model] if isinstance(getattr(args, "model", None), ModelFiles) else []
     if cfg.collect.agent_model and args.command == "collect":
-        agent = model_files(Path(cfg.collect.agent_model))
-        pairs.append((agent.vae, agent.mdrnn))
-    for vae, mdrnn in pairs:
-        if vae is None or mdrnn is None or args.accept_vae:
-            continue
-        warning = check_partner(vae, mdrnn)
+        models.append(model_files(Path(cfg.collect.agent_model)))
+    for model in models:
+        warning = None if args.accept_vae else model.partner_warning()
         if warning:
             print(f"warning: {warning}", file=sys.stderr)
 

@@ -3,7 +3,7 @@
 Round 0 is either learnt from nothing (thesis 7.1): ``iterate.initial_episodes`` episodes of a
 policy that reads nothing of the simulator (``iterate.initial_policy``: Brownian or passive,
 from ``iterate.initial_start``), a VAE and an MDRNN trained on them; or a trained model given
-with ``--vae --mdrnn --data`` (the episodes it learnt from). A value head is fitted from nothing
+with ``--model DIR --data`` (the episodes it learnt from). A value head is fitted from nothing
 where the planner plans with one (``planner.value_weight`` > 0), and for a given model where it
 has one (a planner with a value and a given model without one is refused). A run directory is
 resumed only in the way it began (round 0 records it). No policy prior is fitted: a planner with
@@ -201,8 +201,7 @@ def iterate(cfg: Config, out: Path, model: ModelFiles | None = None, data: list[
                           "set iterate.fine_tune = true, or train_mdrnn.error_weight = 0")
     given = model is not None or bool(data)
     if given and not (model and data):
-        raise ConfigError("refining a trained model takes the model (--model DIR, or --vae and --mdrnn) and --data "
-                          "together")
+        raise ConfigError("refining a trained model takes the model (--model DIR) and --data together")
     if baseline is not None and not given:
         raise ConfigError("--baseline is round 0 of refining a trained model (--model and --data)")
     refuse_test_range(cfg.iterate.benchmark_seed, cfg.iterate.benchmark_trials, "choosing the rounds to keep")
@@ -304,7 +303,7 @@ def iterate(cfg: Config, out: Path, model: ModelFiles | None = None, data: list[
 def _judged(cfg: Config, run: Path, model: ModelFiles) -> dict:
     """The model tests of a round's models: the rank orders and the costs they kept."""
     world = model.load()
-    tests = run_model_tests(cfg, world.vae, world.mdrnn, run / "model_test", cfg.iterate.model_test_steps)
+    tests = run_model_tests(cfg, world, run / "model_test", cfg.iterate.model_test_steps)
     return {"model_tests_kept": tests["kept"], "model_tests_of": tests["of"], "costs_kept": tests["costs_kept"]}
 
 

@@ -28,10 +28,9 @@ A recipe is a TOML file::
     done = "{work}/vae/eval.json"           # the stage is finished when this exists
 
 A stage with ``optional = true`` runs only when ``--stages`` names it (e.g. shipping). A stage does
-one of four things: ``run`` (a ``worldplan`` command), ``script`` (a Python file and
-its arguments, in a fresh interpreter), ``select`` (a model, as ``model = DIR`` or as ``vae`` and
-``mdrnn``, with the shipped planner parameters or ``config`` on the selection tracks: a benchmark
-into ``out``) or ``compare`` (two benchmark runs
+one of four things: ``run`` (a ``worldplan`` command), ``script`` (a Python file and its arguments,
+in a fresh interpreter), ``select`` (a model, ``model = DIR``, with the shipped planner parameters
+or ``config`` on the selection tracks: a benchmark into ``out``) or ``compare`` (two benchmark runs
 paired track by track, saved as compact records; ``gate = true`` also checks the gate and fails
 the stage when the comparison does not pass it; ``allow_different = true`` compares runs driven
 with other env settings or in other precisions, ``allow_identical = true`` runs that scored the
@@ -159,7 +158,7 @@ def _strings(value, where: str) -> tuple[str, ...]:
     return tuple(value)
 
 
-SELECT_KEYS = {"model", "vae", "mdrnn", "out", "config", "set"}
+SELECT_KEYS = {"model", "out", "config", "set"}
 COMPARE_KEYS = {"a", "b", "save", "gate", "allow_different", "allow_identical"}
 
 
@@ -187,12 +186,10 @@ def _stage(table: dict, index: int, commands: tuple[str, ...] | None) -> Stage:
         spec = table[kind]
         if not isinstance(spec, dict):
             raise ConfigError(f"{where}.{kind} must be a table")
-        pair = {"vae", "mdrnn"} & set(spec)
-        if kind == "select" and ("model" in spec) == bool(pair):
-            raise ConfigError(f"{where}.select: give the model as model = DIR, or as vae and mdrnn, not both or "
-                              f"neither")
-        allowed, needed = (SELECT_KEYS, {"out"} | ({"vae", "mdrnn"} if pair else set())) if kind == "select" \
-            else (COMPARE_KEYS, {"a", "b", "save"})
+        if kind == "select" and {"vae", "mdrnn"} & set(spec):
+            raise ConfigError(f"{where}.select: the keys vae and mdrnn are retired: a world model is one directory, "
+                              f"give it as model = DIR")
+        allowed, needed = (SELECT_KEYS, {"out", "model"}) if kind == "select" else (COMPARE_KEYS, {"a", "b", "save"})
         _keys(spec, allowed, f"{where}.{kind}")
         missing = sorted(needed - set(spec))
         if missing:
@@ -311,10 +308,9 @@ def stage_argv(stage: Stage, recipe: Recipe) -> list[str]:
     if stage.kind == "select":
         spec, sel = stage.select, recipe.selection
         sets = [word for kv in spec.get("set", []) for word in ("--set", kv)]
-        model = ["--model", spec["model"]] if "model" in spec else ["--vae", spec["vae"], "--mdrnn", spec["mdrnn"]]
         return ["benchmark", "--trials", str(sel.trials), "--first-seed", str(sel.first_seed), "--workers",
-                str(sel.workers), "--planner", "rhea", *model, "--config", spec.get("config", SHIPPED_PLANNER), *sets,
-                "--out", spec["out"], "--no-progress"]
+                str(sel.workers), "--planner", "rhea", "--model", spec["model"], "--config",
+                spec.get("config", SHIPPED_PLANNER), *sets, "--out", spec["out"], "--no-progress"]
     spec = stage.compare
     gate = recipe.gate
     gate = ["--min-tracks", str(gate.min_tracks), "--min-se", str(gate.min_se)] if spec.get("gate") else []

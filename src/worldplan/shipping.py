@@ -1,9 +1,9 @@
 """``worldplan ship``: make a trained world model the shipped one, only if it drove better on the benchmark tracks.
 
-    worldplan ship --vae runs/model2/vae/model.pt --mdrnn runs/model2/value/model.pt \\
+    worldplan ship --model runs/model2/value \\
         --evidence runs/model2/records/rhea-value0.1-seed0-vs-model2-rhea-seed0.json \\
         --card benchmarks/results/model2/card.md --retire benchmarks/models/model1
-    worldplan ship --vae src/worldplan/pretrained/vae.pt --mdrnn src/worldplan/pretrained/mdrnn.pt \\
+    worldplan ship --model src/worldplan/pretrained \\
         --evidence benchmarks/results/road8/road8-rhea-seed0-vs-road8-brake_cap0.3-seed0.json \\
         --rhea benchmarks/results/road8/rhea-brake_cap0.3.toml --retire benchmarks/models/road8   # the planner alone
 
@@ -60,7 +60,7 @@ from worldplan.evaluation.records import RecordError, driving_table, load_run
 from worldplan.files import hold_run_directory, write_atomic
 from worldplan.files import sha256_file as sha256
 from worldplan.models.checkpoint import CheckpointError, load_world_model
-from worldplan.models.world_model import MANIFEST, PARTS, ModelFiles, build_manifest, write_manifest
+from worldplan.models.world_model import MANIFEST, PART_FILES, PARTS, ModelFiles, build_manifest, write_manifest
 from worldplan.pretrained import INCOMING, JOURNAL, finish_interrupted_ship
 from worldplan.tracks import TEST, on_test_set
 
@@ -193,8 +193,8 @@ def check(args: ShipRequest, folder: Path) -> tuple[dict, dict, bool]:
                           "(a new planner comes with --rhea)")
     if kept.is_file() and shipped_rhea.is_file() and kept.read_bytes() != shipped_rhea.read_bytes():
         raise Refused(f"{kept} already holds other planner parameters: keep the shipped rhea.toml elsewhere")
-    held = [n for n in ("vae.pt", "mdrnn.pt", "CARD.md") if (args.retire / n).exists()]
-    weights = [n for n in ("vae.pt", "mdrnn.pt") if (args.retire / n).exists()]
+    held = [n for n in (*PART_FILES.values(), "CARD.md") if (args.retire / n).exists()]
+    weights = [n for n in PART_FILES.values() if (args.retire / n).exists()]
     keeps_it = bool(weights) and all((folder / n).is_file() and sha256(args.retire / n) == sha256(folder / n)
                                      for n in weights)  # the shipped weights (or some, copied when a kill came)
     if held and not keeps_it:
@@ -312,7 +312,7 @@ def write_weights_record(folder: Path, retire: Path) -> None:
     """``retire/weights.json``: the sha256, size and a commit holding each of the shipped weights,
     which leave the tree when retired (``worldplan restore-model`` brings them back)."""
     files = {}
-    for name in ("vae.pt", "mdrnn.pt"):
+    for name in PART_FILES.values():
         if (folder / name).is_file():
             commit, where = committed_at(folder / name)
             files[name] = {"sha256": sha256(folder / name), "bytes": (folder / name).stat().st_size,
@@ -327,7 +327,7 @@ def ship(args: ShipRequest, folder: Path, result: dict, candidate: dict) -> None
     """Copy the shipped model to --retire first (it stays in place until then), then replace the
     files one by one."""
     args.retire.mkdir(parents=True, exist_ok=True)
-    for name in ("vae.pt", "mdrnn.pt", "card.json", "rhea.toml", "rmhc.toml"):
+    for name in (*PART_FILES.values(), "card.json", "rhea.toml", "rmhc.toml"):
         if (folder / name).is_file():
             write_atomic(args.retire / name, (folder / name).read_bytes())
             _step(f"retired {name}")
@@ -338,10 +338,10 @@ def ship(args: ShipRequest, folder: Path, result: dict, candidate: dict) -> None
             f"it. Records of this model name its files by their old place, src/worldplan/pretrained/: they are "
             f"here now.\n\n" + (folder / "CARD.md").read_text()).encode())
         _step("retired CARD.md")
-    if (args.retire / "vae.pt").is_file() and (args.retire / "mdrnn.pt").is_file():
+    if all((args.retire / name).is_file() for name in PART_FILES.values()):
         old_name = json.loads((folder / "card.json").read_text()).get("name") if (folder / "card.json").is_file() \
             else None
-        write_manifest(args.retire, args.retire / "vae.pt", args.retire / "mdrnn.pt",
+        write_manifest(args.retire, *(args.retire / name for name in PART_FILES.values()),
                        name=old_name or args.retire.name)
         _step("retired model.json")
     new = {f"{part}.pt": path.read_bytes() for part, path in args.candidate.paths().items()}

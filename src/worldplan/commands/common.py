@@ -23,7 +23,7 @@ class Command:
     add_arguments: Callable[[argparse.ArgumentParser], None]
     run: Callable[[argparse.Namespace, Config], int]
     flags: dict[str, str] = field(default_factory=dict)  # argument name -> the config key it sets
-    uses_model: bool = False  # takes --model DIR (or --vae/--mdrnn), defaulting to the shipped model
+    uses_model: bool = False  # takes --model DIR, defaulting to the shipped model
 
 
 def non_negative(text: str) -> int:
@@ -90,13 +90,33 @@ def executor_arguments(p: argparse.ArgumentParser) -> None:
 EXECUTOR_FLAGS = {"executor": "executor.name", "address": "executor.address"}
 
 
+class RetiredFlag(argparse.Action):
+    """A flag that is no more: its use is refused in one line that names its successor."""
+
+    def __init__(self, option_strings, dest, successor: str, **kwargs):
+        super().__init__(option_strings, dest, nargs="?", help=argparse.SUPPRESS, **kwargs)
+        self.successor = successor
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        parser.error(f"{option_string} is retired: {self.successor}")
+
+
+PAIR_SUCCESSOR = ("a world model is one directory: give --model DIR (a trainer's --out, or any folder that holds "
+                  "vae.pt and mdrnn.pt)")
+
+
+def retired_pair_arguments(p: argparse.ArgumentParser) -> None:
+    """--vae and --mdrnn, once a model given as two files: refused in one line naming --model."""
+    for flag in ("--vae", "--mdrnn"):
+        p.add_argument(flag, action=RetiredFlag, successor=PAIR_SUCCESSOR, dest=f"retired_{flag[2:]}")
+
+
 def model_arguments(p: argparse.ArgumentParser) -> None:
-    """--model DIR (or the pair --vae/--mdrnn), optional: without them, the shipped model is used."""
+    """--model DIR, optional: without it, the shipped model is used."""
     p.add_argument("--model", type=Path, metavar="DIR",
                    help="a model directory (model.json; default: the shipped model, src/worldplan/pretrained); its "
                         "tuned planner file, where it has one, goes under --preset, --config and --set")
-    p.add_argument("--vae", type=Path, metavar="PATH", help="with --mdrnn: a VAE checkpoint instead of --model")
-    p.add_argument("--mdrnn", type=Path, metavar="PATH", help="with --vae: an MDRNN checkpoint instead of --model")
+    retired_pair_arguments(p)
 
 
 def agent_arguments(p: argparse.ArgumentParser) -> None:
@@ -113,7 +133,9 @@ def planning_precision_line(planner: PlannerConfig) -> str:
 
 def is_shipped(args: argparse.Namespace) -> bool:
     """Whether the command's model (``args.model``, chosen by the CLI) is the shipped one."""
-    return args.model.mdrnn.resolve() == pretrained.MDRNN and args.model.vae.resolve() == pretrained.VAE
+    from worldplan.models.world_model import model_files
+
+    return pretrained.available() and args.model.same_parts(model_files(pretrained.FOLDER))
 
 
 @dataclass(frozen=True)
@@ -127,15 +149,10 @@ class CommandLine:
 
 
 def given_model(args: argparse.Namespace, what: str) -> ModelFiles:
-    """The one model of a command that takes it as --model DIR or as --vae and --mdrnn (``ship``'s
-    candidate, ``iterate``'s model to refine); ConfigError where neither or both are given."""
-    from worldplan.models.world_model import ModelFiles, model_files
+    """The one model of a command that must be given it as --model DIR (``ship``'s candidate);
+    ConfigError where it is not."""
+    from worldplan.models.world_model import model_files
 
-    pair = (args.vae, args.mdrnn)
-    if args.model is not None:
-        if any(p is not None for p in pair):
-            raise ConfigError(f"give {what} as --model DIR, or as --vae and --mdrnn, not both")
-        return model_files(args.model)
-    if any(p is None for p in pair):
-        raise ConfigError(f"give {what} as --model DIR, or as both --vae and --mdrnn")
-    return ModelFiles(*pair)
+    if args.model is None:
+        raise ConfigError(f"give {what} as --model DIR")
+    return model_files(args.model)

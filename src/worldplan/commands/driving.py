@@ -87,8 +87,8 @@ def _benchmark(args: argparse.Namespace, cfg: Config) -> int:
     if args.ppo:
         from worldplan.baselines.ppo_driver import PPOCheckpoint
 
-        if any(getattr(args, flag) is not None for flag in ("model", "vae", "mdrnn", "planner")):
-            raise ConfigError("--ppo drives a PPO checkpoint: give no --model, --vae, --mdrnn or --planner with it")
+        if any(getattr(args, flag) is not None for flag in ("model", "planner")):
+            raise ConfigError("--ppo drives a PPO checkpoint: give no --model or --planner with it")
         driver = PPOCheckpoint(args.ppo)
         out = args.out or Path("runs") / f"benchmark-ppo-{args.ppo.stem}-{run.tracks}"
     else:

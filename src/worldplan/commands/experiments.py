@@ -13,6 +13,7 @@ from worldplan.commands.common import (
     given_model,
     model_arguments,
     positive,
+    retired_pair_arguments,
 )
 from worldplan.config import PLANNERS, Config, ConfigError, describe, preset_names
 
@@ -55,10 +56,9 @@ def _iterate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", type=Path, metavar="DIR", help="refine this trained model instead of starting from "
                    "random data (with --data): the planner's own driving, a round kept only if it drives better; its "
                    "value head is fitted again each round")
-    p.add_argument("--vae", type=Path, metavar="PATH", help="with --mdrnn: the model to refine as a pair of files")
-    p.add_argument("--mdrnn", type=Path, metavar="PATH", help="with --vae: the MDRNN to refine")
+    retired_pair_arguments(p)
     p.add_argument("--data", type=Path, nargs="+", metavar="DIR", help="the episodes the model was trained on")
-    p.add_argument("--baseline", type=Path, metavar="RECORD", help="with --vae/--mdrnn: round 0's check tracks from "
+    p.add_argument("--baseline", type=Path, metavar="RECORD", help="with --model: round 0's check tracks from "
                    "this benchmark record of the given model (run directory or compact record of the same planner "
                    "settings) instead of driving them again")
     p.add_argument("--no-progress", action="store_true")
@@ -68,9 +68,7 @@ def _iterate(args: argparse.Namespace, cfg: Config) -> int:
     from worldplan.iterate import iterate
     from worldplan.models.world_model import ModelFiles
 
-    model = None
-    if args.model is not None or args.vae is not None or args.mdrnn is not None:
-        model = given_model(args, "the model to refine")
+    model = given_model(args, "the model to refine") if args.model is not None else None
     given = bool(model or args.data)
     out = args.out or Path("runs") / ("refine" if given else f"iterate-{args.preset or 'default'}")
     rounds = iterate(cfg, out, model, args.data or (), progress=not args.no_progress, baseline=args.baseline)
@@ -83,8 +81,8 @@ def _iterate(args: argparse.Namespace, cfg: Config) -> int:
               f"{tests:>13}")
     best = [r for r in rounds if r["kept"]][-1]
     kept = ModelFiles.of_record(best, model.vae if model else None)
-    print(f"best: round {best['round']}, {kept.vae} with {kept.mdrnn}; wrote {out}/rounds.jsonl and TensorBoard "
-          f"scalars in {out}/tb")
+    print(f"best: round {best['round']}, VAE {kept.vae} with MDRNN {kept.mdrnn}; wrote {out}/rounds.jsonl and "
+          f"TensorBoard scalars in {out}/tb")
     return 0
 
 
@@ -164,7 +162,7 @@ COMMANDS = [
             _tune_arguments, _tune,
             {"planner": "planner.name", "evals": "tune.evals", "tuner": "tune.tuner", **EXECUTOR_FLAGS},
             uses_model=True),
-    Command("iterate", "from random data alone (or from a trained model, --vae/--mdrnn/--data): plan with the "
+    Command("iterate", "from random data alone (or from a trained model, --model/--data): plan with the "
                        "model, collect, retrain, repeat", _iterate_arguments,
             _iterate, {"iterations": "iterate.iterations"}),
     Command("carry-run", "carry an iterate run to another session without its data (save), and rebuild it there "

@@ -45,8 +45,7 @@ def _eval_model(args: argparse.Namespace, cfg: Config) -> int:
     from worldplan.training.mdrnn import evaluate_world_model
 
     world = args.model.load()
-    vae, mdrnn = world.vae, world.mdrnn
-    result = evaluate_world_model(vae, mdrnn, cfg, args.data, skip_bad=args.skip_bad)
+    result = evaluate_world_model(world, cfg, args.data, skip_bad=args.skip_bad)
     if args.out:
         write_json_atomic(args.out, result)
         print(f"wrote {args.out}")
@@ -73,7 +72,6 @@ def _dream(args: argparse.Namespace, cfg: Config) -> int:
     from worldplan.evaluation.video import write_video
 
     world = args.model.load()
-    vae, mdrnn = world.vae, world.mdrnn
     env = make_env(cfg.env)
     first, _ = env.reset(seed=args.seed)
     env.close()
@@ -84,13 +82,13 @@ def _dream(args: argparse.Namespace, cfg: Config) -> int:
                   file=sys.stderr)
             return 2
         print(KEY_HELP)
-        frames, rewards, actions = keyboard_dream(vae, mdrnn, first, cfg.mdrnn.temperature, generator, args.steps)
+        frames, rewards, actions = keyboard_dream(world, first, cfg.mdrnn.temperature, generator, args.steps)
         if len(frames) == 0:
             print("no step driven; nothing written")
             return 0
     else:
         actions = scripted_actions(args.actions, args.steps)
-        frames, rewards = dream(vae, mdrnn, first, actions, cfg.mdrnn.temperature, generator)
+        frames, rewards = dream(world, first, actions, cfg.mdrnn.temperature, generator)
     write_video(annotate(frames, rewards, actions), args.out)
     print(f"{args.out}: {len(frames)} dreamed steps, predicted return {rewards.sum():+.2f} "
           f"(temperature {cfg.mdrnn.temperature})")
@@ -108,10 +106,9 @@ def _test_model(args: argparse.Namespace, cfg: Config) -> int:
     from worldplan.evaluation.model_test import run_model_tests
 
     world = args.model.load()
-    vae, mdrnn = world.vae, world.mdrnn
     out = args.out or (Path("runs/model_test-pretrained") if is_shipped(args)
                        else args.model.mdrnn.parent / "model_test")
-    result = run_model_tests(cfg, vae, mdrnn, out, args.steps)
+    result = run_model_tests(cfg, world, out, args.steps)
     members = "members_kept" in result
     print(f"  {'scenario':<18}{'real':>9}{'predicted':>11}" + (f"{'members':>10}" if members else ""))
     for name, r in result["scenarios"].items():
@@ -146,9 +143,8 @@ def _horizon(args: argparse.Namespace, cfg: Config) -> int:
 
     horizon = args.horizon or cfg.planner.horizon * cfg.planner.action_repeat
     world = args.model.load()
-    vae, mdrnn = world.vae, world.mdrnn
     out = args.out or (Path("runs/horizon-pretrained") if is_shipped(args) else args.model.mdrnn.parent / "horizon")
-    report, episodes = run_horizon(vae, mdrnn, args.data, horizon, args.stride, args.context,
+    report, episodes = run_horizon(world, args.data, horizon, args.stride, args.context,
                                    cfg.planner.precision, cfg.value.gamma, skip_bad=args.skip_bad)
     out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / RESULT_FILE, {
@@ -157,7 +153,7 @@ def _horizon(args: argparse.Namespace, cfg: Config) -> int:
         "data": [str(d) for d in args.data], "episodes": episodes, "horizon": horizon, "stride": args.stride,
         "context": args.context, "precision": resolve(cfg.planner.precision), "gamma": cfg.value.gamma,
         "groups": report})
-    name = "the shipped model" if is_shipped(args) else str(args.model.mdrnn)
+    name = "the shipped model" if is_shipped(args) else f"model {args.model.name}"
     horizon_figure(report, out / FIGURE_FILE, f"{name}: {episodes} episodes, {horizon} steps open-loop from every "
                    f"{args.stride}th step")
     print(table(report))

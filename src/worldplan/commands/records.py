@@ -9,7 +9,7 @@ from dataclasses import fields
 from pathlib import Path
 
 from worldplan import pretrained
-from worldplan.commands.common import Command, given_model, positive
+from worldplan.commands.common import Command, given_model, positive, retired_pair_arguments
 from worldplan.config import Config, ConfigError
 
 
@@ -114,9 +114,9 @@ def _headline(args: argparse.Namespace, cfg: Config) -> int:
 
 
 def _ship_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--model", type=Path, metavar="DIR", help="the candidate's model directory (or --vae and --mdrnn)")
-    p.add_argument("--vae", type=Path, help="the candidate's VAE (with --mdrnn, instead of --model)")
-    p.add_argument("--mdrnn", type=Path, help="the candidate's MDRNN, with its value head (with --vae)")
+    p.add_argument("--model", type=Path, metavar="DIR", required=True,
+                   help="the candidate's model directory (its MDRNN with the value head it plans with)")
+    retired_pair_arguments(p)
     p.add_argument("--evidence", type=Path, required=True,
                    help="worldplan compare --save's A-vs-B.json (a: the shipped model, b: the candidate)")
     p.add_argument("--card", type=Path, help="the recipe's card (Markdown; not read where only the planner changes)")

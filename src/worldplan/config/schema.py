@@ -373,7 +373,7 @@ class IterateConfig:
     workers: int = param(2, "processes for collection and the benchmark", low=1, high=4096)
     random_only: bool = param(False, "refuse every episode driven by a policy that reads the simulator (expert, "
                                      "noisy_expert) and every model that learned from one, in every mode (from "
-                                     "nothing, or --vae --mdrnn --data) and every trainer of every round")
+                                     "nothing, or --model --data) and every trainer of every round")
 
 
 @dataclass

@@ -11,8 +11,7 @@ import numpy as np
 import torch
 from PIL import Image, ImageDraw
 
-from worldplan.models.mdrnn import MDRNN
-from worldplan.models.vae import ConvVAE
+from worldplan.models.world_model import WorldModel
 from worldplan.planning.simulated_env import SimulatedEnv
 
 
@@ -41,12 +40,13 @@ def scripted_actions(name: str, steps: int) -> np.ndarray:
 
 
 @torch.no_grad()
-def dream(vae: ConvVAE, mdrnn: MDRNN, first_frame: np.ndarray, actions: np.ndarray, temperature: float,
+def dream(world: WorldModel, first_frame: np.ndarray, actions: np.ndarray, temperature: float,
           generator: torch.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Encode one real frame, then step the MDRNN on its own samples with ``actions`` (T, 3).
 
     Returns decoded frames (T, 64, 64, 3) uint8 and predicted rewards (T,)."""
-    model = SimulatedEnv(mdrnn, temperature, "float32", generator)
+    vae = world.vae
+    model = SimulatedEnv(world.mdrnn, temperature, "float32", generator)
     imagined = model.imagine(torch.from_numpy(actions)[None], model.initial_state(vae.encode_frame(first_frame)))
     return vae.decode_frames(imagined.z[1:, 0]), imagined.reward[:, 0].numpy()
 
@@ -74,7 +74,7 @@ def has_display() -> bool:
 
 
 @torch.no_grad()
-def keyboard_dream(vae: ConvVAE, mdrnn: MDRNN, first_frame: np.ndarray, temperature: float,
+def keyboard_dream(world: WorldModel, first_frame: np.ndarray, temperature: float,
                    generator: torch.Generator, max_steps: int, fps: int = 25, scale: int = 4
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Drive inside the model with the keyboard in a pygame window (see KEY_HELP).
@@ -88,7 +88,7 @@ def keyboard_dream(vae: ConvVAE, mdrnn: MDRNN, first_frame: np.ndarray, temperat
         pygame.display.set_caption("worldplan dream: " + KEY_HELP)
         clock = pygame.time.Clock()
         keys = {pygame.K_LEFT: False, pygame.K_RIGHT: False, pygame.K_UP: False, pygame.K_DOWN: False}
-        model = SimulatedEnv(mdrnn, temperature, "float32", generator)
+        vae, model = world.vae, SimulatedEnv(world.mdrnn, temperature, "float32", generator)
         state = model.initial_state(vae.encode_frame(first_frame))
         frames, rewards, actions = [], [], []
         for _ in range(max_steps):

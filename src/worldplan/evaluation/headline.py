@@ -36,6 +36,7 @@ from worldplan.data.lineage import model_lineage, totals
 from worldplan.evaluation.compare import effective_precision
 from worldplan.evaluation.records import RecordError, load_run, save_record, spread, summarise
 from worldplan.files import sha256_file, write_atomic, write_json_atomic
+from worldplan.models.world_model import PART_FILES
 from worldplan.tracks import TEST, VALIDATION, on_test_set
 from worldplan.training.figures import save_figure
 
@@ -188,7 +189,7 @@ def model_of(run: dict, shipped: Path = pretrained.FOLDER, models: Path = KEPT_M
             return names.get(run[key], "an unknown model")
     folder = Path(str(run.get("vae") or "")).parent
     if folder.parent.name == "models":
-        digest = _kept_weights(Path(models) / folder.name).get("vae.pt")
+        digest = _kept_weights(Path(models) / folder.name).get(PART_FILES["vae"])
         return names.get(digest, folder.name) if digest else folder.name
     return "model1" if folder.parts[-3:] == ("src", "worldplan", "pretrained") else str(folder)
 
@@ -199,7 +200,7 @@ def _kept_weights(folder: Path) -> dict[str, str]:
     record = folder / "weights.json"
     if record.is_file():
         return {name: entry["sha256"] for name, entry in json.loads(record.read_text())["files"].items()}
-    return {name: sha256_file(folder / name) for name in ("vae.pt", "mdrnn.pt") if (folder / name).is_file()}
+    return {name: sha256_file(folder / name) for name in PART_FILES.values() if (folder / name).is_file()}
 
 
 @cache
@@ -213,7 +214,7 @@ def _model_names(shipped: Path, models: Path) -> dict[str, str]:
             names.setdefault(digest, folder.name)
     card = shipped / "card.json"
     name = json.loads(card.read_text()).get("name", "the model") if card.is_file() else "the model"
-    for part in ("vae.pt", "mdrnn.pt"):
+    for part in PART_FILES.values():
         if (shipped / part).is_file():
             names[sha256_file(shipped / part)] = f"{name} (shipped)"
     return names
@@ -226,7 +227,7 @@ def lineage_of(run: dict, shipped: Path = pretrained.FOLDER, models: Path = KEPT
     for folder in _mdrnn_folders(Path(shipped), Path(models)).get(run.get("mdrnn_sha256") or "", ()):
         if (folder / "lineage.json").is_file():
             return json.loads((folder / "lineage.json").read_text())
-        found = model_lineage(folder / "mdrnn.pt") if (folder / "mdrnn.pt").is_file() else None
+        found = model_lineage(folder / PART_FILES["mdrnn"]) if (folder / PART_FILES["mdrnn"]).is_file() else None
         if found is not None:
             return found
     return None
@@ -236,10 +237,10 @@ def lineage_of(run: dict, shipped: Path = pretrained.FOLDER, models: Path = KEPT
 def _mdrnn_folders(shipped: Path, models: Path) -> dict[str, tuple[Path, ...]]:
     """{sha256 of an MDRNN: the folders that keep it, the shipped one first}: each file hashed once."""
     folders: dict[str, tuple[Path, ...]] = {}
-    if (shipped / "mdrnn.pt").is_file():
-        folders[sha256_file(shipped / "mdrnn.pt")] = (shipped,)
+    if (shipped / PART_FILES["mdrnn"]).is_file():
+        folders[sha256_file(shipped / PART_FILES["mdrnn"])] = (shipped,)
     for folder in sorted(p for p in models.iterdir() if p.is_dir()) if models.is_dir() else []:
-        digest = _kept_weights(folder).get("mdrnn.pt")
+        digest = _kept_weights(folder).get(PART_FILES["mdrnn"])
         if digest:
             folders[digest] = folders.get(digest, ()) + (folder,)
     return folders

@@ -38,8 +38,7 @@ from worldplan.config import ConfigError
 from worldplan.data.dataset import Dataset
 from worldplan.data.episode import Episode
 from worldplan.env.privileged import PROBE_LABELS, all_on_grass, wrong_way
-from worldplan.models.mdrnn import MDRNN
-from worldplan.models.vae import ConvVAE
+from worldplan.models.world_model import WorldModel
 from worldplan.planning.simulated_env import LatentState, SimulatedEnv
 from worldplan.training.data import encode_episodes
 from worldplan.training.figures import save_figure
@@ -125,14 +124,14 @@ def episode_horizon(model: SimulatedEnv, mu: torch.Tensor, actions: torch.Tensor
         real_return=returns)
 
 
-def horizon_samples(vae: ConvVAE, mdrnn: MDRNN, episodes: list[Episode], horizon: int = 15, stride: int = 5,
+def horizon_samples(world: WorldModel, episodes: list[Episode], horizon: int = 15, stride: int = 5,
                     context: int = 20, precision: str = "auto", gamma: float = 0.99) -> HorizonSamples:
     """Every window of every episode (see the module docstring)."""
     if horizon < 1 or stride < 1 or context < 0:
         raise ConfigError(f"horizon ({horizon}) and stride ({stride}) must be >= 1 and context ({context}) >= 0")
-    model = SimulatedEnv(mdrnn, 0.0, precision)
+    model = SimulatedEnv(world.mdrnn, 0.0, precision)
     parts = []
-    for episode, encoded in zip(episodes, encode_episodes(vae, episodes), strict=True):
+    for episode, encoded in zip(episodes, encode_episodes(world.vae, episodes), strict=True):
         speeds, headings = _labels(episode)
         part = episode_horizon(model, encoded.mu, encoded.actions, encoded.rewards, speeds, horizon, stride, context,
                                headings, gamma)
@@ -229,10 +228,10 @@ def horizon_figure(report: dict, path: Path, title: str = "") -> Path:
     return save_figure(fig, path)
 
 
-def run_horizon(vae: ConvVAE, mdrnn: MDRNN, data_dirs: list[Path], horizon: int, stride: int, context: int,
+def run_horizon(world: WorldModel, data_dirs: list[Path], horizon: int, stride: int, context: int,
                 precision: str, gamma: float = 0.99, skip_bad: bool = False) -> tuple[dict, int]:
     """The report on every episode of ``data_dirs`` and how many episodes it read."""
     dataset = Dataset(data_dirs, skip_bad=skip_bad)
     episodes = [dataset.load(i) for i in range(len(dataset))]
-    samples = horizon_samples(vae, mdrnn, episodes, horizon, stride, context, precision, gamma)
+    samples = horizon_samples(world, episodes, horizon, stride, context, precision, gamma)
     return horizon_report(samples), len(episodes)

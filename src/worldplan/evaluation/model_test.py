@@ -21,8 +21,7 @@ from worldplan.config import Config
 from worldplan.env import make_env
 from worldplan.evaluation.scenarios import expert_actions, find_starts, play_actions, scripted
 from worldplan.files import write_json_atomic
-from worldplan.models.mdrnn import MDRNN
-from worldplan.models.vae import ConvVAE
+from worldplan.models.world_model import WorldModel
 from worldplan.planning.simulated_env import SimulatedEnv
 from worldplan.training.figures import image_rows, save_figure
 
@@ -66,12 +65,12 @@ def cost_checks(totals: dict[str, float]) -> list[Check]:
 
 
 @torch.no_grad()
-def imagine_rewards(vae: ConvVAE, mdrnn: MDRNN, first: np.ndarray, actions: np.ndarray,
+def imagine_rewards(world: WorldModel, first: np.ndarray, actions: np.ndarray,
                     every: int) -> tuple[float, float | None, np.ndarray]:
     """Predicted total reward of ``actions`` (T, 3) from the real frame ``first`` (the reward
     head's, and the ensemble members' mean where the MDRNN has an ensemble, else None), and the
     decoded imagined frames of every ``every``-th step."""
-    model = SimulatedEnv(mdrnn, 0.0, "float32")
+    vae, model = world.vae, SimulatedEnv(world.mdrnn, 0.0, "float32")
     imagined = model.imagine(torch.from_numpy(actions)[None], model.initial_state(vae.encode_frame(first)))
     latents = imagined.z[every::every, 0] if len(actions) >= every else imagined.z[-1:, 0]  # else where it ended
     members = float(imagined.member_reward.sum()) if model.has_ensemble else None
@@ -94,7 +93,7 @@ def bar_chart(results: dict[str, dict], path: Path, kept: str) -> Path:
     return path
 
 
-def run_model_tests(cfg: Config, vae: ConvVAE, mdrnn: MDRNN, out: Path, steps: int = 150, every: int = 15) -> dict:
+def run_model_tests(cfg: Config, world: WorldModel, out: Path, steps: int = 150, every: int = 15) -> dict:
     """Run all scenarios; write ``model_test.json``, ``model_test.png`` and one frame strip per
     scenario into ``out``; return the JSON dict (``passed`` is True when every rank order holds
     in the model's predictions; with an ensemble, the members' mean reward is checked beside it)."""
@@ -108,7 +107,7 @@ def run_model_tests(cfg: Config, vae: ConvVAE, mdrnn: MDRNN, out: Path, steps: i
         start = starts[kind]
         actions = expert_actions(cfg, start, steps) if script == "expert" else scripted(script, steps)
         real, first, frames = play_actions(env, start, actions)
-        predicted, members, imagined = imagine_rewards(vae, mdrnn, first, actions[: len(frames)], every)
+        predicted, members, imagined = imagine_rewards(world, first, actions[: len(frames)], every)
         image_rows([frames[every - 1::every], imagined], ["real", "imagined"], out / f"scenario_{name}.png",
                    titles=[f"t={t}" for t in range(every, len(frames) + 1, every)],
                    suptitle=f"{name}: real {real:.1f}, predicted {predicted:.1f}")

@@ -23,9 +23,10 @@ from torch import nn
 
 from worldplan.config import Config, ConfigError, ProbeConfig
 from worldplan.data.dataset import Dataset
+from worldplan.data.episode import Episode
 from worldplan.env.privileged import all_on_grass
 from worldplan.files import write_json_atomic
-from worldplan.models.world_model import ModelFiles
+from worldplan.models.world_model import ModelFiles, WorldModel
 from worldplan.training.data import load_split
 from worldplan.training.figures import save_figure
 from worldplan.training.states import states_of
@@ -85,9 +86,9 @@ class ProbeData:
         return self.z if which == "z" else torch.cat([self.z, self.h], 1)
 
 
-def probe_data(vae, mdrnn, episodes) -> ProbeData:
+def probe_data(world: WorldModel, episodes: list[Episode]) -> ProbeData:
     """Encode ``episodes`` and run the MDRNN along them with their real latents and actions."""
-    states = states_of(vae, mdrnn, episodes)
+    states = states_of(world, episodes)
     frames = torch.arange(states.z.shape[1])[None] <= states.lengths[:, None]  # (E, T + 1): T + 1 frames each
     labels = {t.name: np.concatenate([t.values(e.labels, e.meta["label_names"]) for e in episodes])
               for t in TARGETS}
@@ -230,8 +231,8 @@ def run_probe(cfg: Config, data_dirs: list[Path], model: ModelFiles, out: Path,
     log(f"probe: {len(labelled[0])} training and {len(labelled[1])} test episodes"
         + (f" ({unlabelled} without labels skipped)" if unlabelled else "") + f", world model {model.mdrnn}")
     world = model.load()
-    vae, mdrnn = world.vae.eval(), world.mdrnn.eval()
-    train, test = probe_data(vae, mdrnn, labelled[0]), probe_data(vae, mdrnn, labelled[1])
+    world.vae.eval(), world.mdrnn.eval()
+    train, test = probe_data(world, labelled[0]), probe_data(world, labelled[1])
     results = {**{part: _shown(path) for part, path in model.paths().items()}, "data": [_shown(d) for d in data_dirs],
                "train_episodes": len(labelled[0]), "test_episodes": len(labelled[1]),
                "train_frames": len(train.z), "test_frames": len(test.z), "config": asdict(c),

@@ -14,8 +14,8 @@ A part's ``file`` is relative to the directory and may lie in another model's di
 that kept its parent's VAE names ``../parent/vae.pt``). Loading checks each part's sha256 against the
 manifest, so a model directory is what its manifest says or a one-line error. A directory without a
 manifest that holds ``vae.pt`` and ``mdrnn.pt`` reads as a model too (the directories made before
-manifests). Two checkpoint files given as a pair (``--vae``/``--mdrnn``) are a model without a
-directory.
+manifests). Inside a run (an iterate round's MDRNN beside the VAE it kept) the parts may be named
+without a directory; on the command line a model is always a directory (``--model DIR``).
 """
 
 from __future__ import annotations
@@ -27,19 +27,20 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from worldplan.files import shown_path, write_json_atomic
-from worldplan.models.checkpoint import CheckpointError, ModelBytes, load_world_model, read_checkpoint
+from worldplan.models.checkpoint import CheckpointError, ModelBytes, check_partner, load_world_model, read_checkpoint
 from worldplan.models.mdrnn import MDRNN
 from worldplan.models.vae import ConvVAE
 
 MANIFEST = "model.json"
 FORMAT = "worldplan-model"
 PARTS = ("vae", "mdrnn")
+PART_FILES = {"vae": "vae.pt", "mdrnn": "mdrnn.pt"}  # each part's file in a kept or shipped model directory
 
 
 @dataclass(frozen=True)
 class ModelFiles:
-    """Where a world model's parts lie on disk, and the directory that names them (None for a pair
-    of files given on their own)."""
+    """Where a world model's parts lie on disk, and the directory that names them (None for parts
+    named inside a run, e.g. an iterate round's MDRNN beside the VAE it kept)."""
 
     vae: Path
     mdrnn: Path
@@ -55,7 +56,7 @@ class ModelFiles:
 
     def planner_file(self, planner: str) -> Path | None:
         """The planner parameters tuned for this model (``planners`` in the manifest, else
-        ``DIR/<planner>.toml``), None where it has none or is a pair of files."""
+        ``DIR/<planner>.toml``), None where it has none or no directory."""
         if self.folder is None:
             return None
         manifest = read_manifest(self.folder) or {}
@@ -99,6 +100,14 @@ class ModelFiles:
 
     def load(self) -> WorldModel:
         return self.read().load(self)
+
+    def partner_warning(self) -> str | None:
+        """One line where the MDRNN's data was encoded by another VAE than this model's, else None."""
+        return check_partner(self.vae, self.mdrnn)
+
+    def same_parts(self, other: ModelFiles) -> bool:
+        """Whether both name the same VAE and MDRNN files (wherever their directories are)."""
+        return self.vae.resolve() == other.vae.resolve() and self.mdrnn.resolve() == other.mdrnn.resolve()
 
 
 @dataclass(frozen=True)
@@ -158,13 +167,13 @@ def model_files(folder: Path | str) -> ModelFiles:
     folder = Path(folder)
     if folder.is_file():
         raise CheckpointError(f"{folder}: is a file; --model takes a model directory (with {MANIFEST}, or vae.pt "
-                              f"and mdrnn.pt); give a checkpoint pair as --vae and --mdrnn")
+                              f"and mdrnn.pt)")
     if not folder.is_dir():
         raise CheckpointError(f"{folder}: no such model directory")
     manifest = read_manifest(folder)
     if manifest is None:
-        if (folder / "vae.pt").is_file() and (folder / "mdrnn.pt").is_file():
-            return ModelFiles(folder / "vae.pt", folder / "mdrnn.pt", folder)
+        if all((folder / name).is_file() for name in PART_FILES.values()):
+            return ModelFiles(*(folder / name for name in PART_FILES.values()), folder)
         raise CheckpointError(f"{folder}: holds no {MANIFEST} and not both vae.pt and mdrnn.pt")
     files = {p: Path(os.path.normpath(folder / manifest["parts"][p]["file"])) for p in PARTS}
     for part, path in files.items():

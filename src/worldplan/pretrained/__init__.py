@@ -3,7 +3,7 @@
 ``vae.pt`` and ``mdrnn.pt`` (the MDRNN with its value head), ``rhea.toml`` / ``rmhc.toml`` (planner
 parameters tuned with NTBEA), ``CARD.md`` (data, training, tests, benchmark) and ``card.json``
 (the model's name and numbers). ``play``, ``benchmark``, ``test-model``, ``test-planner`` and
-``tune`` use it when no ``--vae/--mdrnn`` is given. ``benchmarks/recipes/world_model.toml`` trains a
+``tune`` use it when no ``--model`` is given. ``benchmarks/recipes/world_model.toml`` trains a
 new model from nothing on a 2-core CPU and drives it on 100 random tracks; ``worldplan ship``
 puts it here only if it drove better than the model shipped before, which it keeps in
 ``benchmarks/models/<name>/`` (model1, the first, was made by ``benchmarks/model1/``).

@@ -65,7 +65,7 @@ def frozen_states(cfg: Config, sections: tuple[str, str], data_dirs: list[Path],
     world = model.load()
     vae, frozen = world.vae, world.mdrnn
     train_eps, test_eps = load_split(dataset, train_cfg.test_fraction, train_cfg.seed)
-    return FrozenStates(vae, frozen, dataset, states_of(vae, frozen, train_eps), states_of(vae, frozen, test_eps),
+    return FrozenStates(vae, frozen, dataset, states_of(world, train_eps), states_of(world, test_eps),
                         left_out, lineage)
 
 

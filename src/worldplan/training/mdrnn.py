@@ -18,7 +18,7 @@ from worldplan.files import sha256_file, write_json_atomic
 from worldplan.models.checkpoint import load_model
 from worldplan.models.mdrnn import MDRNN, MDRNNOutput, mdrnn_loss, open_loop_targets, tile_constants
 from worldplan.models.vae import ConvVAE, to_input
-from worldplan.models.world_model import write_manifest
+from worldplan.models.world_model import WorldModel, write_manifest
 from worldplan.runs import check_and_write_run_config
 from worldplan.training.data import (
     EncodedEpisode,
@@ -150,13 +150,14 @@ def baselines(train: SequenceSampler, test: SequenceSampler, batch_size: int = 1
 
 
 @torch.no_grad()
-def imagine(vae: ConvVAE, mdrnn: MDRNN, episode: Episode, context: int, horizon: int, temperature: float,
+def imagine(world: WorldModel, episode: Episode, context: int, horizon: int, temperature: float,
             generator: torch.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Sync the MDRNN on the first ``context`` real frames, then dream ``horizon`` steps with the
     episode's own actions. Returns (real future frames, imagined frames (H, 64, 64, 3) uint8,
     real rewards (H,), predicted rewards (H,))."""
     from worldplan.planning.simulated_env import LatentState, SimulatedEnv
 
+    vae, mdrnn = world.vae, world.mdrnn
     frames = torch.from_numpy(episode.frames)
     actions = torch.from_numpy(episode.actions)
     mu, _ = vae.encode(to_input(frames[: context + 1]))
@@ -169,11 +170,11 @@ def imagine(vae: ConvVAE, mdrnn: MDRNN, episode: Episode, context: int, horizon:
         imagined.reward[:, 0].numpy()
 
 
-def imagination_figure(vae: ConvVAE, mdrnn: MDRNN, episode: Episode, path: Path, temperature: float,
+def imagination_figure(world: WorldModel, episode: Episode, path: Path, temperature: float,
                        context: int = 10, horizon: int = 12) -> Path:
     context = min(context, max(1, len(episode) // 3))
     horizon = max(1, min(horizon, len(episode) - context))
-    real, dreamed, real_r, pred_r = imagine(vae, mdrnn, episode, context, horizon, temperature,
+    real, dreamed, real_r, pred_r = imagine(world, episode, context, horizon, temperature,
                                             torch.Generator().manual_seed(EVAL_SEED))
     titles = [f"t+{i + 1}\nr {a:+.2f} / {b:+.2f}" for i, (a, b) in enumerate(zip(real_r, pred_r, strict=True))]
     return image_rows([real, dreamed], ["real", "imagined"], path, titles=titles,
@@ -192,31 +193,31 @@ def _samplers(vae: ConvVAE, train_eps: list[Episode], test_eps: list[Episode], s
     return train, test, encoded_test
 
 
-def evaluate_world_model(vae: ConvVAE, mdrnn: MDRNN, cfg: Config, data_dirs: list[Path], skip_bad: bool = False,
+def evaluate_world_model(world: WorldModel, cfg: Config, data_dirs: list[Path], skip_bad: bool = False,
                          log=print) -> dict:
     """``worldplan eval-model``: the report of :func:`world_model_report` on the held-out episodes of
     ``data_dirs`` (the split the MDRNN trainer makes with the same config)."""
     dataset = Dataset(data_dirs, skip_bad=skip_bad)
     train_eps, test_eps = load_split(dataset, cfg.train_mdrnn.test_fraction, cfg.train_mdrnn.seed)
-    train, test, _ = _samplers(vae, train_eps, test_eps, cfg.train_mdrnn.seq_len, log)
-    return world_model_report(vae, mdrnn, cfg, train, test, test_eps)
+    train, test, _ = _samplers(world.vae, train_eps, test_eps, cfg.train_mdrnn.seq_len, log)
+    return world_model_report(world, cfg, train, test, test_eps)
 
 
-def held_out_metrics(vae: ConvVAE, mdrnn: MDRNN, cfg: Config, data_dirs: list[Path]) -> dict[str, float]:
+def held_out_metrics(world: WorldModel, cfg: Config, data_dirs: list[Path]) -> dict[str, float]:
     """MDRNN test metrics on the held-out episodes alone (no baselines, so no training data is
     encoded): the quick comparison of several models on one split and one ``seq_len``."""
     _, test_eps = load_split(Dataset(data_dirs), cfg.train_mdrnn.test_fraction, cfg.train_mdrnn.seed)
-    sampler = SequenceSampler(encode_episodes(vae, test_eps), cfg.train_mdrnn.seq_len)
-    return evaluate_mdrnn(mdrnn, sampler, cfg.mdrnn, cfg.train_mdrnn.batch_size)
+    sampler = SequenceSampler(encode_episodes(world.vae, test_eps), cfg.train_mdrnn.seq_len)
+    return evaluate_mdrnn(world.mdrnn, sampler, cfg.mdrnn, cfg.train_mdrnn.batch_size)
 
 
-def world_model_report(vae: ConvVAE, mdrnn: MDRNN, cfg: Config, train: SequenceSampler, test: SequenceSampler,
+def world_model_report(world: WorldModel, cfg: Config, train: SequenceSampler, test: SequenceSampler,
                        test_eps: list[Episode]) -> dict:
     """The evaluation JSON: VAE test MSE, MDRNN test metrics, the baselines and the margins."""
-    model = evaluate_mdrnn(mdrnn, test, cfg.mdrnn, cfg.train_mdrnn.batch_size)
+    model = evaluate_mdrnn(world.mdrnn, test, cfg.mdrnn, cfg.train_mdrnn.batch_size)
     base = baselines(train, test, cfg.train_mdrnn.batch_size)
     return {
-        "vae": {"test_mse": evaluate_vae(vae, stack_frames(test_eps), cfg.vae)["mse"]},
+        "vae": {"test_mse": evaluate_vae(world.vae, stack_frames(test_eps), cfg.vae)["mse"]},
         "mdrnn": {"nll_per_dim": model["gmm"], "reward_mse": model["reward_mse"], "reward_corr": model["reward_corr"],
                   "terminal_accuracy": model["terminal_accuracy"], "terminal_bce": model["terminal"]},
         "baselines": {"next_z_equals_z": {"nll_per_dim": base["copy_z"]["gmm"]},
@@ -290,13 +291,13 @@ def train_mdrnn(cfg: Config, data_dirs: list[Path], vae_path: Path, out: Path, s
     with open_writer(out) as writer:
         history = Trainer(model, task, cfg.train_mdrnn, out, cfg.to_dict(), writer=writer, progress=progress,
                           log=log, data_id=ident, meta={"vae_sha256": sha256_file(vae_path), "lineage": lineage}).run()
-        best = load_model(out / MODEL_FILE, "mdrnn", n_z=vae.n_z)
-        result = world_model_report(vae, best, cfg, train, test, test_eps) | {"lineage": lineage}
+        best = WorldModel(vae, load_model(out / MODEL_FILE, "mdrnn", n_z=vae.n_z))
+        result = world_model_report(best, cfg, train, test, test_eps) | {"lineage": lineage}
         for key, value in result["mdrnn"].items():
             writer.add_scalar(f"eval/final_{key}", value, len(history))
     loss_curves(history, out / "loss_curves.png", "MDRNN")
     longest = max(test_eps, key=len)
-    imagination_figure(vae, best, longest, out / "imagined.png", m.temperature)
+    imagination_figure(best, longest, out / "imagined.png", m.temperature)
     write_json_atomic(out / "eval.json", result)
     write_manifest(out, Path(vae_path), out / MODEL_FILE)  # the run is a model directory: --model out
     return result

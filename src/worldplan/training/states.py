@@ -13,6 +13,7 @@ import torch
 
 from worldplan.data.episode import Episode
 from worldplan.models.mdrnn import MDRNN
+from worldplan.models.world_model import WorldModel
 from worldplan.training.data import EncodedEpisode, encode_episodes
 
 
@@ -58,7 +59,8 @@ def episode_states(mdrnn: MDRNN, encoded: list[EncodedEpisode], policies: list[s
     return EpisodeStates(z, h, actions, rewards, continues, lengths, bootstrap, policies)
 
 
-def states_of(vae, mdrnn: MDRNN, episodes: list[Episode]) -> EpisodeStates:
-    """Real episodes as the frozen model sees them: encoded by ``vae`` (posterior means) and
-    followed by ``mdrnn``, each with the policy that drove it."""
-    return episode_states(mdrnn, encode_episodes(vae, episodes), [str(e.meta.get("policy", "?")) for e in episodes])
+def states_of(world: WorldModel, episodes: list[Episode]) -> EpisodeStates:
+    """Real episodes as the frozen model sees them: encoded by its VAE (posterior means) and
+    followed by its MDRNN, each with the policy that drove it."""
+    policies = [str(e.meta.get("policy", "?")) for e in episodes]
+    return episode_states(world.mdrnn, encode_episodes(world.vae, episodes), policies)
