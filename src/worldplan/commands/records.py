@@ -1,5 +1,5 @@
-"""The commands of reading runs (losses, comparisons, the gate and ship, the headline): each one's
-arguments, run and report."""
+"""The commands of reading runs (losses, comparisons, the gate and ship, the headline, the index of
+the records): each one's arguments, run and report."""
 
 from __future__ import annotations
 
@@ -169,6 +169,39 @@ def _restore_model(args: argparse.Namespace, cfg: Config) -> int:
     return 0
 
 
+def _index_results_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--runs", type=Path, default=Path("benchmarks/results"),
+                   help="the committed records (default: benchmarks/results); the index is RUNS/index.json")
+    p.add_argument("--check", action="store_true",
+                   help="write nothing; exit 1 with a line per problem where RUNS/index.json is not current")
+
+
+def _index_results(args: argparse.Namespace, cfg: Config) -> int:
+    from worldplan.evaluation.results_index import INDEX, ResultsIndexError, check_index, write_index
+
+    if not args.runs.is_dir():
+        raise ConfigError(f"--runs {args.runs} is no directory of records")
+    if args.check:
+        problems = check_index(args.runs)
+        for problem in problems:  # one line each, and nothing else: what a check in CI prints
+            print(f"worldplan index-results: {problem}", file=sys.stderr)
+        if not problems:
+            print(f"{args.runs / INDEX}: current")
+        return 1 if problems else 0
+    try:
+        index = write_index(args.runs)
+    except ResultsIndexError as err:
+        for problem in err.problems:
+            print(f"worldplan index-results: error: {problem}", file=sys.stderr)
+        print(f"worldplan index-results: error: {len(err.problems)} problem(s); {args.runs / INDEX} not written",
+              file=sys.stderr)
+        return 1
+    carried = sum(len(entry["carried"]) for entry in index["runs"].values())
+    print(f"wrote {args.runs / INDEX}: {len(index['runs'])} runs ({carried} carried copies), "
+          f"{len(index['comparisons'])} comparisons")
+    return 0
+
+
 COMMANDS = [
     Command("losses", "split each track's 1000 - score into tiles missed and frames spent, beside the expert",
             _losses_arguments, _losses),
@@ -178,6 +211,9 @@ COMMANDS = [
             _ship_arguments, _ship),
     Command("headline", "the headline table (thesis table 5.6) and its plots from the runs a manifest names",
             _headline_arguments, _headline),
+    Command("index-results", "the index of the committed records (RUNS/index.json): each run once, the "
+                             "comparisons' records; --check: exit 1 unless current", _index_results_arguments,
+            _index_results),
     Command("restore-model", "a kept model's weights back into benchmarks/models/NAME from git history, sha256 "
                              "checked", _restore_model_arguments, _restore_model),
 ]

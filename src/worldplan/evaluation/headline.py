@@ -8,8 +8,11 @@ its runs that exists under ``--runs``: a ``worldplan benchmark`` output director
 record ``<run>.json`` (:mod:`worldplan.evaluation.records`), labelled with the world model it
 drove (:func:`model_of`). A row or point whose runs hold no record is an error
 (:class:`MissingRecord`), unless asked for a partial table (``--partial``, while benchmarks are
-going), which names what it left out. It prints a Markdown table (mean +- std over the trials each
-run holds, median, min, max, how many scored below 0 and at least 900, median ms per decision, the
+going), which names what it left out. A manifest that names the records' index at its top
+(``index = "index.json"``, under ``--runs``: :mod:`worldplan.evaluation.results_index`) reads only
+records that index holds, with the sha256 it holds: any other is a one-line error naming the record
+and the command that writes the index again. It prints a Markdown table (mean +- std over the
+trials each run holds, median, min, max, how many scored below 0 and at least 900, median ms per decision, the
 test tracks' mean; with an earlier model's runs, its mean and trials in a last column) beside the
 published numbers, and writes ``headline.md``, ``headline.json``, ``headline.png`` (scores per
 row), ``horizon.png`` (the sweeps) and ``frames.png`` with ``frames.json`` (score against the real
@@ -35,6 +38,7 @@ from worldplan.config import ConfigError, read_config_text
 from worldplan.data.lineage import model_lineage, totals
 from worldplan.evaluation.compare import effective_precision
 from worldplan.evaluation.records import RecordError, load_run, save_record, spread, summarise
+from worldplan.evaluation.results_index import REFRESH, indexed_files
 from worldplan.files import sha256_file, write_atomic, write_json_atomic
 from worldplan.models.world_model import PART_FILES
 from worldplan.tracks import TEST, VALIDATION, on_test_set
@@ -100,6 +104,7 @@ class Manifest:
     thesis: tuple[ThesisRow, ...]
     sweeps: tuple[Sweep, ...]
     points: tuple[Point, ...] = ()
+    index: str | None = None  # the index of the records under --runs (relative to it) that every record read must be in
 
 
 def _check_keys(table: dict, allowed: set[str], needed: set[str], where: str) -> None:
@@ -116,7 +121,9 @@ def load_manifest(path: Path = MANIFEST) -> Manifest:
         data = tomllib.loads(read_config_text(Path(path)))
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{path} is not valid TOML: {err}") from None
-    _check_keys(data, {"row", "thesis", "sweep", "point"}, {"row"}, str(path))
+    _check_keys(data, {"row", "thesis", "sweep", "point", "index"}, {"row"}, str(path))
+    if "index" in data and (not isinstance(data["index"], str) or not data["index"]):
+        raise ConfigError(f"{path}: index must be the path of the records' index under --runs (\"index.json\")")
     rows = []
     for i, table in enumerate(data["row"]):
         where = f"{path} row {i + 1}"
@@ -167,7 +174,7 @@ def load_manifest(path: Path = MANIFEST) -> Manifest:
             raise ConfigError(f"{where}: frames must be a positive whole number, not {table['frames']!r}")
         _check_runs(table["runs"], where)
         points.append(Point(str(table["label"]), table["data"], table["frames"], table["tracks"], tuple(table["runs"])))
-    return Manifest(tuple(rows), tuple(thesis), tuple(sweeps), tuple(points))
+    return Manifest(tuple(rows), tuple(thesis), tuple(sweeps), tuple(points), data.get("index"))
 
 
 def _check_runs(paths, where: str) -> None:
@@ -259,9 +266,39 @@ def plans_with_value(run: dict) -> bool:
     return float(run["config"].get("planner", {}).get("value_weight", 0.0)) > 0
 
 
-def find(runs: Path, paths: tuple[str, ...], value: bool | None = None) -> tuple[str, dict] | None:
+def indexed_records(manifest: Manifest, runs: Path) -> dict[str, str] | None:
+    """{record path under ``runs``: its file's sha256} of the index the manifest names (None where it
+    names none); a ConfigError where that index is missing or unreadable."""
+    if manifest.index is None:
+        return None
+    path = Path(runs) / manifest.index
+    try:
+        return indexed_files(json.loads(path.read_text()))
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        raise ConfigError(f"the manifest names the index {path}, which is missing or unreadable (write it: "
+                          f"{REFRESH.format(runs=runs)})") from None
+
+
+def _check_indexed(candidate: Path, runs: Path, index: dict[str, str]) -> None:
+    """A record read from ``runs`` is the file the index holds (a ConfigError naming it otherwise)."""
+    try:
+        relative = candidate.relative_to(runs).as_posix()
+    except ValueError:
+        relative = None
+    if relative not in index or not candidate.is_file():
+        why = "is not in the records' index"
+    elif sha256_file(candidate) != index[relative]:
+        why = "changed since the records' index was written"
+    else:
+        return
+    raise ConfigError(f"{candidate} {why} (refresh it: {REFRESH.format(runs=runs)})")
+
+
+def find(runs: Path, paths: tuple[str, ...], value: bool | None = None,
+         index: dict[str, str] | None = None) -> tuple[str, dict] | None:
     """(path, run) of the first of ``paths`` (a row's or a point's runs) that exists under ``runs``
-    (directory or compact record) and, where ``value`` is given, plans with the value (or without)."""
+    (directory or compact record) and, where ``value`` is given, plans with the value (or without);
+    with ``index`` (:func:`indexed_records`), the record it reads must be an indexed file, unchanged."""
     for path in paths:  # under runs/ as the recipes lay them out, or a headline recipe's OUT directory
         name = Path(path).name
         for candidate in (runs / path, runs / f"{path}.json", runs / name, runs / f"{name}.json"):
@@ -272,6 +309,8 @@ def find(runs: Path, paths: tuple[str, ...], value: bool | None = None) -> tuple
                     continue
                 if value is not None and plans_with_value(run) != value:
                     continue  # e.g. a headline run from before the value was shipped
+                if index is not None:
+                    _check_indexed(candidate, runs, index)
                 return path, run
     return None
 
@@ -294,13 +333,13 @@ def collect_rows(manifest: Manifest, runs: Path, previous: Path | None = None, s
     left out). A row whose runs (or test runs) hold no record under ``runs`` raises MissingRecord,
     unless ``partial``; an earlier model's rows may be missing. With ``save``, each record goes to
     ``save/<path>.json``."""
-    found, missing = {}, []
+    found, missing, index = {}, [], indexed_records(manifest, runs)
     for where, key in [(runs, "")] + ([(previous, "previous/")] if previous else []):
         for row in manifest.rows:
             for prefix, paths in (("", row.runs), ("test/", row.test)):
                 if not paths or key and prefix:
                     continue
-                hit = find(where, paths, row.value)
+                hit = find(where, paths, row.value, None if key else index)
                 if hit is None:
                     if not key:
                         missing.append(row.label + (" (test tracks)" if prefix else ""))
@@ -454,9 +493,9 @@ def collect_points(manifest: Manifest, runs: Path, partial: bool = False, models
     its tracks' scores; a point with no record under ``runs`` raises MissingRecord unless
     ``partial`` (then it is left out); where the model's lineage is known, its frames and kind of
     data must be the point's (a ConfigError otherwise)."""
-    found = []
+    found, index = [], indexed_records(manifest, runs)
     for point in manifest.points:
-        hit = find(runs, point.runs)
+        hit = find(runs, point.runs, index=index)
         if hit is None and not partial:
             raise MissingRecord(f"no record under {runs} for the frames curve's point {point.label!r} "
                                 f"({point.tracks} tracks)")
