@@ -41,6 +41,7 @@ SMALL_CALLS = {
     "value_foresight.py": "test_value_foresight_scores_the_value_on_a_fresh_labelled_dataset",
     "case_proxy.py": "test_case_proxy_drives_the_cases_of_two_committed_records",
     "model_directory.py": "test_model_directory_binds_a_vae_and_an_mdrnn_that_lie_apart",
+    "decision_speed.py": "test_decision_speed_times_the_shipped_planner_beside_a_ppo_checkpoint",
 }
 # script -> why it has no small call (its --help is still checked)
 NO_SMALL_CALL = {
@@ -353,3 +354,21 @@ def test_model_directory_binds_a_vae_and_an_mdrnn_that_lie_apart(tmp_path, tiny_
     missing = run_script("model_directory.py", tmp_path / "none", vae, tmp_path / "nope.pt", expect_ok=False)
     assert missing.returncode != 0 and "nope.pt: no such file" in missing.stderr
     assert not (tmp_path / "none").exists()
+
+
+def test_decision_speed_times_the_shipped_planner_beside_a_ppo_checkpoint(tmp_path, cfg):
+    pytest.importorskip("stable_baselines3")
+    from dataclasses import replace
+
+    from worldplan.baselines.ppo import new_model, training_games
+
+    one = replace(cfg, ppo=replace(cfg.ppo, envs=1))
+    games = training_games(one, 0, processes=False)
+    new_model(one, games).save(tmp_path / "ppo.zip")  # an untrained policy decides as fast as a trained one
+    games.close()
+    run_script("decision_speed.py", "--ppo", tmp_path / "ppo.zip", "--steps", "4", "--rounds", "1",
+               "--out", tmp_path / "speed.json")
+    rows = json.loads((tmp_path / "speed.json").read_text())["rows"]
+    assert rows["planner"]["frames"] == rows["ppo"]["frames"] == 4
+    assert rows["ppo"]["decisions"] == 2  # PPO decides on every second frame, the shipped planner on each
+    assert rows["planner"]["decisions"] == 4 and rows["planner"]["ms_per_frame"] > 0
