@@ -137,3 +137,4 @@ def test_an_interrupt_in_the_middle_of_a_step_ends_the_games_at_once_and_keeps_t
     assert time.perf_counter() - began < 120 and not multiprocessing.active_children()
     lines = [json.loads(line) for line in (tmp_path / "ppo" / "progress.jsonl").read_text().splitlines()]
     assert [line["frames"] for line in lines] == [128]  # the first rollout, saved whole
+    assert (tmp_path / "ppo" / "training.png").stat().st_size > 0  # the figure of the rollouts done, drawn too

@@ -217,8 +217,10 @@ def train_ppo(cfg: Config, out: Path, frames: int, milestones: tuple[int, ...] =
     except BaseException:  # Ctrl-C, SIGTERM or an error: the last whole rollout is saved, the games end now
         stop_games(games)
         raise
-    games.close()
-    plot_progress(read_json_lines(out / PROGRESS), out / "training.png")
+    else:
+        games.close()
+    finally:  # the figure of the rollouts done, an interrupted run's too
+        plot_progress(read_json_lines(out / PROGRESS), out / "training.png")
     return read_json_lines(out / CHECKPOINTS)
 
 
