@@ -500,6 +500,41 @@ def test_an_ensemble_trains_on_the_frozen_model_and_a_pessimistic_agent_plans_wi
     assert "has no ensemble" in capsys.readouterr().err
 
 
+def test_the_ensemble_weighs_each_episode_by_the_frozen_models_error_on_it(world, tmp_path, capsys):
+    """With train_ensemble.error_weight (and policy_weights) every member's weight of an episode is its
+    bootstrap draw times the episode's factor; the value and the prior refuse error_weight in one line."""
+    import numpy as np
+
+    from worldplan.config import EnsembleConfig
+    from worldplan.training.ensemble import EnsembleObjective
+    from worldplan.training.states import EpisodeStates
+
+    lengths = torch.tensor([3, 2])
+    states = EpisodeStates(torch.randn(2, 4, 5), torch.randn(2, 4, 7), torch.rand(2, 3, 3), torch.rand(2, 3),
+                           torch.ones(2, 3), lengths, torch.ones(2), ["agent", "expert"])
+    second = states.episode(1)  # unpadded: 2 steps, 3 latents
+    assert len(second) == 2 and second.mu.shape == (3, 5) and second.policy == "expert"
+    assert torch.equal(second.rewards, states.rewards[1, :2])
+    cfg = EnsembleConfig(members=4)
+    plain = EnsembleObjective(states, states, cfg, 8, seed=0)
+    weighed = EnsembleObjective(states, states, cfg, 8, seed=0, episode_factors=np.array([0.5, 1.5]))
+    torch.testing.assert_close(weighed.episode_weights, plain.episode_weights * torch.tensor([[0.5], [1.5]]))
+
+    out = tmp_path / "weighed"
+    assert main(["train-ensemble", "--preset", "tiny", str(world / "data"), "--model", str(world / "mdrnn"),
+                 "--out", str(out), "--no-progress", "--set", "ensemble.members=2", "--set", "train_ensemble.epochs=1",
+                 "--set", "train_ensemble.error_weight=0.5",
+                 "--set", "train_ensemble.policy_weights={brownian = 3}"]) == 0
+    printed = capsys.readouterr().out
+    assert "open-loop reward error" in printed and "weighted by the policy that drove them" in printed
+    assert (out / "eval.json").exists()
+    for command in ("train-value", "train-prior"):
+        section = command.replace("-", "_")
+        assert main([command, "--preset", "tiny", str(world / "data"), "--model", str(world / "mdrnn"),
+                     "--out", str(tmp_path / section), "--no-progress", "--set", f"{section}.error_weight=0.5"]) == 2
+        assert f"{section}.error_weight" in capsys.readouterr().err
+
+
 def test_episodes_are_weighed_by_the_starting_models_open_loop_error():
     """An episode the model imagines exactly gets weight 1 - alpha, one it misses by a whole reward a
     step gets the rest; the weights' mean is 1, so an epoch stays as long."""

@@ -229,15 +229,17 @@ class TrainConfig:
                                     "run stops", low=1)
     seq_len: int = param(64, "MDRNN only: training sequence length (thesis: 64 or 500)", low=1)
     batches_per_epoch: int = param(0, "cap on batches per epoch (0: one pass over the training data)", low=0)
-    error_weight: float = param(0.0, "MDRNN only, fine-tuning from a model (iterate's rounds, init): alpha in [0, 1]; "
-                                     "an epoch draws each training episode's windows (1 - alpha) + alpha e / mean(e) "
-                                     "times, e the starting model's mean absolute open-loop reward error on it over "
-                                     "error_horizon steps (learn most where the model was wrong); 0: off",
-                                low=0.0, high=1.0)
-    error_horizon: int = param(30, "MDRNN only: the open-loop steps of error_weight's error (the planner's 15 genes "
-                                   "of 2 frames)", low=1, high=1000)
-    policy_weights: dict = param({}, "MDRNN and value only: an epoch draws from each training episode this many "
-                                     "times its windows (value: its steps), by the policy that drove it "
+    error_weight: float = param(0.0, "MDRNN (fine-tuning from a model: iterate's rounds, init) and ensemble only: "
+                                     "alpha in [0, 1]; each training episode counts (1 - alpha) + alpha e / mean(e) "
+                                     "times (the MDRNN: its windows an epoch; the ensemble: its steps' weight), e "
+                                     "the starting (the ensemble: the frozen) model's mean absolute open-loop reward "
+                                     "error on it over error_horizon steps (learn most where the model was wrong); "
+                                     "0: off", low=0.0, high=1.0)
+    error_horizon: int = param(30, "MDRNN and ensemble only: the open-loop steps of error_weight's error (the "
+                                   "planner's 15 genes of 2 frames)", low=1, high=1000)
+    policy_weights: dict = param({}, "MDRNN, value and ensemble only: an epoch draws from each training episode "
+                                     "this many times its windows (value: its steps; ensemble: its steps' weight), "
+                                     "by the policy that drove it "
                                      "(meta.policy; e.g. {brownian = 0.25}; a policy not named: 1)",
                                  keys=POLICY_NAMES, proportions=False, high=100.0)
     device: str = param("auto", "where the model trains: cpu, cuda, or auto (cuda when torch sees a GPU)",

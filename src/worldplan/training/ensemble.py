@@ -6,7 +6,13 @@ step t the LSTM state h_{t+1} is what the model predicts from. Each member is on
 mean of the next frame), fitted by squared error, the latent's per dimension and weighed by
 ``ensemble.latent_weight``. With ``ensemble.bootstrap`` each member sees its own draw of the
 training episodes (each episode weighed by a Poisson(1) count, fixed by ``train_ensemble.seed``),
-so the members agree where the data is plentiful and differ where it is thin. The held-out
+so the members agree where the data is plentiful and differ where it is thin. Each training
+episode's weight is also multiplied by ``train_ensemble.policy_weights`` of the policy that drove it
+(the agent's own driving can count more than the data it is mixed with) and, with
+``train_ensemble.error_weight`` (alpha), by
+``(1 - alpha) + alpha e / mean(e)``, e the frozen model's own open-loop reward error on it over the
+planner's horizon (:mod:`worldplan.training.error_weights`): the members learn most where the
+model they sit on is wrong. The held-out
 report says how well the members' mean predicts, how much they disagree, and whether they disagree
 more on the steps where their mean is wrong (the rank correlation of the two).
 """
@@ -25,6 +31,8 @@ from worldplan.config import Config, EnsembleConfig
 from worldplan.files import write_json_atomic
 from worldplan.models.mdrnn import MDRNN
 from worldplan.models.world_model import ModelFiles
+from worldplan.training.data import policy_weights
+from worldplan.training.error_weights import error_factors
 from worldplan.training.figures import loss_curves
 from worldplan.training.head import fit_head, frozen_states
 from worldplan.training.states import EpisodeStates
@@ -58,11 +66,14 @@ class EnsembleObjective:
     """The trainer's view of fitting the ensemble: batches of (h_{t+1}, z_{t+1}, r_t) of the training
     episodes' steps, each with the members' bootstrap weights of its episode."""
 
-    def __init__(self, train: EpisodeStates, test: EpisodeStates, cfg: EnsembleConfig, batch_size: int, seed: int):
+    def __init__(self, train: EpisodeStates, test: EpisodeStates, cfg: EnsembleConfig, batch_size: int, seed: int,
+                 episode_factors: np.ndarray | None = None):
         self.train, self.test, self.cfg, self.batch_size = train, test, cfg, batch_size
         self.index = train.steps().nonzero()  # (S, 2): episode, step
         draws = np.random.default_rng([seed, 1]).poisson(1.0, (len(train), cfg.members)) if cfg.bootstrap \
             else np.ones((len(train), cfg.members))
+        if episode_factors is not None:  # (E,): how much more each episode counts (the model's error on it)
+            draws = draws * episode_factors[:, None]
         self.episode_weights = torch.from_numpy(draws).float()  # (E, M)
 
     def n_batches(self) -> int:
@@ -124,9 +135,22 @@ def train_ensemble(cfg: Config, data_dirs: list[Path], model: ModelFiles, out: P
     train, test = world.train, world.test
     log(f"ensemble: {cfg.ensemble.members} members on {len(train)} training and {len(test)} test episodes"
         f"{' (bootstrap draws)' if cfg.ensemble.bootstrap else ''}, world model {model.mdrnn}")
+    tc = cfg.train_ensemble
+    factors = policy_weights(train.policies, tc.policy_weights, "train_ensemble")  # (E,)
+    if tc.policy_weights:
+        log("ensemble: episodes weighted by the policy that drove them, " + ", ".join(
+            f"{policy} {factors[[p == policy for p in train.policies]].sum():.0f}"
+            for policy in sorted(set(train.policies))))
+    if tc.error_weight > 0:
+        by_error, errors = error_factors(world.mdrnn, [train.episode(i) for i in range(len(train))],
+                                         tc.error_horizon, tc.error_weight)
+        factors = factors * by_error
+        log(f"ensemble: episodes weighted by {model.mdrnn}'s open-loop reward error over {tc.error_horizon} steps "
+            f"(alpha {tc.error_weight:g}): error {errors.min():.2f} to {errors.max():.2f}, mean {errors.mean():.2f}; "
+            f"weights {by_error.min():.2f} to {by_error.max():.2f}")
     torch.manual_seed(cfg.train_ensemble.seed)
     fitted = world.mdrnn.with_ensemble(cfg.ensemble.members)
-    task = EnsembleObjective(train, test, cfg.ensemble, cfg.train_ensemble.batch_size, cfg.train_ensemble.seed)
+    task = EnsembleObjective(train, test, cfg.ensemble, tc.batch_size, tc.seed, factors)
     best, history = fit_head(fitted, fitted.ensemble_head, task, world, cfg, cfg.train_ensemble, model, out,
                              progress, log)
     result = task.evaluate(best) | {"members": cfg.ensemble.members, "test_episodes": len(test),

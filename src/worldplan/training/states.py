@@ -37,6 +37,13 @@ class EpisodeStates:
         """(E, T) true on the real steps."""
         return torch.arange(self.rewards.shape[1])[None] < self.lengths[:, None]
 
+    def episode(self, i: int) -> EncodedEpisode:
+        """Episode ``i`` unpadded, as the MDRNN's trainer sees one (its latents the posterior means:
+        ``logvar`` is 0's, no spread to sample)."""
+        t = int(self.lengths[i])
+        return EncodedEpisode(self.z[i, :t + 1], torch.zeros_like(self.z[i, :t + 1]), self.actions[i, :t],
+                              self.rewards[i, :t], 1 - self.continues[i, :t], self.policies[i])
+
 
 @torch.no_grad()
 def episode_states(mdrnn: MDRNN, encoded: list[EncodedEpisode], policies: list[str], chunk: int = 64) -> EpisodeStates:
