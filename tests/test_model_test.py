@@ -64,6 +64,8 @@ def test_test_model_command_writes_results_and_gates_by_exit_code(tmp_path):
     assert set(result["scenarios"]) == set(SCENARIOS) and result["of"] == 8
     assert len(result["costs"]) == 5 and isinstance(result["costs_kept"], bool)
     assert code == (0 if result["passed"] else 1)
+    assert all(isinstance(r["teacher_forced"], float) for r in result["scenarios"].values())
+    assert 0 <= result["teacher_forced_kept"] <= 8 and len(result["teacher_forced_costs"]) == 5
     assert (tmp_path / "mt/model_test.png").is_file() and (tmp_path / "mt/scenario_perfect_u.png").is_file()
 
 
@@ -86,3 +88,34 @@ def test_with_an_ensemble_the_members_mean_reward_is_imagined_beside_the_heads()
     model = SimulatedEnv(ensembled, 0.0, "float32")
     imagined = model.imagine(torch.from_numpy(actions)[None], model.initial_state(vae.encode_frame(first)))
     assert members == pytest.approx(float(imagined.member_reward.sum()), abs=1e-5) and members != pytest.approx(head)
+
+
+def test_the_reward_read_with_the_real_frames_seen_is_the_agents_and_its_first_step_the_imagined_one():
+    """teacher_forced_rewards follows the real frames as the agent does (MDRNN.step along their
+    encodings); its first step sees only the first frame, as imagination does, so one step of
+    each agrees, head and members alike, and later steps differ where the frames do."""
+    import numpy as np
+
+    from worldplan.evaluation.model_test import imagine_rewards, teacher_forced_rewards
+    from worldplan.models.world_model import WorldModel
+
+    torch.manual_seed(0)
+    vae, mdrnn = ConvVAE(32), MDRNN(32, 16, 3).with_ensemble(3)
+    with torch.no_grad():
+        mdrnn.ensemble_head.weight.normal_(0, 0.5)
+    world = WorldModel(vae, mdrnn)
+    rng = np.random.default_rng(0)
+    first, frames = (rng.integers(0, 256, shape, dtype=np.uint8) for shape in ((64, 64, 3), (6, 64, 64, 3)))
+    actions = scripted("spin", 6)
+    head, members = teacher_forced_rewards(world, first, frames, actions)
+    with torch.no_grad():  # the agent's own sync, one step a frame
+        z = vae.encode_frames(torch.from_numpy(np.concatenate([first[None], frames[:-1]])))[0]
+        state, paid = mdrnn.initial_state(1), 0.0
+        for t in range(6):
+            out, state = mdrnn.step(z[t:t + 1], torch.from_numpy(actions[t:t + 1]).float(), state)
+            paid += float(out.reward)
+    assert head == pytest.approx(paid, abs=1e-4) and members is not None
+    one = teacher_forced_rewards(world, first, frames[:1], actions[:1])
+    imagined = imagine_rewards(world, first, actions[:1], 1)
+    assert one[0] == pytest.approx(imagined[0], abs=1e-4) and one[1] == pytest.approx(imagined[1], abs=1e-4)
+    assert teacher_forced_rewards(WorldModel(vae, MDRNN(32, 16, 3)), first, frames, actions)[1] is None

@@ -110,13 +110,18 @@ def _test_model(args: argparse.Namespace, cfg: Config) -> int:
                        else args.model.mdrnn.parent / "model_test")
     result = run_model_tests(cfg, world, out, args.steps)
     members = "members_kept" in result
-    print(f"  {'scenario':<18}{'real':>9}{'predicted':>11}" + (f"{'members':>10}" if members else ""))
+    print("  predicted: imagined from the first frame; seen: with the real frames (the reward read from real states)")
+    print(f"  {'scenario':<18}{'real':>9}{'predicted':>11}{'seen':>9}" + (f"{'members':>10}{'seen':>9}" if members
+                                                                          else ""))
     for name, r in result["scenarios"].items():
-        print(f"  {name:<18}{r['real']:>9.1f}{r['predicted']:>11.2f}" + (f"{r['members']:>10.2f}" if members else ""))
+        print(f"  {name:<18}{r['real']:>9.1f}{r['predicted']:>11.2f}{r['teacher_forced']:>9.2f}"
+              + (f"{r['members']:>10.2f}{r['members_teacher_forced']:>9.2f}" if members else ""))
     for line in result["rank_orders"]:
         print(f"  {line}")
     print(f"kept {result['kept']} of {result['of']} rank orders; wrote {out}/model_test.json, {out}/model_test.png")
     print(f"costs ({'all kept' if result['costs_kept'] else 'not all kept'}): {'; '.join(result['costs'])}")
+    print(f"with the real frames seen, the reward head keeps {result['teacher_forced_kept']} of {result['of']} rank "
+          f"orders; costs: {'; '.join(result['teacher_forced_costs'])}")
     if members:
         print(f"the ensemble members' mean reward keeps {result['members_kept']} of {result['of']} rank orders; costs: "
               f"{'; '.join(result['members_costs'])}")

@@ -77,6 +77,24 @@ def imagine_rewards(world: WorldModel, first: np.ndarray, actions: np.ndarray,
     return float(imagined.reward.sum()), members, vae.decode_frames(latents)
 
 
+@torch.no_grad()
+def teacher_forced_rewards(world: WorldModel, first: np.ndarray, frames: np.ndarray,
+                           actions: np.ndarray) -> tuple[float, float | None]:
+    """Predicted total reward of the real steps with the real frames seen (each frame encoded, the
+    LSTM following them as the agent does): the reward head's, and the members' mean or None.
+    first (64, 64, 3) and frames (T, 64, 64, 3) the real frames before and after each of actions
+    (T, 3). Beside :func:`imagine_rewards` it tells an error of the reward read from a state (both
+    wrong) from one of the imagined states themselves (only the imagination wrong)."""
+    mdrnn = world.mdrnn
+    z = world.vae.encode_frames(torch.from_numpy(np.concatenate([first[None], frames[:-1]])))[0]  # (T, N_z)
+    out, _ = mdrnn(z[None], torch.from_numpy(actions)[None].float())
+    members = None
+    if mdrnn.ensemble_head is not None:
+        h = mdrnn.follow(z[None], torch.from_numpy(actions)[None].float())[0][0, 1:]  # (T, hidden) after each step
+        members = float(mdrnn.members(h)[0].mean(-1).sum())
+    return float(out.reward.sum()), members
+
+
 def bar_chart(results: dict[str, dict], path: Path, kept: str) -> Path:
     names = list(results)
     x = np.arange(len(names))
@@ -96,7 +114,9 @@ def bar_chart(results: dict[str, dict], path: Path, kept: str) -> Path:
 def run_model_tests(cfg: Config, world: WorldModel, out: Path, steps: int = 150, every: int = 15) -> dict:
     """Run all scenarios; write ``model_test.json``, ``model_test.png`` and one frame strip per
     scenario into ``out``; return the JSON dict (``passed`` is True when every rank order holds
-    in the model's predictions; with an ensemble, the members' mean reward is checked beside it)."""
+    in the model's predictions; with an ensemble, the members' mean reward is checked beside it).
+    Each scenario also records ``teacher_forced``: the total the reward head predicts with the real
+    frames seen (the members' too, with an ensemble); the checks are on the imagined totals."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     every = max(1, min(every, steps))
@@ -108,11 +128,13 @@ def run_model_tests(cfg: Config, world: WorldModel, out: Path, steps: int = 150,
         actions = expert_actions(cfg, start, steps) if script == "expert" else scripted(script, steps)
         real, first, frames = play_actions(env, start, actions)
         predicted, members, imagined = imagine_rewards(world, first, actions[: len(frames)], every)
+        seen, members_seen = teacher_forced_rewards(world, first, frames, actions[: len(frames)])
         image_rows([frames[every - 1::every], imagined], ["real", "imagined"], out / f"scenario_{name}.png",
                    titles=[f"t={t}" for t in range(every, len(frames) + 1, every)],
                    suptitle=f"{name}: real {real:.1f}, predicted {predicted:.1f}")
-        results[name] = {"real": real, "predicted": predicted, "seed": start.seed, "start_tile": start.tile,
-                         "steps": len(frames)} | ({"members": members} if members is not None else {})
+        results[name] = {"real": real, "predicted": predicted, "teacher_forced": seen, "seed": start.seed,
+                         "start_tile": start.tile, "steps": len(frames)} | (
+            {"members": members, "members_teacher_forced": members_seen} if members is not None else {})
     env.close()
     model_checks = rank_checks({n: r["predicted"] for n, r in results.items()})
     real_checks = rank_checks({n: r["real"] for n, r in results.items()})
@@ -122,6 +144,9 @@ def run_model_tests(cfg: Config, world: WorldModel, out: Path, steps: int = 150,
                "kept": kept, "of": len(model_checks), "passed": kept == len(model_checks),
                "costs": [str(c) for c in costs], "costs_kept": all(c.holds for c in costs),
                "real_rank_orders_hold": all(c.holds for c in real_checks), "steps": steps}
+    seen = {n: r["teacher_forced"] for n, r in results.items()}  # the reward read with the real frames seen
+    summary |= {"teacher_forced_kept": sum(c.holds for c in rank_checks(seen)),
+                "teacher_forced_costs": [str(c) for c in cost_checks(seen)]}
     if all("members" in r for r in results.values()):  # what a planner that pays the members' reward sees
         by_members = {n: r["members"] for n, r in results.items()}
         summary |= {"members_rank_orders": [str(c) for c in rank_checks(by_members)],
