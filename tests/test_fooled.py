@@ -51,6 +51,37 @@ def test_a_plan_replayed_from_a_real_state_pays_what_the_game_paid_there(env):
         real_returns(env, 3, "default", played, position + 0.5, plan[None], repeat=2)
 
 
+def test_the_chosen_plan_seen_is_the_head_read_along_its_replays_real_frames(env):
+    """seen_return: the plan replayed from the real state with drawing, its frames encoded and the
+    MDRNN stepped along them from the decision's state, as the agent would follow them."""
+    import torch
+
+    from worldplan.evaluation.fooled import seen_return
+    from worldplan.models.mdrnn import MDRNN
+    from worldplan.models.vae import ConvVAE
+    from worldplan.models.world_model import WorldModel
+    from worldplan.planning.simulated_env import LatentState
+
+    torch.manual_seed(0)
+    world = WorldModel(ConvVAE(16).eval(), MDRNN(16, 8, 2).eval())
+    rng = np.random.default_rng(1)
+    played = rng.uniform([-1, 0, 0], [1, 1, 0.2], (30, 3)).astype(np.float32)
+    plan = rng.uniform([-1, 0, 0], [1, 1, 0.2], (3, 3)).astype(np.float32)  # each action held 2 frames
+    root = LatentState(torch.randn(1, 16), torch.randn(1, 8) * 0.1, torch.randn(1, 8) * 0.1)
+    env.reset(seed=3)
+    for action in played:
+        env.step(action)
+    frames = [env.step(action)[0] for action in np.repeat(plan, 2, axis=0)]
+    with torch.no_grad():
+        z, state, paid = root.z, (root.h, root.c), 0.0
+        for t, action in enumerate(np.repeat(plan, 2, axis=0)):
+            out, state = world.mdrnn.step(z, torch.from_numpy(action)[None], state)
+            paid += float(out.reward)
+            z = world.vae.encode_frames(torch.from_numpy(frames[t][None]))[0]  # the frame this step led to
+    seen = seen_return(env, world, 3, "default", played, plan, 2, root)
+    assert seen == pytest.approx(paid, abs=1e-4)
+
+
 def test_the_sampled_frames_are_decisions():
     assert sampled_frames(950, 50, 1) == list(range(25, 950, 50))
     assert sampled_frames(100, 25, 2) == [12, 36, 62, 86]  # with held actions, the frame that planned it
@@ -77,6 +108,9 @@ def test_the_summary_is_the_rows_numbers():
     assert s["gain"]["mean"] == pytest.approx((0 + 0 + 2 / 3) / 3, abs=1e-3)
     assert s["spearman"]["mean"] == pytest.approx((0.5 + 0.5 + rank_correlation(np.array([1.0, 0, 0]),
                                                                                  np.array([1.0, 0, 0]))) / 3, abs=1e-3)
+    assert s["imagination_error"]["mean"] is None  # rows without "seen" (records before the split)
+    split = summarise([{"setting": "s", "precision": "float32", "decisions": [decision | {"seen": 4.0}]}])["s"]
+    assert split["imagination_error"]["mean"] == pytest.approx(1.0) and split["reading_error"]["mean"] == 2.0
 
 
 @pytest.mark.slow
@@ -97,6 +131,7 @@ def test_fooled_measures_settings_resumes_and_refuses_a_changed_one(tiny_checkpo
             assert d["imagined"] == pytest.approx(d["fitness"], abs=2e-3)
             assert d["imagined"][0] == max(d["fitness"]) or d["fitness"][0] == max(d["fitness"])
             assert len(d["real"]) == len(d["imagined"]) == 8 and d["real_frames"] == [10] * 8
+            assert isinstance(d["seen"], float)
     gas = {r["seed"]: r["planner"]["gas_cap"] for r in rows if r["setting"] == "gas"}
     assert gas == {8000: 0.6, 8001: 0.6}
     record = json.loads((out / "summary.json").read_text())

@@ -9,7 +9,11 @@ the final population of plans (the chosen one first) is scored twice:
   the planner's fitness (which may add the learned value) is kept beside it;
 - **real**: what the game pays for the same frames, played from the same real state: the track's
   seed is reset, the actions the agent played so far are replayed without drawing (the car's
-  position is checked to be the recorded one, bit for bit), then the plan is played.
+  position is checked to be the recorded one, bit for bit), then the plan is played;
+- **seen**, for the chosen plan: what the model's reward head predicts along it with the real
+  frames of that replay seen (each encoded, the LSTM following them from the decision's state, as
+  the agent would). Imagined minus seen is the error of the imagined states (the dream leaving
+  reality), seen minus real the error of the reward read from real states: the optimism split in two.
 
 Per setting (a name and ``--set``-style overrides of the planner, e.g. a gas cap or a larger search),
 three numbers, their standard errors taken over tracks (a track's decisions are not independent):
@@ -129,6 +133,31 @@ def real_returns(env: CarRacingEnv, seed: int, start: str | int, played: np.ndar
 
 
 @torch.no_grad()
+def seen_return(env: CarRacingEnv, world, seed: int, start: str | int, played: np.ndarray, plan: np.ndarray,
+                repeat: int, root) -> float:
+    """The reward head's total along ``plan`` (H, 3), each action held ``repeat`` frames, with the
+    real frames of its replay seen: from the state after ``played`` (t, 3) on the track of ``seed``
+    (the car where :func:`real_returns` checked it), the plan played with drawing, each frame but
+    the last encoded by ``world``'s VAE, and its MDRNN (float32) followed from ``root`` (the
+    decision's :class:`LatentState`: the first frame's z and the LSTM state, B = 1)."""
+    env.reset(seed=seed, options={"start": start})
+    for action in played:
+        env.step_undrawn(action)
+    actions, frames = np.repeat(np.asarray(plan, dtype=np.float32), repeat, axis=0), []
+    for action in actions:
+        frame, _, terminated, _, _ = env.step(action)
+        frames.append(frame)
+        if terminated:
+            break
+    actions = torch.from_numpy(actions[:len(frames)])[None]
+    z = root.z.float()
+    if len(frames) > 1:
+        z = torch.cat([z, world.vae.encode_frames(torch.from_numpy(np.stack(frames[:-1])))[0]])
+    out, _ = world.mdrnn(z[None], actions, (root.h.float(), root.c.float()))
+    return float(out.reward.sum())
+
+
+@torch.no_grad()
 def imagined_returns(model, state, plans: np.ndarray, repeat: int) -> tuple[np.ndarray, ...]:
     """The rewards ``model`` (a SimulatedEnv) predicts along each of ``plans`` (P, H, 3) from one
     ``state``, each action held ``repeat`` steps, summed -> (P,), and along each plan (P,) each: the
@@ -164,6 +193,7 @@ def measure_track(cfg: PlannerConfig, setting: str, index: int, seed: int, steps
             imagined, spread, latent_spread, members = imagined_returns(agent.model, agent.planned_from, plans,
                                                                         cfg.action_repeat)
             kept.append({"frame": t, "played": np.array(played, dtype=np.float32).reshape(-1, 3),
+                         "root": agent.planned_from,
                          "position": np.array(car.position), "speed": car.speed,
                          "grass": bool(car.wheels_on_grass.all()), "plans": plans,
                          "fitness": np.asarray(agent.planner.last_fitness, dtype=float), "imagined": imagined,
@@ -174,9 +204,10 @@ def measure_track(cfg: PlannerConfig, setting: str, index: int, seed: int, steps
     decisions = []
     for d in kept:
         real, lengths = real_returns(env, seed, "default", d["played"], d["position"], d["plans"], cfg.action_repeat)
+        seen = seen_return(env, agent.world, seed, "default", d["played"], d["plans"][0], cfg.action_repeat, d["root"])
         decisions.append({"frame": d["frame"], "speed": round(d["speed"], 3), "grass": d["grass"],
                           "imagined": _rounded(d["imagined"]), "fitness": _rounded(d["fitness"]),
-                          "real": _rounded(real), "real_frames": lengths.tolist()}
+                          "real": _rounded(real), "real_frames": lengths.tolist(), "seen": round(seen, 3)}
                          | ({"disagreement": _rounded(d["disagreement"]), "members_imagined": _rounded(d["members"]),
                              "latent_disagreement": [round(float(v), 5) for v in d["latent_disagreement"]]}
                             if agent.model.members else {}))
@@ -204,12 +235,14 @@ def _rounded(x: np.ndarray) -> list[float]:
 def summarise(rows: list[dict]) -> dict:
     """Per setting: decisions, tracks, and the optimism, rank correlation and selection gain (each
     the mean over decisions with the standard error over tracks of their per-track means), the
-    median optimism, the population's mean optimism and the fitness's rank correlation with the
-    real returns."""
+    median optimism, the population's mean optimism, the fitness's rank correlation with the
+    real returns, and the chosen plan's optimism split: imagined minus seen (``imagination_error``)
+    and seen minus real (``reading_error``; None for records without ``seen``)."""
     out = {}
     for setting in dict.fromkeys(r["setting"] for r in rows):
         mine = [r for r in rows if r["setting"] == setting and r["decisions"]]
-        per_track = {key: [] for key in ("optimism", "spearman", "gain", "population_optimism", "fitness_spearman")}
+        per_track = {key: [] for key in ("optimism", "spearman", "gain", "population_optimism", "fitness_spearman",
+                                         "imagination_error", "reading_error")}
         every = {key: [] for key in per_track}
         for row in mine:
             found = {key: [] for key in per_track}
@@ -220,6 +253,9 @@ def summarise(rows: list[dict]) -> dict:
                 found["gain"].append(real[0] - real.mean())
                 found["spearman"].append(rank_correlation(imagined, real) if len(real) > 1 else np.nan)
                 found["fitness_spearman"].append(rank_correlation(fitness, real) if len(real) > 1 else np.nan)
+                seen = d.get("seen", np.nan)  # records before the split have none
+                found["imagination_error"].append(imagined[0] - seen)
+                found["reading_error"].append(seen - real[0])
             for key, values in found.items():
                 values = np.array(values, dtype=float)
                 every[key].extend(values.tolist())
@@ -297,13 +333,15 @@ def table(summary: dict) -> list[str]:
         se = f" +- {stat['se']:.{digits}f}" if stat["se"] is not None else ""
         return f"{stat['mean']:.{digits}f}{se}"
 
-    lines = ["| setting | tracks | decisions | optimism (chosen) | median | optimism (population) | "
-             "rank correlation | fitness rank correlation | selection gain |",
-             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    lines = ["| setting | tracks | decisions | optimism (chosen) | median | of it: imagined - seen | seen - real | "
+             "optimism (population) | rank correlation | fitness rank correlation | selection gain |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    unsplit = {"mean": None}  # summaries written before the split
     for name, s in summary.items():
         lines.append(f"| {name} | {s['tracks']} | {s['decisions']} | {cell(s['optimism'])} | "
-                     f"{s['optimism']['median']:.1f} | {cell(s['population_optimism'])} | {cell(s['spearman'], 3)} | "
-                     f"{cell(s['fitness_spearman'], 3)} | {cell(s['gain'])} |")
+                     f"{s['optimism']['median']:.1f} | {cell(s.get('imagination_error', unsplit))} | "
+                     f"{cell(s.get('reading_error', unsplit))} | {cell(s['population_optimism'])} | "
+                     f"{cell(s['spearman'], 3)} | {cell(s['fitness_spearman'], 3)} | {cell(s['gain'])} |")
     lines += ["", "optimism of the chosen plan by the car's state at the decision: " + "; ".join(
         f"{name}: " + ", ".join(f"{where} {v['optimism']:+.1f} ({v['decisions']})" for where, v in
                                 s["optimism_by_speed"].items() if v["optimism"] is not None)
