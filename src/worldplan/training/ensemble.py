@@ -9,12 +9,11 @@ training episodes (each episode weighed by a Poisson(1) count, fixed by ``train_
 so the members agree where the data is plentiful and differ where it is thin. Each training
 episode's weight is also multiplied by ``train_ensemble.policy_weights`` of the policy that drove it
 (the agent's own driving can count more than the data it is mixed with) and, with
-``train_ensemble.error_weight`` (alpha), by
-``(1 - alpha) + alpha e / mean(e)``, e the frozen model's own open-loop reward error on it over the
-planner's horizon (:mod:`worldplan.training.error_weights`): the members learn most where the
-model they sit on is wrong. The held-out
-report says how well the members' mean predicts, how much they disagree, and whether they disagree
-more on the steps where their mean is wrong (the rank correlation of the two).
+``train_ensemble.error_weight`` (alpha), by ``(1 - alpha) + alpha e / mean(e)``, e the frozen
+model's own open-loop reward error on it over the planner's horizon
+(:mod:`worldplan.training.error_weights`): the members learn most where the model they sit on is
+wrong. The held-out report says how well the members' mean predicts, how much they disagree, and
+whether they disagree more on the steps where their mean is wrong (the rank correlation of the two).
 """
 
 from __future__ import annotations
