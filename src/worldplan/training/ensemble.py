@@ -130,7 +130,7 @@ def train_ensemble(cfg: Config, data_dirs: list[Path], model: ModelFiles, out: P
     had). Resumable."""
     out = Path(out)
     world = frozen_states(cfg, ("ensemble", "train_ensemble"), data_dirs, model, out, skip_bad,
-                          random_only=random_only, log=log)
+                          random_only=random_only, log=log, weighs_errors=True)
     train, test = world.train, world.test
     log(f"ensemble: {cfg.ensemble.members} members on {len(train)} training and {len(test)} test episodes"
         f"{' (bootstrap draws)' if cfg.ensemble.bootstrap else ''}, world model {model.mdrnn}")

@@ -44,13 +44,18 @@ class FrozenStates:
 
 def frozen_states(cfg: Config, sections: tuple[str, str], data_dirs: list[Path], model: ModelFiles, out: Path,
                   skip_bad: bool = False, policies: tuple[str, ...] | None = None, drivers: str = "",
-                  random_only: bool = False, log: Callable[[str], None] = print) -> FrozenStates:
+                  random_only: bool = False, log: Callable[[str], None] = print,
+                  weighs_errors: bool = False) -> FrozenStates:
     """The run ``out`` of the head whose config ``sections`` are (head, trainer), e.g. ("value",
     "train_value"): its config checked against an earlier run's and written, then the world model
     ``model`` and the episodes of ``data_dirs`` (only those ``policies``
     drove, where given: at least 2; ``drivers`` names them in the refusal) split by the trainer's
     seed and followed by the model; with ``random_only``, episodes or a world model of a policy
-    that reads the simulator are refused."""
+    that reads the simulator are refused; a trainer's ``error_weight`` is refused unless the head
+    ``weighs_errors`` (the ensemble)."""
+    if getattr(cfg, sections[1]).error_weight > 0 and not weighs_errors:
+        raise ConfigError(f"{sections[1]}.error_weight: only the MDRNN's and the ensemble's episodes are weighed by "
+                          "the model's error")
     dataset = Dataset(data_dirs, skip_bad=skip_bad)  # what it learns from is checked before anything is written
     left_out = dataset.only_policies(policies) if policies else 0
     if policies and len(dataset) < 2:

@@ -118,9 +118,6 @@ def train_prior(cfg: Config, data_dirs: list[Path], model: ModelFiles, out: Path
     if cfg.train_prior.policy_weights:
         raise ConfigError("train_prior.policy_weights: the prior learns from the planning agent's episodes "
                           "only; nothing to weigh")
-    if cfg.train_prior.error_weight > 0:
-        raise ConfigError("train_prior.error_weight: only the MDRNN's and the ensemble's episodes are weighed by "
-                          "the model's error")
     out = Path(out)
     world = frozen_states(cfg, ("prior", "train_prior"), data_dirs, model, out, skip_bad, DISTILLED,
                           "a planning agent (collect.policy = 'agent')", random_only, log)

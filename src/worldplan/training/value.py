@@ -25,7 +25,7 @@ import numpy as np
 import torch
 from matplotlib.figure import Figure
 
-from worldplan.config import Config, ConfigError, ValueConfig
+from worldplan.config import Config, ValueConfig
 from worldplan.files import write_json_atomic
 from worldplan.models.mdrnn import MDRNN
 from worldplan.models.world_model import ModelFiles
@@ -186,9 +186,6 @@ def train_value(cfg: Config, data_dirs: list[Path], model: ModelFiles, out: Path
                 skip_bad: bool = False, progress: bool = True, log=print, random_only: bool = False) -> dict:
     """Fit a value head to the frozen world ``model`` on the episodes
     of ``data_dirs``; ``out/model.pt`` is the MDRNN with its value head. Resumable."""
-    if cfg.train_value.error_weight > 0:
-        raise ConfigError("train_value.error_weight: only the MDRNN's and the ensemble's episodes are weighed by "
-                          "the model's error")
     out = Path(out)
     world = frozen_states(cfg, ("value", "train_value"), data_dirs, model, out, skip_bad,
                           random_only=random_only, log=log)
