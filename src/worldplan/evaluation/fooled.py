@@ -56,6 +56,7 @@ from worldplan.models.world_model import ModelFiles
 from worldplan.planning.agent import frames_per_decision
 from worldplan.planning.precision import cpu_summary
 from worldplan.training.figures import save_figure
+from worldplan.training.states import seen_rewards
 
 ROWS = "fooled.jsonl"
 SUMMARY = "summary.json"
@@ -149,12 +150,10 @@ def seen_return(env: CarRacingEnv, world, seed: int, start: str | int, played: n
         frames.append(frame)
         if terminated:
             break
-    actions = torch.from_numpy(actions[:len(frames)])[None]
     z = root.z.float()
     if len(frames) > 1:
         z = torch.cat([z, world.vae.encode_frames(torch.from_numpy(np.stack(frames[:-1])))[0]])
-    out, _ = world.mdrnn(z[None], actions, (root.h.float(), root.c.float()))
-    return float(out.reward.sum())
+    return seen_rewards(world.mdrnn, z, torch.from_numpy(actions[:len(frames)]), (root.h.float(), root.c.float()))[0]
 
 
 @torch.no_grad()

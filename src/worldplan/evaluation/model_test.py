@@ -24,6 +24,7 @@ from worldplan.files import write_json_atomic
 from worldplan.models.world_model import WorldModel
 from worldplan.planning.simulated_env import SimulatedEnv
 from worldplan.training.figures import image_rows, save_figure
+from worldplan.training.states import seen_rewards
 
 TURNS = ("left", "right", "u", "s")
 # name -> (start kind, actions: a script name or "expert")
@@ -85,14 +86,8 @@ def teacher_forced_rewards(world: WorldModel, first: np.ndarray, frames: np.ndar
     first (64, 64, 3) and frames (T, 64, 64, 3) the real frames before and after each of actions
     (T, 3). Beside :func:`imagine_rewards` it tells an error of the reward read from a state (both
     wrong) from one of the imagined states themselves (only the imagination wrong)."""
-    mdrnn = world.mdrnn
     z = world.vae.encode_frames(torch.from_numpy(np.concatenate([first[None], frames[:-1]])))[0]  # (T, N_z)
-    out, _ = mdrnn(z[None], torch.from_numpy(actions)[None].float())
-    members = None
-    if mdrnn.ensemble_head is not None:
-        h = mdrnn.follow(z[None], torch.from_numpy(actions)[None].float())[0][0, 1:]  # (T, hidden) after each step
-        members = float(mdrnn.members(h)[0].mean(-1).sum())
-    return float(out.reward.sum()), members
+    return seen_rewards(world.mdrnn, z, torch.from_numpy(actions).float())
 
 
 def bar_chart(results: dict[str, dict], path: Path, kept: str) -> Path:

@@ -113,6 +113,11 @@ class MDRNN(nn.Module):
         return MDRNNOutput(mu, log_sigma, log_pi, self.expected_reward(reward_out), out[..., rows["terminal"]][..., 0],
                            reward_out)
 
+    def predict(self, h: torch.Tensor) -> MDRNNOutput:
+        """The predictions from LSTM states h (..., hidden) after a step: the next latent's mixture,
+        the step's reward and terminal (what :meth:`step` returns for the state it reaches)."""
+        return self._split(self.head(h))
+
     def initial_state(self, batch: int) -> tuple[torch.Tensor, torch.Tensor]:
         """Zero (h, c), each (B, hidden)."""
         zeros = torch.zeros(batch, self.hidden, dtype=self.head.weight.dtype, device=self.head.weight.device)
@@ -132,7 +137,7 @@ class MDRNN(nn.Module):
         z (B, N_z), action (B, 3), (h, c) each (B, hidden). What keeps an agent in sync with the
         real game (``SimulatedEnv.observe``); imagination runs the fast kernel of ``SimulatedEnv``."""
         h, c = self.cell(z, action, state)
-        return self._split(self.head(h)), (h, c)
+        return self.predict(h), (h, c)
 
     def cell(self, z: torch.Tensor, action: torch.Tensor,
              state: tuple[torch.Tensor, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:

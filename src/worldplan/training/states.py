@@ -66,6 +66,18 @@ def episode_states(mdrnn: MDRNN, encoded: list[EncodedEpisode], policies: list[s
     return EpisodeStates(z, h, actions, rewards, continues, lengths, bootstrap, policies)
 
 
+@torch.no_grad()
+def seen_rewards(mdrnn: MDRNN, z: torch.Tensor, actions: torch.Tensor,
+                 state: tuple[torch.Tensor, torch.Tensor] | None = None) -> tuple[float, float | None]:
+    """The total reward the model reads along real steps with their real latents seen (the LSTM
+    following them as the agent does): z (T, N_z) the latent before each step, actions (T, 3), the
+    state (h, c) before the first, each (1, hidden) (default zero) -> (the reward head's total, the
+    ensemble members' mean total, or None without an ensemble)."""
+    h = mdrnn.follow(z[None], actions[None], state)[0][0, 1:]  # (T, hidden) after each step
+    members = float(mdrnn.members(h)[0].mean(-1).sum()) if mdrnn.ensemble_head is not None else None
+    return float(mdrnn.predict(h).reward.sum()), members
+
+
 def states_of(world: WorldModel, episodes: list[Episode]) -> EpisodeStates:
     """Real episodes as the frozen model sees them: encoded by its VAE (posterior means) and
     followed by its MDRNN, each with the policy that drove it."""
