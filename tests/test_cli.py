@@ -173,7 +173,7 @@ def test_a_model_directory_drives_with_its_own_planner(tiny_checkpoints, tmp_pat
 
 
 MODEL_COMMANDS = ["play", "benchmark", "fooled", "test-planner", "tune", "probe", "eval-model", "dream", "test-model",
-                  "horizon", "train-value", "train-prior", "train-ensemble", "iterate", "ship"]
+                  "horizon", "steering", "train-value", "train-prior", "train-ensemble", "iterate", "ship"]
 
 
 @pytest.mark.parametrize("command", MODEL_COMMANDS)

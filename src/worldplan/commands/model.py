@@ -166,6 +166,41 @@ def _horizon(args: argparse.Namespace, cfg: Config) -> int:
     return 0
 
 
+def _steering_arguments(p: argparse.ArgumentParser) -> None:
+    data_arguments(p)
+    model_arguments(p)
+    p.add_argument("--probe-data", type=Path, nargs="+", required=True, metavar="DIR",
+                   help="labelled episodes the probes are fitted on (none of them measured)")
+    p.add_argument("--horizon", type=positive, help="steps imagined open-loop (default: the planner's, "
+                   "planner.horizon x planner.action_repeat)")
+    p.add_argument("--stride", type=positive, default=5, help="steps between two start steps of an episode")
+    p.add_argument("--context", type=int, default=20, help="real steps synced before the first start")
+    p.add_argument("--out", type=Path, metavar="DIR", help="where steering.json and steering.png go (default: "
+                   "runs/steering-pretrained for the shipped model, else steering/ beside the MDRNN)")
+
+
+def _steering(args: argparse.Namespace, cfg: Config) -> int:
+    from worldplan.evaluation.steering import run_steering, table, write_steering
+    from worldplan.files import sha256_file
+    from worldplan.planning.precision import resolve
+
+    horizon = args.horizon or cfg.planner.horizon * cfg.planner.action_repeat
+    out = args.out or (Path("runs/steering-pretrained") if is_shipped(args) else args.model.mdrnn.parent / "steering")
+    result = run_steering(cfg, args.model.load(), args.probe_data, args.data, horizon, args.stride, args.context,
+                          skip_bad=args.skip_bad)
+    result = {**{part: str(path) for part, path in args.model.paths().items()},
+              "mdrnn_sha256": sha256_file(args.model.mdrnn), "data": [str(d) for d in args.data],
+              "probe_data": [str(d) for d in args.probe_data], "precision": resolve(cfg.planner.precision), **result}
+    name = "the shipped model" if is_shipped(args) else f"model {args.model.name}"
+    paths = write_steering(out, result, f"{name}: {result['episodes']} episodes, {horizon} steps open-loop "
+                                        f"from every {args.stride}th step")
+    print("probe on the measured real frames: " + ", ".join(
+        f"{k} {v.get('r2', v.get('balanced_accuracy')):.3f}" for k, v in result["probe_scores"].items()))
+    print(table(result["groups"]))
+    print("wrote " + ", ".join(map(str, paths)))
+    return 0
+
+
 COMMANDS = [
     Command("probe", "what the model knows: probes from z and (z, h) to true speed, grass, angle, offset",
             _probe_arguments, _probe, uses_model=True),
@@ -178,4 +213,6 @@ COMMANDS = [
             _test_model_arguments, _test_model, uses_model=True),
     Command("horizon", "the model's error over the planning horizon, open-loop from real held-out driving",
             _horizon_arguments, _horizon, uses_model=True),
+    Command("steering", "does the dream follow the steering: probed offset, angle and grass, imagined against real",
+            _steering_arguments, _steering, uses_model=True),
 ]

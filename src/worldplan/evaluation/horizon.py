@@ -39,7 +39,7 @@ from worldplan.data.dataset import Dataset
 from worldplan.data.episode import Episode
 from worldplan.env.privileged import PROBE_LABELS, all_on_grass, wrong_way
 from worldplan.models.world_model import WorldModel
-from worldplan.planning.simulated_env import LatentState, SimulatedEnv
+from worldplan.planning.simulated_env import Imagined, LatentState, SimulatedEnv
 from worldplan.training.data import encode_episodes
 from worldplan.training.figures import save_figure
 from worldplan.training.value import discounted_returns
@@ -93,6 +93,21 @@ def _labels(episode: Episode) -> tuple[np.ndarray, np.ndarray]:
 
 
 @torch.no_grad()
+def open_loop(model: SimulatedEnv, mu: torch.Tensor, actions: torch.Tensor, starts: np.ndarray,
+              horizon: int) -> tuple[LatentState, torch.Tensor, Imagined]:
+    """The model synced on the real latents up to each start (``MDRNN.follow``, as the agent is), then
+    ``horizon`` steps imagined with the episode's actions: mu (T + 1, N_z), actions (T, 3), starts (S,)
+    with starts + horizon <= T. Returns the S roots, the (S, H) step indices t0 .. t0 + H - 1 and the
+    imagined rollout (its z: (H + 1, S, N_z), the root first)."""
+    last = int(starts[-1])
+    h, c = model.mdrnn.follow(mu[None, :last], actions[None, :last])  # the agent's sync, (1, last + 1, hidden)
+    index = torch.from_numpy(starts)
+    root = LatentState(mu[index], h[0, index], c[0, index])
+    windows = index[:, None] + torch.arange(horizon)[None]
+    return root, windows, model.imagine(actions[windows], root)
+
+
+@torch.no_grad()
 def episode_horizon(model: SimulatedEnv, mu: torch.Tensor, actions: torch.Tensor, rewards: torch.Tensor,
                     speeds: np.ndarray, horizon: int, stride: int, context: int, headings: np.ndarray | None = None,
                     gamma: float = 0.99) -> HorizonSamples | None:
@@ -102,13 +117,8 @@ def episode_horizon(model: SimulatedEnv, mu: torch.Tensor, actions: torch.Tensor
     starts = np.arange(context, length - horizon + 1, stride)
     if len(starts) == 0:
         return None
-    last = int(starts[-1])
-    h, c = model.mdrnn.follow(mu[None, :last], actions[None, :last])  # the agent's sync, (1, last + 1, hidden)
+    root, windows, imagined = open_loop(model, mu, actions, starts, horizon)
     index = torch.from_numpy(starts)
-    root = LatentState(mu[index], h[0, index], c[0, index])
-    offsets = torch.arange(horizon)
-    windows = index[:, None] + offsets[None]  # (S, H) steps t0 .. t0 + H - 1
-    imagined = model.imagine(actions[windows], root)
     predicted = imagined.z[1:].transpose(0, 1)  # (S, H, N_z): z after steps t0 .. t0 + H - 1
     real = mu[windows + 1]
     returns = discounted_returns(rewards[None], gamma)[0, torch.from_numpy(starts)].numpy()

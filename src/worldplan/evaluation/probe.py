@@ -13,6 +13,7 @@ by episode, so a probe is scored on tracks it never saw.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -126,12 +127,12 @@ def _fit_linear(x: torch.Tensor, y: torch.Tensor, regression: bool, ridge: float
     return model.float()
 
 
-def fit_probe(kind: str, target: Target, x_train: torch.Tensor, y_train: torch.Tensor, x_test: torch.Tensor,
-              cfg: ProbeConfig) -> torch.Tensor:
-    """Fit one probe (features standardised on the training side) and return its test predictions
-    (F_test,): the label's value for a regression, the probability for a classification."""
+def train_probe(kind: str, target: Target, x_train: torch.Tensor, y_train: torch.Tensor,
+                cfg: ProbeConfig) -> Callable[[torch.Tensor], torch.Tensor]:
+    """Fit one probe (features standardised on the training side); returns its reader: (F, D)
+    features -> (F,) the label's value for a regression, the probability for a classification."""
     mean, std = x_train.mean(0), x_train.std(0).clamp_min(1e-6)
-    x_train, x_test = (x_train - mean) / std, (x_test - mean) / std
+    x_train = (x_train - mean) / std
     regression = target.kind == "regression"
     y_mean, y_std = (y_train.mean(), y_train.std().clamp_min(1e-6)) if regression else (0.0, 1.0)
     y = (y_train - y_mean) / y_std
@@ -148,9 +149,19 @@ def fit_probe(kind: str, target: Target, x_train: torch.Tensor, y_train: torch.T
                 optimiser.zero_grad()
                 loss_fn(model(x_train[batch]).squeeze(1), y[batch]).backward()
                 optimiser.step()
-    with torch.no_grad():
-        out = model(x_test).squeeze(1)
-    return out * y_std + y_mean if regression else torch.sigmoid(out)
+
+    @torch.no_grad()
+    def read(x: torch.Tensor) -> torch.Tensor:
+        out = model((x - mean) / std).squeeze(1)
+        return out * y_std + y_mean if regression else torch.sigmoid(out)
+
+    return read
+
+
+def fit_probe(kind: str, target: Target, x_train: torch.Tensor, y_train: torch.Tensor, x_test: torch.Tensor,
+              cfg: ProbeConfig) -> torch.Tensor:
+    """Fit one probe and return its test predictions (F_test,) (see ``train_probe``)."""
+    return train_probe(kind, target, x_train, y_train, cfg)(x_test)
 
 
 def score(target: Target, prediction: torch.Tensor, truth: torch.Tensor) -> dict[str, float]:
