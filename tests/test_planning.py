@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from worldplan.config import PlannerConfig
+from worldplan.config import ConfigError, PlannerConfig, load_config
 from worldplan.models.mdrnn import MDRNN
 from worldplan.planning import operators as ops
 from worldplan.planning.factory import make_planner
@@ -404,6 +404,30 @@ def test_sampling_temperature_in_the_fast_step(mdrnn):
     assert ((draws.var(0) / variance - 1).abs() < 0.15).all()
     mode, _, _ = SimulatedEnv(mdrnn, 0.0, "float32").step(a.expand(n, 3), state)
     assert torch.allclose(mode.z[0], mu[law.log_pi[0].argmax()], atol=1e-5) and (mode.z.std(0) < 1e-6).all()
+
+
+def test_the_mixture_mean_is_imagined_step_after_step_and_refused_with_sampling(mdrnn):
+    """With latent "mean" every imagined z is the mixture's mean of the step before's prediction (the
+    components' means weighed by their probabilities), fed back as the next input: the model's own
+    cell and head, one step at a time, give the same rollout."""
+    g = torch.Generator().manual_seed(2)
+    actions = torch.rand(3, 6, 3, generator=g) * 2 - 1
+    root = LatentState(torch.randn(1, 32, generator=g), torch.randn(1, 64, generator=g) * 0.3,
+                       torch.randn(1, 64, generator=g) * 0.3)
+    imagined = SimulatedEnv(mdrnn, 0.0, "float32", latent="mean").imagine(actions, root)
+    z, state = root.repeat(3).z, (root.repeat(3).h, root.repeat(3).c)
+    with torch.no_grad():
+        for t in range(6):
+            law, state = mdrnn.step(z, actions[:, t], state)
+            z = (law.log_pi.exp()[..., None] * law.mu).sum(1)
+            assert torch.allclose(imagined.z[t + 1], z, atol=1e-5)
+            assert torch.allclose(imagined.reward[t], law.reward, atol=1e-5)
+    likeliest = SimulatedEnv(mdrnn, 0.0, "float32").imagine(actions, root)
+    assert not torch.allclose(likeliest.z[1], imagined.z[1], atol=1e-3)  # the two differ on a random model
+    with pytest.raises(ValueError, match="temperature 0"):
+        SimulatedEnv(mdrnn, 1.0, "float32", latent="mean")
+    with pytest.raises(ConfigError, match="imagined_latent"):
+        load_config(overrides=["planner.imagined_latent=mean", "planner.temperature=0.5"])
 
 
 class CountingModel(ToyModel):

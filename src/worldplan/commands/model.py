@@ -150,13 +150,15 @@ def _horizon(args: argparse.Namespace, cfg: Config) -> int:
     world = args.model.load()
     out = args.out or (Path("runs/horizon-pretrained") if is_shipped(args) else args.model.mdrnn.parent / "horizon")
     report, episodes = run_horizon(world, args.data, horizon, args.stride, args.context,
-                                   cfg.planner.precision, cfg.value.gamma, skip_bad=args.skip_bad)
+                                   cfg.planner.precision, cfg.value.gamma, skip_bad=args.skip_bad,
+                                   latent=cfg.planner.imagined_latent)
     out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / RESULT_FILE, {
         **{part: str(path) for part, path in args.model.paths().items()},
         "mdrnn_sha256": sha256_file(args.model.mdrnn),
         "data": [str(d) for d in args.data], "episodes": episodes, "horizon": horizon, "stride": args.stride,
         "context": args.context, "precision": resolve(cfg.planner.precision), "gamma": cfg.value.gamma,
+        "imagined_latent": cfg.planner.imagined_latent,
         "groups": report})
     name = "the shipped model" if is_shipped(args) else f"model {args.model.name}"
     horizon_figure(report, out / FIGURE_FILE, f"{name}: {episodes} episodes, {horizon} steps open-loop from every "

@@ -220,6 +220,9 @@ def with_overrides(cfg: Config, overrides: list[str] | tuple[str, ...]) -> Confi
 
 def _check_cross_field(cfg: Config) -> None:
     check_planner_budget(cfg.planner, ModelSizes.configured(cfg))
+    if cfg.planner.imagined_latent == "mean" and cfg.planner.temperature > 0:
+        raise ConfigError(f"planner.imagined_latent = 'mean' imagines the mixture's mean at temperature 0, but "
+                          f"planner.temperature is {cfg.planner.temperature} (sampling draws a component)")
     c = cfg.collect
     uses_agent = c.policy == "agent" or (c.policy == "mixed" and c.mix.get("agent", 0) > 0)
     if uses_agent and not c.agent_model:

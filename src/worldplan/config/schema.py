@@ -306,6 +306,10 @@ class PlannerConfig:
     mc_length: int = param(5, "length of each Monte Carlo rollout past the horizon", low=1, high=1_000)
     temperature: float = param(0.0, "sampling temperature of z in the plans (0: most likely mean, deterministic)",
                                low=0.0)
+    imagined_latent: str = param("likeliest", "the next z a plan imagines at temperature 0: the likeliest "
+                                              "mixture component's mean ('likeliest'), or the mixture's mean "
+                                              "('mean': the least-squares guess, every component weighed by its "
+                                              "probability)", choices=("likeliest", "mean"))
     precision: str = param("auto", "precision of the LSTM matmul in planning steps (the bulk of the cost); auto: "
                                    "int8 where the CPU has VNNI, else bfloat16 where it has AVX-512 BF16, else float32",
                            choices=("auto", "float32", "bfloat16", "int8"))

@@ -135,11 +135,12 @@ def episode_horizon(model: SimulatedEnv, mu: torch.Tensor, actions: torch.Tensor
 
 
 def horizon_samples(world: WorldModel, episodes: list[Episode], horizon: int = 15, stride: int = 5,
-                    context: int = 20, precision: str = "auto", gamma: float = 0.99) -> HorizonSamples:
-    """Every window of every episode (see the module docstring)."""
+                    context: int = 20, precision: str = "auto", gamma: float = 0.99,
+                    latent: str = "likeliest") -> HorizonSamples:
+    """Every window of every episode (see the module docstring); ``latent`` as the planner imagines."""
     if horizon < 1 or stride < 1 or context < 0:
         raise ConfigError(f"horizon ({horizon}) and stride ({stride}) must be >= 1 and context ({context}) >= 0")
-    model = SimulatedEnv(world.mdrnn, 0.0, precision)
+    model = SimulatedEnv(world.mdrnn, 0.0, precision, latent=latent)
     parts = []
     for episode, encoded in zip(episodes, encode_episodes(world.vae, episodes), strict=True):
         speeds, headings = _labels(episode)
@@ -239,9 +240,10 @@ def horizon_figure(report: dict, path: Path, title: str = "") -> Path:
 
 
 def run_horizon(world: WorldModel, data_dirs: list[Path], horizon: int, stride: int, context: int,
-                precision: str, gamma: float = 0.99, skip_bad: bool = False) -> tuple[dict, int]:
+                precision: str, gamma: float = 0.99, skip_bad: bool = False,
+                latent: str = "likeliest") -> tuple[dict, int]:
     """The report on every episode of ``data_dirs`` and how many episodes it read."""
     dataset = Dataset(data_dirs, skip_bad=skip_bad)
     episodes = [dataset.load(i) for i in range(len(dataset))]
-    samples = horizon_samples(world, episodes, horizon, stride, context, precision, gamma)
+    samples = horizon_samples(world, episodes, horizon, stride, context, precision, gamma, latent)
     return horizon_report(samples), len(episodes)

@@ -66,12 +66,13 @@ def cost_checks(totals: dict[str, float]) -> list[Check]:
 
 
 @torch.no_grad()
-def imagine_rewards(world: WorldModel, first: np.ndarray, actions: np.ndarray,
-                    every: int) -> tuple[float, float | None, np.ndarray]:
+def imagine_rewards(world: WorldModel, first: np.ndarray, actions: np.ndarray, every: int,
+                    latent: str = "likeliest") -> tuple[float, float | None, np.ndarray]:
     """Predicted total reward of ``actions`` (T, 3) from the real frame ``first`` (the reward
     head's, and the ensemble members' mean where the MDRNN has an ensemble, else None), and the
-    decoded imagined frames of every ``every``-th step."""
-    vae, model = world.vae, SimulatedEnv(world.mdrnn, 0.0, "float32")
+    decoded imagined frames of every ``every``-th step; ``latent`` as the planner imagines
+    (``planner.imagined_latent``)."""
+    vae, model = world.vae, SimulatedEnv(world.mdrnn, 0.0, "float32", latent=latent)
     imagined = model.imagine(torch.from_numpy(actions)[None], model.initial_state(vae.encode_frame(first)))
     latents = imagined.z[every::every, 0] if len(actions) >= every else imagined.z[-1:, 0]  # else where it ended
     members = float(imagined.member_reward.sum()) if model.has_ensemble else None
@@ -122,7 +123,8 @@ def run_model_tests(cfg: Config, world: WorldModel, out: Path, steps: int = 150,
         start = starts[kind]
         actions = expert_actions(cfg, start, steps) if script == "expert" else scripted(script, steps)
         real, first, frames = play_actions(env, start, actions)
-        predicted, members, imagined = imagine_rewards(world, first, actions[: len(frames)], every)
+        predicted, members, imagined = imagine_rewards(world, first, actions[: len(frames)], every,
+                                                      cfg.planner.imagined_latent)
         seen, members_seen = teacher_forced_rewards(world, first, frames, actions[: len(frames)])
         image_rows([frames[every - 1::every], imagined], ["real", "imagined"], out / f"scenario_{name}.png",
                    titles=[f"t={t}" for t in range(every, len(frames) + 1, every)],

@@ -151,11 +151,12 @@ def episode_steering(model: SimulatedEnv, readers: dict, mu: torch.Tensor, actio
 
 
 def steering_samples(world: WorldModel, readers: dict, episodes: list[Episode], encoded: list, horizon: int,
-                     stride: int, context: int, precision: str = "auto") -> SteeringSamples:
-    """Every window of every episode (``encoded``: theirs by ``encode_episodes``; see the module docstring)."""
+                     stride: int, context: int, precision: str = "auto", latent: str = "likeliest") -> SteeringSamples:
+    """Every window of every episode (``encoded``: theirs by ``encode_episodes``; see the module
+    docstring); ``latent`` as the planner imagines."""
     if horizon < 1 or stride < 1 or context < 0:
         raise ConfigError(f"horizon ({horizon}) and stride ({stride}) must be >= 1 and context ({context}) >= 0")
-    model = SimulatedEnv(world.mdrnn, 0.0, precision)
+    model = SimulatedEnv(world.mdrnn, 0.0, precision, latent=latent)
     parts = [part for episode, e in zip(episodes, encoded, strict=True)
              if (part := episode_steering(model, readers, e.mu, e.actions, _truth(episode),
                                           horizon, stride, context)) is not None]
@@ -294,8 +295,10 @@ def run_steering(cfg: Config, world: WorldModel, probe_dirs: list[Path], data_di
     readers = fit_readers(world, _labelled(list(probe_set), "probe"), cfg)
     episodes = _labelled(list(measured), "measured")
     encoded = encode_episodes(world.vae, episodes)
-    samples = steering_samples(world, readers, episodes, encoded, horizon, stride, context, cfg.planner.precision)
+    samples = steering_samples(world, readers, episodes, encoded, horizon, stride, context, cfg.planner.precision,
+                               cfg.planner.imagined_latent)
     return {"probe_episodes": len(probe_set), "episodes": len(episodes), "horizon": horizon, "stride": stride,
+            "imagined_latent": cfg.planner.imagined_latent,
             "context": context, "probe_scores": probe_scores(readers, encoded, episodes), "probe": asdict(cfg.probe),
             "groups": steering_report(samples), "samples": samples}
 

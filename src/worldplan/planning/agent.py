@@ -93,11 +93,11 @@ def frames_per_decision(cfg: PlannerConfig) -> int:
 
 
 def planning_model(mdrnn, cfg: PlannerConfig, member_latents: bool | None = None) -> SimulatedEnv:
-    """The simulator a planner of ``cfg`` plans in (its temperature and precision): an ensemble's
+    """The simulator a planner of ``cfg`` plans in (its temperature, latent and precision): an ensemble's
     members' latents are computed only where ``cfg`` counts their spread (``latent_pessimism``), or
     where ``member_latents`` asks for them (a measurement that records it)."""
     latents = cfg.latent_pessimism > 0 if member_latents is None else member_latents
-    return SimulatedEnv(mdrnn, cfg.temperature, cfg.precision, member_latents=latents)
+    return SimulatedEnv(mdrnn, cfg.temperature, cfg.precision, member_latents=latents, latent=cfg.imagined_latent)
 
 
 def seeded_agent(world: WorldModel, model: SimulatedEnv, cfg: PlannerConfig) -> Agent:

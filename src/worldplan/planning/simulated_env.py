@@ -119,7 +119,7 @@ def _imagine_steps(x: torch.Tensor, c: torch.Tensor, heads: torch.Tensor, active
                    shared_gates: Optional[torch.Tensor], c_root: torch.Tensor, action_weight_t: torch.Tensor,
                    gumbel: Optional[torch.Tensor], noise: Optional[torch.Tensor], sigma_weight_t: torch.Tensor,
                    sigma_bias: torch.Tensor, temperature: float, log_sigma_min: float, log_sigma_max: float,
-                   n_z: int, k: int, members: int, member_width: int) -> None:
+                   n_z: int, k: int, members: int, member_width: int, mixture_mean: bool) -> None:
     """Model steps ``begin`` .. len(active) - 1, in place. At step t the first ``active[t]`` rows
     advance: x[t] = [z, a, h] (T + 1, N, N_z + 3 + hidden) and c[t] (T + 1, N, hidden) give the
     gates (torch's i, f, g, o reordered to i, f, o, g), then c[t + 1], h (into x[t + 1]), the head
@@ -132,7 +132,8 @@ def _imagine_steps(x: torch.Tensor, c: torch.Tensor, heads: torch.Tensor, active
     product of the one start state, only the action columns are multiplied. With ``gumbel``
     (T, N, K) and ``noise`` (T, N, N_z) the component and z are sampled at ``temperature``
     (Gumbel-max: the same law as sampling softmax(logits / temperature)); else the likeliest
-    component's mean."""
+    component's mean, or with ``mixture_mean`` the mixture's mean (the components' means weighed by
+    softmax(logits))."""
     hid = c.shape[2]
     for t in range(begin, len(active)):
         n = active[t]
@@ -153,8 +154,12 @@ def _imagine_steps(x: torch.Tensor, c: torch.Tensor, heads: torch.Tensor, active
         logits = out[:, :k]
         if gumbel is not None:
             logits = logits / temperature + gumbel[t, :n]
+        means = out[:, k + 2: k + 2 + k * n_z].reshape(-1, k, n_z)
         index = logits.argmax(1).view(-1, 1, 1).expand(-1, 1, n_z)
-        z = torch.gather(out[:, k + 2: k + 2 + k * n_z].reshape(-1, k, n_z), 1, index).squeeze(1)
+        if mixture_mean:
+            z = torch.bmm(torch.softmax(logits, 1).unsqueeze(1), means).squeeze(1)
+        else:
+            z = torch.gather(means, 1, index).squeeze(1)
         if noise is not None:
             log_sigmas = torch.addmm(sigma_bias, h, sigma_weight_t).view(-1, k, n_z)
             log_sigma = torch.gather(log_sigmas, 1, index).squeeze(1).clamp(log_sigma_min, log_sigma_max)
@@ -209,12 +214,19 @@ class SimulatedEnv(MDRNNHeads):
 
     ``precision`` is that of the matmuls, the bulk of the cost (the LSTM's, and the head's at
     int8); gates and cell state stay float32. With an ensemble and ``member_latents`` False, the
-    members' latents are not computed (``Imagined.latent_disagreement`` stays 0)."""
+    members' latents are not computed (``Imagined.latent_disagreement`` stays 0). At temperature 0
+    the next z is the likeliest component's mean, or the mixture's mean with ``latent`` "mean"."""
 
     def __init__(self, mdrnn: MDRNN, temperature: float = 0.0, precision: str = "float32",
-                 generator: torch.Generator | None = None, member_latents: bool = True):
+                 generator: torch.Generator | None = None, member_latents: bool = True, latent: str = "likeliest"):
+        if latent not in ("likeliest", "mean"):
+            raise ValueError(f"latent is {latent!r}: 'likeliest' or 'mean'")
+        if latent == "mean" and temperature > 0:
+            raise ValueError(f"the mixture's mean is imagined at temperature 0, not {temperature}: sampling draws a "
+                             f"component")
         self.precision = resolve(precision)
         self.mdrnn, self.temperature, self.generator = mdrnn, temperature, generator
+        self.latent = latent
         self.n_z, self.k, self.hidden = mdrnn.n_z, mdrnn.gaussians, mdrnn.hidden
         lstm, head = mdrnn.lstm, mdrnn.head
         with torch.no_grad():
@@ -280,7 +292,7 @@ class SimulatedEnv(MDRNNHeads):
         _imagine_steps(x, c, heads, active, begin, *self._lstm.args(), *self._head.args(), shared_gates, c_root,
                        self._action_weight_t, gumbel, noise, self._sigma_weight_t, self._sigma_bias,
                        float(self.temperature), self.mdrnn.log_sigma_min, self.mdrnn.log_sigma_max, self.n_z, self.k,
-                       self.members, self.member_width)
+                       self.members, self.member_width, self.latent == "mean")
 
     def step(self, actions: torch.Tensor, state: LatentState) -> tuple[LatentState, torch.Tensor, torch.Tensor]:
         """actions (B, 3), state of B rows -> next state, reward (B,), terminal logit (B,).
