@@ -52,11 +52,12 @@ def test_a_plan_replayed_from_a_real_state_pays_what_the_game_paid_there(env):
 
 
 def test_the_chosen_plan_seen_is_the_head_read_along_its_replays_real_frames(env):
-    """seen_return: the plan replayed from the real state with drawing, its frames encoded and the
-    MDRNN stepped along them from the decision's state, as the agent would follow them."""
+    """seen_replay: the plan replayed from the real state with drawing, its frames encoded and the
+    MDRNN stepped along them from the decision's state, as the agent would follow them; the latents
+    of every frame it led to come back for the dream to be held against."""
     import torch
 
-    from worldplan.evaluation.fooled import seen_return
+    from worldplan.evaluation.fooled import seen_replay
     from worldplan.models.mdrnn import MDRNN
     from worldplan.models.vae import ConvVAE
     from worldplan.models.world_model import WorldModel
@@ -78,8 +79,30 @@ def test_the_chosen_plan_seen_is_the_head_read_along_its_replays_real_frames(env
             out, state = world.mdrnn.step(z, torch.from_numpy(action)[None], state)
             paid += float(out.reward)
             z = world.vae.encode_frames(torch.from_numpy(frames[t][None]))[0]  # the frame this step led to
-    seen = seen_return(env, world, 3, "default", played, plan, 2, root)
+    seen, latents = seen_replay(env, world, 3, "default", played, plan, 2, root)
     assert seen == pytest.approx(paid, abs=1e-4)
+    with torch.no_grad():
+        expected = world.vae.encode_frames(torch.from_numpy(np.stack(frames)))[0]
+    assert latents.shape == (6, 16) and torch.allclose(latents, expected, atol=1e-5)
+
+
+def test_the_dream_against_the_replay_is_the_share_of_the_real_motion_and_the_error_against_z_held():
+    import torch
+
+    from worldplan.evaluation.fooled import dream_motion
+
+    start = torch.zeros(2)
+    real = torch.tensor([[1.0, 0.0], [2.0, 0.0], [3.0, 0.0]])
+    half = dream_motion(real[:2] * 0.5, real, start)  # a dream two frames long, half as far
+    assert half == {"dot": [0.5, 2.0], "real": [1.0, 4.0], "error": [0.25, 1.0]}
+    rows = [{"setting": "s", "precision": "float32", "decisions": [
+        {"imagined": [1.0], "real": [0.0], "fitness": [1.0], "dream_motion": half},
+        {"imagined": [1.0], "real": [0.0], "fitness": [1.0], "dream_motion": dream_motion(real, real, start)}]}]
+    motion = summarise(rows)["s"]["dream_motion"]
+    assert motion["gain"] == [0.75, 0.75, 1.0] and motion["error_x_held"] == [0.125, 0.125, 0.0]
+    assert motion["decisions"] == [2, 2, 1]
+    assert "dream_motion" not in summarise([{**rows[0], "decisions": [{"imagined": [1.0], "real": [0.0],
+                                                                        "fitness": [1.0]}]}])["s"]
 
 
 def test_the_sampled_frames_are_decisions():

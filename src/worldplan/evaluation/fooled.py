@@ -14,6 +14,11 @@ the final population of plans (the chosen one first) is scored twice:
   frames of that replay seen (each encoded, the LSTM following them from the decision's state, as
   the agent would). Imagined minus seen is the error of the imagined states (the dream leaving
   reality), seen minus real the error of the reward read from real states: the optimism split in two.
+- **the dream against the replay**, for the chosen plan: its imagined latents against the real
+  ones of that replay, per frame: the share of the real motion the dream makes (``gain``, as
+  ``worldplan steering`` measures it along recorded actions) and the latent error against z held
+  (as ``worldplan horizon``): whether the dream follows the planner's own plans as it follows the
+  driving it learned from.
 
 Per setting (a name and ``--set``-style overrides of the planner, e.g. a gas cap or a larger search),
 three numbers, their standard errors taken over tracks (a track's decisions are not independent):
@@ -134,13 +139,14 @@ def real_returns(env: CarRacingEnv, seed: int, start: str | int, played: np.ndar
 
 
 @torch.no_grad()
-def seen_return(env: CarRacingEnv, world, seed: int, start: str | int, played: np.ndarray, plan: np.ndarray,
-                repeat: int, root) -> float:
+def seen_replay(env: CarRacingEnv, world, seed: int, start: str | int, played: np.ndarray, plan: np.ndarray,
+                repeat: int, root) -> tuple[float, torch.Tensor]:
     """The reward head's total along ``plan`` (H, 3), each action held ``repeat`` frames, with the
-    real frames of its replay seen: from the state after ``played`` (t, 3) on the track of ``seed``
-    (the car where :func:`real_returns` checked it), the plan played with drawing, each frame but
-    the last encoded by ``world``'s VAE, and its MDRNN (float32) followed from ``root`` (the
-    decision's :class:`LatentState`: the first frame's z and the LSTM state, B = 1)."""
+    real frames of its replay seen, and those frames' latents (F, N_z), F = H x repeat or fewer where
+    the game ended: from the state after ``played`` (t, 3) on the track of ``seed`` (the car where
+    :func:`real_returns` checked it), the plan played with drawing, each frame encoded by ``world``'s
+    VAE, and its MDRNN (float32) followed along all but the last from ``root`` (the decision's
+    :class:`LatentState`: the first frame's z and the LSTM state, B = 1)."""
     env.reset(seed=seed, options={"start": start})
     for action in played:
         env.step_undrawn(action)
@@ -150,10 +156,20 @@ def seen_return(env: CarRacingEnv, world, seed: int, start: str | int, played: n
         frames.append(frame)
         if terminated:
             break
-    z = root.z.float()
-    if len(frames) > 1:
-        z = torch.cat([z, world.vae.encode_frames(torch.from_numpy(np.stack(frames[:-1])))[0]])
-    return seen_rewards(world.mdrnn, z, torch.from_numpy(actions[:len(frames)]), (root.h.float(), root.c.float()))[0]
+    latents = world.vae.encode_frames(torch.from_numpy(np.stack(frames)))[0]  # (F, N_z)
+    z = torch.cat([root.z.float(), latents[:-1]])
+    reward = seen_rewards(world.mdrnn, z, torch.from_numpy(actions[:len(frames)]), (root.h.float(), root.c.float()))[0]
+    return reward, latents
+
+
+def dream_motion(dreamt: torch.Tensor, real: torch.Tensor, start: torch.Tensor) -> dict[str, list[float]]:
+    """Per frame k of a plan, the imagined latents dreamt (F', N_z) against the replay's real ones real
+    (F, N_z), both after each frame, from the decision's latent start (N_z,), over min(F', F) frames:
+    ``dot`` (z^_k - z_0) . (z_k - z_0), ``real`` |z_k - z_0|^2 and ``error`` |z^_k - z_k|^2."""
+    frames = min(len(dreamt), len(real))
+    dreamt, real = dreamt[:frames] - start, real[:frames] - start
+    return {"dot": _rounded((dreamt * real).sum(1).numpy(), 4), "real": _rounded(real.pow(2).sum(1).numpy(), 4),
+            "error": _rounded((dreamt - real).pow(2).sum(1).numpy(), 4)}
 
 
 @torch.no_grad()
@@ -161,11 +177,13 @@ def imagined_returns(model, state, plans: np.ndarray, repeat: int) -> tuple[np.n
     """The rewards ``model`` (a SimulatedEnv) predicts along each of ``plans`` (P, H, 3) from one
     ``state``, each action held ``repeat`` steps, summed -> (P,), and along each plan (P,) each: the
     ensemble's disagreement on the reward and on the latent (zeros without an ensemble), and the
-    members' mean reward (the model's own without an ensemble)."""
+    members' mean reward (the model's own without an ensemble); last, the first plan's imagined
+    latents after each step (H x repeat, N_z)."""
     actions = torch.from_numpy(np.repeat(np.asarray(plans, dtype=np.float32), repeat, axis=1))
     imagined = model.imagine(actions, state)
     return tuple(x.sum(0).double().numpy() for x in (imagined.reward, imagined.disagreement,
-                                                      imagined.latent_disagreement, imagined.member_reward))
+                                                      imagined.latent_disagreement, imagined.member_reward)) \
+        + (imagined.z[1:, 0].float(),)
 
 
 def sampled_frames(steps: int, every: int, hold: int) -> list[int]:
@@ -189,24 +207,27 @@ def measure_track(cfg: PlannerConfig, setting: str, index: int, seed: int, steps
         if t in wanted and agent.planner.last_plans is not None:
             car = view.car()
             plans = np.asarray(agent.planner.last_plans, dtype=np.float32)
-            imagined, spread, latent_spread, members = imagined_returns(agent.model, agent.planned_from, plans,
-                                                                        cfg.action_repeat)
+            imagined, spread, latent_spread, members, dreamt = imagined_returns(agent.model, agent.planned_from,
+                                                                                plans, cfg.action_repeat)
             kept.append({"frame": t, "played": np.array(played, dtype=np.float32).reshape(-1, 3),
                          "root": agent.planned_from,
                          "position": np.array(car.position), "speed": car.speed,
                          "grass": bool(car.wheels_on_grass.all()), "plans": plans,
                          "fitness": np.asarray(agent.planner.last_fitness, dtype=float), "imagined": imagined,
-                         "disagreement": spread, "latent_disagreement": latent_spread, "members": members})
+                         "disagreement": spread, "latent_disagreement": latent_spread, "members": members,
+                         "dreamt": dreamt})
         played.append(np.asarray(action, dtype=np.float32))
 
     episode = run_episode(env, agent, seed, max_steps=frames[-1] + 1, on_step=keep)
     decisions = []
     for d in kept:
         real, lengths = real_returns(env, seed, "default", d["played"], d["position"], d["plans"], cfg.action_repeat)
-        seen = seen_return(env, agent.world, seed, "default", d["played"], d["plans"][0], cfg.action_repeat, d["root"])
+        seen, latents = seen_replay(env, agent.world, seed, "default", d["played"], d["plans"][0], cfg.action_repeat,
+                                    d["root"])
         decisions.append({"frame": d["frame"], "speed": round(d["speed"], 3), "grass": d["grass"],
                           "imagined": _rounded(d["imagined"]), "fitness": _rounded(d["fitness"]),
-                          "real": _rounded(real), "real_frames": lengths.tolist(), "seen": round(seen, 3)}
+                          "real": _rounded(real), "real_frames": lengths.tolist(), "seen": round(seen, 3),
+                          "dream_motion": dream_motion(d["dreamt"], latents, d["root"].z[0].float())}
                          | ({"disagreement": _rounded(d["disagreement"]), "members_imagined": _rounded(d["members"]),
                              "latent_disagreement": [round(float(v), 5) for v in d["latent_disagreement"]]}
                             if agent.model.members else {}))
@@ -227,8 +248,8 @@ def read_rows(path: Path) -> list[dict]:
     return out
 
 
-def _rounded(x: np.ndarray) -> list[float]:
-    return [round(float(v), 3) for v in x]
+def _rounded(x: np.ndarray, digits: int = 3) -> list[float]:
+    return [round(float(v), digits) for v in x]
 
 
 def summarise(rows: list[dict]) -> dict:
@@ -274,9 +295,33 @@ def summarise(rows: list[dict]) -> dict:
                            "median": round(float(np.median(values)), 3) if len(values) else None,
                            "n": len(values)}
         result["optimism_by_speed"] = optimism_by_speed(mine)
+        motion = dream_against_replay(mine)
+        if motion:
+            result["dream_motion"] = motion
         result |= ensemble_agreement(mine)
         out[setting] = result
     return out
+
+
+def dream_against_replay(rows: list[dict]) -> dict:
+    """The chosen plans' dream against their replays, per frame k (lists over k; {} for records without
+    it): ``gain`` sum dot / sum real (the share of the real latent motion the dream makes, as
+    ``worldplan steering`` on recorded actions), ``error_x_held`` sum error / sum real (the latent
+    error against holding z, as ``worldplan horizon``), and ``decisions`` that reach frame k."""
+    motions = [d["dream_motion"] for row in rows for d in row["decisions"] if "dream_motion" in d]
+    if not motions:
+        return {}
+    frames = max(len(m["real"]) for m in motions)
+    sums = {key: np.zeros(frames) for key in ("dot", "real", "error")}
+    counts = np.zeros(frames, dtype=int)
+    for m in motions:
+        for key in sums:
+            sums[key][: len(m[key])] += m[key]
+        counts[: len(m["real"])] += 1
+    def ratio(top: np.ndarray) -> list[float | None]:  # None where the real latents never moved
+        return [round(float(t / r), 3) if r > 0 else None for t, r in zip(top, sums["real"], strict=True)]
+
+    return {"gain": ratio(sums["dot"]), "error_x_held": ratio(sums["error"]), "decisions": counts.tolist()}
 
 
 SPEED_BINS = ((0.0, 30.0), (30.0, 50.0), (50.0, float("inf")))  # the car's speed at the decision (measuring only)
@@ -345,6 +390,13 @@ def table(summary: dict) -> list[str]:
         f"{name}: " + ", ".join(f"{where} {v['optimism']:+.1f} ({v['decisions']})" for where, v in
                                 s["optimism_by_speed"].items() if v["optimism"] is not None)
         for name, s in summary.items())]
+    motions = {name: s["dream_motion"] for name, s in summary.items() if "dream_motion" in s}
+    if motions:
+        lines += ["", "the chosen plan's dream against its replay, at frames 5 / 10 / 15 / 30: " + "; ".join(
+            f"{name}: gain " + " / ".join(_shown(m["gain"], k) for k in (5, 10, 15, 30) if k <= len(m["gain"]))
+            + ", latent error x z held " + " / ".join(_shown(m["error_x_held"], k) for k in (5, 10, 15, 30)
+                                                       if k <= len(m["gain"]))
+            for name, m in motions.items())]
     ensembles = {name: s["ensemble"] for name, s in summary.items() if "ensemble" in s}
     if ensembles:
         lines += ["", "| setting | plans | members' optimism (chosen) | members' rank correlation | reward "
@@ -360,6 +412,10 @@ def table(summary: dict) -> list[str]:
         lines += [f"| {name} | {e['plans']} | " + " | ".join(shown(e[k]) for k in keys) + " |"
                   for name, e in ensembles.items()]
     return lines
+
+
+def _shown(values: list[float | None], k: int) -> str:
+    return "-" if values[k - 1] is None else f"{values[k - 1]:.2f}"
 
 
 def plot(rows: list[dict], summary: dict, path: Path) -> Path:
