@@ -128,6 +128,9 @@ def test_the_summary_is_the_rows_numbers():
     assert (s["tracks"], s["decisions"]) == (2, 3)
     assert s["optimism"]["mean"] == pytest.approx((3 + 3 + 0) / 3)
     assert s["optimism"]["se"] == pytest.approx(np.std([3.0, 0.0], ddof=1) / np.sqrt(2), abs=1e-3)
+    assert s["plan_spread"]["real"] == pytest.approx((2 * np.std([2.0, 3.0, 1.0]) + np.std([1.0, 0, 0])) / 3, abs=1e-3)
+    assert s["plan_spread"]["imagined"] == pytest.approx((2 * np.std([5.0, 4.0, 1.0]) + np.std([1.0, 0, 0])) / 3,
+                                                         abs=1e-3)
     assert s["gain"]["mean"] == pytest.approx((0 + 0 + 2 / 3) / 3, abs=1e-3)
     assert s["spearman"]["mean"] == pytest.approx((0.5 + 0.5 + rank_correlation(np.array([1.0, 0, 0]),
                                                                                  np.array([1.0, 0, 0]))) / 3, abs=1e-3)

@@ -294,6 +294,7 @@ def summarise(rows: list[dict]) -> dict:
                            else None,
                            "median": round(float(np.median(values)), 3) if len(values) else None,
                            "n": len(values)}
+        result["plan_spread"] = plan_spread(mine)
         result["optimism_by_speed"] = optimism_by_speed(mine)
         motion = dream_against_replay(mine)
         if motion:
@@ -301,6 +302,16 @@ def summarise(rows: list[dict]) -> dict:
         result |= ensemble_agreement(mine)
         out[setting] = result
     return out
+
+
+def plan_spread(rows: list[dict]) -> dict:
+    """How far apart a decision's plans are, as imagined, as the fitness rates them and as the game
+    pays them: the standard deviation across the population, averaged over the decisions (those of
+    more than one plan). A model right on average but blind to what tells plans apart has the
+    imagined spread well under the real one."""
+    decisions = [d for row in rows for d in row["decisions"] if len(d["real"]) > 1]
+    return {key: round(float(np.mean([np.std(d[key]) for d in decisions])), 3) if decisions else None
+            for key in ("imagined", "fitness", "real")}
 
 
 def dream_against_replay(rows: list[dict]) -> dict:
@@ -390,6 +401,10 @@ def table(summary: dict) -> list[str]:
         f"{name}: " + ", ".join(f"{where} {v['optimism']:+.1f} ({v['decisions']})" for where, v in
                                 s["optimism_by_speed"].items() if v["optimism"] is not None)
         for name, s in summary.items())]
+    lines += ["", "how far apart a decision's plans are (standard deviation across the population): " + "; ".join(
+        f"{name}: imagined {s['plan_spread']['imagined']:.2f}, fitness {s['plan_spread']['fitness']:.2f}, "
+        f"real {s['plan_spread']['real']:.2f}" for name, s in summary.items()
+        if s.get("plan_spread", {}).get("real") is not None)]
     motions = {name: s["dream_motion"] for name, s in summary.items() if "dream_motion" in s}
     if motions:
         lines += ["", "the chosen plan's dream against its replay, at frames 5 / 10 / 15 / 30: " + "; ".join(
