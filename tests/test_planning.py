@@ -430,6 +430,20 @@ def test_the_mixture_mean_is_imagined_step_after_step_and_refused_with_sampling(
         load_config(overrides=["planner.imagined_latent=mean", "planner.temperature=0.5"])
 
 
+def test_a_workers_agent_imagines_as_its_planner_says(tiny_checkpoints):
+    """A worker keeps one simulator per way of imagining: an agent asking for the mixture's mean gets
+    it even after one that asked for the likeliest component (and the other way round)."""
+    from worldplan.config import EnvConfig
+    from worldplan.evaluation import workers
+    from worldplan.models.world_model import ModelFiles
+
+    vae, mdrnn_path = tiny_checkpoints
+    workers.setup_agent_worker(EnvConfig(), workers.model_payload(ModelFiles(vae, mdrnn_path)))
+    cfg = PlannerConfig(precision="float32")
+    for latent in ("likeliest", "mean", "likeliest"):
+        assert workers.worker_agent(replace(cfg, imagined_latent=latent)).model.latent == latent
+
+
 class CountingModel(ToyModel):
     def __init__(self):
         super().__init__()

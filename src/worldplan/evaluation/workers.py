@@ -43,7 +43,8 @@ def worker_env() -> Any:
 
 def worker_agent(cfg: PlannerConfig, member_latents: bool | None = None) -> Any:
     """A fresh agent seeded by ``cfg.seed`` on this worker's models (the batched simulator is kept
-    per precision and temperature: it holds no state between episodes), or on a PPO worker the
+    per temperature, precision, member latents and imagined latent: it holds no state between
+    episodes), or on a PPO worker the
     checkpoint's driver (``cfg`` unused: it acts deterministically)."""
     from worldplan.planning.agent import planning_model, seeded_agent
 
@@ -53,7 +54,7 @@ def worker_agent(cfg: PlannerConfig, member_latents: bool | None = None) -> Any:
         return PPODriver(_state["ppo"])
 
     latents = cfg.latent_pessimism > 0 if member_latents is None else member_latents
-    key = (cfg.temperature, cfg.precision, latents)
+    key = (cfg.temperature, cfg.precision, latents, cfg.imagined_latent)
     world = _state["world"]
     if key not in _state["simulators"]:
         _state["simulators"][key] = planning_model(world.mdrnn, cfg, latents)
