@@ -130,15 +130,21 @@ def _test_model(args: argparse.Namespace, cfg: Config) -> int:
     return 0 if result["passed"] else 1
 
 
-def _horizon_arguments(p: argparse.ArgumentParser) -> None:
-    data_arguments(p)
-    model_arguments(p)
+def _open_loop_arguments(p: argparse.ArgumentParser, name: str) -> None:
+    """The windows imagined open-loop from real driving (``horizon`` and ``steering``) and where the
+    report ``name``.json / .png goes."""
     p.add_argument("--horizon", type=positive, help="steps imagined open-loop (default: the planner's, "
                    "planner.horizon x planner.action_repeat)")
     p.add_argument("--stride", type=positive, default=5, help="steps between two start steps of an episode")
     p.add_argument("--context", type=int, default=20, help="real steps synced before the first start")
-    p.add_argument("--out", type=Path, metavar="DIR", help="where horizon.json and horizon.png go (default: "
-                   "runs/horizon-pretrained for the shipped model, else horizon/ beside the MDRNN)")
+    p.add_argument("--out", type=Path, metavar="DIR", help=f"where {name}.json and {name}.png go (default: "
+                   f"runs/{name}-pretrained for the shipped model, else {name}/ beside the MDRNN)")
+
+
+def _horizon_arguments(p: argparse.ArgumentParser) -> None:
+    data_arguments(p)
+    model_arguments(p)
+    _open_loop_arguments(p, "horizon")
 
 
 def _horizon(args: argparse.Namespace, cfg: Config) -> int:
@@ -173,12 +179,7 @@ def _steering_arguments(p: argparse.ArgumentParser) -> None:
     model_arguments(p)
     p.add_argument("--probe-data", type=Path, nargs="+", required=True, metavar="DIR",
                    help="labelled episodes the probes are fitted on (none of them measured)")
-    p.add_argument("--horizon", type=positive, help="steps imagined open-loop (default: the planner's, "
-                   "planner.horizon x planner.action_repeat)")
-    p.add_argument("--stride", type=positive, default=5, help="steps between two start steps of an episode")
-    p.add_argument("--context", type=int, default=20, help="real steps synced before the first start")
-    p.add_argument("--out", type=Path, metavar="DIR", help="where steering.json and steering.png go (default: "
-                   "runs/steering-pretrained for the shipped model, else steering/ beside the MDRNN)")
+    _open_loop_arguments(p, "steering")
 
 
 def _steering(args: argparse.Namespace, cfg: Config) -> int:

@@ -154,7 +154,8 @@ def horizon_samples(world: WorldModel, episodes: list[Episode], horizon: int = 1
     return samples
 
 
-def _corr(a: np.ndarray, b: np.ndarray) -> float | None:
+def correlation(a: np.ndarray, b: np.ndarray) -> float | None:
+    """Pearson's r of a and b; None for fewer than 3 values or a constant one."""
     if len(a) < 3 or a.std() == 0 or b.std() == 0:
         return None
     return float(np.corrcoef(a, b)[0, 1])
@@ -177,7 +178,7 @@ def summarize(samples: HorizonSamples) -> dict:
         "return_mae": np.abs(pred_sum - real_sum).mean(0).tolist(),
         "return_bias": (pred_sum - real_sum).mean(0).tolist(),
         "return_real": real_sum.mean(0).tolist(),
-        "return_corr": [_corr(pred_sum[:, k], real_sum[:, k]) for k in range(horizon)],
+        "return_corr": [correlation(pred_sum[:, k], real_sum[:, k]) for k in range(horizon)],
         "value_windows": len(value_error),
         "value_bias": float(value_error.mean()) if len(value_error) else None,
         "value_mae": float(np.abs(value_error).mean()) if len(value_error) else None,

@@ -16,7 +16,8 @@ the probe's own error is common to both sides. Per step k:
 
 - **latent gain**: sum over windows of (z^_{t0+k} - mu_{t0}) . (mu_{t0+k} - mu_{t0}) over the sum of
   |mu_{t0+k} - mu_{t0}|^2, with no probe: the share of the real motion in latent space that the
-  dream makes (0 for z held, 1 for the real latents);
+  dream makes (0 for z held, 1 for the real latents; an honest guess under uncertainty makes less
+  than all of it, so compare models rather than read it against 1);
 - **gain** (offset, angle): the least-squares slope of the imagined change probe(z^_{t0+k}) -
   probe(mu_{t0}) on the real change probe(mu_{t0+k}) - probe(mu_{t0}), over the windows that stay
   near the road the track's way: 1 where the dream moves the car as far as the game did, 0 where it
@@ -42,7 +43,7 @@ from matplotlib.figure import Figure
 from worldplan.config import Config, ConfigError
 from worldplan.data.dataset import Dataset
 from worldplan.data.episode import Episode
-from worldplan.evaluation.horizon import SPEED_BINS, open_loop
+from worldplan.evaluation.horizon import SPEED_BINS, correlation, open_loop
 from worldplan.evaluation.probe import NEAR_ROAD, TARGETS, score, train_probe
 from worldplan.files import write_json_atomic
 from worldplan.models.world_model import WorldModel
@@ -170,10 +171,6 @@ def _slope(x: np.ndarray, y: np.ndarray) -> float | None:
     return float((x * y).sum() / (x * x).sum()) if len(x) >= 3 and (x * x).sum() > 0 else None
 
 
-def _corr(x: np.ndarray, y: np.ndarray) -> float | None:
-    return float(np.corrcoef(x, y)[0, 1]) if len(x) >= 3 and x.std() > 0 and y.std() > 0 else None
-
-
 def _share(x: np.ndarray) -> float | None:
     return float(x.mean()) if len(x) else None
 
@@ -195,7 +192,7 @@ def summarize(s: SteeringSamples) -> dict:
             real = s.real[name][rows, k] - s.start[name][rows]
             dreamt = s.imagined[name][rows, k] - s.start[name][rows]
             entry["gain"].append(_slope(real, dreamt))
-            entry["corr"].append(_corr(real, dreamt))
+            entry["corr"].append(correlation(real, dreamt))
             entry["windows"].append(int(rows.sum()))
             entry["real_change"].append(float(np.abs(real).mean()) if rows.any() else None)
             entry["imagined_change"].append(float(np.abs(dreamt).mean()) if rows.any() else None)
