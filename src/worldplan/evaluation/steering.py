@@ -102,15 +102,21 @@ def _truth(episode: Episode) -> dict[str, np.ndarray]:
     return {name: target[name].values(episode.labels, names) for name in (*READ, "speed")}
 
 
+def _probed(target, episodes: list[Episode]) -> tuple[torch.Tensor, torch.Tensor]:
+    """One target's labels over every frame of ``episodes`` (F,) and the frames it is probed on (F,) bool."""
+    names = [e.meta["label_names"] for e in episodes]
+    y = np.concatenate([target.values(e.labels, n) for e, n in zip(episodes, names, strict=True)])
+    mask = np.concatenate([target.frames(e.labels, n) for e, n in zip(episodes, names, strict=True)])
+    return torch.from_numpy(y), torch.from_numpy(mask)
+
+
 def fit_readers(world: WorldModel, episodes: list[Episode], cfg: Config) -> dict:
     """MLP probes from z to each of READ (label -> reader), fitted on every labelled frame of
     ``episodes`` (angle and offset on those near the road)."""
     z = torch.cat([e.mu for e in encode_episodes(world.vae, episodes)])
-    labels = [_truth(e) for e in episodes]
     readers = {}
     for target in (t for t in TARGETS if t.name in READ):
-        y = torch.from_numpy(np.concatenate([lab[target.name] for lab in labels]))
-        mask = torch.from_numpy(np.concatenate([target.frames(e.labels, e.meta["label_names"]) for e in episodes]))
+        y, mask = _probed(target, episodes)
         if mask.sum() < MIN_PROBE_FRAMES:
             raise ConfigError(f"steering: {int(mask.sum())} probe frames for {target.name}; collect more episodes")
         readers[target.name] = train_probe("mlp", target, z[mask], y[mask], cfg.probe)
@@ -122,8 +128,7 @@ def probe_scores(readers: dict, encoded: list, episodes: list[Episode]) -> dict:
     z = torch.cat([e.mu for e in encoded])
     scores = {}
     for target in (t for t in TARGETS if t.name in READ):
-        y = torch.from_numpy(np.concatenate([_truth(e)[target.name] for e in episodes]))
-        mask = torch.from_numpy(np.concatenate([target.frames(e.labels, e.meta["label_names"]) for e in episodes]))
+        y, mask = _probed(target, episodes)
         scores[target.name] = score(target, readers[target.name](z[mask]), y[mask]) | {"frames": int(mask.sum())}
     return scores
 
